@@ -1,0 +1,46 @@
+# Default plant: a two-phase hybrid step motor of the Aerotech 310SMB3 class
+# (NEMA 34, 2.6 N m stall, 6 A rated, 80 V), two H-bridges on an 80 V bench
+# supply, a 1000 ppr encoder, two Hall current sensors, and the single-link
+# load of the paper (21 cm bar with a brass ball at its end).
+# The paper gives no motor constants: every value below is physically
+# plausible for that class; its provenance is the comment beside it.
+# Units are SI; each name ends with its unit.
+motor_plant:
+  ros__parameters:
+    # --- motor, model (1) ---------------------------------------------------
+    rotor_teeth: 50                    # N_r [-]: 1.8 deg hybrid stepper (200 full steps/rev)
+    torque_constant_Nm_A: 0.31         # K_m = N_r i_f L_m1 [N m/A]: 2.6 N m stall = sqrt(2) K_m 6 A, both phases on
+    flux_harmonic_ratios: [1.0, 0.0, 0.03, 0.0, 0.01]  # L_mj/L_m1, j = 1..5 (n = 5) [-]: assumed; "much smaller than L_m1"
+    cogging_torques_Nm: [0.08, 0.0]    # C_j = N_r i_f^2 j L_fj / 2, j = 4, 5 [N m]: detent at 4 N_r theta, ~3 % of stall (assumed)
+    resistance_ohm: 0.4                # R [ohm]: NEMA 34, 5.5 A datasheet class
+    inductance_H: 0.0035               # L0 [H]: NEMA 34, 5.5 A datasheet class
+    rotor_inertia_kg_m2: 0.00014       # J_rotor [kg m^2]: datasheet class
+    viscous_friction_Nm_s_rad: 0.002   # D [N m s/rad]: assumed
+    # --- load: T_L = m g l sin(theta), theta = pi is the link vertical ----------
+    # DESIGN.md's first guess (57 g bar, 120 g ball: J_L = 6.9e-3 kg m^2) makes the
+    # paper's gains (k_omega = 5 A s/rad) with the paper's 20 Hz speed filter
+    # unstable: the speed loop's pole k_omega K_m / J = 220 rad/s sits beyond the
+    # filter's 126 rad/s (measured: unstable below ~27 Hz of filter bandwidth).
+    # A steel bar 20 x 5 mm and a 40 mm brass ball, just as plausible for the
+    # photo of Fig. 4, give J = 1.78e-2 kg m^2 and m g l = 0.81 N m (31 % of
+    # stall), with which the paper's gains and filter are stable.
+    bar_mass_kg: 0.165                 # steel bar 210 x 20 x 5 mm, 7850 kg/m^3 (assumed geometry)
+    bar_length_m: 0.21                 # paper, section VI-A
+    ball_mass_kg: 0.285                # brass ball, 40 mm diameter, 8500 kg/m^3 (assumed)
+    ball_arm_m: 0.23                   # bar length + ball radius
+    # --- drive -----------------------------------------------------------------
+    bus_voltage_V: 80.0                # paper: TDK-Lambda GEN-300-11 set to 80 V
+    supply_current_limit_A: 10.0       # paper: supply current limit 10 A
+    pwm_mode: averaged                 # 'averaged' duty cycle, or 'switched' 4 kHz unipolar PWM
+    computation_delay_samples: 0       # 1: voltages applied one sample late (DSP register update)
+    # --- sensors ---------------------------------------------------------------
+    encoder_ppr: 1000                  # paper: 1000 ppr, x4 quadrature decoding = 4000 counts/rev
+    current_noise_std_A: 0.005         # Hall sensor noise [A] (assumed; 0 for ideal runs)
+    current_offset_A: [0.0, 0.0]       # Hall sensor offsets, phases a and b [A]
+    current_adc_bits: 12               # 12-bit ADC of the TMS320F28335 (paper's DSP)
+    current_sensor_range_A: 10.0       # +/- full scale of the current channels [A] (assumed)
+    seed: 1                            # seed of the sensor noise
+    # --- integration and initial state -----------------------------------------
+    substeps: 2                        # RK4 steps per Ts (tests/test_plant.py::test_convergence)
+    initial_theta_rad: 3.141592653589793  # paper: theta(0) = pi, link vertical
+    initial_omega_rad_s: 0.0           # paper: at rest

@@ -1,0 +1,56 @@
+"""``current_controller``: the stator current loop (11) and the inverse Park transform.
+
+Inputs (matched by stamp): encoder angle, filtered speed, phase currents and
+the position controller's output. Output: ``/current_controller/output``,
+whose ``u_a_V``, ``u_b_V`` the plant applies. The law is chosen by the
+``algorithm`` parameter (:class:`stepper_control.controllers.CurrentController`).
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+
+from stepper_interfaces import contract as c
+from stepper_interfaces.node_utils import (StampMatcher, main_for, make_publishers,
+                                           recorder_param_specs, subscribe_stamped, wait_matched)
+from stepper_interfaces.params import declare
+from stepper_control.controllers import CurrentController, current_specs
+
+_POS = c.POSITION_OUTPUT_LAYOUT.index
+_REFS = (_POS["i_d_ref_A"], _POS["i_q_ref_A"], _POS["dlearning_A_s"])
+
+
+class CurrentControllerNode(Node):
+    def __init__(self):
+        super().__init__(c.CURRENT_CONTROLLER)
+        self.declare_parameter("algorithm", "pi")  # read first: it selects the law's parameters
+        algo = self.get_parameter("algorithm").value
+        self.undeclare_parameter("algorithm")
+        specs = current_specs({"algorithm": algo}, f"{self.get_name()}: ")
+        p = declare(self, specs + recorder_param_specs())
+        self.block = CurrentController({s.name: p[s.name] for s in specs})
+        self.timeout = p["startup_timeout_s"]
+        self.pubs = make_publishers(self, c.topics_of(c.CURRENT_CONTROLLER), p["wait_for_recorder"])
+        self.pub = self.pubs[c.CURRENT_OUTPUT.name][0]
+        self.msg = c.CURRENT_OUTPUT_LAYOUT.message()
+        self.matched = False
+        self.inputs = StampMatcher(("theta", "omega", "currents", "refs"), self.on_inputs)
+        subscribe_stamped(self, c.ENCODER, lambda t, m: self.inputs.put("theta", t, m.position[0]))
+        subscribe_stamped(self, c.SPEED_ESTIMATE, lambda t, m: self.inputs.put("omega", t, m.velocity[0]))
+        subscribe_stamped(self, c.PHASE_CURRENTS, lambda t, m: self.inputs.put("currents", t, m.data[2:4]))
+        subscribe_stamped(self, c.POSITION_OUTPUT,
+                          lambda t, m: self.inputs.put("refs", t, [m.data[i] for i in _REFS]))
+
+    def on_inputs(self, t_ns, x):
+        i_a, i_b = x["currents"]
+        i_d_ref, i_q_ref, dlearn = x["refs"]
+        out = self.block.step(x["theta"], x["omega"], i_a, i_b, i_d_ref, i_q_ref, dlearn)
+        if not self.matched:
+            wait_matched(self.pubs, self.timeout, self.get_name())
+            self.matched = True
+        self.pub.publish(c.CURRENT_OUTPUT_LAYOUT.fill(self.msg, t_ns, out))
+
+
+main = main_for(CurrentControllerNode)
+
+if __name__ == "__main__":
+    main()

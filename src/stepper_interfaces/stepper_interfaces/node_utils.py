@@ -1,0 +1,136 @@
+"""What every node of the graph shares: start-up, lockstep input matching,
+waiting for subscribers, and a ``main`` that spins and shuts down cleanly.
+
+The EventsExecutor of this rclpy busy-loops in ``spin()``; nodes are driven
+with ``spin_once(timeout_sec=...)`` in a loop that also watches for SIGINT
+and SIGTERM, so every node stops promptly on either.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+from .contract import RECORDER, TOPICS, qos, stamp_of_header
+from .params import ParameterError
+
+
+class StampMatcher:
+    """Collects the inputs of one node by stamp and calls ``on_complete(t_ns, inputs)``
+    once every named input stamped ``t_ns`` has arrived (never by arrival order)."""
+
+    def __init__(self, names, on_complete):
+        self.names = tuple(names)
+        self.pending: dict[int, dict] = {}
+        self.on_complete = on_complete
+
+    def put(self, name, t_ns, value):
+        slot = self.pending.setdefault(t_ns, {})
+        slot[name] = value
+        if len(slot) == len(self.names):
+            del self.pending[t_ns]
+            self.on_complete(t_ns, slot)
+
+
+def expected_subscribers(topic, with_recorder: bool) -> int:
+    return len(topic.consumers) + (1 if with_recorder else 0)
+
+
+def make_publishers(node, topics, with_recorder: bool):
+    """Publishers for ``topics`` plus the subscriber count each one waits for."""
+    return {t.name: (node.create_publisher(t.msg_class, t.name, qos()),
+                     expected_subscribers(t, with_recorder)) for t in topics}
+
+
+def subscribers_matched(pubs) -> bool:
+    return all(p.get_subscription_count() >= n for p, n in pubs.values())
+
+
+def wait_matched(pubs, timeout_s: float, node_name: str):
+    """Block until every publisher has its subscribers (discovery is done by DDS
+    threads, so this may run inside a callback). Raises TimeoutError."""
+    end = time.monotonic() + timeout_s
+    while not subscribers_matched(pubs):
+        if time.monotonic() > end:
+            missing = [f"{name} ({p.get_subscription_count()}/{n})" for name, (p, n) in pubs.items()
+                       if p.get_subscription_count() < n]
+            raise TimeoutError(f"{node_name}: no subscribers after {timeout_s} s on {', '.join(missing)}")
+        time.sleep(0.002)
+
+
+def subscribe_stamped(node, topic, callback, field=None):
+    """Subscribe to a contract topic; ``callback(t_ns, msg)``. For arrays the stamp
+    is read from the data, for JointState from the header."""
+    from .contract import Layout
+
+    if topic.layout is not None:
+        cb = lambda msg: callback(Layout.stamp_ns(msg.data), msg)
+    else:
+        cb = lambda msg: callback(stamp_of_header(msg), msg)
+    return node.create_subscription(topic.msg_class, topic.name, cb, qos())
+
+
+def recorder_param_specs():
+    from .params import ParamSpec
+
+    return (
+        ParamSpec("wait_for_recorder", False, "wait at start-up until the bag recorder subscribes "
+                  "to every output (the launcher sets it)"),
+        ParamSpec("startup_timeout_s", 60.0, "wall time to wait for subscribers at start-up [s]", 0.1, 3600.0),
+    )
+
+
+def run(node_factory, args=None) -> int:
+    """Create the node, spin it until it is done or signalled, shut down; exit status.
+
+    A :class:`ParameterError` at start-up is printed (it names the parameter,
+    the value and the rule) and gives exit status 2.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    node = None
+    status = 0
+    try:
+        node = node_factory()
+        ex = EventsExecutor()
+        ex.add_node(node)
+        while stop["signal"] is None and not getattr(node, "done", False) and rclpy.ok():
+            ex.spin_once(timeout_sec=0.05)
+        status = getattr(node, "exit_status", 0)
+        if stop["signal"] is not None and hasattr(node, "on_stop"):
+            node.on_stop()  # a signal is a clean stop: status stays 0
+    except ParameterError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        status = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        status = 130
+    except TimeoutError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        status = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return status
+
+
+def main_for(node_factory):
+    """A console-script ``main`` for a node class."""
+    def main(args=None):
+        sys.exit(run(node_factory, args))
+    return main
+
+
+__all__ = ["StampMatcher", "make_publishers", "wait_matched", "subscribe_stamped", "run", "main_for",
+           "RECORDER", "TOPICS"]

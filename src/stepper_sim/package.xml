@@ -1,0 +1,20 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>stepper_sim</name>
+  <version>0.1.0</version>
+  <description>Full-order voltage-fed hybrid step motor plant with H-bridges, encoder, Hall sensors and single-link load; bag recorder, launcher, analysis and CLI.</description>
+  <maintainer email="maintainers@stepper-learning-control.invalid">stepper learning control maintainers</maintainer>
+  <license>Apache-2.0</license>
+  <exec_depend>stepper_interfaces</exec_depend>
+  <exec_depend>stepper_control</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,150 @@
+"""Offline analysis of a recorded run, from the bag alone.
+
+The performance index of the paper is (21)::
+
+    RMS_e_theta,[32,36] s = sqrt( 1/4 int_32^36 e_theta(t)^2 dt )
+
+evaluated on the samples t_k in the window (rectangle rule, t_k in
+[t0, t1)). Per-trial RMS uses the same formula over each period
+[j T*, (j + 1) T*). Only the topics an analysis needs are read, and arrays
+are decoded straight from their CDR bytes with numpy.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from stepper_interfaces import contract as c
+from stepper_sim.bag import array_data_offset
+
+
+class BagError(ValueError):
+    """A bag that cannot be analysed; the message says why in one line."""
+
+
+def _reader(path):
+    from rosbags.rosbag2 import Reader
+
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as exc:  # rosbags raises several types for broken bags
+        raise BagError(f"{path}: not a readable rosbag2 bag ({exc})") from None
+    return reader
+
+
+def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
+    """Float64MultiArray topics of a bag: topic -> (element names, array [n_msgs, n_fields]).
+
+    The element names come from the recorded layout labels, not from the
+    contract, so a bag stays readable when the contract grows.
+    """
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    reader = _reader(path)
+    try:
+        conns = [x for x in reader.connections if x.topic in topics]
+        missing = set(topics) - {x.topic for x in conns}
+        if missing:
+            raise BagError(f"{path}: not a stepper bag (no topic {sorted(missing)[0]})")
+        raw: dict[str, list] = {t: [] for t in topics}
+        try:
+            for conn, _t, data in reader.messages(connections=conns):
+                raw[conn.topic].append(data)
+        except Exception as exc:
+            raise BagError(f"{path}: bag is damaged ({exc})") from None
+    finally:
+        reader.close()
+    out = {}
+    for topic, msgs in raw.items():
+        if not msgs:
+            raise BagError(f"{path}: topic {topic} has no messages")
+        first = store.deserialize_cdr(msgs[0], c.ARRAY)
+        names = tuple(first.layout.dim[0].label.split(","))
+        off, n = array_data_offset(msgs[0]), len(names)
+        buf = b"".join(m[off:off + 8 * n] for m in msgs)
+        out[topic] = (names, np.frombuffer(buf, dtype="<f8").reshape(len(msgs), n))
+    return out
+
+
+def column(table, name) -> np.ndarray:
+    names, arr = table
+    return arr[:, names.index(name)]
+
+
+def times(table) -> np.ndarray:
+    return column(table, "stamp_sec") + column(table, "stamp_nanosec") * 1e-9
+
+
+def rms(t, x, t0, t1) -> float:
+    """Discrete (21): sqrt(mean x^2) over the samples with t0 <= t < t1."""
+    sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+    if not sel.any():
+        return math.nan
+    return float(np.sqrt(np.mean(x[sel] ** 2)))
+
+
+def analyze(path, window=(32.0, 36.0), period_s: float | None = None) -> dict:
+    """Performance figures of a run. Raises :class:`BagError` for a bag it cannot use."""
+    tables = read_arrays(path, [c.POSITION_OUTPUT.name, c.CURRENT_OUTPUT.name, c.TRUE_STATE.name])
+    pos, cur, true = (tables[n] for n in (c.POSITION_OUTPUT.name, c.CURRENT_OUTPUT.name, c.TRUE_STATE.name))
+    t = times(pos)
+    end = float(t[-1])
+    t0, t1 = window
+    if t1 > end + 1e-9 or t0 >= t1:
+        raise BagError(f"{path}: run covers [0, {end:g}] s, too short for the window [{t0:g}, {t1:g}] s")
+    if period_s is None:
+        period_s = 4.0
+    e_theta = column(pos, "e_theta_rad")
+    theta_true = np.interp(t, times(true), column(true, "theta_rad"))
+    e_theta_true = theta_true - column(pos, "theta_ref_rad")
+    tc = times(cur)
+    n_trials = int(math.floor(end / period_s + 1e-9))
+    trials = [{"trial": j + 1, "t0_s": j * period_s, "t1_s": (j + 1) * period_s,
+               "rms_e_theta_rad": rms(t, e_theta, j * period_s, (j + 1) * period_s)}
+              for j in range(n_trials)]
+    i_ab = np.hypot(column(true, "i_a_A"), column(true, "i_b_A"))
+    u_ab = np.maximum(np.abs(column(true, "u_a_V")), np.abs(column(true, "u_b_V")))
+    return {
+        "bag": str(path),
+        "simulated_s": end,
+        "samples": int(len(t)),
+        "window_s": [t0, t1],
+        "rms_e_theta_rad": rms(t, e_theta, t0, t1),
+        "rms_e_theta_true_rad": rms(t, e_theta_true, t0, t1),
+        "rms_e_id_A": rms(tc, column(cur, "e_id_A"), t0, t1),
+        "rms_e_iq_A": rms(tc, column(cur, "e_iq_A"), t0, t1),
+        "max_abs_e_theta_rad": float(np.max(np.abs(e_theta))),
+        "peak_phase_current_A": float(np.max(np.maximum(np.abs(column(true, "i_a_A")),
+                                                        np.abs(column(true, "i_b_A"))))),
+        "peak_current_vector_A": float(np.max(i_ab)),
+        "peak_phase_voltage_V": float(np.max(u_ab)),
+        "bus_voltage_limit_hit": bool(np.any(column(true, "voltage_saturated") > 0.5)),
+        "supply_current_limit_hit": bool(np.any(column(true, "supply_current_limited") > 0.5)),
+        "period_s": period_s,
+        "trials": trials,
+    }
+
+
+def format_report(r: dict) -> str:
+    w = r["window_s"]
+    lines = [
+        f"bag: {r['bag']}  ({r['simulated_s']:g} s simulated, {r['samples']} samples)",
+        f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), measured position: {r['rms_e_theta_rad']:.4e} rad",
+        f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), true position:     {r['rms_e_theta_true_rad']:.4e} rad",
+        f"RMS e_id over the window: {r['rms_e_id_A']:.4e} A    RMS e_iq: {r['rms_e_iq_A']:.4e} A",
+        f"peak phase current {r['peak_phase_current_A']:.3f} A, peak phase voltage "
+        f"{r['peak_phase_voltage_V']:.2f} V, bus limit hit: {'yes' if r['bus_voltage_limit_hit'] else 'no'}, "
+        f"supply current limit hit: {'yes' if r['supply_current_limit_hit'] else 'no'}",
+        "",
+        "trial  t [s]          RMS e_theta [rad]",
+    ]
+    for tr in r["trials"]:
+        lines.append(f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  {tr['rms_e_theta_rad']:.4e}")
+    return "\n".join(lines)

@@ -1,0 +1,97 @@
+"""rosbag2 MCAP bags of a run: writing (CDR bytes as received) and reading.
+
+Bags are standard rosbag2 folders (``metadata.yaml`` + one ``.mcap`` file
+with ``ros2msg`` schemas and ``cdr`` payloads), written by ``rosbags``' MCAP
+writer with zstd chunk compression unless turned off. The log time of every
+message is its simulated stamp t_k (not the wall time it arrived), so a bag
+does not depend on how fast the graph ran.
+"""
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+from stepper_interfaces import contract as c
+
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+_F64x2 = struct.Struct("<dd")
+
+
+def _qos_profile():
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(0, 0)
+    return Qos(QosHistory.KEEP_ALL, 0, QosReliability.RELIABLE, QosDurability.VOLATILE,
+               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+
+
+def array_data_offset(raw: bytes) -> int:
+    """Byte offset of the first double of a CDR-encoded Float64MultiArray."""
+    pos = 4                                   # encapsulation header
+    (ndim,) = _U32.unpack_from(raw, pos)
+    pos += 4
+    for _ in range(ndim):
+        (n,) = _U32.unpack_from(raw, pos)      # label: length incl. NUL, then chars
+        pos += 4 + n
+        pos += (-(pos - 4)) % 4
+        pos += 8                              # size, stride
+    pos += 4                                  # data_offset
+    pos += 4                                  # sequence length
+    pos += (-(pos - 4)) % 8                   # doubles are 8-aligned (relative to the body)
+    return pos
+
+
+def stamp_of_raw(topic: c.Topic, raw: bytes, _offsets={}) -> int:
+    """Sim-time stamp [ns] of a contract message from its CDR bytes alone."""
+    if topic.layout is None:                  # JointState header or Clock: stamp first
+        sec, nsec = _STAMP.unpack_from(raw, 4)
+        return sec * 1_000_000_000 + nsec
+    off = _offsets.get(topic.name)
+    if off is None:
+        off = _offsets[topic.name] = array_data_offset(raw)
+    sec, nsec = _F64x2.unpack_from(raw, off)
+    return int(sec) * 1_000_000_000 + int(nsec)
+
+
+class BagWriter:
+    """Write contract topics to a new rosbag2 MCAP bag at ``path``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag folder to create (must not exist).
+    topics : sequence of contract Topic
+    compress : bool
+        zstd chunk compression (default on).
+    custom_data : dict of str to str
+        Stored in ``metadata.yaml`` (the run's parameter files, the command).
+    """
+
+    def __init__(self, path, topics=c.TOPICS, compress: bool = True, custom_data: dict | None = None):
+        from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = Path(path)
+        self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        if compress:
+            self.writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        for k, v in (custom_data or {}).items():
+            self.writer.set_custom_data(k, v)
+        self.writer.open()
+        store = get_typestore(Stores.ROS2_JAZZY)
+        qos = [_qos_profile()]
+        self.connections = {t.name: self.writer.add_connection(t.name, t.type, typestore=store,
+                                                               offered_qos_profiles=qos)
+                            for t in topics}
+        self.counts = dict.fromkeys(self.connections, 0)
+        self.closed = False
+
+    def write(self, topic_name: str, t_ns: int, raw: bytes):
+        self.writer.write(self.connections[topic_name], t_ns, raw)
+        self.counts[topic_name] += 1
+
+    def close(self):
+        if not self.closed:
+            self.writer.close()
+            self.closed = True

@@ -1,0 +1,194 @@
+"""The graph launcher behind ``stepper run`` (a stand-in for ``ros2 launch``).
+
+Starts the bag recorder, the three control nodes and the plant, each as its
+own OS process with its parameter file, on a ROS domain of its own and with
+DDS discovery kept on this machine; shows progress in simulated seconds;
+stops every process at the end or as soon as one dies or the run stalls.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from stepper_interfaces import contract as c
+
+EXECUTABLES = {
+    c.RECORDER: ("bag_recorder", "stepper_sim.nodes.bag_recorder"),
+    c.SPEED_FILTER: ("speed_filter", "stepper_control.nodes.speed_filter"),
+    c.POSITION_CONTROLLER: ("position_controller", "stepper_control.nodes.position_controller"),
+    c.CURRENT_CONTROLLER: ("current_controller", "stepper_control.nodes.current_controller"),
+    c.PLANT: ("motor_plant", "stepper_sim.nodes.motor_plant"),
+}
+DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "stepper-ros-domains"
+
+
+class RunError(RuntimeError):
+    """A run that did not complete; the message says which node and why."""
+
+
+def node_command(node: str) -> list[str]:
+    """The command that starts ``node``: its console script beside this Python
+    (what ``ros2 run`` finds), else ``python -m`` its module."""
+    exe, module = EXECUTABLES[node]
+    script = Path(sys.executable).parent / exe
+    return [str(script)] if script.exists() else [sys.executable, "-m", module]
+
+
+class DomainLease:
+    """A ROS_DOMAIN_ID no other stepper run on this machine holds (a locked file per id)."""
+
+    def __init__(self, first: int = 1, last: int = 100):
+        DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
+        ids = list(range(first, last + 1))
+        start = random.randrange(len(ids))
+        for d in ids[start:] + ids[:start]:
+            f = open(DOMAIN_LOCK_DIR / f"{d}.lock", "w")
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                f.close()
+                continue
+            self.domain_id, self._file = d, f
+            return
+        raise RunError("no free ROS_DOMAIN_ID in 1..100")
+
+    def release(self):
+        self._file.close()
+
+
+def ros_env(domain_id: int, localhost_only: bool = True) -> dict:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    if localhost_only:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen
+    log: Path
+    lines: list = field(default_factory=list)
+
+    def tail(self, n=8) -> str:
+        try:
+            text = self.log.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            text = []
+        return "\n".join("    " + line for line in (text + self.lines)[-n:])
+
+
+def stop_all(children, grace_s: float = 5.0):
+    """SIGINT every live child (the recorder last), then SIGKILL what is left after ``grace_s``."""
+    for ch in sorted(children, key=lambda ch: ch.name == c.RECORDER):
+        if ch.proc.poll() is None:
+            ch.proc.send_signal(signal.SIGINT)
+    end = time.monotonic() + grace_s
+    for ch in children:
+        try:
+            ch.proc.wait(max(0.0, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            ch.proc.kill()
+            ch.proc.wait()
+
+
+def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
+              run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
+              localhost_only: bool = True, progress=print) -> dict:
+    """Run the node graph as processes until ``duration_s`` of simulated time is recorded.
+
+    ``params_files`` maps node name -> parameter file. Returns a summary
+    dict; raises :class:`RunError` if a node dies or the run stalls, and
+    re-raises KeyboardInterrupt after stopping everything.
+    """
+    lease = DomainLease()
+    env = ros_env(lease.domain_id, localhost_only)
+    work = Path(tempfile.mkdtemp(prefix="stepper-run-"))
+    info_file = work / "run_info.json"
+    info_file.write_text(json.dumps(run_info or {}))
+    extra = {
+        c.RECORDER: [f"bag_path:={bag}", f"stop_after_s:={duration_s}", f"compress:={str(compress).lower()}",
+                     f"run_info_file:={info_file}"],
+        c.PLANT: [f"duration_s:={duration_s}"],
+    }
+    children: list[Child] = []
+    t0 = time.monotonic()
+    state = {"sim_t": 0.0, "changed": t0, "closed": False}
+
+    def read_recorder(ch: Child):
+        for line in ch.proc.stdout:
+            line = line.rstrip()
+            if line.startswith("progress "):
+                state["sim_t"] = float(line.split()[1])
+                state["changed"] = time.monotonic()
+            elif line.startswith("closed "):
+                state["closed"] = True
+                ch.lines.append(line)
+            else:
+                ch.lines.append(line)
+
+    try:
+        for node in (c.RECORDER,) + c.CONTROL_NODES + (c.PLANT,):
+            cmd = node_command(node) + ["--ros-args"]
+            if node in params_files:
+                cmd += ["--params-file", str(params_files[node])]
+            args = list(extra.get(node, []))
+            if node != c.RECORDER:
+                args.append("wait_for_recorder:=true")
+            args += [f"{k}:={v}" for k, v in (overrides or {}).get(node, {}).items()]
+            for a in args:
+                cmd += ["-p", a]
+            log = work / f"{node}.log"
+            with open(log, "w") as logf:
+                proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stderr=logf,
+                                        stdout=subprocess.PIPE if node == c.RECORDER else logf,
+                                        text=True, start_new_session=True)
+            ch = Child(node, proc, log)
+            children.append(ch)
+            if node == c.RECORDER:
+                threading.Thread(target=read_recorder, args=(ch,), daemon=True).start()
+        last_print = 0.0
+        while True:
+            time.sleep(0.05)
+            now = time.monotonic()
+            for ch in children:
+                rc = ch.proc.poll()
+                if rc is None:
+                    continue
+                if ch.name == c.RECORDER and rc == 0 and state["closed"]:
+                    continue
+                if ch.name == c.PLANT and rc == 0:
+                    continue
+                raise RunError(f"node {ch.name} died (exit status {rc}) at t = {state['sim_t']:.3f} s "
+                               f"simulated; its last output:\n{ch.tail()}")
+            rec = children[0]
+            if rec.proc.poll() == 0 and state["closed"]:
+                break
+            if now - state["changed"] > stall_timeout_s:
+                raise RunError(f"run stalled at t = {state['sim_t']:.3f} s simulated: no progress for "
+                               f"{stall_timeout_s:.0f} s of wall time")
+            if progress and now - last_print >= 2.0:
+                wall = now - t0
+                progress(f"  t = {state['sim_t']:7.3f} / {duration_s:g} s simulated, {wall:6.1f} s wall")
+                last_print = now
+        wall = time.monotonic() - t0
+        return {"wall_s": wall, "simulated_s": duration_s, "real_time_factor": duration_s / wall,
+                "domain_id": lease.domain_id, "recorder": "\n".join(children[0].lines)}
+    finally:
+        stop_all(children)
+        lease.release()
+        shutil.rmtree(work, ignore_errors=True)

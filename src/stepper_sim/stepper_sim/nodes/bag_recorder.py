@@ -1,0 +1,86 @@
+"""``bag_recorder``: records every topic of the graph into a rosbag2 MCAP bag.
+
+A stand-in for ``ros2 bag record`` on machines without rosbag2: raw (CDR)
+subscriptions, reliable + keep-all so that nothing is lost, and every
+message logged at its simulated stamp. With ``stop_after_s`` > 0 it closes
+the bag and exits once every per-step topic has reached that stamp.
+Progress (simulated seconds) is printed on stdout as ``progress <t>`` lines.
+"""
+from __future__ import annotations
+
+import json
+
+from rclpy.node import Node
+
+from stepper_interfaces import contract as c
+from stepper_interfaces.node_utils import main_for
+from stepper_interfaces.params import ParamSpec, declare
+from stepper_sim.bag import BagWriter, stamp_of_raw
+
+RECORDER_PARAMS = (
+    ParamSpec("bag_path", "", "folder of the bag to create (must not exist)",
+              check=lambda v: None if v else "must name a folder"),
+    ParamSpec("stop_after_s", 0.0, "close the bag once every per-step topic reached this "
+              "simulated time [s]; 0: record until stopped", 0.0, 1e6),
+    ParamSpec("compress", True, "zstd chunk compression of the MCAP file"),
+    ParamSpec("run_info_file", "", "JSON file of strings stored in the bag's metadata "
+              "(custom_data): parameter files and command of the run"),
+    ParamSpec("progress_interval_s", 0.5, "simulated time between progress lines [s]", 1e-3, 1e6),
+)
+
+
+class BagRecorderNode(Node):
+    def __init__(self):
+        super().__init__(c.RECORDER)
+        p = declare(self, RECORDER_PARAMS)
+        info = {}
+        if p["run_info_file"]:
+            with open(p["run_info_file"]) as f:
+                info = {str(k): str(v) for k, v in json.load(f).items()}
+        self.bag = BagWriter(p["bag_path"], c.TOPICS, p["compress"], info)
+        self.stop_ns = round(p["stop_after_s"] * 1e9) if p["stop_after_s"] > 0 else None
+        self.progress_ns = round(p["progress_interval_s"] * 1e9)
+        self.next_progress = 0
+        self.last = {t.name: -1 for t in c.TOPICS if t.per_step}
+        self.done = False
+        self.exit_status = 0
+        for topic in c.TOPICS:
+            self.create_subscription(topic.msg_class, topic.name, self._callback(topic), c.qos(), raw=True)
+
+    def _callback(self, topic):
+        name, write = topic.name, self.bag.write
+
+        def cb(raw):
+            if self.done:
+                return
+            t_ns = stamp_of_raw(topic, raw)
+            write(name, t_ns, raw)
+            if name in self.last:
+                self.last[name] = t_ns
+            if name == c.CLOCK.name and t_ns >= self.next_progress:
+                print(f"progress {t_ns * 1e-9:.3f}", flush=True)
+                self.next_progress = t_ns + self.progress_ns
+            if self.stop_ns is not None and t_ns >= self.stop_ns and \
+                    min(self.last.values()) >= self.stop_ns:
+                self.close()
+        return cb
+
+    def close(self):
+        if not self.bag.closed:
+            self.bag.close()
+            counts = ", ".join(f"{k} {v}" for k, v in self.bag.counts.items())
+            print(f"closed {self.bag.path}: {counts}", flush=True)
+        self.done = True
+
+    def on_stop(self):
+        self.close()
+
+    def destroy_node(self):
+        self.close()
+        super().destroy_node()
+
+
+main = main_for(BagRecorderNode)
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,100 @@
+"""``motor_plant``: the simulated motor, drive and sensors; owns /clock.
+
+At step k it publishes /clock = t_k and the measurements stamped t_k, waits
+for the phase voltages stamped t_k, applies them over [t_k, t_k+1) and
+publishes step k+1. The physics is in :class:`stepper_sim.plant.MotorPlant`.
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+
+from stepper_interfaces import contract as c
+from stepper_interfaces.node_utils import (main_for, make_publishers, recorder_param_specs,
+                                           subscribe_stamped, subscribers_matched)
+from stepper_interfaces.params import ParamSpec, declare
+from stepper_sim.plant import PLANT_PARAMS, MotorPlant
+
+RUN_PARAMS = (
+    ParamSpec("duration_s", 0.0, "simulated time to run [s]; 0: until stopped", 0.0, 1e6),
+    ParamSpec("input_timeout_s", 0.0, "wall time to wait for the voltages of a step before "
+              "stopping the run [s]; 0: wait forever", 0.0, 3600.0),
+) + recorder_param_specs()
+
+
+class MotorPlantNode(Node):
+    def __init__(self):
+        super().__init__(c.PLANT)
+        p = declare(self, PLANT_PARAMS + RUN_PARAMS)
+        self.plant = MotorPlant({k: p[k] for k in (s.name for s in PLANT_PARAMS)})
+        self.last_step = round(p["duration_s"] / c.SAMPLE_TIME_S) if p["duration_s"] > 0 else None
+        self.input_timeout = p["input_timeout_s"]
+        self.startup_timeout = p["startup_timeout_s"]
+        self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_recorder"])
+        self.clock_msg = Clock()
+        self.encoder_msg = c.joint_state(0, 0.0)
+        self.currents_msg = c.PHASE_CURRENTS_LAYOUT.message()
+        self.true_msg = c.TRUE_STATE_LAYOUT.message()
+        subscribe_stamped(self, c.CURRENT_OUTPUT, self.on_voltages)
+        self.ua, self.ub = (c.CURRENT_OUTPUT_LAYOUT.index[n] for n in ("u_a_V", "u_b_V"))
+        self.done = False
+        self.exit_status = 0
+        self.started = time.monotonic()
+        self.waiting_since = None
+        self.timer = self.create_timer(0.01, self.on_timer)
+
+    def on_timer(self):
+        now = time.monotonic()
+        if self.waiting_since is None:  # start-up: publish step 0 once all subscribers are there
+            if subscribers_matched(self.pubs):
+                self.publish_step()
+            elif now - self.started > self.startup_timeout:
+                self.fail(f"no subscribers after {self.startup_timeout} s: " + ", ".join(
+                    f"{n} {p.get_subscription_count()}/{e}" for n, (p, e) in self.pubs.items()
+                    if p.get_subscription_count() < e))
+        elif self.input_timeout and now - self.waiting_since > self.input_timeout:
+            self.fail(f"no {c.CURRENT_OUTPUT.name} for step {self.plant.k} "
+                      f"(t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s) after {self.input_timeout} s")
+
+    def fail(self, text):
+        self.get_logger().error(text)
+        self.exit_status = 1
+        self.done = True
+
+    def publish_step(self):
+        k = self.plant.k
+        t_ns = c.step_to_ns(k)
+        m = self.plant.measure()
+        sec, nsec = c.split_ns(t_ns)
+        self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = sec, nsec
+        pubs = self.pubs
+        pubs[c.CLOCK.name][0].publish(self.clock_msg)
+        pubs[c.TRUE_STATE.name][0].publish(c.TRUE_STATE_LAYOUT.fill(self.true_msg, t_ns, self.plant.true_state()))
+        pubs[c.PHASE_CURRENTS.name][0].publish(
+            c.PHASE_CURRENTS_LAYOUT.fill(self.currents_msg, t_ns, (m.i_a_A, m.i_b_A)))
+        pubs[c.ENCODER.name][0].publish(c.joint_state(t_ns, m.theta_rad, msg=self.encoder_msg))
+        self.waiting_since = time.monotonic()
+
+    def on_voltages(self, t_ns, msg):
+        if self.done or c.ns_to_step(t_ns) != self.plant.k:
+            return
+        if self.last_step is not None and self.plant.k >= self.last_step:
+            self.finish()
+            return
+        self.plant.step(msg.data[self.ua], msg.data[self.ub])
+        self.publish_step()
+
+    def finish(self):
+        for pub, _ in self.pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=10.0))
+        self.get_logger().info(f"finished at t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s")
+        self.done = True
+
+
+main = main_for(MotorPlantNode)
+
+if __name__ == "__main__":
+    main()
