@@ -1,0 +1,26 @@
+"""Shared fixtures: every ROS process a test starts stays on this machine and on
+a ROS domain of its own (held by the launcher's lock files)."""
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "config"
+
+
+@pytest.fixture
+def ros_env():
+    from stepper_sim.launcher import DomainLease, ros_env as make_env
+
+    lease = DomainLease()
+    yield make_env(lease.domain_id)
+    lease.release()
+
+
+def ideal_plant(**over):
+    """Plant parameters without sensor noise or ADC quantisation."""
+    p = {"current_noise_std_A": 0.0, "current_adc_bits": 0}
+    p.update(over)
+    return p

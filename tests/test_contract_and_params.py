@@ -1,0 +1,106 @@
+"""Topic contract helpers, parameter validation, parameter files."""
+import math
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from stepper_interfaces import contract as c
+from stepper_interfaces.params import ParameterError
+from stepper_sim.bag import stamp_of_raw
+from stepper_sim.config import ConfigError, load_param_file, load_run
+from stepper_sim.plant import plant_config
+
+from conftest import CONFIG
+
+
+def test_layout_pack_unpack_and_raw_stamp():
+    from rclpy.serialization import serialize_message
+
+    lay = c.POSITION_OUTPUT_LAYOUT
+    t_ns = c.step_to_ns(123457)
+    msg = lay.fill(lay.message(), t_ns, range(lay.size - 2))
+    assert c.Layout.names_of(msg) == lay.fields
+    assert c.Layout.stamp_ns(msg.data) == t_ns
+    assert lay.unpack(msg.data)["e_theta_rad"] == 3.0
+    raw = serialize_message(msg)
+    assert stamp_of_raw(c.POSITION_OUTPUT, raw) == t_ns
+    js = c.joint_state(t_ns, 1.5, 2.5)
+    assert js.name == [c.JOINT_NAME]
+    assert stamp_of_raw(c.ENCODER, serialize_message(js)) == t_ns
+    with pytest.raises(ValueError):
+        lay.pack(0, [1.0])
+
+
+def test_every_topic_has_a_producer_and_named_elements():
+    names = [t.name for t in c.TOPICS]
+    assert len(set(names)) == len(names)
+    for t in c.TOPICS:
+        assert t.producer in c.GRAPH_NODES
+        if t.type == c.ARRAY:
+            assert t.layout is not None and t.layout.fields[:2] == c.STAMP_FIELDS
+    assert c.TRUE_STATE.consumers == ()            # no controller may read the true state
+
+
+def test_shipped_parameter_files_are_valid():
+    params = load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml")
+    assert params[c.PLANT]["initial_theta_rad"] == pytest.approx(math.pi)
+    assert params[c.POSITION_CONTROLLER]["k_theta"] == 13.0
+
+
+@pytest.mark.parametrize("text, words", [
+    ("motor_plant: {ros__parameters: {resistance_ohm: -1.0}}", ["resistance_ohm", "-1.0", "[1e-06, 100.0]"]),
+    ("motor_plant: {ros__parameters: {resistanse_ohm: 1.0}}", ["unknown parameter", "resistanse_ohm"]),
+    ("motor_plant: {ros__parameters: {pwm_mode: fast}}", ["pwm_mode", "fast", "averaged"]),
+    ("motor_plant: {ros__parameters: {encoder_ppr: 10.5}}", ["encoder_ppr", "10.5", "int"]),
+    ("plant: {ros__parameters: {}}", ["unknown node section", "plant"]),
+    ("motor_plant: {ros__parameters: [1, 2", ["YAML syntax error", "line"]),
+])
+def test_bad_parameter_files_are_refused_naming_key_and_value(tmp_path, text, words):
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_param_file(f)
+    for w in words:
+        assert w in str(e.value)
+    assert str(f) in str(e.value)
+
+
+def test_missing_file_is_refused(tmp_path):
+    with pytest.raises(ConfigError, match="no such parameter file"):
+        load_param_file(tmp_path / "none.yaml")
+
+
+def test_plant_rule_for_harmonics():
+    with pytest.raises(ParameterError, match="n >= 4"):
+        plant_config({"flux_harmonic_ratios": [1.0, 0.0]})
+
+
+def test_node_refuses_a_bad_parameter_at_start_up(ros_env):
+    """The real node process exits with status 2 and names parameter, value and range."""
+    from stepper_sim.launcher import node_command
+
+    r = subprocess.run(node_command(c.PLANT) + ["--ros-args", "-p", "resistance_ohm:=-1.0"],
+                       env=ros_env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "resistance_ohm" in r.stderr and "-1.0" in r.stderr and "[1e-06, 100.0]" in r.stderr
+    r = subprocess.run(node_command(c.POSITION_CONTROLLER) + ["--ros-args", "-p", "algorithm:=magic"],
+                       env=ros_env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "algorithm" in r.stderr and "magic" in r.stderr
+
+
+def test_stepper_control_never_imports_stepper_sim():
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "src" / "stepper_control"
+    for f in root.rglob("*.py"):
+        tree = ast.parse(f.read_text())
+        for node in ast.walk(tree):
+            mods = []
+            if isinstance(node, ast.Import):
+                mods = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                mods = [node.module or ""]
+            assert not any(m.split(".")[0] == "stepper_sim" for m in mods), f"{f} imports {mods}"

@@ -1,0 +1,102 @@
+"""The real nodes as processes over real DDS: 2 s of simulated time, recorded and checked."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from stepper_interfaces import contract as c
+
+from conftest import CONFIG, ROOT
+
+DURATION = 2.0
+STEPS = round(DURATION / c.SAMPLE_TIME_S) + 1          # stamps 0 .. 2 s inclusive
+
+
+def stepper(*args, timeout=300):
+    exe = Path(sys.executable).parent / "stepper"
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def project_processes(marker: str):
+    """PIDs of live processes whose command line mentions ``marker``."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            except OSError:
+                continue
+            if marker in cmd and str(os.getpid()) != d.name:
+                found.append((d.name, cmd))
+    return found
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp("e2e") / "pi_2s"
+    r = stepper("run", "--config", str(CONFIG / "pi_baseline.yaml"), "--motor", str(CONFIG / "motor.yaml"),
+                "--duration", str(DURATION), "--bag", str(path))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "real-time factor" in r.stdout
+    assert project_processes(str(path)) == []          # every node stopped
+    return path
+
+
+def test_every_per_step_topic_has_one_message_per_step(bag):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    stamps = {t.name: [] for t in c.TOPICS}
+    with Reader(bag) as reader:
+        assert {x.topic for x in reader.connections} == set(stamps)
+        for conn, t_log, raw in reader.messages():
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            if conn.msgtype == c.ARRAY:
+                assert msg.layout.dim[0].label.split(",") == list(c.TOPIC_BY_NAME[conn.topic].layout.fields)
+                t = c.Layout.stamp_ns(msg.data)
+            elif conn.msgtype == c.JOINT_STATE:
+                assert list(msg.name) == [c.JOINT_NAME]
+                t = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            else:
+                t = msg.clock.sec * 10**9 + msg.clock.nanosec
+            assert t == t_log                                     # logged at its sim stamp
+            stamps[conn.topic].append(t)
+    expected = [c.step_to_ns(k) for k in range(STEPS)]
+    for topic, ts in stamps.items():
+        assert sorted(ts) == expected, topic                       # none lost, none twice
+
+
+def test_mcap_reader_with_ros2_decoder_opens_the_bag(bag):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    mcap_file = next(Path(bag).glob("*.mcap"))
+    counts = {}
+    with open(mcap_file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts == {t.name: STEPS for t in c.TOPICS}
+
+
+def test_the_loop_tracked(bag):
+    r = stepper("analyze", str(bag), "--window", "1", "2", "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["samples"] == STEPS
+    assert res["max_abs_e_theta_rad"] < 0.05                      # bounded tracking error
+    assert 1e-4 < res["rms_e_theta_rad"] < 0.02
+    assert res["rms_e_iq_A"] < 0.2
+    assert not res["bus_voltage_limit_hit"]
+
+
+def test_analyze_refuses_a_window_the_bag_does_not_cover(bag):
+    r = stepper("analyze", str(bag))
+    assert r.returncode == 1
+    assert "too short for the window [32, 36]" in r.stderr and "Traceback" not in r.stderr
