@@ -91,7 +91,6 @@ class PositionController:
         self.law = POSITION_LAWS[p["algorithm"]](p, p, ts)
         self.k_theta, self.k_omega, self.k_v = p["k_theta"], p["k_omega"], p["k_v"]
         self.nr = p["rotor_teeth"]
-        self.i_q_ref = 0.0  # previous i_q*, for laws that feed back e_iq (footnote 12)
 
     def step(self, theta_meas, omega_hat, i_a, i_b):
         t = self.k * self.ts
@@ -102,10 +101,9 @@ class PositionController:
         e_omega = omega_hat - omega_ref                    # (3)
         x = self.nr * theta_meas
         i_q = -math.sin(x) * i_a + math.cos(x) * i_b
-        e_iq = i_q - self.i_q_ref   # with the previous i_q*: no algebraic loop (footnote 12)
-        learn, dlearn = self.law.step(t, e_theta, e_omega, e_iq)
-        i_q_ref = -self.k_omega * e_omega - self.k_v * e_theta + learn   # (10)
-        self.i_q_ref = i_q_ref
+        base = -self.k_omega * e_omega - self.k_v * e_theta
+        learn, dlearn = self.law.step(t, e_theta, e_omega, i_q, base)
+        i_q_ref = base + learn                             # (10)
         return (th_ref, dth_ref, theta_meas, e_theta, omega_ref, omega_hat, e_omega,
                 learn, dlearn, 0.0, i_q_ref)
 

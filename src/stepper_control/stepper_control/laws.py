@@ -3,7 +3,11 @@
 A *position law* supplies the learning term of i_q* in (10) and its time
 derivative, which u_q of (11) carries:
 
-    step(t, e_theta, e_omega, e_iq) -> (estimate [A], d estimate/dt [A/s])
+    step(t, e_theta, e_omega, i_q, base) -> (estimate [A], d estimate/dt [A/s])
+
+``base`` is the feedback part -k_omega e_omega - k_v e_theta of (10), so a law
+that feeds back e_iq = i_q - i_q* = i_q - (base + estimate) can resolve that
+algebraic loop itself (footnote 12).
 
 A *current law* supplies the learning terms of u_d and u_q in (11):
 
@@ -37,7 +41,7 @@ class PIPositionLaw:
         self.ts = ts
         self.q = 0.0
 
-    def step(self, t, e_theta, e_omega, e_iq):
+    def step(self, t, e_theta, e_omega, i_q, base):
         q = self.q
         dq = -self.ki * e_omega
         self.q = q + self.ts * dq        # forward Euler: the value at t_k uses data up to t_k-1
@@ -67,3 +71,252 @@ class PICurrentLaw:
 
 POSITION_LAWS = {"pi": PIPositionLaw}
 CURRENT_LAWS = {"pi": PICurrentLaw}
+
+
+# ---------------------------------------------------------------------------
+# adaptive learning: Fourier estimates (14), (15) with projection
+# ---------------------------------------------------------------------------
+import numpy as np  # noqa: E402
+
+from stepper_interfaces.params import odd_positive  # noqa: E402
+
+from .learning import FourierBasis, PadeEstimator, dsat, pade_polynomials, phi_ramp, project, q_pi_roots, sat  # noqa: E402,E501
+
+
+class AdaptivePositionLaw:
+    """rho_hat[N]^T Phi_N(t) in (10), adaptation law (14) with projection.
+
+    d/dt(rho_hat^T Phi_N) = Proj[...]^T Phi_N + rho_hat^T dPhi_N/dt, from the
+    adaptation law itself (no differencing). Forward Euler at Ts.
+    """
+
+    PARAMS = (
+        ParamSpec("mu_q", 1.0, "learning gain mu_q of (14), SI units (paper: 1)", 1e-12, 1e6),
+        ParamSpec("n_fourier", 15, "N, Fourier terms of rho_hat (positive odd; paper: 5 or 15)", 1, 999,
+                  check=odd_positive),
+        ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
+        ParamSpec("nu_q", 1.0, "nu of the projection (ball radius B_q + nu) [A]", 1e-9, 1e6),
+    )
+
+    def __init__(self, p, common, ts=SAMPLE_TIME_S):
+        self.basis = FourierBasis(p["n_fourier"], common["period_s"])
+        self.mu, self.B, self.nu, self.ts = p["mu_q"], p["bound_q"], p["nu_q"], ts
+        self.rho = np.zeros(p["n_fourier"])                 # rho_hat(0) = 0
+
+    def step(self, t, e_theta, e_omega, i_q, base):
+        phi, dphi = self.basis.at(t)
+        rho_dot = project(-self.mu * phi * e_omega, self.rho, self.nu, self.B)   # (14)
+        learn = float(self.rho @ phi)
+        dlearn = float(rho_dot @ phi + self.rho @ dphi)
+        self.rho = self.rho + self.ts * rho_dot
+        return learn, dlearn
+
+
+class AdaptiveCurrentLaw:
+    """alpha_hat[M_d]^T Phi, delta_hat[M_q]^T Phi of (11), with the current observer
+    (i_d_hat, i_q_hat) and the adaptation laws (15). Forward Euler at Ts."""
+
+    PARAMS = (
+        ParamSpec("mu_alpha", 0.6, "learning gain mu_alpha of (15) (paper: 0.6)", 1e-12, 1e6),
+        ParamSpec("mu_delta", 0.6, "learning gain mu_delta of (15) (paper: 0.6)", 1e-12, 1e6),
+        ParamSpec("m_d", 15, "M_d, Fourier terms of alpha_hat (positive odd)", 1, 999, check=odd_positive),
+        ParamSpec("m_q", 15, "M_q, Fourier terms of delta_hat (positive odd)", 1, 999, check=odd_positive),
+        ParamSpec("bound_qd", 10.0, "B_qd, known bound on |q_d(t)| [V]", 1e-9, 1e6),
+        ParamSpec("bound_qq", 10.0, "B_qq, known bound on |q_q(t)| [V]", 1e-9, 1e6),
+        ParamSpec("nu_alpha", 1.0, "nu of the projection of alpha_hat [V]", 1e-9, 1e6),
+        ParamSpec("nu_delta", 1.0, "nu of the projection of delta_hat [V]", 1e-9, 1e6),
+        ParamSpec("k_ed", 1000.0, "observer gain k_ed [1/s]", 1e-9, 7000.0),
+        ParamSpec("k_eq", 1000.0, "observer gain k_eq [1/s]", 1e-9, 7000.0),
+    )
+
+    def __init__(self, p, common, ts=SAMPLE_TIME_S):
+        T = common["period_s"]
+        self.bd, self.bq = FourierBasis(p["m_d"], T), FourierBasis(p["m_q"], T)
+        self.p, self.ts = p, ts
+        self.nr, self.L0 = common["rotor_teeth"], common["inductance_H"]
+        self.alpha, self.delta = np.zeros(p["m_d"]), np.zeros(p["m_q"])
+        self.id_hat = self.iq_hat = 0.0
+
+    def step(self, t, e_id, e_iq, ctx):
+        omega, i_d, i_q, v_d, v_q = ctx
+        p, L0, nw = self.p, self.L0, self.nr * omega
+        phd, phq = self.bd.at(t)[0], self.bq.at(t)[0]
+        qd, qq = float(self.alpha @ phd), float(self.delta @ phq)
+        e_ed, e_eq = i_d - self.id_hat, i_q - self.iq_hat
+        u_d, u_q = v_d + qd, v_q + qq
+        did = nw * i_q + u_d / L0 - qd / L0 + p["k_ed"] * e_ed               # observer (15)
+        diq = -nw * i_d + u_q / L0 - qq / L0 + p["k_eq"] * e_eq
+        da = project(-p["mu_alpha"] * phd / L0 * e_ed, self.alpha, p["nu_alpha"], p["bound_qd"])
+        dd = project(-p["mu_delta"] * phq / L0 * e_eq, self.delta, p["nu_delta"], p["bound_qq"])
+        ts = self.ts
+        self.id_hat += ts * did
+        self.iq_hat += ts * diq
+        self.alpha = self.alpha + ts * da
+        self.delta = self.delta + ts * dd
+        return qd, qq
+
+
+# ---------------------------------------------------------------------------
+# Padé repetitive learning (16)-(18)
+# ---------------------------------------------------------------------------
+def _beta_check(v):
+    return None if 0.0 < v < 1.0 else "must be in (0, 1)"
+
+
+def _sign_check(v):
+    return None if v in (-1, 1) else "must be -1 or 1"
+
+
+PADE_COMMON = (
+    ParamSpec("pade_order", 7, "m, order of the [m, m] Padé approximant of e^{-sT*} (positive odd)",
+              1, 99, check=odd_positive),
+    ParamSpec("beta", 0.9, "beta < 1 of q_pi = d_p - beta n_p (q_pi must be Hurwitz)", 1e-9, 1.0 - 1e-12,
+              check=_beta_check),
+)
+
+
+def _pade_hurwitz(p):
+    roots = q_pi_roots(p["pade_order"], p["beta"])
+    if np.max(roots.real) >= 0.0:
+        from stepper_interfaces.params import ParameterError
+
+        raise ParameterError(f"beta = {p['beta']!r}: q_pi is not Hurwitz for m = {p['pade_order']} "
+                             f"(largest real part of a root {np.max(roots.real):.3g})")
+
+
+class PadePositionLaw:
+    """Lambda(s), M(s) = s Lambda(s) of (16) in place of sat(q_c(t - T*)) and its derivative.
+
+    Lambda / F_q = -mu_q beta / (1 + beta) (d_p + n_p) / q_pi, strictly proper for
+    odd m; F_q = e_omega + r_q sgn(b_c) e_iq (12). The Tustin discretisation has a
+    small direct term from F_q(k) to Lambda(k), and F_q(k) depends on
+    i_q*(k) = base + Lambda(k) through e_iq: this algebraic loop (footnote 12) is
+    linear, and is solved exactly for Lambda(k) at each sample rather than dropped.
+    """
+
+    PARAMS = PADE_COMMON + (
+        ParamSpec("mu_q", 14.0, "learning gain mu_q of (17) (paper: 14)", 1e-12, 1e6),
+        ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
+        ParamSpec("sign_b_c", -1, "sgn(b_c), b_c = k_omega L0 - R h_p (known sign, section IV)", -1, 1,
+                  check=_sign_check),
+    )
+
+    def __init__(self, p, common, ts=SAMPLE_TIME_S):
+        _pade_hurwitz(p)
+        n, d, q = pade_polynomials(p["pade_order"], p["beta"])
+        num = np.trim_zeros(-p["mu_q"] * p["beta"] / (1 + p["beta"]) * (d + n), "f")
+        num[np.abs(num) < 1e-14 * np.max(np.abs(num))] = 0.0
+        num = np.trim_zeros(num, "f")
+        self.est = PadeEstimator(num, q, common["period_s"], ts, derivative=True)
+        self.rs = p["r_q"] * p["sign_b_c"]
+
+    def step(self, t, e_theta, e_omega, i_q, base):
+        est, rs = self.est, self.rs
+        c = est.C @ est.x
+        d0, d1 = est.D
+        lam = (c[0] + d0 * (e_omega + rs * (i_q - base))) / (1.0 + d0 * rs)   # loop solved
+        f_q = e_omega + rs * (i_q - base - lam)                                # (12)
+        m = c[1] + d1 * f_q                                                     # M = s Lambda
+        est.advance(f_q)
+        return float(lam), float(m)
+
+
+class PadeCurrentLaw:
+    """q_d_hat, q_q_hat of (17): -d_p / q_pi mu_alpha e_id and -d_p / q_pi mu_delta e_iq."""
+
+    PARAMS = PADE_COMMON + (
+        ParamSpec("mu_alpha", 6.0, "learning gain mu_alpha of (17) [V/A] (paper: 6)", 1e-12, 1e6),
+        ParamSpec("mu_delta", 6.0, "learning gain mu_delta of (17) [V/A] (paper: 6)", 1e-12, 1e6),
+    )
+
+    def __init__(self, p, common, ts=SAMPLE_TIME_S):
+        _pade_hurwitz(p)
+        _, d, q = pade_polynomials(p["pade_order"], p["beta"])
+        T = common["period_s"]
+        self.ed = PadeEstimator(-p["mu_alpha"] * d, q, T, ts)
+        self.eq = PadeEstimator(-p["mu_delta"] * d, q, T, ts)
+
+    def step(self, t, e_id, e_iq, ctx):
+        qd = float(self.ed.output(e_id)[0])
+        qq = float(self.eq.output(e_iq)[0])
+        self.ed.advance(e_id)
+        self.eq.advance(e_iq)
+        return qd, qq
+
+
+# ---------------------------------------------------------------------------
+# delay-line (infinite-memory) repetitive learning (12)-(13)
+# ---------------------------------------------------------------------------
+class _DelayLine:
+    """q(t) = sat_B(q(t - T*)) - mu phi_T*(t) input(t), one period of samples stored."""
+
+    def __init__(self, period_s, ts, bound, delta):
+        self.n = max(2, round(period_s / ts))
+        self.buf = np.zeros(self.n + 1)       # step j lives in slot j mod (n + 1)
+        self.k = 0
+        self.bound, self.delta, self.ts, self.period = bound, delta, ts, period_s
+
+    def delayed(self, j):
+        """sat_B(q(step j)), zero before t = 0."""
+        return sat(self.buf[j % (self.n + 1)], self.bound, self.delta) if j >= 0 else 0.0
+
+    def push(self, value):
+        self.buf[self.k % (self.n + 1)] = value
+        self.k += 1
+
+
+class DelayPositionLaw:
+    """sat_Bq(q_c(t - T*)) in (10), (12), and its time derivative in (11) by a central
+    difference of the stored samples around t - T* (both already in the past)."""
+
+    PARAMS = (
+        ParamSpec("mu_q", 3.0, "learning gain mu_q of (12)", 1e-12, 1e6),
+        ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
+        ParamSpec("delta_s", 0.5, "delta_s of sat_B [A]", 1e-9, 1e6),
+        ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
+        ParamSpec("sign_b_c", -1, "sgn(b_c), b_c = k_omega L0 - R h_p (known sign)", -1, 1, check=_sign_check),
+    )
+
+    def __init__(self, p, common, ts=SAMPLE_TIME_S):
+        self.line = _DelayLine(common["period_s"], ts, p["bound_q"], p["delta_s"])
+        self.mu, self.rs, self.ts = p["mu_q"], p["r_q"] * p["sign_b_c"], ts
+
+    def step(self, t, e_theta, e_omega, i_q, base):
+        ln, k = self.line, self.line.k
+        learn = ln.delayed(k - ln.n)
+        dlearn = (ln.delayed(k - ln.n + 1) - ln.delayed(k - ln.n - 1)) / (2 * self.ts)
+        f_q = e_omega + self.rs * (i_q - base - learn)                    # (12)
+        ln.push(learn - self.mu * phi_ramp(t, ln.period) * f_q)           # (12)
+        return learn, dlearn
+
+
+class DelayCurrentLaw:
+    """q_d_hat, q_q_hat of (13): sat(q(t - T*)) - mu phi_T*(t) e(t)."""
+
+    PARAMS = (
+        ParamSpec("mu_alpha", 3.0, "learning gain mu_alpha of (13) [V/A]", 1e-12, 1e6),
+        ParamSpec("mu_delta", 3.0, "learning gain mu_delta of (13) [V/A]", 1e-12, 1e6),
+        ParamSpec("bound_qd", 10.0, "B_qd, known bound on |q_d(t)| [V]", 1e-9, 1e6),
+        ParamSpec("bound_qq", 10.0, "B_qq, known bound on |q_q(t)| [V]", 1e-9, 1e6),
+        ParamSpec("delta_s", 1.0, "delta_s of sat_B [V]", 1e-9, 1e6),
+    )
+
+    def __init__(self, p, common, ts=SAMPLE_TIME_S):
+        T = common["period_s"]
+        self.d = _DelayLine(T, ts, p["bound_qd"], p["delta_s"])
+        self.q = _DelayLine(T, ts, p["bound_qq"], p["delta_s"])
+        self.mu_a, self.mu_d = p["mu_alpha"], p["mu_delta"]
+
+    def step(self, t, e_id, e_iq, ctx):
+        out = []
+        for line, mu, e in ((self.d, self.mu_a, e_id), (self.q, self.mu_d, e_iq)):
+            v = line.delayed(line.k - line.n) - mu * phi_ramp(t, line.period) * e   # (13)
+            line.push(v)
+            out.append(v)
+        return out[0], out[1]
+
+
+POSITION_LAWS.update(adaptive_learning=AdaptivePositionLaw, repetitive_pade=PadePositionLaw,
+                     repetitive_delay=DelayPositionLaw)
+CURRENT_LAWS.update(adaptive_learning=AdaptiveCurrentLaw, repetitive_pade=PadeCurrentLaw,
+                    repetitive_delay=DelayCurrentLaw)

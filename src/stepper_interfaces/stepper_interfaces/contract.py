@@ -154,14 +154,12 @@ CURRENT_OUTPUT_LAYOUT = Layout([
 ])
 
 CLOCK = Topic("/clock", CLOCK_TYPE, PLANT, ())
-ENCODER = Topic("/motor/encoder", JOINT_STATE, PLANT,
-                (SPEED_FILTER, POSITION_CONTROLLER, CURRENT_CONTROLLER))
+ENCODER = Topic("/motor/encoder", JOINT_STATE, PLANT, (SPEED_FILTER, POSITION_CONTROLLER))
 PHASE_CURRENTS = Topic("/motor/phase_currents", ARRAY, PLANT,
                        (POSITION_CONTROLLER, CURRENT_CONTROLLER), PHASE_CURRENTS_LAYOUT)
 TRUE_STATE = Topic("/motor/true_state", ARRAY, PLANT, (), TRUE_STATE_LAYOUT)
 """The plant's true state, for analysis only: no controller may subscribe."""
-SPEED_ESTIMATE = Topic("/speed_filter/state", JOINT_STATE, SPEED_FILTER,
-                       (POSITION_CONTROLLER, CURRENT_CONTROLLER))
+SPEED_ESTIMATE = Topic("/speed_filter/state", JOINT_STATE, SPEED_FILTER, (POSITION_CONTROLLER,))
 POSITION_OUTPUT = Topic("/position_controller/output", ARRAY, POSITION_CONTROLLER,
                         (CURRENT_CONTROLLER,), POSITION_OUTPUT_LAYOUT)
 CURRENT_OUTPUT = Topic("/current_controller/output", ARRAY, CURRENT_CONTROLLER,

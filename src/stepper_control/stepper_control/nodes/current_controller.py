@@ -1,7 +1,7 @@
 """``current_controller``: the stator current loop (11) and the inverse Park transform.
 
-Inputs (matched by stamp): encoder angle, filtered speed, phase currents and
-the position controller's output. Output: ``/current_controller/output``,
+Inputs (matched by stamp): the phase currents and the position controller's
+output, which carries the encoder angle and filtered speed of the same sample. Output: ``/current_controller/output``,
 whose ``u_a_V``, ``u_b_V`` the plant applies. The law is chosen by the
 ``algorithm`` parameter (:class:`stepper_control.controllers.CurrentController`).
 """
@@ -16,7 +16,9 @@ from stepper_interfaces.params import declare
 from stepper_control.controllers import CurrentController, current_specs
 
 _POS = c.POSITION_OUTPUT_LAYOUT.index
-_REFS = (_POS["i_d_ref_A"], _POS["i_q_ref_A"], _POS["dlearning_A_s"])
+# the position controller's output carries the angle and speed it used, so that
+# both loops act on the same sample and this node needs two inputs, not four
+_INPUTS = tuple(_POS[n] for n in ("theta_meas_rad", "omega_hat_rad_s", "i_d_ref_A", "i_q_ref_A", "dlearning_A_s"))
 
 
 class CurrentControllerNode(Node):
@@ -33,17 +35,15 @@ class CurrentControllerNode(Node):
         self.pub = self.pubs[c.CURRENT_OUTPUT.name][0]
         self.msg = c.CURRENT_OUTPUT_LAYOUT.message()
         self.matched = False
-        self.inputs = StampMatcher(("theta", "omega", "currents", "refs"), self.on_inputs)
-        subscribe_stamped(self, c.ENCODER, lambda t, m: self.inputs.put("theta", t, m.position[0]))
-        subscribe_stamped(self, c.SPEED_ESTIMATE, lambda t, m: self.inputs.put("omega", t, m.velocity[0]))
+        self.inputs = StampMatcher(("currents", "refs"), self.on_inputs)
         subscribe_stamped(self, c.PHASE_CURRENTS, lambda t, m: self.inputs.put("currents", t, m.data[2:4]))
         subscribe_stamped(self, c.POSITION_OUTPUT,
-                          lambda t, m: self.inputs.put("refs", t, [m.data[i] for i in _REFS]))
+                          lambda t, m: self.inputs.put("refs", t, [m.data[i] for i in _INPUTS]))
 
     def on_inputs(self, t_ns, x):
         i_a, i_b = x["currents"]
-        i_d_ref, i_q_ref, dlearn = x["refs"]
-        out = self.block.step(x["theta"], x["omega"], i_a, i_b, i_d_ref, i_q_ref, dlearn)
+        theta, omega, i_d_ref, i_q_ref, dlearn = x["refs"]
+        out = self.block.step(theta, omega, i_a, i_b, i_d_ref, i_q_ref, dlearn)
         if not self.matched:
             wait_matched(self.pubs, self.timeout, self.get_name())
             self.matched = True

@@ -1,0 +1,45 @@
+# Adaptive learning control, N = M_d = M_q = 15 (paper section VI-B, Table II).
+# Common gains of section VI. ROS 2 parameter-file form: one section per controller node.
+speed_filter:
+  ros__parameters:
+    model: constant_velocity           # 2-state steady-state Kalman filter (ref. [21])
+    bandwidth_hz: 20.0                 # paper, section VI-A: 20 Hz cut-off
+    encoder_ppr: 1000                  # quantum 2 pi / 4000 rad; R = quantum^2 / 12
+
+position_controller:
+  ros__parameters:
+    algorithm: adaptive_learning
+    rotor_teeth: 50                    # N_r [-] (known, section II)
+    inductance_H: 0.0035               # L0 [H] (known, section II)
+    period_s: 4.0                      # T* [s]
+    reference_amplitude_rad: 1.2       # input of filter (20): 1.2 sin(pi t / 2)
+    reference_pole_rad_s: 12.0         # (s + 12)^3 of filter (20)
+    reference_offset_rad: 3.141592653589793  # theta*(0) = pi = theta(0)
+    k_theta: 13.0                      # [1/s], section VI
+    k_omega: 5.0                       # [A s/rad], section VI
+    k_v: -2.0                          # [A/rad], section VI
+    mu_q: 1.0                          # section VI-B
+    n_fourier: 15                      # N, section VI-B
+    bound_q: 5.0                       # B_q [A] (chosen: |q_c| is the torque current of the load, < 3 A here)
+    nu_q: 1.0                          # nu [A] of the projection ball B_q + nu (chosen: 20 % margin)
+
+current_controller:
+  ros__parameters:
+    algorithm: adaptive_learning
+    rotor_teeth: 50                    # N_r [-]
+    inductance_H: 0.0035               # L0 [H]
+    period_s: 4.0                      # T* [s]
+    k_id: 9.0                          # section VI
+    k_iq: 9.0                          # section VI
+    r_d: 0.0035                        # r_d = L0 [H], section VI
+    r_q: 0.0035                        # r_q = L0 [H], section VI
+    mu_alpha: 0.6                      # section VI-B
+    mu_delta: 0.6                      # section VI-B
+    m_d: 15                            # M_d = N, section VI-B
+    m_q: 15                            # M_q = N, section VI-B
+    bound_qd: 10.0                     # B_qd [V] (chosen: |q_d| = |omega eta_d + R i_d| is a few V at most)
+    bound_qq: 10.0                     # B_qq [V] (chosen: back-EMF K_m omega + R i_q < 4 V here)
+    nu_alpha: 1.0                      # [V] projection margin (chosen)
+    nu_delta: 1.0                      # [V] projection margin (chosen)
+    k_ed: 1000.0                       # observer gain [1/s] (chosen: pole between the 126 rad/s speed filter and the ~2700 rad/s current loop; k_ed Ts = 0.25)
+    k_eq: 1000.0                       # observer gain [1/s] (chosen, as k_ed)

@@ -1,0 +1,31 @@
+"""Closed loop on the default plant, blocks in lockstep (3 periods of 4 s per set)."""
+import pytest
+
+from stepper_sim.analysis import rms
+from stepper_sim.config import load_run
+from stepper_sim.engine import run_blocks
+
+from conftest import CONFIG
+
+SETS = ["adaptive_learning_n15", "adaptive_learning_n5", "repetitive_pade_m7", "repetitive_pade_m3",
+        "repetitive_delay", "adaptive_learning_n15_pi_current", "repetitive_pade_m7_pi_current",
+        "repetitive_delay_pi_current"]
+DURATION = 12.0
+
+
+def trials(name):
+    r = run_blocks(load_run(CONFIG / f"{name}.yaml", CONFIG / "motor.yaml"), DURATION)
+    return [rms(r["t"], r["pos.e_theta_rad"], 4 * j, 4 * j + 4) for j in range(3)]
+
+
+@pytest.fixture(scope="module")
+def baseline():
+    return trials("pi_baseline")
+
+
+@pytest.mark.parametrize("name", SETS)
+def test_learning_set_learns_and_beats_the_pi_baseline(name, baseline):
+    r = trials(name)
+    assert r[2] < 0.7 * r[0], r                 # per-trial RMS falls from trial 1 to trial 3
+    assert r[2] < baseline[2], (r, baseline)     # and beats the PI baseline by the last trial
+    assert r[2] < 0.02
