@@ -112,6 +112,12 @@ class AdaptivePositionLaw:
         return learn, dlearn
 
 
+CURRENT_BOUNDS = (
+    ParamSpec("bound_qd", 10.0, "B_qd, known bound on |q_d(t)| [V]", 1e-9, 1e6),
+    ParamSpec("bound_qq", 10.0, "B_qq, known bound on |q_q(t)| [V]", 1e-9, 1e6),
+)
+
+
 class AdaptiveCurrentLaw:
     """alpha_hat[M_d]^T Phi, delta_hat[M_q]^T Phi of (11), with the current observer
     (i_d_hat, i_q_hat) and the adaptation laws (15). Forward Euler at Ts."""
@@ -121,8 +127,7 @@ class AdaptiveCurrentLaw:
         ParamSpec("mu_delta", 0.6, "learning gain mu_delta of (15) (paper: 0.6)", 1e-12, 1e6),
         ParamSpec("m_d", 15, "M_d, Fourier terms of alpha_hat (positive odd)", 1, 999, check=odd_positive),
         ParamSpec("m_q", 15, "M_q, Fourier terms of delta_hat (positive odd)", 1, 999, check=odd_positive),
-        ParamSpec("bound_qd", 10.0, "B_qd, known bound on |q_d(t)| [V]", 1e-9, 1e6),
-        ParamSpec("bound_qq", 10.0, "B_qq, known bound on |q_q(t)| [V]", 1e-9, 1e6),
+    ) + CURRENT_BOUNDS + (
         ParamSpec("nu_alpha", 1.0, "nu of the projection of alpha_hat [V]", 1e-9, 1e6),
         ParamSpec("nu_delta", 1.0, "nu of the projection of delta_hat [V]", 1e-9, 1e6),
         ParamSpec("k_ed", 1000.0, "observer gain k_ed [1/s]", 1e-9, 7000.0),
@@ -296,8 +301,7 @@ class DelayCurrentLaw:
     PARAMS = (
         ParamSpec("mu_alpha", 3.0, "learning gain mu_alpha of (13) [V/A]", 1e-12, 1e6),
         ParamSpec("mu_delta", 3.0, "learning gain mu_delta of (13) [V/A]", 1e-12, 1e6),
-        ParamSpec("bound_qd", 10.0, "B_qd, known bound on |q_d(t)| [V]", 1e-9, 1e6),
-        ParamSpec("bound_qq", 10.0, "B_qq, known bound on |q_q(t)| [V]", 1e-9, 1e6),
+    ) + CURRENT_BOUNDS + (
         ParamSpec("delta_s", 1.0, "delta_s of sat_B [V]", 1e-9, 1e6),
     )
 

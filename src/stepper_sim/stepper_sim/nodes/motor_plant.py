@@ -71,11 +71,12 @@ class MotorPlantNode(Node):
         sec, nsec = c.split_ns(t_ns)
         self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = sec, nsec
         pubs = self.pubs
-        pubs[c.CLOCK.name][0].publish(self.clock_msg)
-        pubs[c.TRUE_STATE.name][0].publish(c.TRUE_STATE_LAYOUT.fill(self.true_msg, t_ns, self.plant.true_state()))
+        # the loop's inputs first, so the controllers start while the rest goes out
+        pubs[c.ENCODER.name][0].publish(c.joint_state(t_ns, m.theta_rad, msg=self.encoder_msg))
         pubs[c.PHASE_CURRENTS.name][0].publish(
             c.PHASE_CURRENTS_LAYOUT.fill(self.currents_msg, t_ns, (m.i_a_A, m.i_b_A)))
-        pubs[c.ENCODER.name][0].publish(c.joint_state(t_ns, m.theta_rad, msg=self.encoder_msg))
+        pubs[c.CLOCK.name][0].publish(self.clock_msg)
+        pubs[c.TRUE_STATE.name][0].publish(c.TRUE_STATE_LAYOUT.fill(self.true_msg, t_ns, self.plant.true_state()))
         self.waiting_since = time.monotonic()
 
     def on_voltages(self, t_ns, msg):
