@@ -14,8 +14,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import matrix_balance
-from scipy.signal import cont2discrete, tf2ss
 
 
 class FourierBasis:
@@ -117,6 +115,9 @@ class PadeEstimator:
     """
 
     def __init__(self, num, den, period_s: float, ts: float, derivative: bool = False):
+        from scipy.linalg import matrix_balance       # scipy.signal is slow to import: only here
+        from scipy.signal import cont2discrete, tf2ss
+
         A, B, C, D = tf2ss(num, den)
         _, (scale, _) = matrix_balance(A, permute=False, separate=True)
         T, Ti = np.diag(scale), np.diag(1.0 / scale)

@@ -11,7 +11,7 @@ import signal
 import sys
 import time
 
-from .contract import RECORDER, TOPICS, qos, stamp_of_header
+from .contract import RECORDER, TOPICS, qos
 from .params import ParameterError
 
 
@@ -58,16 +58,10 @@ def wait_matched(pubs, timeout_s: float, node_name: str):
         time.sleep(0.002)
 
 
-def subscribe_stamped(node, topic, callback, field=None):
-    """Subscribe to a contract topic; ``callback(t_ns, msg)``. For arrays the stamp
-    is read from the data, for JointState from the header."""
-    from .contract import Layout
-
-    if topic.layout is not None:
-        cb = lambda msg: callback(Layout.stamp_ns(msg.data), msg)
-    else:
-        cb = lambda msg: callback(stamp_of_header(msg), msg)
-    return node.create_subscription(topic.msg_class, topic.name, cb, qos())
+def subscribe_raw(node, topic, callback):
+    """Subscribe to a contract topic; ``callback(raw)`` gets the CDR bytes
+    (decoded with :mod:`stepper_interfaces.cdr`, no Python message is built)."""
+    return node.create_subscription(topic.msg_class, topic.name, callback, qos(), raw=True)
 
 
 def recorder_param_specs():
@@ -132,5 +126,5 @@ def main_for(node_factory):
     return main
 
 
-__all__ = ["StampMatcher", "make_publishers", "wait_matched", "subscribe_stamped", "run", "main_for",
+__all__ = ["StampMatcher", "make_publishers", "wait_matched", "subscribe_raw", "run", "main_for",
            "RECORDER", "TOPICS"]

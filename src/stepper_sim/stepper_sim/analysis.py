@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from stepper_interfaces import contract as c
-from stepper_sim.bag import array_data_offset
+from stepper_interfaces.cdr import array_data_offset
 
 
 class BagError(ValueError):

@@ -8,15 +8,10 @@ does not depend on how fast the graph ran.
 """
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 from stepper_interfaces import contract as c
-
-_U32 = struct.Struct("<I")
-_STAMP = struct.Struct("<iI")
-_F64x2 = struct.Struct("<dd")
-
+from stepper_interfaces.cdr import array_data_offset, stamp_of_raw  # noqa: F401 (re-exported)
 
 def _qos_profile():
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -24,34 +19,6 @@ def _qos_profile():
     zero = QosTime(0, 0)
     return Qos(QosHistory.KEEP_ALL, 0, QosReliability.RELIABLE, QosDurability.VOLATILE,
                zero, zero, QosLiveliness.AUTOMATIC, zero, False)
-
-
-def array_data_offset(raw: bytes) -> int:
-    """Byte offset of the first double of a CDR-encoded Float64MultiArray."""
-    pos = 4                                   # encapsulation header
-    (ndim,) = _U32.unpack_from(raw, pos)
-    pos += 4
-    for _ in range(ndim):
-        (n,) = _U32.unpack_from(raw, pos)      # label: length incl. NUL, then chars
-        pos += 4 + n
-        pos += (-(pos - 4)) % 4
-        pos += 8                              # size, stride
-    pos += 4                                  # data_offset
-    pos += 4                                  # sequence length
-    pos += (-(pos - 4)) % 8                   # doubles are 8-aligned (relative to the body)
-    return pos
-
-
-def stamp_of_raw(topic: c.Topic, raw: bytes, _offsets={}) -> int:
-    """Sim-time stamp [ns] of a contract message from its CDR bytes alone."""
-    if topic.layout is None:                  # JointState header or Clock: stamp first
-        sec, nsec = _STAMP.unpack_from(raw, 4)
-        return sec * 1_000_000_000 + nsec
-    off = _offsets.get(topic.name)
-    if off is None:
-        off = _offsets[topic.name] = array_data_offset(raw)
-    sec, nsec = _F64x2.unpack_from(raw, off)
-    return int(sec) * 1_000_000_000 + int(nsec)
 
 
 class BagWriter:

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
+from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (StampMatcher, main_for, make_publishers,
-                                           recorder_param_specs, subscribe_stamped, wait_matched)
+                                           recorder_param_specs, subscribe_raw, wait_matched)
 from stepper_interfaces.params import declare
 from stepper_control.controllers import CurrentController, current_specs
 
@@ -33,12 +34,22 @@ class CurrentControllerNode(Node):
         self.timeout = p["startup_timeout_s"]
         self.pubs = make_publishers(self, c.topics_of(c.CURRENT_CONTROLLER), p["wait_for_recorder"])
         self.pub = self.pubs[c.CURRENT_OUTPUT.name][0]
-        self.msg = c.CURRENT_OUTPUT_LAYOUT.message()
+        self.out = cdr.CODECS[c.CURRENT_OUTPUT.name]
+        currents, refs = cdr.CODECS[c.PHASE_CURRENTS.name], cdr.CODECS[c.POSITION_OUTPUT.name]
         self.matched = False
         self.inputs = StampMatcher(("currents", "refs"), self.on_inputs)
-        subscribe_stamped(self, c.PHASE_CURRENTS, lambda t, m: self.inputs.put("currents", t, m.data[2:4]))
-        subscribe_stamped(self, c.POSITION_OUTPUT,
-                          lambda t, m: self.inputs.put("refs", t, [m.data[i] for i in _INPUTS]))
+        put = self.inputs.put
+
+        def on_currents(raw):
+            d = currents.decode(raw)
+            put("currents", c.Layout.stamp_ns(d), d[2:4])
+
+        def on_refs(raw):
+            d = refs.decode(raw)
+            put("refs", c.Layout.stamp_ns(d), [d[i] for i in _INPUTS])
+
+        subscribe_raw(self, c.PHASE_CURRENTS, on_currents)
+        subscribe_raw(self, c.POSITION_OUTPUT, on_refs)
 
     def on_inputs(self, t_ns, x):
         i_a, i_b = x["currents"]
@@ -47,7 +58,7 @@ class CurrentControllerNode(Node):
         if not self.matched:
             wait_matched(self.pubs, self.timeout, self.get_name())
             self.matched = True
-        self.pub.publish(c.CURRENT_OUTPUT_LAYOUT.fill(self.msg, t_ns, out))
+        self.pub.publish(self.out.encode(t_ns, out))
 
 
 main = main_for(CurrentControllerNode)

@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
+from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (StampMatcher, main_for, make_publishers,
-                                           recorder_param_specs, subscribe_stamped, wait_matched)
+                                           recorder_param_specs, subscribe_raw, wait_matched)
 from stepper_interfaces.params import declare
 from stepper_control.controllers import PositionController, position_specs
 
@@ -28,12 +29,25 @@ class PositionControllerNode(Node):
         self.timeout = p["startup_timeout_s"]
         self.pubs = make_publishers(self, c.topics_of(c.POSITION_CONTROLLER), p["wait_for_recorder"])
         self.pub = self.pubs[c.POSITION_OUTPUT.name][0]
-        self.msg = c.POSITION_OUTPUT_LAYOUT.message()
+        self.out = cdr.CODECS[c.POSITION_OUTPUT.name]
+        currents = cdr.CODECS[c.PHASE_CURRENTS.name]
         self.matched = False
         self.inputs = StampMatcher(("theta", "omega", "currents"), self.on_inputs)
-        subscribe_stamped(self, c.ENCODER, lambda t, m: self.inputs.put("theta", t, m.position[0]))
-        subscribe_stamped(self, c.SPEED_ESTIMATE, lambda t, m: self.inputs.put("omega", t, m.velocity[0]))
-        subscribe_stamped(self, c.PHASE_CURRENTS, lambda t, m: self.inputs.put("currents", t, m.data[2:4]))
+        put = self.inputs.put
+
+        def joint(name, field):
+            def cb(raw):
+                t_ns, pos, vel = cdr.decode_joint_state(raw)
+                put(name, t_ns, (pos, vel)[field][0])
+            return cb
+
+        def on_currents(raw):
+            d = currents.decode(raw)
+            put("currents", c.Layout.stamp_ns(d), d[2:4])
+
+        subscribe_raw(self, c.ENCODER, joint("theta", 0))
+        subscribe_raw(self, c.SPEED_ESTIMATE, joint("omega", 1))
+        subscribe_raw(self, c.PHASE_CURRENTS, on_currents)
 
     def on_inputs(self, t_ns, x):
         i_a, i_b = x["currents"]
@@ -41,7 +55,7 @@ class PositionControllerNode(Node):
         if not self.matched:
             wait_matched(self.pubs, self.timeout, self.get_name())
             self.matched = True
-        self.pub.publish(c.POSITION_OUTPUT_LAYOUT.fill(self.msg, t_ns, out))
+        self.pub.publish(self.out.encode(t_ns, out))
 
 
 main = main_for(PositionControllerNode)

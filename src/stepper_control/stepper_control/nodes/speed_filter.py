@@ -8,9 +8,10 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
+from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (main_for, make_publishers, recorder_param_specs,
-                                           subscribe_stamped, wait_matched)
+                                           subscribe_raw, wait_matched)
 from stepper_interfaces.params import declare
 from stepper_control.kalman import SPEED_FILTER_PARAMS, SpeedFilter
 
@@ -23,16 +24,16 @@ class SpeedFilterNode(Node):
         self.timeout = p["startup_timeout_s"]
         self.pubs = make_publishers(self, c.topics_of(c.SPEED_FILTER), p["wait_for_recorder"])
         self.pub = self.pubs[c.SPEED_ESTIMATE.name][0]
-        self.msg = c.joint_state(0, 0.0, 0.0)
         self.matched = False
-        subscribe_stamped(self, c.ENCODER, self.on_encoder)
+        subscribe_raw(self, c.ENCODER, self.on_encoder)
 
-    def on_encoder(self, t_ns, msg):
-        theta, omega = self.filter.step(msg.position[0])
+    def on_encoder(self, raw):
+        t_ns, position, _ = cdr.decode_joint_state(raw)
+        theta, omega = self.filter.step(position[0])
         if not self.matched:
             wait_matched(self.pubs, self.timeout, self.get_name())
             self.matched = True
-        self.pub.publish(c.joint_state(t_ns, theta, omega, msg=self.msg))
+        self.pub.publish(cdr.encode_joint_state(t_ns, theta, omega))
 
 
 main = main_for(SpeedFilterNode)

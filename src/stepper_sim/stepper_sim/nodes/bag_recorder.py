@@ -15,7 +15,8 @@ from rclpy.node import Node
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import main_for
 from stepper_interfaces.params import ParamSpec, declare
-from stepper_sim.bag import BagWriter, stamp_of_raw
+from stepper_interfaces.cdr import stamp_of_raw
+from stepper_sim.bag import BagWriter
 
 RECORDER_PARAMS = (
     ParamSpec("bag_path", "", "folder of the bag to create (must not exist)",

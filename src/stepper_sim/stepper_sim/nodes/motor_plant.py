@@ -10,11 +10,11 @@ import time
 
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 
+from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (main_for, make_publishers, recorder_param_specs,
-                                           subscribe_stamped, subscribers_matched)
+                                           subscribe_raw, subscribers_matched)
 from stepper_interfaces.params import ParamSpec, declare
 from stepper_sim.plant import PLANT_PARAMS, MotorPlant
 
@@ -34,11 +34,10 @@ class MotorPlantNode(Node):
         self.input_timeout = p["input_timeout_s"]
         self.startup_timeout = p["startup_timeout_s"]
         self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_recorder"])
-        self.clock_msg = Clock()
-        self.encoder_msg = c.joint_state(0, 0.0)
-        self.currents_msg = c.PHASE_CURRENTS_LAYOUT.message()
-        self.true_msg = c.TRUE_STATE_LAYOUT.message()
-        subscribe_stamped(self, c.CURRENT_OUTPUT, self.on_voltages)
+        self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
+        self.true = cdr.CODECS[c.TRUE_STATE.name]
+        self.voltages = cdr.CODECS[c.CURRENT_OUTPUT.name]
+        subscribe_raw(self, c.CURRENT_OUTPUT, self.on_voltages)
         self.ua, self.ub = (c.CURRENT_OUTPUT_LAYOUT.index[n] for n in ("u_a_V", "u_b_V"))
         self.done = False
         self.exit_status = 0
@@ -68,24 +67,22 @@ class MotorPlantNode(Node):
         k = self.plant.k
         t_ns = c.step_to_ns(k)
         m = self.plant.measure()
-        sec, nsec = c.split_ns(t_ns)
-        self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = sec, nsec
         pubs = self.pubs
         # the loop's inputs first, so the controllers start while the rest goes out
-        pubs[c.ENCODER.name][0].publish(c.joint_state(t_ns, m.theta_rad, msg=self.encoder_msg))
-        pubs[c.PHASE_CURRENTS.name][0].publish(
-            c.PHASE_CURRENTS_LAYOUT.fill(self.currents_msg, t_ns, (m.i_a_A, m.i_b_A)))
-        pubs[c.CLOCK.name][0].publish(self.clock_msg)
-        pubs[c.TRUE_STATE.name][0].publish(c.TRUE_STATE_LAYOUT.fill(self.true_msg, t_ns, self.plant.true_state()))
+        pubs[c.ENCODER.name][0].publish(cdr.encode_joint_state(t_ns, m.theta_rad))
+        pubs[c.PHASE_CURRENTS.name][0].publish(self.currents.encode(t_ns, (m.i_a_A, m.i_b_A)))
+        pubs[c.CLOCK.name][0].publish(cdr.encode_clock(t_ns))
+        pubs[c.TRUE_STATE.name][0].publish(self.true.encode(t_ns, self.plant.true_state()))
         self.waiting_since = time.monotonic()
 
-    def on_voltages(self, t_ns, msg):
-        if self.done or c.ns_to_step(t_ns) != self.plant.k:
+    def on_voltages(self, raw):
+        data = self.voltages.decode(raw)
+        if self.done or c.ns_to_step(c.Layout.stamp_ns(data)) != self.plant.k:
             return
         if self.last_step is not None and self.plant.k >= self.last_step:
             self.finish()
             return
-        self.plant.step(msg.data[self.ua], msg.data[self.ub])
+        self.plant.step(data[self.ua], data[self.ub])
         self.publish_step()
 
     def finish(self):

@@ -1,0 +1,171 @@
+"""CDR (XCDR1, little endian) bytes of the contract's three message types.
+
+The nodes publish and take serialized messages (rclpy accepts ``bytes`` in
+``publish`` and hands them with ``raw=True``), the recorder writes those
+bytes as they are, and the in-process runner writes the very same bytes, so
+that every mode of running the graph yields the same bag payloads. Padding
+bytes are zero (rclpy's own serializer leaves them uninitialised); the
+decoders accept either. ``tests/test_cdr.py`` checks both directions against
+rclpy's serializer.
+"""
+from __future__ import annotations
+
+import struct
+
+from .contract import JOINT_NAME, Layout, split_ns
+
+HEADER = b"\x00\x01\x00\x00"  # CDR little endian, no options
+_U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")
+
+
+class _Buf:
+    def __init__(self):
+        self.b = bytearray(HEADER)
+
+    def align(self, n):
+        self.b.extend(b"\0" * ((-(len(self.b) - 4)) % n))
+
+    def u32(self, v):
+        self.align(4)
+        self.b.extend(_U32.pack(v))
+
+    def string(self, s: str):
+        data = s.encode() + b"\0"
+        self.u32(len(data))
+        self.b.extend(data)
+
+    def doubles(self, values):
+        self.u32(len(values))
+        if values:
+            self.align(8)
+            self.b.extend(struct.pack(f"<{len(values)}d", *values))
+
+    def finish(self) -> bytes:
+        return bytes(self.b)            # no trailing padding (rosbags checks the size)
+
+
+# ---- rosgraph_msgs/Clock ------------------------------------------------------
+def encode_clock(t_ns: int) -> bytes:
+    return HEADER + _STAMP.pack(*split_ns(t_ns))
+
+
+# ---- sensor_msgs/JointState ---------------------------------------------------
+def encode_joint_state(t_ns: int, position: float, velocity: float | None = None,
+                       name: str = JOINT_NAME) -> bytes:
+    """A rotor JointState: ``name`` and ``header.stamp`` filled, empty frame_id and effort."""
+    b = _Buf()
+    b.b.extend(_STAMP.pack(*split_ns(t_ns)))
+    b.string("")                      # header.frame_id
+    b.u32(1)                          # name
+    b.string(name)
+    b.doubles([position])
+    b.doubles([] if velocity is None else [velocity])
+    b.doubles([])                     # effort
+    return b.finish()
+
+
+def decode_joint_state(raw) -> tuple[int, list[float], list[float]]:
+    """(stamp ns, position, velocity) of a serialized JointState."""
+    sec, nsec = _STAMP.unpack_from(raw, 4)
+    pos = 12
+    (n,) = _U32.unpack_from(raw, pos)           # frame_id
+    pos += 4 + n
+    pos += (-(pos - 4)) % 4
+    (count,) = _U32.unpack_from(raw, pos)       # names
+    pos += 4
+    for _ in range(count):
+        pos += (-(pos - 4)) % 4
+        (n,) = _U32.unpack_from(raw, pos)
+        pos += 4 + n
+    seqs = []
+    for _ in range(2):                          # position, velocity
+        pos += (-(pos - 4)) % 4
+        (count,) = _U32.unpack_from(raw, pos)
+        pos += 4
+        if count:
+            pos += (-(pos - 4)) % 8
+            seqs.append(list(struct.unpack_from(f"<{count}d", raw, pos)))
+            pos += 8 * count
+        else:
+            seqs.append([])
+    return sec * 1_000_000_000 + nsec, seqs[0], seqs[1]
+
+
+# ---- std_msgs/Float64MultiArray with a contract layout -------------------------
+class ArrayCodec:
+    """Encoder/decoder of one contract layout: a fixed prefix (the layout) and the doubles."""
+
+    def __init__(self, layout: Layout):
+        self.layout = layout
+        b = _Buf()
+        b.u32(1)                        # one dimension
+        b.string(layout.label)
+        b.u32(layout.size)              # size
+        b.u32(layout.size)              # stride
+        b.u32(0)                        # data_offset
+        self.count_pos = len(b.b)
+        b.u32(layout.size)              # data sequence length
+        b.align(8)
+        self.prefix = bytes(b.b)
+        self.offset = len(self.prefix)
+        self._data = struct.Struct(f"<{layout.size}d")
+
+    def encode(self, t_ns: int, values) -> bytes:
+        return self.prefix + self._data.pack(*self.layout.pack(t_ns, values))
+
+    def decode(self, raw) -> tuple[float, ...]:
+        """Every element (stamp elements first) of a message with this layout."""
+        if len(raw) >= self.offset + self._data.size and \
+                _U32.unpack_from(raw, self.count_pos)[0] == self.layout.size:
+            return self._data.unpack_from(raw, self.offset)
+        off = array_data_offset(raw)            # another label length: walk the layout
+        return self._data.unpack_from(raw, off)
+
+
+def array_data_offset(raw) -> int:
+    """Byte offset of the first double of any serialized Float64MultiArray."""
+    pos = 4
+    (ndim,) = _U32.unpack_from(raw, pos)
+    pos += 4
+    for _ in range(ndim):
+        pos += (-(pos - 4)) % 4
+        (n,) = _U32.unpack_from(raw, pos)       # label
+        pos += 4 + n
+        pos += (-(pos - 4)) % 4
+        pos += 8                                # size, stride
+    pos += (-(pos - 4)) % 4
+    pos += 8                                    # data_offset, sequence length
+    pos += (-(pos - 4)) % 8
+    return pos
+
+
+def array_stamp_ns(raw, offset: int) -> int:
+    sec, nsec = struct.unpack_from("<dd", raw, offset)
+    return int(sec) * 1_000_000_000 + int(nsec)
+
+
+def header_stamp_ns(raw) -> int:
+    """Stamp of a serialized JointState (header first) or Clock."""
+    sec, nsec = _STAMP.unpack_from(raw, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def stamp_of_raw(topic, raw, _offsets={}) -> int:
+    """Sim-time stamp [ns] of a serialized contract message."""
+    if topic.layout is None:
+        return header_stamp_ns(raw)
+    off = _offsets.get(topic.name)
+    if off is None:
+        off = _offsets[topic.name] = array_data_offset(raw)
+    return array_stamp_ns(raw, off)
+
+
+def _codecs():
+    from .contract import TOPICS
+
+    return {t.name: ArrayCodec(t.layout) for t in TOPICS if t.layout is not None}
+
+
+CODECS = _codecs()
+"""ArrayCodec of every Float64MultiArray topic of the contract, by topic name."""

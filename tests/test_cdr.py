@@ -1,0 +1,57 @@
+"""Our CDR bytes against rclpy's serializer, both directions."""
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from stepper_interfaces import cdr
+from stepper_interfaces import contract as c
+
+T_NS = c.step_to_ns(123457)
+
+
+def test_joint_state_round_trips_with_rclpy():
+    for vel in (2.5, None):
+        raw = cdr.encode_joint_state(T_NS, 1.5, vel)
+        msg = deserialize_message(raw, JointState)
+        assert list(msg.name) == [c.JOINT_NAME]
+        assert c.stamp_of_header(msg) == T_NS
+        assert list(msg.position) == [1.5] and list(msg.velocity) == ([] if vel is None else [vel])
+        theirs = serialize_message(c.joint_state(T_NS, 1.5, vel))
+        assert cdr.decode_joint_state(theirs) == (T_NS, [1.5], [] if vel is None else [vel])
+
+
+def test_clock_and_stamps():
+    msg = deserialize_message(cdr.encode_clock(T_NS), Clock)
+    assert msg.clock.sec * 10**9 + msg.clock.nanosec == T_NS
+    assert cdr.stamp_of_raw(c.CLOCK, cdr.encode_clock(T_NS)) == T_NS
+    assert cdr.stamp_of_raw(c.ENCODER, cdr.encode_joint_state(T_NS, 0.0)) == T_NS
+
+
+@pytest.mark.parametrize("topic", [t for t in c.TOPICS if t.layout is not None], ids=lambda t: t.name)
+def test_arrays_round_trip_with_rclpy(topic):
+    codec = cdr.ArrayCodec(topic.layout)
+    values = [0.5 * i - 3.0 for i in range(topic.layout.size - 2)]
+    raw = codec.encode(T_NS, values)
+    msg = deserialize_message(raw, Float64MultiArray)
+    assert c.Layout.names_of(msg) == topic.layout.fields
+    assert list(msg.data) == topic.layout.pack(T_NS, values)
+    theirs = serialize_message(topic.layout.fill(topic.layout.message(), T_NS, values))
+    assert codec.decode(theirs) == tuple(topic.layout.pack(T_NS, values))
+    assert cdr.stamp_of_raw(topic, raw) == T_NS
+    assert cdr.array_data_offset(raw) == codec.offset
+
+
+def test_rosbags_deserializes_our_bytes():
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for vel in (2.5, None):
+        msg = store.deserialize_cdr(cdr.encode_joint_state(T_NS, 1.5, vel), c.JOINT_STATE)
+        assert list(msg.position) == [1.5]
+    msg = store.deserialize_cdr(cdr.encode_clock(T_NS), c.CLOCK_TYPE)
+    assert msg.clock.nanosec == T_NS % 10**9
+    for topic in (t for t in c.TOPICS if t.layout is not None):
+        raw = cdr.CODECS[topic.name].encode(T_NS, range(topic.layout.size - 2))
+        assert list(store.deserialize_cdr(raw, c.ARRAY).data)[2:] == list(range(topic.layout.size - 2))
