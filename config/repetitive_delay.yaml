@@ -23,6 +23,7 @@ position_controller:
     delta_s: 0.5                       # delta_s [A] of sat_B (chosen: 10 % of B_q)
     r_q: 0.0035                        # r_q = L0 [H] in F_q (12)
     sign_b_c: -1                       # sgn(b_c), b_c = k_omega L0 - R J/K_m = 0.0175 - 0.4*0.0178/0.31 < 0 (nominal datasheet data)
+    q_filter_half_width: 80            # 161-sample (40 ms) centred average of the stored period (chosen: the paper's unfiltered scheme, 0, re-learns sample-rate noise and diverges after ~5 trials here; 20 still does, 80 is stable over 36 s)
 
 current_controller:
   ros__parameters:
@@ -39,3 +40,4 @@ current_controller:
     bound_qd: 10.0                     # B_qd [V] (chosen, as the adaptive set)
     bound_qq: 10.0                     # B_qq [V] (chosen)
     delta_s: 1.0                       # delta_s [V] of sat_B (chosen: 10 % of the bounds)
+    q_filter_half_width: 80            # 161-sample (40 ms) centred average of the stored period (as the position loop)

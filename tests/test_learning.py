@@ -90,7 +90,7 @@ def per_period_rms(e):
 POSITION_CASES = {
     "adaptive_learning": dict(mu_q=50.0, n_fourier=5, bound_q=5.0, nu_q=1.0),
     "repetitive_pade": dict(pade_order=7, beta=0.99, mu_q=3.0, r_q=0.0, sign_b_c=1),
-    "repetitive_delay": dict(mu_q=3.0, bound_q=5.0, delta_s=0.5, r_q=0.0, sign_b_c=1),
+    "repetitive_delay": dict(mu_q=3.0, bound_q=5.0, delta_s=0.5, r_q=0.0, sign_b_c=1, q_filter_half_width=0),
 }
 
 
@@ -112,7 +112,8 @@ CURRENT_CASES = {
     "adaptive_learning": dict(mu_alpha=2.0, mu_delta=2.0, m_d=5, m_q=5, bound_qd=10.0, bound_qq=10.0,
                               nu_alpha=1.0, nu_delta=1.0, k_ed=200.0, k_eq=200.0),
     "repetitive_pade": dict(pade_order=7, beta=0.99, mu_alpha=40.0, mu_delta=40.0),
-    "repetitive_delay": dict(mu_alpha=3.0, mu_delta=3.0, bound_qd=10.0, bound_qq=10.0, delta_s=1.0),
+    "repetitive_delay": dict(mu_alpha=3.0, mu_delta=3.0, bound_qd=10.0, bound_qq=10.0, delta_s=1.0,
+                             q_filter_half_width=0),
 }
 
 
@@ -158,3 +159,13 @@ def test_bad_adaptive_parameters_are_refused():
         CurrentController({"algorithm": "adaptive_learning", "bound_qd": -1.0})
     with pytest.raises(ParameterError, match="unknown parameter 'mu_q'"):
         CurrentController({"algorithm": "pi", "mu_q": 1.0})
+
+
+def test_delay_line_q_filter_is_a_centred_average_of_past_samples():
+    line = laws._DelayLine(period_s=1.0, ts=0.01, bound=100.0, delta=1.0, half_width=2)
+    for k in range(150):
+        line.push(float(k))
+    # at step 150 the delayed sample is step 50: mean of steps 48..52
+    assert line.delayed(line.k - line.n) == pytest.approx(50.0)
+    with pytest.raises(ValueError):
+        laws._DelayLine(period_s=1.0, ts=0.01, bound=1.0, delta=1.0, half_width=99)

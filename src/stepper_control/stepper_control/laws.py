@@ -253,21 +253,44 @@ class PadeCurrentLaw:
 # delay-line (infinite-memory) repetitive learning (12)-(13)
 # ---------------------------------------------------------------------------
 class _DelayLine:
-    """q(t) = sat_B(q(t - T*)) - mu phi_T*(t) input(t), one period of samples stored."""
+    """q(t) = sat_B(q(t - T*)) - mu phi_T*(t) input(t), one period of samples stored.
 
-    def __init__(self, period_s, ts, bound, delta):
+    With ``half_width`` w > 0 the stored samples are read through a centred
+    moving average over 2w + 1 samples around t - T* (zero phase, and all of
+    them already in the past): the low-pass "Q filter" of practical repetitive
+    control, which keeps sample-rate noise from being re-learnt every period.
+    w = 0 is the paper's scheme.
+    """
+
+    def __init__(self, period_s, ts, bound, delta, half_width=0):
         self.n = max(2, round(period_s / ts))
-        self.buf = np.zeros(self.n + 1)       # step j lives in slot j mod (n + 1)
+        self.w = int(half_width)
+        if self.w > self.n - 2:
+            raise ValueError("the Q-filter half width must be shorter than one period")
+        self.size = self.n + self.w + 2
+        self.buf = np.zeros(self.size)        # step j lives in slot j mod size
         self.k = 0
         self.bound, self.delta, self.ts, self.period = bound, delta, ts, period_s
 
     def delayed(self, j):
-        """sat_B(q(step j)), zero before t = 0."""
-        return sat(self.buf[j % (self.n + 1)], self.bound, self.delta) if j >= 0 else 0.0
+        """sat_B of the (filtered) stored q at step j, zero before t = 0."""
+        if j + self.w < 0:
+            return 0.0
+        if self.w == 0:
+            q = self.buf[j % self.size]
+        else:
+            idx = np.arange(j - self.w, j + self.w + 1)
+            vals = np.where(idx >= 0, self.buf[idx % self.size], 0.0)
+            q = float(vals.mean())
+        return sat(q, self.bound, self.delta)
 
     def push(self, value):
-        self.buf[self.k % (self.n + 1)] = value
+        self.buf[self.k % self.size] = value
         self.k += 1
+
+
+_Q_FILTER = ParamSpec("q_filter_half_width", 0, "half width w of the centred moving average "
+                      "(2w + 1 samples) applied to the stored period [samples]; 0: none, as the paper", 0, 4000)
 
 
 class DelayPositionLaw:
@@ -280,10 +303,11 @@ class DelayPositionLaw:
         ParamSpec("delta_s", 0.5, "delta_s of sat_B [A]", 1e-9, 1e6),
         ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
         ParamSpec("sign_b_c", -1, "sgn(b_c), b_c = k_omega L0 - R h_p (known sign)", -1, 1, check=_sign_check),
+        _Q_FILTER,
     )
 
     def __init__(self, p, common, ts=SAMPLE_TIME_S):
-        self.line = _DelayLine(common["period_s"], ts, p["bound_q"], p["delta_s"])
+        self.line = _DelayLine(common["period_s"], ts, p["bound_q"], p["delta_s"], p["q_filter_half_width"])
         self.mu, self.rs, self.ts = p["mu_q"], p["r_q"] * p["sign_b_c"], ts
 
     def step(self, t, e_theta, e_omega, i_q, base):
@@ -303,12 +327,13 @@ class DelayCurrentLaw:
         ParamSpec("mu_delta", 3.0, "learning gain mu_delta of (13) [V/A]", 1e-12, 1e6),
     ) + CURRENT_BOUNDS + (
         ParamSpec("delta_s", 1.0, "delta_s of sat_B [V]", 1e-9, 1e6),
+        _Q_FILTER,
     )
 
     def __init__(self, p, common, ts=SAMPLE_TIME_S):
-        T = common["period_s"]
-        self.d = _DelayLine(T, ts, p["bound_qd"], p["delta_s"])
-        self.q = _DelayLine(T, ts, p["bound_qq"], p["delta_s"])
+        T, w = common["period_s"], p["q_filter_half_width"]
+        self.d = _DelayLine(T, ts, p["bound_qd"], p["delta_s"], w)
+        self.q = _DelayLine(T, ts, p["bound_qq"], p["delta_s"], w)
         self.mu_a, self.mu_d = p["mu_alpha"], p["mu_delta"]
 
     def step(self, t, e_id, e_iq, ctx):
