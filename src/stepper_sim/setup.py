@@ -17,6 +17,7 @@ setup(
     entry_points={"console_scripts": [
         "motor_plant = stepper_sim.nodes.motor_plant:main",
         "bag_recorder = stepper_sim.nodes.bag_recorder:main",
+        "bag_player = stepper_sim.nodes.bag_player:main",
         "stepper = stepper_sim.cli:main",
     ]},
 )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 import time
 
 from .contract import RECORDER, TOPICS, qos
@@ -32,14 +33,18 @@ class StampMatcher:
             self.on_complete(t_ns, slot)
 
 
-def expected_subscribers(topic, with_recorder: bool) -> int:
-    return len(topic.consumers) + (1 if with_recorder else 0)
+STOP = threading.Event()
+"""Set when the process got SIGINT or SIGTERM; long loops inside a callback check it."""
 
 
-def make_publishers(node, topics, with_recorder: bool):
+def expected_subscribers(topic, with_recorder: bool, with_consumers: bool = True) -> int:
+    return (len(topic.consumers) if with_consumers else 0) + (1 if with_recorder else 0)
+
+
+def make_publishers(node, topics, with_recorder: bool, with_consumers: bool = True):
     """Publishers for ``topics`` plus the subscriber count each one waits for."""
     return {t.name: (node.create_publisher(t.msg_class, t.name, qos()),
-                     expected_subscribers(t, with_recorder)) for t in topics}
+                     expected_subscribers(t, with_recorder, with_consumers)) for t in topics}
 
 
 def subscribers_matched(pubs) -> bool:
@@ -70,6 +75,8 @@ def recorder_param_specs():
     return (
         ParamSpec("wait_for_recorder", False, "wait at start-up until the bag recorder subscribes "
                   "to every output (the launcher sets it)"),
+        ParamSpec("wait_for_consumers", True, "wait at start-up until the nodes of the contract that "
+                  "consume each output subscribe (off: e.g. re-filtering a replayed bag)"),
         ParamSpec("startup_timeout_s", 60.0, "wall time to wait for subscribers at start-up [s]", 0.1, 3600.0),
     )
 
@@ -88,6 +95,7 @@ def run(node_factory, args=None) -> int:
 
     def on_signal(signum, _frame):
         stop["signal"] = signum
+        STOP.set()
 
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)

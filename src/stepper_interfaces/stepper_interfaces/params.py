@@ -68,6 +68,10 @@ class ParamSpec:
         elif kind is str:
             if not isinstance(value, str):
                 raise bad
+        elif kind is list and self.default and isinstance(self.default[0], str):
+            if not isinstance(value, (list, tuple)) or any(not isinstance(v, str) for v in value):
+                raise bad
+            value = [v for v in value if v]     # [""] is ROS's empty string array
         elif kind is list:
             if not isinstance(value, (list, tuple)) or any(
                     isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):

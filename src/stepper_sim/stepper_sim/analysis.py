@@ -11,6 +11,7 @@ are decoded straight from their CDR bytes with numpy.
 """
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -90,43 +91,83 @@ def rms(t, x, t0, t1) -> float:
     return float(np.sqrt(np.mean(x[sel] ** 2)))
 
 
+def run_info(path) -> dict:
+    """The run's own description stored in the bag's metadata (custom_data)."""
+    import yaml
+
+    _reader(path).close()                       # a clear error for what is not a bag
+    try:
+        doc = yaml.safe_load((Path(path) / "metadata.yaml").read_text())
+        meta = doc["rosbag2_bagfile_information"].get("custom_data") or {}
+    except (OSError, KeyError, TypeError, yaml.YAMLError):
+        meta = {}
+    out = dict(meta)
+    if "stepper.params" in out:
+        try:
+            out["params"] = json.loads(out["stepper.params"])
+        except ValueError:
+            pass
+    return out
+
+
+PREFIXES = {c.POSITION_OUTPUT.name: "pos.", c.CURRENT_OUTPUT.name: "cur.", c.TRUE_STATE.name: "true."}
+
+
+def load_columns(path, topics=tuple(PREFIXES)) -> dict[str, np.ndarray]:
+    """Columns of a bag keyed like :func:`stepper_sim.engine.run_blocks` returns them."""
+    tables = read_arrays(path, list(topics))
+    cols = {}
+    for topic, table in tables.items():
+        names, arr = table
+        for j, name in enumerate(names):
+            cols[PREFIXES[topic] + name] = arr[:, j]
+    first = tables[topics[0]]
+    cols["t"] = times(first)
+    lengths = {len(v) for v in cols.values()}
+    if len(lengths) != 1:
+        raise BagError(f"{path}: topics hold different message counts {sorted(lengths)}")
+    return cols
+
+
 def analyze(path, window=(32.0, 36.0), period_s: float | None = None) -> dict:
-    """Performance figures of a run. Raises :class:`BagError` for a bag it cannot use."""
-    tables = read_arrays(path, [c.POSITION_OUTPUT.name, c.CURRENT_OUTPUT.name, c.TRUE_STATE.name])
-    pos, cur, true = (tables[n] for n in (c.POSITION_OUTPUT.name, c.CURRENT_OUTPUT.name, c.TRUE_STATE.name))
-    t = times(pos)
+    """Performance figures of a recorded run. Raises :class:`BagError` for a bag it cannot use."""
+    info = run_info(path)
+    if period_s is None:
+        period_s = info.get("params", {}).get(c.POSITION_CONTROLLER, {}).get("period_s", 4.0)
+    r = analyze_arrays(load_columns(path), window, period_s, label=str(path))
+    r["controller_set"] = info.get("stepper.controller_set", "?")
+    return r
+
+
+def analyze_arrays(cols, window=(32.0, 36.0), period_s: float = 4.0, label: str = "") -> dict:
+    """The figures of :func:`analyze` from columns (a bag's or an in-memory run's)."""
+    t = cols["t"]
     end = float(t[-1])
     t0, t1 = window
-    if t1 > end + 1e-9 or t0 >= t1:
-        raise BagError(f"{path}: run covers [0, {end:g}] s, too short for the window [{t0:g}, {t1:g}] s")
-    if period_s is None:
-        period_s = 4.0
-    e_theta = column(pos, "e_theta_rad")
-    theta_true = np.interp(t, times(true), column(true, "theta_rad"))
-    e_theta_true = theta_true - column(pos, "theta_ref_rad")
-    tc = times(cur)
+    if t1 > end + 1e-9 or t0 >= t1 or t0 < 0:
+        raise BagError(f"{label}: run covers [0, {end:g}] s, too short for the window [{t0:g}, {t1:g}] s")
+    e_theta = cols["pos.e_theta_rad"]
+    e_theta_true = cols["true.theta_rad"] - cols["pos.theta_ref_rad"]
     n_trials = int(math.floor(end / period_s + 1e-9))
     trials = [{"trial": j + 1, "t0_s": j * period_s, "t1_s": (j + 1) * period_s,
                "rms_e_theta_rad": rms(t, e_theta, j * period_s, (j + 1) * period_s)}
               for j in range(n_trials)]
-    i_ab = np.hypot(column(true, "i_a_A"), column(true, "i_b_A"))
-    u_ab = np.maximum(np.abs(column(true, "u_a_V")), np.abs(column(true, "u_b_V")))
+    ia, ib = cols["true.i_a_A"], cols["true.i_b_A"]
     return {
-        "bag": str(path),
+        "bag": label,
         "simulated_s": end,
         "samples": int(len(t)),
         "window_s": [t0, t1],
         "rms_e_theta_rad": rms(t, e_theta, t0, t1),
         "rms_e_theta_true_rad": rms(t, e_theta_true, t0, t1),
-        "rms_e_id_A": rms(tc, column(cur, "e_id_A"), t0, t1),
-        "rms_e_iq_A": rms(tc, column(cur, "e_iq_A"), t0, t1),
+        "rms_e_id_A": rms(t, cols["cur.e_id_A"], t0, t1),
+        "rms_e_iq_A": rms(t, cols["cur.e_iq_A"], t0, t1),
         "max_abs_e_theta_rad": float(np.max(np.abs(e_theta))),
-        "peak_phase_current_A": float(np.max(np.maximum(np.abs(column(true, "i_a_A")),
-                                                        np.abs(column(true, "i_b_A"))))),
-        "peak_current_vector_A": float(np.max(i_ab)),
-        "peak_phase_voltage_V": float(np.max(u_ab)),
-        "bus_voltage_limit_hit": bool(np.any(column(true, "voltage_saturated") > 0.5)),
-        "supply_current_limit_hit": bool(np.any(column(true, "supply_current_limited") > 0.5)),
+        "peak_phase_current_A": float(np.max(np.maximum(np.abs(ia), np.abs(ib)))),
+        "peak_current_vector_A": float(np.max(np.hypot(ia, ib))),
+        "peak_phase_voltage_V": float(np.max(np.maximum(np.abs(cols["true.u_a_V"]), np.abs(cols["true.u_b_V"])))),
+        "bus_voltage_limit_hit": bool(np.any(cols["true.voltage_saturated"] > 0.5)),
+        "supply_current_limit_hit": bool(np.any(cols["true.supply_current_limited"] > 0.5)),
         "period_s": period_s,
         "trials": trials,
     }
@@ -135,7 +176,8 @@ def analyze(path, window=(32.0, 36.0), period_s: float | None = None) -> dict:
 def format_report(r: dict) -> str:
     w = r["window_s"]
     lines = [
-        f"bag: {r['bag']}  ({r['simulated_s']:g} s simulated, {r['samples']} samples)",
+        f"bag: {r['bag']}  ({r['simulated_s']:g} s simulated, {r['samples']} samples)"
+        + (f", set {r['controller_set']}" if "controller_set" in r else ""),
         f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), measured position: {r['rms_e_theta_rad']:.4e} rad",
         f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), true position:     {r['rms_e_theta_true_rad']:.4e} rad",
         f"RMS e_id over the window: {r['rms_e_id_A']:.4e} A    RMS e_iq: {r['rms_e_iq_A']:.4e} A",
@@ -147,4 +189,46 @@ def format_report(r: dict) -> str:
     ]
     for tr in r["trials"]:
         lines.append(f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  {tr['rms_e_theta_rad']:.4e}")
+    return "\n".join(lines)
+
+
+def bag_info(path) -> dict:
+    """Topics, types, counts, simulated duration, controller set and parameters of a bag."""
+    reader = _reader(path)
+    try:
+        topics = [{"topic": x.topic, "type": x.msgtype, "count": x.msgcount} for x in reader.connections]
+        start, end = reader.start_time, reader.end_time
+        count = reader.message_count
+    finally:
+        reader.close()
+    files = sorted(Path(path).glob("*.mcap"))
+    meta = run_info(path)
+    return {
+        "bag": str(path),
+        "size_bytes": sum(f.stat().st_size for f in files),
+        "messages": count,
+        "simulated_s": (end - start) * 1e-9 if count else 0.0,
+        "start_s": start * 1e-9 if count else 0.0,
+        "topics": topics,
+        "controller_set": meta.get("stepper.controller_set"),
+        "command": meta.get("stepper.command"),
+        "parameters": meta.get("params"),
+        "files": sorted(k[len("stepper.file."):] for k in meta if k.startswith("stepper.file.")),
+    }
+
+
+def format_info(info: dict) -> str:
+    lines = [f"bag: {info['bag']}  ({info['size_bytes'] / 1e6:.1f} MB, {info['messages']} messages, "
+             f"{info['simulated_s']:g} s simulated)",
+             f"controller set: {info['controller_set'] or '(not recorded)'}",
+             f"command: {info['command'] or '(not recorded)'}",
+             f"parameter files stored: {', '.join(info['files']) or '(none)'}", "",
+             f"{'topic':32s} {'type':34s} {'count':>8s}"]
+    for t in info["topics"]:
+        lines.append(f"{t['topic']:32s} {t['type']:34s} {t['count']:8d}")
+    if info["parameters"]:
+        lines.append("")
+        for node, values in info["parameters"].items():
+            lines.append(f"{node}:")
+            lines.extend(f"  {k}: {v}" for k, v in values.items())
     return "\n".join(lines)

@@ -29,6 +29,7 @@ EXECUTABLES = {
     c.POSITION_CONTROLLER: ("position_controller", "stepper_control.nodes.position_controller"),
     c.CURRENT_CONTROLLER: ("current_controller", "stepper_control.nodes.current_controller"),
     c.PLANT: ("motor_plant", "stepper_sim.nodes.motor_plant"),
+    "bag_player": ("bag_player", "stepper_sim.nodes.bag_player"),
 }
 DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "stepper-ros-domains"
 
@@ -106,6 +107,27 @@ def stop_all(children, grace_s: float = 5.0):
             ch.proc.wait()
 
 
+def run_params(bag, duration_s, compress, info_file, overrides=None) -> dict:
+    """The parameters a run adds to the parameter files, by node."""
+    out = {n: {"wait_for_recorder": True} for n in c.GRAPH_NODES}
+    out[c.PLANT]["duration_s"] = float(duration_s)
+    out[c.RECORDER] = {"bag_path": str(bag), "stop_after_s": float(duration_s), "compress": bool(compress),
+                       "run_info_file": str(info_file)}
+    for node, values in (overrides or {}).items():
+        out.setdefault(node, {}).update(values)
+    return out
+
+
+def write_run_params(path: Path, bag, duration_s, compress, info_file, overrides=None) -> Path:
+    """A ROS 2 parameter file with :func:`run_params` (one section per node)."""
+    import yaml
+
+    doc = {n: {"ros__parameters": v} for n, v in run_params(bag, duration_s, compress, info_file,
+                                                                overrides).items()}
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
 def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
               run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
               localhost_only: bool = True, progress=print) -> dict:
@@ -120,11 +142,7 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
     work = Path(tempfile.mkdtemp(prefix="stepper-run-"))
     info_file = work / "run_info.json"
     info_file.write_text(json.dumps(run_info or {}))
-    extra = {
-        c.RECORDER: [f"bag_path:={bag}", f"stop_after_s:={duration_s}", f"compress:={str(compress).lower()}",
-                     f"run_info_file:={info_file}"],
-        c.PLANT: [f"duration_s:={duration_s}"],
-    }
+    run_file = write_run_params(work / "run.yaml", bag, duration_s, compress, info_file, overrides)
     children: list[Child] = []
     t0 = time.monotonic()
     state = {"sim_t": 0.0, "changed": t0, "closed": False}
@@ -146,12 +164,7 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
             cmd = node_command(node) + ["--ros-args"]
             if node in params_files:
                 cmd += ["--params-file", str(params_files[node])]
-            args = list(extra.get(node, []))
-            if node != c.RECORDER:
-                args.append("wait_for_recorder:=true")
-            args += [f"{k}:={v}" for k, v in (overrides or {}).get(node, {}).items()]
-            for a in args:
-                cmd += ["-p", a]
+            cmd += ["--params-file", str(run_file)]
             log = work / f"{node}.log"
             with open(log, "w") as logf:
                 proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stderr=logf,
@@ -190,5 +203,74 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
                 "domain_id": lease.domain_id, "recorder": "\n".join(children[0].lines)}
     finally:
         stop_all(children)
+        lease.release()
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
+                 run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
+                 localhost_only: bool = True, progress=print) -> dict:
+    """Every node and the recorder in this process under one EventsExecutor, real DDS topics."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    from stepper_control.nodes.current_controller import CurrentControllerNode
+    from stepper_control.nodes.position_controller import PositionControllerNode
+    from stepper_control.nodes.speed_filter import SpeedFilterNode
+    from stepper_sim.nodes.bag_recorder import BagRecorderNode
+    from stepper_sim.nodes.motor_plant import MotorPlantNode
+
+    lease = DomainLease()
+    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")}
+    os.environ.update({k: v for k, v in ros_env(lease.domain_id, localhost_only).items()
+                       if k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    work = Path(tempfile.mkdtemp(prefix="stepper-composed-"))
+    info_file = work / "run_info.json"
+    info_file.write_text(json.dumps(run_info or {}))
+    run_file = write_run_params(work / "run.yaml", bag, duration_s, compress, info_file, overrides)
+    files = list(dict.fromkeys(str(f) for f in params_files.values())) + [str(run_file)]
+    args = ["stepper", "--ros-args"] + [a for f in files for a in ("--params-file", f)]
+    rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    nodes = []
+    t0 = time.monotonic()
+    try:
+        for cls in (BagRecorderNode, SpeedFilterNode, PositionControllerNode, CurrentControllerNode,
+                    MotorPlantNode):
+            nodes.append(cls())
+        recorder, plant = nodes[0], nodes[-1]
+        closed = []
+        recorder.on_progress = lambda t: None
+        recorder.on_closed = closed.append
+        ex = EventsExecutor()
+        for n in nodes:
+            ex.add_node(n)
+        last_t, changed, last_print = -1.0, time.monotonic(), 0.0
+        while not recorder.done:
+            ex.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if plant.done and plant.exit_status:
+                raise RunError(f"node {c.PLANT} stopped the run at t = {recorder.sim_t:.3f} s simulated")
+            if recorder.sim_t != last_t:
+                last_t, changed = recorder.sim_t, now
+            elif now - changed > stall_timeout_s:
+                raise RunError(f"run stalled at t = {recorder.sim_t:.3f} s simulated: no progress for "
+                               f"{stall_timeout_s:.0f} s of wall time")
+            if progress and now - last_print >= 2.0:
+                progress(f"  t = {recorder.sim_t:7.3f} / {duration_s:g} s simulated, {now - t0:6.1f} s wall")
+                last_print = now
+        wall = time.monotonic() - t0
+        return {"wall_s": wall, "simulated_s": duration_s, "real_time_factor": duration_s / wall,
+                "domain_id": lease.domain_id, "recorder": "\n".join(closed)}
+    finally:
+        for n in reversed(nodes):   # the recorder last: it closes the bag
+            n.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
         lease.release()
         shutil.rmtree(work, ignore_errors=True)

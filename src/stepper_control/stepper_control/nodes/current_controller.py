@@ -32,7 +32,8 @@ class CurrentControllerNode(Node):
         p = declare(self, specs + recorder_param_specs())
         self.block = CurrentController({s.name: p[s.name] for s in specs})
         self.timeout = p["startup_timeout_s"]
-        self.pubs = make_publishers(self, c.topics_of(c.CURRENT_CONTROLLER), p["wait_for_recorder"])
+        self.pubs = make_publishers(self, c.topics_of(c.CURRENT_CONTROLLER), p["wait_for_recorder"],
+                                    p["wait_for_consumers"])
         self.pub = self.pubs[c.CURRENT_OUTPUT.name][0]
         self.out = cdr.CODECS[c.CURRENT_OUTPUT.name]
         currents, refs = cdr.CODECS[c.PHASE_CURRENTS.name], cdr.CODECS[c.POSITION_OUTPUT.name]

@@ -27,7 +27,8 @@ class PositionControllerNode(Node):
         p = declare(self, specs + recorder_param_specs())
         self.block = PositionController({s.name: p[s.name] for s in specs})
         self.timeout = p["startup_timeout_s"]
-        self.pubs = make_publishers(self, c.topics_of(c.POSITION_CONTROLLER), p["wait_for_recorder"])
+        self.pubs = make_publishers(self, c.topics_of(c.POSITION_CONTROLLER), p["wait_for_recorder"],
+                                    p["wait_for_consumers"])
         self.pub = self.pubs[c.POSITION_OUTPUT.name][0]
         self.out = cdr.CODECS[c.POSITION_OUTPUT.name]
         currents = cdr.CODECS[c.PHASE_CURRENTS.name]

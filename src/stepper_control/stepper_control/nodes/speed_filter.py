@@ -22,7 +22,8 @@ class SpeedFilterNode(Node):
         p = declare(self, SPEED_FILTER_PARAMS + recorder_param_specs())
         self.filter = SpeedFilter({s.name: p[s.name] for s in SPEED_FILTER_PARAMS})
         self.timeout = p["startup_timeout_s"]
-        self.pubs = make_publishers(self, c.topics_of(c.SPEED_FILTER), p["wait_for_recorder"])
+        self.pubs = make_publishers(self, c.topics_of(c.SPEED_FILTER), p["wait_for_recorder"],
+                                    p["wait_for_consumers"])
         self.pub = self.pubs[c.SPEED_ESTIMATE.name][0]
         self.matched = False
         subscribe_raw(self, c.ENCODER, self.on_encoder)

@@ -14,7 +14,7 @@ from rclpy.node import Node
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import main_for
-from stepper_interfaces.params import ParamSpec, declare
+from stepper_interfaces.params import ParamSpec, ParameterError, declare
 from stepper_interfaces.cdr import stamp_of_raw
 from stepper_sim.bag import BagWriter
 
@@ -26,6 +26,7 @@ RECORDER_PARAMS = (
     ParamSpec("compress", True, "zstd chunk compression of the MCAP file"),
     ParamSpec("run_info_file", "", "JSON file of strings stored in the bag's metadata "
               "(custom_data): parameter files and command of the run"),
+    ParamSpec("topics", [""], "topics to record (empty: every topic of the graph)"),
     ParamSpec("progress_interval_s", 0.5, "simulated time between progress lines [s]", 1e-3, 1e6),
 )
 
@@ -38,14 +39,22 @@ class BagRecorderNode(Node):
         if p["run_info_file"]:
             with open(p["run_info_file"]) as f:
                 info = {str(k): str(v) for k, v in json.load(f).items()}
-        self.bag = BagWriter(p["bag_path"], c.TOPICS, p["compress"], info)
+        names = p["topics"]
+        unknown = sorted(set(names) - set(c.TOPIC_BY_NAME))
+        if unknown:
+            raise ParameterError(f"{c.RECORDER}: topics = {unknown}: not topics of the graph")
+        topics = [t for t in c.TOPICS if not names or t.name in names]
+        self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)
         self.stop_ns = round(p["stop_after_s"] * 1e9) if p["stop_after_s"] > 0 else None
         self.progress_ns = round(p["progress_interval_s"] * 1e9)
         self.next_progress = 0
-        self.last = {t.name: -1 for t in c.TOPICS if t.per_step}
+        self.last = {t.name: -1 for t in topics if t.per_step}
+        self.sim_t = 0.0
+        self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
+        self.on_closed = lambda text: print(text, flush=True)
         self.done = False
         self.exit_status = 0
-        for topic in c.TOPICS:
+        for topic in topics:
             self.create_subscription(topic.msg_class, topic.name, self._callback(topic), c.qos(), raw=True)
 
     def _callback(self, topic):
@@ -58,8 +67,9 @@ class BagRecorderNode(Node):
             write(name, t_ns, raw)
             if name in self.last:
                 self.last[name] = t_ns
-            if name == c.CLOCK.name and t_ns >= self.next_progress:
-                print(f"progress {t_ns * 1e-9:.3f}", flush=True)
+            if t_ns >= self.next_progress:
+                self.sim_t = t_ns * 1e-9
+                self.on_progress(self.sim_t)
                 self.next_progress = t_ns + self.progress_ns
             if self.stop_ns is not None and t_ns >= self.stop_ns and \
                     min(self.last.values()) >= self.stop_ns:
@@ -70,7 +80,7 @@ class BagRecorderNode(Node):
         if not self.bag.closed:
             self.bag.close()
             counts = ", ".join(f"{k} {v}" for k, v in self.bag.counts.items())
-            print(f"closed {self.bag.path}: {counts}", flush=True)
+            self.on_closed(f"closed {self.bag.path}: {counts}")
         self.done = True
 
     def on_stop(self):

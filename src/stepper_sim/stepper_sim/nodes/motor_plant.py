@@ -33,7 +33,8 @@ class MotorPlantNode(Node):
         self.last_step = round(p["duration_s"] / c.SAMPLE_TIME_S) if p["duration_s"] > 0 else None
         self.input_timeout = p["input_timeout_s"]
         self.startup_timeout = p["startup_timeout_s"]
-        self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_recorder"])
+        self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_recorder"],
+                                    p["wait_for_consumers"])
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
         self.true = cdr.CODECS[c.TRUE_STATE.name]
         self.voltages = cdr.CODECS[c.CURRENT_OUTPUT.name]

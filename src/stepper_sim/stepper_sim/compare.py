@@ -1,0 +1,274 @@
+"""``stepper compare``, ``stepper sweep`` and ``stepper bench``.
+
+``compare`` runs the paper's four sets, the delay-line set and the PI
+baseline (plus the learning-position/PI-current variants that isolate the
+effect of learning in the current loops) for 36 s each, analyses every bag
+and writes ``report.md``: Tables II and III side by side with the paper,
+the per-trial convergence of every set, current-error RMS, and each
+qualitative finding of section VII with the numbers that confirm or
+contradict it.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from stepper_interfaces import contract as c
+
+CONFIG_DIR = Path("config")
+PAPER = {  # Tables II and III: RMS of e_theta over [32, 36] s [rad]
+    "adaptive_learning_n5": 2.4e-3, "adaptive_learning_n15": 0.795e-3,
+    "repetitive_pade_m3": 14.6e-3, "repetitive_pade_m7": 5e-3,
+}
+SETS = ["adaptive_learning_n5", "adaptive_learning_n15", "repetitive_pade_m3", "repetitive_pade_m7",
+        "repetitive_delay", "pi_baseline",
+        "adaptive_learning_n15_pi_current", "repetitive_pade_m7_pi_current", "repetitive_delay_pi_current"]
+
+
+def _run_one(job):
+    """One set in one mode, bag and figures; runs in a worker process for engine mode."""
+    from stepper_sim.analysis import analyze, analyze_arrays
+    from stepper_sim.cli import execute
+    from stepper_sim.config import load_run
+
+    name, config, motor, mode, duration, bag, overrides = job
+    params = load_run(config, motor)
+    for key, value in (overrides or {}).items():
+        node, param = key.split(".", 1)
+        params[node][param] = value
+    if overrides:  # re-validate the changed sections
+        from stepper_sim.config import NODE_SPECS
+        from stepper_interfaces.params import validate
+
+        for node in {k.split(".", 1)[0] for k in overrides}:
+            v = params[node]
+            params[node] = validate(NODE_SPECS[node](v, f"{node}: "), v, f"{node}: ")
+    if bag is not None and Path(bag).exists():
+        import shutil
+
+        shutil.rmtree(bag)
+    summary, res = execute(mode, config, motor, params, duration, bag, progress=None)
+    window = (32.0, 36.0) if duration >= 36.0 else (max(0.0, duration - 4.0), duration)
+    period = params[c.POSITION_CONTROLLER]["period_s"]
+    r = analyze(bag, window, period) if bag is not None else analyze_arrays(res, window, period, name)
+    r["wall_s"] = summary["wall_s"]
+    r["set"] = name
+    return name, r
+
+
+def run_jobs(jobs, workers, mode):
+    if mode == "engine" and workers > 1:
+        with ProcessPoolExecutor(workers) as ex:
+            return dict(ex.map(_run_one, jobs))
+    return dict(_run_one(j) for j in jobs)
+
+
+def _fmt(x):
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3e}"
+
+
+def findings(res: dict) -> list[str]:
+    """Section VII's qualitative findings, each with the measured numbers."""
+    g = lambda name, key="rms_e_theta_rad": res[name][key] if name in res else math.nan
+    out = []
+    a5, a15, p3, p7 = (g(n) for n in ("adaptive_learning_n5", "adaptive_learning_n15",
+                                      "repetitive_pade_m3", "repetitive_pade_m7"))
+    verdict = lambda ok: "**confirmed**" if ok else "**not confirmed**"
+    out.append(f"More Fourier terms give a smaller residual error: N = 15 {a15:.3e} rad vs N = 5 {a5:.3e} rad "
+               f"-- {verdict(a15 < a5)}.")
+    out.append(f"A higher Padé order gives a smaller residual error: m = 7 {p7:.3e} rad vs m = 3 {p3:.3e} rad "
+               f"-- {verdict(p7 < p3)}.")
+    for key, label in (("rms_e_iq_A", "e_iq"), ("rms_e_id_A", "e_id")):
+        x5, x15, y3, y7 = (g(n, key) for n in ("adaptive_learning_n5", "adaptive_learning_n15",
+                                               "repetitive_pade_m3", "repetitive_pade_m7"))
+        out.append(f"Larger N or m give smaller current tracking errors ({label} RMS): N = 5 {x5:.3e} A, "
+                   f"N = 15 {x15:.3e} A; m = 3 {y3:.3e} A, m = 7 {y7:.3e} A -- {verdict(x15 < x5 and y7 < y3)}.")
+    pairs = [("adaptive_learning_n15", "adaptive_learning_n15_pi_current"),
+             ("repetitive_pade_m7", "repetitive_pade_m7_pi_current"),
+             ("repetitive_delay", "repetitive_delay_pi_current")]
+    parts, ok = [], True
+    for learn, pi in pairs:
+        if learn in res and pi in res:
+            a, b = g(learn, "rms_e_iq_A"), g(pi, "rms_e_iq_A")
+            parts.append(f"{learn} {a:.3e} A vs PI current loops {b:.3e} A")
+            ok = ok and a < b
+    out.append("Learning in the current loops shrinks the current errors (e_iq RMS): " + "; ".join(parts)
+               + f" -- {verdict(ok)}.")
+    if "repetitive_pade_m7" in res:
+        tr = [t["rms_e_theta_rad"] for t in res["repetitive_pade_m7"]["trials"]]
+        worst = max(range(len(tr)), key=lambda i: tr[i]) + 1
+        out.append(f"The Padé controller's first trial (t <= 4 s) is not its worst: trial 1 {tr[0]:.3e} rad, "
+                   f"worst trial {worst} {max(tr):.3e} rad -- {verdict(worst != 1)}.")
+    if "repetitive_delay" in res:
+        tr = [t["rms_e_theta_rad"] for t in res["repetitive_delay"]["trials"]]
+        out.append(f"(For contrast, the delay-line scheme learns nothing in its first trial: trial 1 {tr[0]:.3e} rad "
+                   f"is its worst: {max(tr) == tr[0]}.)")
+    ratio = a15 / p7 if p7 else math.nan
+    out.append(f"Both learning controllers reach similar steady-state errors for large N and m: adaptive N = 15 "
+               f"{a15:.3e} rad, Padé m = 7 {p7:.3e} rad, ratio {ratio:.2f} -- {verdict(0.5 <= ratio <= 2.0)} "
+               f"(similar taken as within a factor 2).")
+    return out
+
+
+def compare(out: Path, mode: str = "engine", duration: float = 36.0, motor="config/motor.yaml",
+            jobs: int = 2, sets=SETS, config_dir: Path = CONFIG_DIR, echo=print) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    job_list = [(n, str(config_dir / f"{n}.yaml"), str(motor), mode, duration, str(out / "bags" / n), None)
+                for n in sets]
+    (out / "bags").mkdir(exist_ok=True)
+    res = run_jobs(job_list, jobs, mode)
+    wall = time.monotonic() - t0
+    lines = [f"# Paper reproduction: {duration:g} s per set, mode {mode}", "",
+             "RMS of e_theta over [32, 36] s, (21), on the measured position as the paper did.", ""]
+    tables = []
+    for title, names in (("Table II -- adaptive learning control", ["adaptive_learning_n5", "adaptive_learning_n15"]),
+                         ("Table III -- Padé repetitive learning control", ["repetitive_pade_m3", "repetitive_pade_m7"])):
+        t = [f"## {title}", "", "| set | measured [rad] | paper [rad] | measured / paper |", "|---|---|---|---|"]
+        for n in names:
+            if n in res:
+                m, p = res[n]["rms_e_theta_rad"], PAPER[n]
+                t.append(f"| {n} | {m:.3e} | {p:.3e} | {m / p:.2f} |")
+        tables.append("\n".join(t))
+    lines += tables
+    lines += ["", "## Every set", "",
+              "| set | RMS e_theta [rad] | true position [rad] | trial 1 [rad] | RMS e_id [A] | RMS e_iq [A] | "
+              "peak current [A] | wall [s] |", "|---|---|---|---|---|---|---|---|"]
+    for n in sets:
+        if n in res:
+            r = res[n]
+            lines.append(f"| {n} | {_fmt(r['rms_e_theta_rad'])} | {_fmt(r['rms_e_theta_true_rad'])} | "
+                         f"{_fmt(r['trials'][0]['rms_e_theta_rad'] if r['trials'] else None)} | "
+                         f"{_fmt(r['rms_e_id_A'])} | {_fmt(r['rms_e_iq_A'])} | {r['peak_phase_current_A']:.2f} | "
+                         f"{r['wall_s']:.1f} |")
+    plot = _convergence_plot(res, sets, out / "convergence.png")
+    lines += ["", "## Per-trial convergence", "", f"![per-trial RMS]({plot.name})", "",
+              "| set | " + " | ".join(f"trial {i + 1}" for i in range(max(len(r['trials']) for r in res.values())))
+              + " |", "|---|" + "---|" * max(len(r['trials']) for r in res.values())]
+    for n in sets:
+        if n in res:
+            lines.append(f"| {n} | " + " | ".join(_fmt(t["rms_e_theta_rad"]) for t in res[n]["trials"]) + " |")
+    lines += ["", "## Section VII, finding by finding", ""] + [f"- {f}" for f in findings(res)]
+    lines += ["", f"All runs: {wall:.1f} s of wall time. Bags: `{out / 'bags'}`."]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    (out / "results.json").write_text(json.dumps(res, indent=2))
+    if echo:
+        echo("\n\n".join(tables))
+        echo("")
+        for f in findings(res):
+            echo("- " + f.replace("**", ""))
+        echo(f"\nreport: {out / 'report.md'}  ({wall:.1f} s wall for {len(res)} runs)")
+    return res
+
+
+def _convergence_plot(res, sets, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(9, 5))
+    for n in sets:
+        if n in res:
+            tr = res[n]["trials"]
+            ax.semilogy([t["trial"] for t in tr], [t["rms_e_theta_rad"] for t in tr], marker="o", label=n)
+    ax.set_xlabel("trial (period T* = 4 s)")
+    ax.set_ylabel("RMS e_theta per trial [rad]")
+    ax.set_title("Per-trial convergence of every controller set")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def parse_grid(sets: list[str]) -> list[dict]:
+    """``["position_controller.mu_q=0.5,1,2", ...]`` -> every combination as {"node.param": value}."""
+    import yaml
+
+    axes = []
+    for item in sets:
+        key, _, values = item.partition("=")
+        if "." not in key or not values:
+            from stepper_sim.config import ConfigError
+
+            raise ConfigError(f"--set {item!r}: expected NODE.PARAM=V1,V2,...")
+        axes.append([(key, yaml.safe_load(v)) for v in values.split(",")])
+    return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
+
+
+def sweep(config, motor, sets, duration, out: Path, bags=True, jobs=2, echo=print):
+    grid = parse_grid(sets)
+    out.mkdir(parents=True, exist_ok=True)
+    job_list = [(f"point{i:03d}", str(config), str(motor), "engine", duration,
+                 str(out / f"point{i:03d}") if bags else None, point) for i, point in enumerate(grid)]
+    res = run_jobs(job_list, jobs, "engine")
+    keys = sorted({k for p in grid for k in p})
+    window = next(iter(res.values()))["window_s"]
+    head = "| point | " + " | ".join(keys) + f" | RMS e_theta [{window[0]:g}, {window[1]:g}] s [rad] |"
+    rows = [head, "|---" * (len(keys) + 2) + "|"]
+    for j in job_list:
+        name, point = j[0], j[-1]
+        rows.append(f"| {name} | " + " | ".join(str(point[k]) for k in keys) + f" | {res[name]['rms_e_theta_rad']:.4e} |")
+    (out / "sweep.md").write_text("\n".join(rows) + "\n")
+    (out / "sweep.json").write_text(json.dumps({"grid": grid, "results": res}, indent=2))
+    if echo:
+        echo("\n".join(rows))
+        echo(f"table: {out / 'sweep.md'}")
+    return res
+
+
+def block_costs(config, motor, steps=4000) -> dict:
+    """Mean wall time per step of each block, us (the plant stepped with the controller's voltages)."""
+    from stepper_control.controllers import CurrentController, PositionController
+    from stepper_control.kalman import SpeedFilter
+    from stepper_sim.config import load_run
+    from stepper_sim.plant import MotorPlant
+
+    p = load_run(config, motor)
+    blocks = {"plant": MotorPlant(p[c.PLANT]), "speed_filter": SpeedFilter(p[c.SPEED_FILTER]),
+              "position_controller": PositionController(p[c.POSITION_CONTROLLER]),
+              "current_controller": CurrentController(p[c.CURRENT_CONTROLLER])}
+    cost = dict.fromkeys(blocks, 0.0)
+    pl, sf, pc, cc = blocks.values()
+    clock = time.perf_counter
+    for _ in range(steps):
+        t = clock(); m = pl.measure(); cost["plant"] += clock() - t
+        t = clock(); _, w = sf.step(m.theta_rad); cost["speed_filter"] += clock() - t
+        t = clock(); po = pc.step(m.theta_rad, w, m.i_a_A, m.i_b_A); cost["position_controller"] += clock() - t
+        t = clock(); co = cc.step(m.theta_rad, w, m.i_a_A, m.i_b_A, po[9], po[10], po[8])
+        cost["current_controller"] += clock() - t
+        t = clock(); pl.step(co[0], co[1]); cost["plant"] += clock() - t
+    return {k: v / steps * 1e6 for k, v in cost.items()}
+
+
+def bench(config, motor, duration, modes, echo=print):
+    import tempfile
+
+    from stepper_sim.cli import execute
+    from stepper_sim.config import load_run
+
+    params = load_run(config, motor)
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        for mode in modes:
+            bag = None if mode == "engine-no-bag" else Path(d) / mode
+            summary, _ = execute("engine" if mode.startswith("engine") else mode, config, motor, params,
+                                 duration, bag, progress=None)
+            rows.append((mode, Path(config).stem, duration, summary["wall_s"], summary["real_time_factor"]))
+            if echo:
+                echo(f"{mode:14s} {Path(config).stem:28s} {duration:8g} s {summary['wall_s']:8.2f} s wall "
+                     f"RTF {summary['real_time_factor']:8.2f}")
+    if echo:
+        echo(f"\n{'mode':14s} {'controller set':28s} {'sim [s]':>8s} {'wall [s]':>9s} {'RTF':>8s}")
+        for r in rows:
+            echo(f"{r[0]:14s} {r[1]:28s} {r[2]:8g} {r[3]:9.2f} {r[4]:8.2f}")
+        echo("\nper-step cost of each block [us]:")
+        for k, v in block_costs(config, motor).items():
+            echo(f"  {k:22s} {v:8.1f}")
+    return rows

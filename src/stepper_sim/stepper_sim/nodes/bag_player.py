@@ -1,0 +1,96 @@
+"""``bag_player``: publishes a recorded bag on its topics (a stand-in for ``ros2 bag play``).
+
+Messages go out in recorded order, as the CDR bytes that were recorded, with
+the recorded ``/clock`` among them, so that nodes following /clock see the
+run as it happened. ``rate`` R > 0 paces them at R times real time; R = 0
+publishes as fast as the subscribers take them, keeping the order.
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+
+from stepper_interfaces import contract as c
+from stepper_interfaces.node_utils import STOP, main_for
+from stepper_interfaces.params import ParamSpec, declare
+
+PLAYER_PARAMS = (
+    ParamSpec("bag_path", "", "bag folder to play", check=lambda v: None if v else "must name a bag"),
+    ParamSpec("rate", 1.0, "playback speed, times real time; 0: as fast as possible, in order", 0.0, 1e6),
+    ParamSpec("topics", [""], "topics to play (empty: all the bag's topics)"),
+    ParamSpec("start_s", 0.0, "first recorded time to play [s]", 0.0, 1e6),
+    ParamSpec("end_s", 0.0, "last recorded time to play [s]; 0: to the end", 0.0, 1e6),
+    ParamSpec("wait_for_subscribers", 0, "before playing, wait until every played topic has this "
+              "many subscribers", 0, 100),
+    ParamSpec("startup_timeout_s", 60.0, "wall time to wait for those subscribers [s]", 0.1, 3600.0),
+)
+
+
+class BagPlayerNode(Node):
+    def __init__(self):
+        super().__init__("bag_player")
+        p = declare(self, PLAYER_PARAMS)
+        topics = p["topics"]
+        from stepper_sim.analysis import _reader
+
+        self.reader = _reader(p["bag_path"])
+        conns = [x for x in self.reader.connections if not topics or x.topic in topics]
+        unknown = set(topics) - {x.topic for x in conns}
+        if unknown:
+            from stepper_interfaces.params import ParameterError
+
+            raise ParameterError(f"bag_player: topics = {sorted(unknown)}: not in {p['bag_path']}")
+        self.pubs = {}
+        for x in conns:
+            topic = c.TOPIC_BY_NAME.get(x.topic)
+            msg_class = topic.msg_class if topic else _msg_class(x.msgtype)
+            self.pubs[x.topic] = self.create_publisher(msg_class, x.topic, c.qos())
+        self.conns = conns
+        self.p = p
+        self.count = 0
+        self.done = False
+        self.exit_status = 0
+        self.timer = self.create_timer(0.01, self.start)
+
+    def start(self):
+        p = self.p
+        if any(pub.get_subscription_count() < p["wait_for_subscribers"] for pub in self.pubs.values()):
+            return
+        self.timer.cancel()
+        start_ns = round(p["start_s"] * 1e9)
+        end_ns = round(p["end_s"] * 1e9) if p["end_s"] > 0 else None
+        rate = p["rate"]
+        t_wall0 = first = None
+        for conn, t_ns, raw in self.reader.messages(connections=self.conns, start=start_ns,
+                                                    stop=None if end_ns is None else end_ns + 1):
+            if rate > 0:
+                if first is None:
+                    first, t_wall0 = t_ns, time.monotonic()
+                delay = t_wall0 + (t_ns - first) * 1e-9 / rate - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            self.pubs[conn.topic].publish(raw)
+            self.count += 1
+            if STOP.is_set():
+                break
+        for pub in self.pubs.values():
+            pub.wait_for_all_acked(Duration(seconds=10.0))
+        self.get_logger().info(f"played {self.count} messages")
+        self.done = True
+
+    def destroy_node(self):
+        self.reader.close()
+        super().destroy_node()
+
+
+def _msg_class(msgtype: str):
+    pkg, _, name = msgtype.split("/")
+    return getattr(__import__(f"{pkg}.msg", fromlist=[name]), name)
+
+
+main = main_for(BagPlayerNode)
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,87 @@
+"""The paper's figures, as PNG files, from a bag alone.
+
+* ``e_theta.png``       -- rotor position tracking error (Figs. 5, 9, 11, 15)
+* ``speed_learning.png`` -- omega, e_omega, the learning estimate, i_q* (Figs. 6, 12)
+* ``phase_currents.png`` -- i_a, i_b (Figs. 7, 13)
+* ``current_errors.png`` -- e_id, e_iq (Figs. 8, 10, 14, 16)
+* ``trial_rms.png``      -- RMS of e_theta per trial (21)
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _figure(rows, title):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(rows, 1, figsize=(9, 2.2 * rows + 0.8), sharex=True, squeeze=False)
+    fig.suptitle(title)
+    return fig, [a[0] for a in axes]
+
+
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return path
+
+
+def write_plots(bag, out_dir, cols=None, result=None) -> list[Path]:
+    """Write the figures of ``bag`` into ``out_dir``; returns the files written."""
+    from stepper_sim.analysis import analyze, load_columns
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    cols = cols if cols is not None else load_columns(bag)
+    result = result if result is not None else analyze(bag, (0.0, float(cols["t"][-1])))
+    name = result.get("controller_set", Path(bag).name)
+    t = cols["t"]
+    files = []
+
+    fig, (ax,) = _figure(1, f"{name}: rotor position tracking error")
+    ax.plot(t, cols["pos.e_theta_rad"], lw=0.6)
+    ax.set_ylabel("e_theta [rad]")
+    ax.set_xlabel("t [s]")
+    ax.grid(True, alpha=0.3)
+    files.append(_save(fig, out / "e_theta.png"))
+
+    fig, axes = _figure(4, f"{name}: speed, speed error, learning estimate, i_q*")
+    series = [("true.omega_rad_s", "omega [rad/s]"), ("pos.e_omega_rad_s", "e_omega [rad/s]"),
+              ("pos.learning_A", "learning estimate [A]"), ("pos.i_q_ref_A", "i_q* [A]")]
+    for ax, (key, label) in zip(axes, series):
+        ax.plot(t, cols[key], lw=0.6)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    files.append(_save(fig, out / "speed_learning.png"))
+
+    fig, axes = _figure(2, f"{name}: stator phase currents")
+    for ax, key, label in zip(axes, ("true.i_a_A", "true.i_b_A"), ("i_a [A]", "i_b [A]")):
+        ax.plot(t, cols[key], lw=0.4)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    files.append(_save(fig, out / "phase_currents.png"))
+
+    fig, axes = _figure(2, f"{name}: (d, q) stator current tracking errors")
+    for ax, key, label in zip(axes, ("cur.e_id_A", "cur.e_iq_A"), ("e_id [A]", "e_iq [A]")):
+        ax.plot(t, cols[key], lw=0.4)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    files.append(_save(fig, out / "current_errors.png"))
+
+    fig, (ax,) = _figure(1, f"{name}: RMS of e_theta per trial (21)")
+    trials = result["trials"]
+    ax.bar([tr["trial"] for tr in trials], [tr["rms_e_theta_rad"] for tr in trials])
+    ax.set_xlabel("trial (period T*)")
+    ax.set_ylabel("RMS e_theta [rad]")
+    ax.set_yscale("log")
+    ax.grid(True, alpha=0.3, axis="y")
+    files.append(_save(fig, out / "trial_rms.png"))
+    return files
