@@ -5,7 +5,7 @@ STAMP := $(VENV)/.installed
 PKGS := src/stepper_interfaces src/stepper_control src/stepper_sim
 SETUP := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg)
 
-.PHONY: run test bench clean
+.PHONY: run paper test bench clean
 
 $(STAMP): requirements.txt $(SETUP)
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -14,14 +14,18 @@ $(STAMP): requirements.txt $(SETUP)
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(VENV)/bin/stepper run --config config/pi_baseline.yaml --duration 36 --bag bags/pi_baseline_36s --overwrite
-	$(VENV)/bin/stepper analyze bags/pi_baseline_36s
+	$(VENV)/bin/stepper run --config config/adaptive_learning_n15.yaml --duration 36 \
+	  --bag bags/adaptive_learning_n15_36s --overwrite --plots out/adaptive_learning_n15_36s
+
+paper: $(STAMP)
+	$(VENV)/bin/stepper compare --out out/compare
 
 test: $(STAMP)
 	$(PY) -m pytest -q tests
 
 bench: $(STAMP)
 	$(PY) scripts/bench_run.py
+	$(VENV)/bin/stepper bench
 
 clean:
 	rm -rf $(VENV) build install log

@@ -107,6 +107,8 @@ def cmd_run(a) -> int:
 
         for f in write_plots(bag, a.plots):
             print(f"plot: {f}")
+    if bag is not None:
+        print(f"bag: {bag}  (stepper info {bag}; stepper analyze {bag} --plots DIR; stepper replay {bag})")
     return 0
 
 
