@@ -20,7 +20,7 @@ def ros_env():
 
 
 def ideal_plant(**over):
-    """Plant parameters without sensor noise or ADC quantisation."""
-    p = {"current_noise_std_A": 0.0, "current_adc_bits": 0}
+    """Plant parameters without sensor noise, ADC quantisation or drive trips."""
+    p = {"current_noise_std_A": 0.0, "current_adc_bits": 0, "trip_current_A": 1e308, "trip_speed_rad_s": 1e308}
     p.update(over)
     return p

@@ -68,7 +68,10 @@ def test_every_per_step_topic_has_one_message_per_step(bag):
             stamps[conn.topic].append(t)
     expected = [c.step_to_ns(k) for k in range(STEPS)]
     for topic, ts in stamps.items():
-        assert sorted(ts) == expected, topic                       # none lost, none twice
+        if c.TOPIC_BY_NAME[topic].per_step:
+            assert sorted(ts) == expected, topic                   # none lost, none twice
+        else:
+            assert ts == [], topic                                 # no fault in a good run
 
 
 def test_mcap_reader_with_ros2_decoder_opens_the_bag(bag):
@@ -82,7 +85,7 @@ def test_mcap_reader_with_ros2_decoder_opens_the_bag(bag):
         for schema, channel, message, decoded in reader.iter_decoded_messages():
             assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
-    assert counts == {t.name: STEPS for t in c.TOPICS}
+    assert counts == {t.name: STEPS for t in c.TOPICS if t.per_step}
 
 
 def test_the_loop_tracked(bag):

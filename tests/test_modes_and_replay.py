@@ -34,7 +34,7 @@ def test_three_modes_write_bit_identical_payloads(tmp_path, name):
         bags[mode] = tmp_path / mode
         execute(mode, cfg, motor, params, 2.0, bags[mode])
     ref = payloads(bags["engine"])
-    assert set(ref) == {t.name for t in c.TOPICS}
+    assert set(ref) == {t.name for t in c.TOPICS if t.per_step}    # and no fault
     for topic, msgs in ref.items():
         assert len(msgs) == 8001
     for mode in ("composed", "processes"):

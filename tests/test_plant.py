@@ -141,3 +141,16 @@ def test_computation_delay_holds_the_command_one_sample():
     assert p.u_applied == (0.0, 0.0)
     p.step(0.0, 0.0)
     assert p.u_applied[0] == pytest.approx(5.0)
+
+
+def test_drive_trips_on_overcurrent_and_stays_off():
+    from stepper_sim.plant import PlantTrip
+
+    p = MotorPlant(ideal_plant(trip_current_A=5.0))
+    with pytest.raises(PlantTrip) as e:
+        for _ in range(4000):
+            p.step(40.0, 0.0)                            # 40 V on 0.4 ohm: far beyond 5 A
+    assert e.value.fault == "overcurrent" and e.value.values["i_a_A"] > 5.0
+    assert p.u_applied == (0.0, 0.0)
+    with pytest.raises(PlantTrip):
+        p.step(0.0, 0.0)                                 # a tripped drive stays tripped

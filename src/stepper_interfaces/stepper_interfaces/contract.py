@@ -166,13 +166,29 @@ CURRENT_OUTPUT = Topic("/current_controller/output", ARRAY, CURRENT_CONTROLLER,
                        (PLANT,), CURRENT_OUTPUT_LAYOUT)
 """Phase voltage commands u_a, u_b (plus the current loop's diagnostics)."""
 
+FAULT = Topic("/motor/fault", "diagnostic_msgs/msg/DiagnosticArray", PLANT, (), per_step=False)
+"""Published once when the drive trips: level ERROR, the fault, its time and the values."""
+
 TOPICS = (CLOCK, ENCODER, PHASE_CURRENTS, TRUE_STATE, SPEED_ESTIMATE,
-          POSITION_OUTPUT, CURRENT_OUTPUT)
+          POSITION_OUTPUT, CURRENT_OUTPUT, FAULT)
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 
 
-def topics_of(producer: str) -> tuple[Topic, ...]:
-    return tuple(t for t in TOPICS if t.producer == producer)
+def topics_of(producer: str, per_step_only: bool = True) -> tuple[Topic, ...]:
+    return tuple(t for t in TOPICS if t.producer == producer and (t.per_step or not per_step_only))
+
+
+def fault_message(t_ns: int, fault: str, text: str, values: dict):
+    """The DiagnosticArray of a drive trip (published on FAULT)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    msg = DiagnosticArray()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(t_ns)
+    st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name=f"{PLANT}: {fault}", message=text,
+                          hardware_id="simulated hybrid step motor drive")
+    st.values = [KeyValue(key=k, value=repr(float(v))) for k, v in values.items()]
+    msg.status = [st]
+    return msg
 
 
 def qos():

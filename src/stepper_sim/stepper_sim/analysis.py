@@ -25,17 +25,46 @@ class BagError(ValueError):
     """A bag that cannot be analysed; the message says why in one line."""
 
 
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _check_mcap(path: Path):
+    """A bag whose MCAP file has no valid footer and summary was not closed (or was cut)."""
+    from mcap.reader import make_reader
+
+    files = sorted(path.glob("*.mcap"))
+    for f in files:
+        try:
+            with open(f, "rb") as fh:
+                summary = make_reader(fh).get_summary()
+        except Exception as exc:
+            raise BagError(f"{path}: {f.name} is truncated or damaged ({_one_line(exc)}); "
+                           f"try `stepper bag repair {path}`") from None
+        if summary is None:
+            raise BagError(f"{path}: {f.name} has no summary (its writer did not close it); "
+                           f"try `stepper bag repair {path}`")
+
+
 def _reader(path):
     from rosbags.rosbag2 import Reader
 
     path = Path(path)
     if not path.exists():
         raise BagError(f"{path}: no such bag")
+    if path.is_dir() and not any(path.iterdir()):
+        raise BagError(f"{path}: empty folder, not a bag")
     try:
         reader = Reader(path)
         reader.open()
     except Exception as exc:  # rosbags raises several types for broken bags
-        raise BagError(f"{path}: not a readable rosbag2 bag ({exc})") from None
+        raise BagError(f"{path}: not a readable rosbag2 bag ({_one_line(exc)}); if its recorder died, "
+                       f"try `stepper bag repair {path}`") from None
+    try:
+        _check_mcap(path)
+    except BagError:
+        reader.close()
+        raise
     return reader
 
 
@@ -59,7 +88,7 @@ def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
             for conn, _t, data in reader.messages(connections=conns):
                 raw[conn.topic].append(data)
         except Exception as exc:
-            raise BagError(f"{path}: bag is damaged ({exc})") from None
+            raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
     finally:
         reader.close()
     out = {}

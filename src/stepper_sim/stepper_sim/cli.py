@@ -41,7 +41,8 @@ def run_info_for(config, motor, params) -> dict:
     }
 
 
-def execute(mode, config, motor, params, duration, bag, compress=True, stall_timeout=30.0, progress=None):
+def execute(mode, config, motor, params, duration, bag, compress=True, stall_timeout=30.0, progress=None,
+            input_timeout=10.0, localhost_only=True):
     """Run one configuration in ``mode``; returns (summary, in-memory result or None)."""
     import time
 
@@ -60,7 +61,7 @@ def execute(mode, config, motor, params, duration, bag, compress=True, stall_tim
     files.update({n: Path(config) for n in c.CONTROL_NODES})
     runner = run_graph if mode == "processes" else run_composed
     return runner(files, bag, duration, run_info=info, compress=compress, stall_timeout_s=stall_timeout,
-                  progress=progress), None
+                  progress=progress, input_timeout_s=input_timeout, localhost_only=localhost_only), None
 
 
 def cmd_run(a) -> int:
@@ -85,7 +86,8 @@ def cmd_run(a) -> int:
     print(f"stepper run: {Path(a.config).stem}, {a.duration:g} s simulated, mode {a.mode}{where}", flush=True)
     try:
         summary, res = execute(a.mode, a.config, a.motor, params, a.duration, bag, not a.no_compress,
-                               a.stall_timeout, progress=lambda s: print(s, flush=True))
+                               a.stall_timeout, progress=lambda s: print(s, flush=True),
+                               input_timeout=a.input_timeout, localhost_only=not a.network)
     except RunError as exc:
         return _fail(str(exc), 1)
     except KeyboardInterrupt:
@@ -171,6 +173,20 @@ def cmd_replay(a) -> int:
         return 130
 
 
+def cmd_bag_repair(a) -> int:
+    from stepper_sim.bag import repair
+
+    try:
+        counts = repair(a.bag, a.out)
+    except (OSError, ValueError) as exc:
+        return _fail(str(exc), 1)
+    out = a.out or Path(a.bag).with_name(Path(a.bag).name + "_repaired")
+    print(f"repaired bag: {out}")
+    for topic, n in counts.items():
+        print(f"  {topic:32s} {n:8d}")
+    return 0
+
+
 def cmd_compare(a) -> int:
     from stepper_sim.compare import compare
 
@@ -225,6 +241,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--plots", metavar="DIR", help="also write the paper's figures as PNG into DIR")
     r.add_argument("--stall-timeout", type=float, default=30.0,
                    help="wall seconds without progress before the run is stopped (default %(default)s)")
+    r.add_argument("--input-timeout", type=float, default=10.0,
+                   help="wall seconds the plant waits for a step's voltages before it stops the run "
+                        "naming the missing topic (default %(default)s)")
+    r.add_argument("--network", action="store_true",
+                   help="let DDS discovery leave this machine (default: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)")
     r.set_defaults(func=cmd_run)
     an = sub.add_parser("analyze", help="RMS of e_theta (21), per-trial RMS, current errors, from a bag")
     an.add_argument("bag")
@@ -248,6 +269,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--network", action="store_true",
                     help="let DDS discovery leave this machine (default: LOCALHOST only)")
     rp.set_defaults(func=cmd_replay)
+    bg = sub.add_parser("bag", help="bag tools")
+    bsub = bg.add_subparsers(dest="bag_command", required=True)
+    rep = bsub.add_parser("repair", help="recover every complete chunk of a bag whose recorder died")
+    rep.add_argument("bag")
+    rep.add_argument("--out", help="repaired bag folder (default BAG_repaired)")
+    rep.set_defaults(func=cmd_bag_repair)
     cp = sub.add_parser("compare", help="the paper's sets for 36 s each: Tables II and III, report.md")
     cp.add_argument("--out", default="out/compare", help="report folder (default %(default)s)")
     cp.add_argument("--mode", choices=MODES, default="engine")

@@ -13,7 +13,7 @@ from stepper_control.controllers import CurrentController, PositionController
 from stepper_control.kalman import SpeedFilter
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_sim.plant import MotorPlant
+from stepper_sim.plant import MotorPlant, PlantTrip
 
 _POS = c.POSITION_OUTPUT_LAYOUT.index
 _I_D_REF, _I_Q_REF, _DLEARN = (_POS[k] - 2 for k in ("i_d_ref_A", "i_q_ref_A", "dlearning_A_s"))
@@ -64,7 +64,18 @@ def run_blocks(params: dict, duration_s: float, bag=None, compress: bool = True,
                 write(c.POSITION_OUTPUT.name, t_ns, enc_pos(t_ns, po))
                 write(c.CURRENT_OUTPUT.name, t_ns, enc_out(t_ns, co))
             if k < n - 1:
-                plant.step(co[0], co[1])
+                try:
+                    plant.step(co[0], co[1])
+                except PlantTrip as trip:
+                    if writer is not None:
+                        from rclpy.serialization import serialize_message
+
+                        t_ns = c.step_to_ns(plant.k)
+                        write(c.FAULT.name, t_ns, serialize_message(
+                            c.fault_message(t_ns, trip.fault, str(trip), trip.values)))
+                    from stepper_sim.launcher import RunError
+
+                    raise RunError(f"{c.PLANT} stopped the run: {trip}") from None
     finally:
         if writer is not None:
             writer.close()

@@ -93,6 +93,16 @@ class Child:
         return "\n".join("    " + line for line in (text + self.lines)[-n:])
 
 
+def _last_error(ch: Child) -> str:
+    """The plant's own error line (its log), else the tail of its output."""
+    try:
+        lines = ch.log.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        lines = []
+    errors = [line.split("]: ", 1)[-1] for line in lines if "ERROR" in line or "error:" in line]
+    return errors[-1] if errors else ch.tail()
+
+
 def stop_all(children, grace_s: float = 5.0):
     """SIGINT every live child (the recorder last), then SIGKILL what is left after ``grace_s``."""
     for ch in sorted(children, key=lambda ch: ch.name == c.RECORDER):
@@ -107,10 +117,11 @@ def stop_all(children, grace_s: float = 5.0):
             ch.proc.wait()
 
 
-def run_params(bag, duration_s, compress, info_file, overrides=None) -> dict:
+def run_params(bag, duration_s, compress, info_file, overrides=None, input_timeout_s=10.0) -> dict:
     """The parameters a run adds to the parameter files, by node."""
     out = {n: {"wait_for_recorder": True} for n in c.GRAPH_NODES}
     out[c.PLANT]["duration_s"] = float(duration_s)
+    out[c.PLANT]["input_timeout_s"] = float(input_timeout_s)
     out[c.RECORDER] = {"bag_path": str(bag), "stop_after_s": float(duration_s), "compress": bool(compress),
                        "run_info_file": str(info_file)}
     for node, values in (overrides or {}).items():
@@ -118,19 +129,20 @@ def run_params(bag, duration_s, compress, info_file, overrides=None) -> dict:
     return out
 
 
-def write_run_params(path: Path, bag, duration_s, compress, info_file, overrides=None) -> Path:
+def write_run_params(path: Path, bag, duration_s, compress, info_file, overrides=None,
+                     input_timeout_s=10.0) -> Path:
     """A ROS 2 parameter file with :func:`run_params` (one section per node)."""
     import yaml
 
     doc = {n: {"ros__parameters": v} for n, v in run_params(bag, duration_s, compress, info_file,
-                                                                overrides).items()}
+                                                                overrides, input_timeout_s).items()}
     path.write_text(yaml.safe_dump(doc))
     return path
 
 
 def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
               run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
-              localhost_only: bool = True, progress=print) -> dict:
+              localhost_only: bool = True, progress=print, input_timeout_s: float = 10.0) -> dict:
     """Run the node graph as processes until ``duration_s`` of simulated time is recorded.
 
     ``params_files`` maps node name -> parameter file. Returns a summary
@@ -142,7 +154,8 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
     work = Path(tempfile.mkdtemp(prefix="stepper-run-"))
     info_file = work / "run_info.json"
     info_file.write_text(json.dumps(run_info or {}))
-    run_file = write_run_params(work / "run.yaml", bag, duration_s, compress, info_file, overrides)
+    run_file = write_run_params(work / "run.yaml", bag, duration_s, compress, info_file, overrides,
+                                input_timeout_s)
     children: list[Child] = []
     t0 = time.monotonic()
     state = {"sim_t": 0.0, "changed": t0, "closed": False}
@@ -186,6 +199,12 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
                     continue
                 if ch.name == c.PLANT and rc == 0:
                     continue
+                if ch.name == c.PLANT:
+                    raise RunError(f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}")
+                if ch.name == c.RECORDER:
+                    raise RunError(f"node {c.RECORDER} died (exit status {rc}) at t = {state['sim_t']:.3f} s "
+                                   f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
+                                   f"every complete chunk")
                 raise RunError(f"node {ch.name} died (exit status {rc}) at t = {state['sim_t']:.3f} s "
                                f"simulated; its last output:\n{ch.tail()}")
             rec = children[0]
@@ -209,7 +228,7 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
 
 def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
                  run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
-                 localhost_only: bool = True, progress=print) -> dict:
+                 localhost_only: bool = True, progress=print, input_timeout_s: float = 10.0) -> dict:
     """Every node and the recorder in this process under one EventsExecutor, real DDS topics."""
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -228,7 +247,8 @@ def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *,
     work = Path(tempfile.mkdtemp(prefix="stepper-composed-"))
     info_file = work / "run_info.json"
     info_file.write_text(json.dumps(run_info or {}))
-    run_file = write_run_params(work / "run.yaml", bag, duration_s, compress, info_file, overrides)
+    run_file = write_run_params(work / "run.yaml", bag, duration_s, compress, info_file, overrides,
+                                input_timeout_s)
     files = list(dict.fromkeys(str(f) for f in params_files.values())) + [str(run_file)]
     args = ["stepper", "--ros-args"] + [a for f in files for a in ("--params-file", f)]
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -250,7 +270,7 @@ def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *,
             ex.spin_once(timeout_sec=0.05)
             now = time.monotonic()
             if plant.done and plant.exit_status:
-                raise RunError(f"node {c.PLANT} stopped the run at t = {recorder.sim_t:.3f} s simulated")
+                raise RunError(f"{c.PLANT} stopped the run: {plant.error_text}")
             if recorder.sim_t != last_t:
                 last_t, changed = recorder.sim_t, now
             elif now - changed > stall_timeout_s:

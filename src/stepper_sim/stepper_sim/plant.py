@@ -69,6 +69,10 @@ PLANT_PARAMS = (
     ParamSpec("current_adc_bits", 12, "ADC resolution of the current channels [bit] (0: not quantised)", 0, 24),
     ParamSpec("current_sensor_range_A", 10.0, "full-scale range of the current channels, +/- [A]", 1e-3, 1000.0),
     ParamSpec("seed", 1, "seed of the sensor noise generator [-]", 0, 2**31 - 1),
+    # drive protection (trips like a real drive)
+    ParamSpec("trip_current_A", 12.0, "phase current trip level of the drive [A] (2x rated 6 A, assumed)",
+              1e-3, 1e308),
+    ParamSpec("trip_speed_rad_s", 60.0, "overspeed trip level [rad/s] (~570 rpm, assumed)", 1e-3, 1e308),
     # integration and initial state
     ParamSpec("substeps", 2, "RK4 steps per sample Ts [-] (justified by tests/test_plant.py::test_convergence)", 1, 1000),
     ParamSpec("initial_theta_rad", math.pi, "theta(0) [rad] (paper: pi, link vertical)", -1e6, 1e6),
@@ -79,6 +83,16 @@ PLANT_PARAMS = (
 def plant_config(values: dict | None = None, where: str = "motor_plant: ") -> dict:
     """Validated plant parameters (defaults for what ``values`` leaves out)."""
     return validate(PLANT_PARAMS, values or {}, where)
+
+
+class PlantTrip(RuntimeError):
+    """The drive tripped: ``fault`` ('non-finite state', 'overcurrent', 'overspeed'),
+    ``t_s`` the simulated time, ``values`` the state that tripped it."""
+
+    def __init__(self, fault: str, t_s: float, values: dict):
+        self.fault, self.t_s, self.values = fault, t_s, values
+        vals = ", ".join(f"{k} = {v:.6g}" for k, v in values.items())
+        super().__init__(f"drive trip: {fault} at t = {t_s:.6f} s ({vals})")
 
 
 @dataclass
@@ -163,6 +177,7 @@ class MotorPlant:
         self._pending = (0.0, 0.0)  # command held back by the computation delay
         self.u_applied = (0.0, 0.0)
         self.bus = (0.0, self.bridges.v_bus, False, False)  # i_bus, v_bus, saturated, limited
+        self.tripped = None
 
     # ---- physics -----------------------------------------------------------
     def _harmonics(self, x):
@@ -274,6 +289,8 @@ class MotorPlant:
 
     def step(self, u_a_cmd: float, u_b_cmd: float):
         """Apply the commanded phase voltages [V] over one sample and advance to t_k+1."""
+        if self.tripped:
+            raise PlantTrip(self.tripped, self.k * self.ts, {})
         if self.delay:
             (u_a_cmd, u_b_cmd), self._pending = self._pending, (u_a_cmd, u_b_cmd)
         theta, omega, ia, ib = self.x
@@ -285,6 +302,26 @@ class MotorPlant:
         else:
             self.x = self._rk4(self.x, da * v, db * v, self.ts / self.substeps, self.substeps)
         self.k += 1
+        self._protect()
+
+    def _protect(self):
+        """Trip like a real drive: bridges off (voltages zero), then raise :class:`PlantTrip`."""
+        theta, omega, ia, ib = self.x
+        values = {"theta_rad": theta, "omega_rad_s": omega, "i_a_A": ia, "i_b_A": ib}
+        fault = None
+        if not all(math.isfinite(v) for v in self.x):
+            fault = "non-finite state"
+        elif max(abs(ia), abs(ib)) > self.p["trip_current_A"]:
+            fault = "overcurrent"
+            values["trip_current_A"] = self.p["trip_current_A"]
+        elif abs(omega) > self.p["trip_speed_rad_s"]:
+            fault = "overspeed"
+            values["trip_speed_rad_s"] = self.p["trip_speed_rad_s"]
+        if fault:
+            self.tripped = fault
+            self.u_applied = (0.0, 0.0)
+            self._pending = (0.0, 0.0)
+            raise PlantTrip(fault, self.k * self.ts, values)
 
     def _switched_interval(self, x, da, db, v):
         """Unipolar centre-aligned PWM: a symmetric triangular carrier compared with

@@ -16,7 +16,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (main_for, make_publishers, recorder_param_specs,
                                            subscribe_raw, subscribers_matched)
 from stepper_interfaces.params import ParamSpec, declare
-from stepper_sim.plant import PLANT_PARAMS, MotorPlant
+from stepper_sim.plant import PLANT_PARAMS, MotorPlant, PlantTrip
 
 RUN_PARAMS = (
     ParamSpec("duration_s", 0.0, "simulated time to run [s]; 0: until stopped", 0.0, 1e6),
@@ -35,6 +35,7 @@ class MotorPlantNode(Node):
         self.startup_timeout = p["startup_timeout_s"]
         self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_recorder"],
                                     p["wait_for_consumers"])
+        self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
         self.true = cdr.CODECS[c.TRUE_STATE.name]
         self.voltages = cdr.CODECS[c.CURRENT_OUTPUT.name]
@@ -42,6 +43,7 @@ class MotorPlantNode(Node):
         self.ua, self.ub = (c.CURRENT_OUTPUT_LAYOUT.index[n] for n in ("u_a_V", "u_b_V"))
         self.done = False
         self.exit_status = 0
+        self.error_text = ""
         self.started = time.monotonic()
         self.waiting_since = None
         self.timer = self.create_timer(0.01, self.on_timer)
@@ -60,6 +62,7 @@ class MotorPlantNode(Node):
                       f"(t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s) after {self.input_timeout} s")
 
     def fail(self, text):
+        self.error_text = text
         self.get_logger().error(text)
         self.exit_status = 1
         self.done = True
@@ -83,8 +86,19 @@ class MotorPlantNode(Node):
         if self.last_step is not None and self.plant.k >= self.last_step:
             self.finish()
             return
-        self.plant.step(data[self.ua], data[self.ub])
+        try:
+            self.plant.step(data[self.ua], data[self.ub])
+        except PlantTrip as trip:
+            self.trip(trip)
+            return
         self.publish_step()
+
+    def trip(self, trip):
+        """Publish the fault (recorded), then end the run with a non-zero status."""
+        self.fault_pub.publish(c.fault_message(c.step_to_ns(self.plant.k), trip.fault, str(trip), trip.values))
+        self.fault_pub.wait_for_all_acked(Duration(seconds=5.0))
+        self.fail(str(trip))
+        self.exit_status = 3
 
     def finish(self):
         for pub, _ in self.pubs.values():
