@@ -53,7 +53,7 @@ def execute(mode, config, motor, params, duration, bag, compress=True, stall_tim
         from stepper_sim.engine import run_blocks
 
         t0 = time.monotonic()
-        res = run_blocks(params, duration, bag=bag, compress=compress, run_info=info)
+        res = run_blocks(params, duration, bag=bag, compress=compress, run_info=info, fast=bag is None)
         wall = time.monotonic() - t0
         return {"wall_s": wall, "simulated_s": duration, "real_time_factor": duration / wall,
                 "domain_id": None, "recorder": ""}, res
@@ -191,7 +191,7 @@ def cmd_compare(a) -> int:
     from stepper_sim.compare import compare
 
     try:
-        compare(Path(a.out), mode=a.mode, duration=a.duration, motor=a.motor, jobs=a.jobs)
+        compare(Path(a.out), mode=a.mode, duration=a.duration, motor=a.motor, jobs=a.jobs, bags=a.bags)
     except Exception as exc:  # a failed run is reported, not a traceback
         from stepper_sim.launcher import RunError
 
@@ -279,6 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--out", default="out/compare", help="report folder (default %(default)s)")
     cp.add_argument("--mode", choices=MODES, default="engine")
     cp.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    cp.add_argument("--bags", action="store_true",
+                    help="record a bag per set under OUT/bags (engine mode records none by default: "
+                         "the compiled kernel then runs each set in well under a second)")
     _add_run_args(cp)
     cp.set_defaults(func=cmd_compare)
     sw = sub.add_parser("sweep", help="a grid of parameter values in engine mode on all cores")

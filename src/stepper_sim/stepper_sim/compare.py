@@ -115,12 +115,14 @@ def findings(res: dict) -> list[str]:
 
 
 def compare(out: Path, mode: str = "engine", duration: float = 36.0, motor="config/motor.yaml",
-            jobs: int = 2, sets=SETS, config_dir: Path = CONFIG_DIR, echo=print) -> dict:
+            jobs: int = 2, sets=SETS, config_dir: Path = CONFIG_DIR, echo=print, bags: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
-    job_list = [(n, str(config_dir / f"{n}.yaml"), str(motor), mode, duration, str(out / "bags" / n), None)
-                for n in sets]
-    (out / "bags").mkdir(exist_ok=True)
+    bags = bags or mode != "engine"               # the node graph always records
+    job_list = [(n, str(config_dir / f"{n}.yaml"), str(motor), mode, duration,
+                 str(out / "bags" / n) if bags else None, None) for n in sets]
+    if bags:
+        (out / "bags").mkdir(exist_ok=True)
     res = run_jobs(job_list, jobs, mode)
     wall = time.monotonic() - t0
     lines = [f"# Paper reproduction: {duration:g} s per set, mode {mode}", "",
@@ -153,7 +155,9 @@ def compare(out: Path, mode: str = "engine", duration: float = 36.0, motor="conf
         if n in res:
             lines.append(f"| {n} | " + " | ".join(_fmt(t["rms_e_theta_rad"]) for t in res[n]["trials"]) + " |")
     lines += ["", "## Section VII, finding by finding", ""] + [f"- {f}" for f in findings(res)]
-    lines += ["", f"All runs: {wall:.1f} s of wall time. Bags: `{out / 'bags'}`."]
+    lines += ["", f"All runs: {wall:.1f} s of wall time."
+              + (f" Bags: `{out / 'bags'}`." if bags else " No bags (engine mode, compiled kernel); "
+                 "`stepper compare --bags` records one per set.")]
     (out / "report.md").write_text("\n".join(lines) + "\n")
     (out / "results.json").write_text(json.dumps(res, indent=2))
     if echo:

@@ -20,15 +20,27 @@ _I_D_REF, _I_Q_REF, _DLEARN = (_POS[k] - 2 for k in ("i_d_ref_A", "i_q_ref_A", "
 
 
 def run_blocks(params: dict, duration_s: float, bag=None, compress: bool = True,
-               run_info: dict | None = None) -> dict[str, np.ndarray]:
+               run_info: dict | None = None, fast: bool = False) -> dict[str, np.ndarray]:
     """Run the loop for ``duration_s`` of simulated time (stamps 0 .. duration inclusive).
 
     ``params`` maps node name -> validated parameters (see
     :func:`stepper_sim.config.load_run`). With ``bag`` (a folder) the run is
     recorded like the node graph records it. Returns ``{"t": ...}`` plus one
     array per element of the position and current controller layouts and of
-    the true state, prefixed ``pos.``, ``cur.`` and ``true.``.
+    the true state, prefixed ``pos.``, ``cur.`` and ``true.``. With ``fast``
+    and no bag, the compiled kernel (:mod:`stepper_sim.kernel`) runs the same
+    equations where it supports the configuration.
     """
+    if fast and bag is None:
+        from stepper_sim import kernel
+
+        if kernel.supported(params):
+            try:
+                return kernel.run_kernel(params, duration_s)
+            except PlantTrip as trip:
+                from stepper_sim.launcher import RunError
+
+                raise RunError(f"{c.PLANT} stopped the run: {trip}") from None
     plant = MotorPlant(params.get(c.PLANT))
     filt = SpeedFilter(params.get(c.SPEED_FILTER))
     pos = PositionController(params.get(c.POSITION_CONTROLLER))
