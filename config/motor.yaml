@@ -41,6 +41,6 @@ motor_plant:
     current_sensor_range_A: 10.0       # +/- full scale of the current channels [A] (assumed)
     seed: 1                            # seed of the sensor noise
     # --- integration and initial state -----------------------------------------
-    substeps: 2                        # RK4 steps per Ts (tests/test_plant.py::test_convergence)
+    substeps: 1                        # RK4 steps per Ts: 1 is within 1e-5 of an ADC LSB of 64 steps (tests/test_plant.py::test_convergence)
     initial_theta_rad: 3.141592653589793  # paper: theta(0) = pi, link vertical
     initial_omega_rad_s: 0.0           # paper: at rest

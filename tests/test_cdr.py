@@ -55,3 +55,20 @@ def test_rosbags_deserializes_our_bytes():
     for topic in (t for t in c.TOPICS if t.layout is not None):
         raw = cdr.CODECS[topic.name].encode(T_NS, range(topic.layout.size - 2))
         assert list(store.deserialize_cdr(raw, c.ARRAY).data)[2:] == list(range(topic.layout.size - 2))
+
+
+def test_fast_bag_writer_writes_what_rosbags_writes(tmp_path):
+    """BagWriter's fast path and rosbags' own Writer.write give byte-identical MCAP files."""
+    from stepper_sim.bag import BagWriter
+
+    files = []
+    for fast in (True, False):
+        w = BagWriter(tmp_path / str(fast) / "bag", c.TOPICS, compress=False)   # same name: same metadata
+        w._fast = fast
+        for k in range(3000):
+            t = c.step_to_ns(k)
+            w.write(c.CLOCK.name, t, cdr.encode_clock(t))
+            w.write(c.ENCODER.name, t, cdr.encode_joint_state(t, 0.001 * k))
+        w.close()
+        files.append(next((tmp_path / str(fast) / "bag").glob("*.mcap")).read_bytes())
+    assert files[0] == files[1]

@@ -22,17 +22,10 @@ def stepper(*args, timeout=300):
 
 
 def project_processes(marker: str):
-    """PIDs of live processes whose command line mentions ``marker``."""
-    found = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            if marker in cmd and str(os.getpid()) != d.name:
-                found.append((d.name, cmd))
-    return found
+    """Live processes whose command line mentions ``marker``."""
+    from stepper_sim.launcher import processes
+
+    return processes(lambda pid, ppid, cmd: marker in cmd and pid != os.getpid())
 
 
 @pytest.fixture(scope="module")

@@ -18,17 +18,9 @@ BASE = ["run", "--config", str(CONFIG / "pi_baseline.yaml"), "--motor", str(CONF
 
 
 def children_of(pid):
-    out = {}
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                stat = (d / "stat").read_text()
-                cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out[int(d.name)] = cmd
-    return out
+    from stepper_sim.launcher import processes
+
+    return processes(lambda p, ppid, cmd: ppid == pid)
 
 
 class Run:

@@ -66,12 +66,19 @@ def test_energy_balance_of_a_driven_run():
     assert copper + friction + stored == pytest.approx(e_in, rel=0.01)
 
 
-@pytest.mark.parametrize("electrical_hz", [5.0, 25.0])
-def test_convergence_justifies_two_rk4_steps(electrical_hz):
-    """Two RK4 steps per Ts are within 1e-3 of an encoder count and of an ADC LSB of
-    the 64-step solution, and the error falls like h^4."""
-    def final(n):
-        p = MotorPlant(ideal_plant(substeps=n))
+@pytest.mark.parametrize("electrical_hz", [5.0, 25.0, 100.0])
+def test_convergence_justifies_the_configured_rk4_steps(electrical_hz):
+    """The RK4 step count of config/motor.yaml is within 1e-3 of an encoder count and of an
+    ADC LSB of the 64-step solution over 0.1 s of a driven run (up to 100 Hz electrical,
+    2 rev/s, beyond anything the reference asks), and the error falls like h^4."""
+    from stepper_sim.config import load_param_file
+
+    from conftest import CONFIG
+
+    n = load_param_file(CONFIG / "motor.yaml")["motor_plant"]["substeps"]
+
+    def final(steps):
+        p = MotorPlant(ideal_plant(substeps=steps))
         for k in range(400):
             t = k * 2.5e-4
             w = 2 * math.pi * electrical_hz * t
@@ -79,11 +86,11 @@ def test_convergence_justifies_two_rk4_steps(electrical_hz):
         return np.array(p.x)
 
     ref = final(64)
-    e1, e2 = np.abs(final(1) - ref), np.abs(final(2) - ref)
+    e1, e2 = np.abs(final(n) - ref), np.abs(final(2 * n) - ref)
     quantum, lsb = 2 * math.pi / 4000, 20.0 / 4096
-    assert e2[0] < 1e-3 * quantum
-    assert max(e2[2], e2[3]) < 1e-3 * lsb
-    assert e1[2] / max(e2[2], 1e-300) > 8            # 4th order: 16 in theory
+    assert e1[0] < 1e-3 * quantum
+    assert max(e1[2], e1[3]) < 1e-3 * lsb
+    assert max(e1[2], e1[3]) / max(e2[2], e2[3], 1e-300) > 8      # 4th order: 16 in theory
 
 
 def test_encoder_is_quantised_never_the_true_angle():

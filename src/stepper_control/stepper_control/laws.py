@@ -136,7 +136,8 @@ class AdaptiveCurrentLaw:
 
     def __init__(self, p, common, ts=SAMPLE_TIME_S):
         T = common["period_s"]
-        self.bd, self.bq = FourierBasis(p["m_d"], T), FourierBasis(p["m_q"], T)
+        self.bd = FourierBasis(p["m_d"], T)
+        self.bq = self.bd if p["m_q"] == p["m_d"] else FourierBasis(p["m_q"], T)
         self.p, self.ts = p, ts
         self.nr, self.L0 = common["rotor_teeth"], common["inductance_H"]
         self.alpha, self.delta = np.zeros(p["m_d"]), np.zeros(p["m_q"])

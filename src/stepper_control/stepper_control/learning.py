@@ -29,8 +29,11 @@ class FourierBasis:
         self.size = size
         self.w = 2 * math.pi / period_s
         self.j = np.arange(1, (size - 1) // 2 + 1)
+        self._t, self._last = None, None
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        if t == self._t:                  # several estimates share one basis at one sample
+            return self._last
         phi = np.empty(self.size)
         dphi = np.empty(self.size)
         phi[0], dphi[0] = 1.0, 0.0
@@ -40,6 +43,7 @@ class FourierBasis:
         r2 = math.sqrt(2.0)
         phi[1::2], phi[2::2] = r2 * s, r2 * c
         dphi[1::2], dphi[2::2] = r2 * jw * c, -r2 * jw * s
+        self._t, self._last = t, (phi, dphi)
         return phi, dphi
 
 

@@ -8,6 +8,7 @@ does not depend on how fast the graph ran.
 """
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 from stepper_interfaces import contract as c
@@ -53,10 +54,45 @@ class BagWriter:
                             for t in topics}
         self.counts = dict.fromkeys(self.connections, 0)
         self.closed = False
+        st = self.writer.storage
+        self._fast = (type(st).__name__ == "McapWriter" and hasattr(st, "chunk")
+                      and hasattr(st, "channel_stats") and hasattr(self.writer, "min_timestamp"))
 
     def write(self, topic_name: str, t_ns: int, raw: bytes):
-        self.writer.write(self.connections[topic_name], t_ns, raw)
+        conn = self.connections[topic_name]
+        if self._fast:
+            self._fast_write(conn.id, t_ns, raw)
+        else:
+            self.writer.write(conn, t_ns, raw)
         self.counts[topic_name] += 1
+
+    _HDR = struct.Struct("<BQHIQQ")  # MCAP Message record: opcode, length, channel, sequence, log/publish time
+
+    def _fast_write(self, cid: int, t_ns: int, raw: bytes):
+        """rosbags' McapWriter.write (pinned rosbags 0.11.9) with one struct.pack instead of a
+        BytesIO per message: the same bytes, about 4 times faster (the recorder's hot path)."""
+        w, st = self.writer, self.writer.storage
+        ch = st.chunk
+        if t_ns < st.message_start_time:
+            st.message_start_time = t_ns
+        if t_ns > st.message_end_time:
+            st.message_end_time = t_ns
+        st.channel_stats[cid] += 1
+        if t_ns < ch.message_start_time:
+            ch.message_start_time = t_ns
+        if t_ns > ch.message_end_time:
+            ch.message_end_time = t_ns
+        bio = ch.bio
+        ch.msgs[cid].append((t_ns, bio.tell()))
+        bio.write(self._HDR.pack(0x05, 22 + len(raw), cid, 0, t_ns, t_ns))
+        bio.write(raw)
+        w.counts[cid] += 1
+        if t_ns < w.min_timestamp:
+            w.min_timestamp = t_ns
+        if t_ns > w.max_timestamp:
+            w.max_timestamp = t_ns
+        if bio.tell() > 2**20:
+            st.close_chunk()
 
     def close(self):
         if not self.closed:

@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from stepper_control.learning import phi_ramp, sat
 from stepper_interfaces import contract as c
 
 try:
@@ -92,22 +93,9 @@ def _basis(t, w, size, phi, dphi):
         dphi[2 * j - 1], dphi[2 * j] = r2 * (j * w) * co, -r2 * (j * w) * s
 
 
-@njit(cache=True)
-def _sat(q, bound, delta):
-    a = abs(q)
-    if a <= bound:
-        return q
-    return math.copysign(bound + delta * math.tanh((a - bound) / delta), q)
-
-
-@njit(cache=True)
-def _phi_ramp(t, period):
-    if t >= period:
-        return 1.0
-    if t <= 0.0:
-        return 0.0
-    x = t / period
-    return x * x * (3.0 - 2.0 * x)
+# the blocks' own scalar functions, compiled as they are
+_sat = njit(cache=True)(sat)
+_phi_ramp = njit(cache=True)(phi_ramp)
 
 
 @njit(cache=True)

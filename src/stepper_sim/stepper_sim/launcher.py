@@ -46,6 +46,23 @@ def node_command(node: str) -> list[str]:
     return [str(script)] if script.exists() else [sys.executable, "-m", module]
 
 
+def processes(match=lambda pid, ppid, cmd: True) -> dict[int, str]:
+    """Live processes (pid -> command line) that ``match(pid, ppid, cmdline)``; from /proc."""
+    out = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        ppid = int(stat.rsplit(")", 1)[1].split()[1])
+        if match(int(d.name), ppid, cmd):
+            out[int(d.name)] = cmd
+    return out
+
+
 class DomainLease:
     """A ROS_DOMAIN_ID no other stepper run on this machine holds (a locked file per id)."""
 

@@ -74,7 +74,7 @@ PLANT_PARAMS = (
               1e-3, 1e308),
     ParamSpec("trip_speed_rad_s", 60.0, "overspeed trip level [rad/s] (~570 rpm, assumed)", 1e-3, 1e308),
     # integration and initial state
-    ParamSpec("substeps", 2, "RK4 steps per sample Ts [-] (justified by tests/test_plant.py::test_convergence)", 1, 1000),
+    ParamSpec("substeps", 1, "RK4 steps per sample Ts [-] (justified by tests/test_plant.py::test_convergence*)", 1, 1000),
     ParamSpec("initial_theta_rad", math.pi, "theta(0) [rad] (paper: pi, link vertical)", -1e6, 1e6),
     ParamSpec("initial_omega_rad_s", 0.0, "omega(0) [rad/s] (paper: at rest)", -1e6, 1e6),
 )

@@ -50,31 +50,22 @@ def write_plots(bag, out_dir, cols=None, result=None) -> list[Path]:
     ax.grid(True, alpha=0.3)
     files.append(_save(fig, out / "e_theta.png"))
 
-    fig, axes = _figure(4, f"{name}: speed, speed error, learning estimate, i_q*")
-    series = [("true.omega_rad_s", "omega [rad/s]"), ("pos.e_omega_rad_s", "e_omega [rad/s]"),
-              ("pos.learning_A", "learning estimate [A]"), ("pos.i_q_ref_A", "i_q* [A]")]
-    for ax, (key, label) in zip(axes, series):
-        ax.plot(t, cols[key], lw=0.6)
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    files.append(_save(fig, out / "speed_learning.png"))
-
-    fig, axes = _figure(2, f"{name}: stator phase currents")
-    for ax, key, label in zip(axes, ("true.i_a_A", "true.i_b_A"), ("i_a [A]", "i_b [A]")):
-        ax.plot(t, cols[key], lw=0.4)
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    files.append(_save(fig, out / "phase_currents.png"))
-
-    fig, axes = _figure(2, f"{name}: (d, q) stator current tracking errors")
-    for ax, key, label in zip(axes, ("cur.e_id_A", "cur.e_iq_A"), ("e_id [A]", "e_iq [A]")):
-        ax.plot(t, cols[key], lw=0.4)
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.3)
-    axes[-1].set_xlabel("t [s]")
-    files.append(_save(fig, out / "current_errors.png"))
+    stacks = (
+        ("speed_learning.png", "speed, speed error, learning estimate, i_q*",
+         [("true.omega_rad_s", "omega [rad/s]"), ("pos.e_omega_rad_s", "e_omega [rad/s]"),
+          ("pos.learning_A", "learning estimate [A]"), ("pos.i_q_ref_A", "i_q* [A]")]),
+        ("phase_currents.png", "stator phase currents", [("true.i_a_A", "i_a [A]"), ("true.i_b_A", "i_b [A]")]),
+        ("current_errors.png", "(d, q) stator current tracking errors",
+         [("cur.e_id_A", "e_id [A]"), ("cur.e_iq_A", "e_iq [A]")]),
+    )
+    for fname, title, series in stacks:
+        fig, axes = _figure(len(series), f"{name}: {title}")
+        for ax, (key, label) in zip(axes, series):
+            ax.plot(t, cols[key], lw=0.5)
+            ax.set_ylabel(label)
+            ax.grid(True, alpha=0.3)
+        axes[-1].set_xlabel("t [s]")
+        files.append(_save(fig, out / fname))
 
     fig, (ax,) = _figure(1, f"{name}: RMS of e_theta per trial (21)")
     trials = result["trials"]
