@@ -35,7 +35,7 @@ def bag(tmp_path_factory):
                 "--duration", str(DURATION), "--bag", str(path))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "real-time factor" in r.stdout
-    assert project_processes(str(path)) == []          # every node stopped
+    assert not project_processes(str(path))             # every node stopped
     return path
 
 
