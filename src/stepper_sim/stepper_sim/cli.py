@@ -52,6 +52,8 @@ def execute(mode, config, motor, params, duration, bag, compress=True, stall_tim
     if mode == "engine":
         from stepper_sim.engine import run_blocks
 
+        if bag is None:        # load (or compile) the kernel first: a one-off cost, not the run's
+            run_blocks(params, c.SAMPLE_TIME_S, fast=True)
         t0 = time.monotonic()
         res = run_blocks(params, duration, bag=bag, compress=compress, run_info=info, fast=bag is None)
         wall = time.monotonic() - t0
