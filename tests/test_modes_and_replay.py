@@ -113,3 +113,22 @@ def test_sweep_runs_the_grid(tmp_path):
     assert len(rows) == 2
     values = [float(l.split("|")[-2]) for l in rows]
     assert values[0] != values[1]
+
+
+def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
+    r = stepper("compare", "--out", str(tmp_path), "--duration", "36")
+    assert r.returncode == 0, r.stderr
+    report = (tmp_path / "report.md").read_text()
+    for words in ("Table II", "Table III", "| adaptive_learning_n15 |", "| repetitive_pade_m3 |", "2.400e-03",
+                  "1.460e-02", "convergence.png", "More Fourier terms", "higher Padé order",
+                  "Learning in the current loops", "first trial", "similar steady-state"):
+        assert words in report, words
+    assert (tmp_path / "convergence.png").stat().st_size > 10_000
+    import json
+
+    res = json.loads((tmp_path / "results.json").read_text())
+    # the paper's orderings, as measured by the compiled kernel
+    assert res["adaptive_learning_n15"]["rms_e_theta_rad"] < res["adaptive_learning_n5"]["rms_e_theta_rad"]
+    assert res["repetitive_pade_m7"]["rms_e_theta_rad"] < res["repetitive_pade_m3"]["rms_e_theta_rad"]
+    assert res["pi_baseline"]["rms_e_theta_rad"] > 3 * res["adaptive_learning_n15"]["rms_e_theta_rad"]
+    assert "Table II" in r.stdout

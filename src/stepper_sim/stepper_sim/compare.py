@@ -103,6 +103,13 @@ def findings(res: dict) -> list[str]:
         worst = max(range(len(tr)), key=lambda i: tr[i]) + 1
         out.append(f"The Padé controller's first trial (t <= 4 s) is not its worst: trial 1 {tr[0]:.3e} rad, "
                    f"worst trial {worst} {max(tr):.3e} rad -- {verdict(worst != 1)}.")
+        firsts = {n: res[n]["trials"][0]["rms_e_theta_rad"] for n in ("repetitive_delay", "adaptive_learning_n15")
+                  if n in res}
+        if firsts:
+            out.append("Its first trial against the other learning controllers' first trials (the paper's point: "
+                       "no trial without learning): Padé m = 7 " f"{tr[0]:.3e} rad, "
+                       + ", ".join(f"{n} {v:.3e} rad" for n, v in firsts.items())
+                       + f" -- {verdict(all(tr[0] < v for v in firsts.values()))}.")
     if "repetitive_delay" in res:
         tr = [t["rms_e_theta_rad"] for t in res["repetitive_delay"]["trials"]]
         out.append(f"(For contrast, the delay-line scheme learns nothing in its first trial: trial 1 {tr[0]:.3e} rad "
