@@ -8,7 +8,7 @@ import yaml
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.params import ParameterError
-from stepper_sim.bag import stamp_of_raw
+from stepper_interfaces.cdr import stamp_of_raw
 from stepper_sim.config import ConfigError, load_param_file, load_run
 from stepper_sim.plant import plant_config
 

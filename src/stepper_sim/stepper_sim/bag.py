@@ -12,7 +12,6 @@ import struct
 from pathlib import Path
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.cdr import array_data_offset, stamp_of_raw  # noqa: F401 (re-exported)
 
 def _qos_profile():
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
