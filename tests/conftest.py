@@ -1,7 +1,5 @@
 """Shared fixtures: every ROS process a test starts stays on this machine and on
 a ROS domain of its own (held by the launcher's lock files)."""
-import os
-import sys
 from pathlib import Path
 
 import pytest

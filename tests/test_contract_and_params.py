@@ -1,10 +1,8 @@
 """Topic contract helpers, parameter validation, parameter files."""
 import math
 import subprocess
-import sys
 
 import pytest
-import yaml
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.params import ParameterError

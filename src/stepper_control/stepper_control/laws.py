@@ -20,8 +20,12 @@ parameter selects the law. A law knows only its own gains, N_r, L0 and T*.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from stepper_interfaces.contract import SAMPLE_TIME_S
-from stepper_interfaces.params import ParamSpec
+from stepper_interfaces.params import ParamSpec, ParameterError, odd_positive
+
+from .learning import FourierBasis, PadeEstimator, pade_polynomials, phi_ramp, project, q_pi_roots, sat
 
 
 class PIPositionLaw:
@@ -69,18 +73,9 @@ class PICurrentLaw:
         return qd, qq
 
 
-POSITION_LAWS = {"pi": PIPositionLaw}
-CURRENT_LAWS = {"pi": PICurrentLaw}
-
-
 # ---------------------------------------------------------------------------
 # adaptive learning: Fourier estimates (14), (15) with projection
 # ---------------------------------------------------------------------------
-import numpy as np  # noqa: E402
-
-from stepper_interfaces.params import odd_positive  # noqa: E402
-
-from .learning import FourierBasis, PadeEstimator, dsat, pade_polynomials, phi_ramp, project, q_pi_roots, sat  # noqa: E402,E501
 
 
 class AdaptivePositionLaw:
@@ -184,8 +179,6 @@ PADE_COMMON = (
 def _pade_hurwitz(p):
     roots = q_pi_roots(p["pade_order"], p["beta"])
     if np.max(roots.real) >= 0.0:
-        from stepper_interfaces.params import ParameterError
-
         raise ParameterError(f"beta = {p['beta']!r}: q_pi is not Hurwitz for m = {p['pade_order']} "
                              f"(largest real part of a root {np.max(roots.real):.3g})")
 
@@ -346,7 +339,9 @@ class DelayCurrentLaw:
         return out[0], out[1]
 
 
-POSITION_LAWS.update(adaptive_learning=AdaptivePositionLaw, repetitive_pade=PadePositionLaw,
-                     repetitive_delay=DelayPositionLaw)
-CURRENT_LAWS.update(adaptive_learning=AdaptiveCurrentLaw, repetitive_pade=PadeCurrentLaw,
-                    repetitive_delay=DelayCurrentLaw)
+POSITION_LAWS = {"pi": PIPositionLaw, "adaptive_learning": AdaptivePositionLaw,
+                 "repetitive_pade": PadePositionLaw, "repetitive_delay": DelayPositionLaw}
+"""The ``algorithm`` values of ``position_controller``."""
+CURRENT_LAWS = {"pi": PICurrentLaw, "adaptive_learning": AdaptiveCurrentLaw,
+                "repetitive_pade": PadeCurrentLaw, "repetitive_delay": DelayCurrentLaw}
+"""The ``algorithm`` values of ``current_controller``."""

@@ -71,14 +71,6 @@ def sat(q: float, bound: float, delta: float) -> float:
     return math.copysign(bound + delta * math.tanh((a - bound) / delta), q)
 
 
-def dsat(q: float, bound: float, delta: float) -> float:
-    """d sat_B / dq."""
-    a = abs(q)
-    if a <= bound:
-        return 1.0
-    return 1.0 - math.tanh((a - bound) / delta) ** 2
-
-
 def phi_ramp(t: float, period_s: float) -> float:
     """phi_T*(t): C^1 increasing from phi(0) = phi'(0) = 0 to phi(T*) = 1, phi'(T*) = 0."""
     if t >= period_s:

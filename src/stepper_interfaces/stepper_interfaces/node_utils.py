@@ -63,6 +63,39 @@ def wait_matched(pubs, timeout_s: float, node_name: str):
         time.sleep(0.002)
 
 
+class OutputPublisher:
+    """A control node's output: before its first message it waits, once, until the
+    topic's subscribers (its consumers, the recorder) are matched; then it publishes
+    CDR bytes. ``p`` holds the node's :func:`recorder_param_specs` values."""
+
+    def __init__(self, node, topic, p: dict):
+        self.pubs = make_publishers(node, (topic,), p["wait_for_recorder"], p["wait_for_consumers"])
+        self.pub = self.pubs[topic.name][0]
+        self.timeout, self.node_name = p["startup_timeout_s"], node.get_name()
+        self.matched = False
+
+    def publish(self, raw: bytes):
+        if not self.matched:
+            wait_matched(self.pubs, self.timeout, self.node_name)
+            self.matched = True
+        self.pub.publish(raw)
+
+
+def declare_with_algorithm(node, specs_for):
+    """Declare a controller's parameters: ``algorithm`` first (it selects the law's own
+    parameters), then those specs and :func:`recorder_param_specs`.
+
+    Returns (the law's validated parameters, every validated parameter)."""
+    from .params import declare
+
+    node.declare_parameter("algorithm", specs_for({})[0].default)
+    algo = node.get_parameter("algorithm").value
+    node.undeclare_parameter("algorithm")
+    specs = specs_for({"algorithm": algo}, f"{node.get_name()}: ")
+    p = declare(node, specs + recorder_param_specs())
+    return {s.name: p[s.name] for s in specs}, p
+
+
 def subscribe_raw(node, topic, callback):
     """Subscribe to a contract topic; ``callback(raw)`` gets the CDR bytes
     (decoded with :mod:`stepper_interfaces.cdr`, no Python message is built)."""

@@ -33,20 +33,10 @@ def _run_one(job):
     """One set in one mode, bag and figures; runs in a worker process for engine mode."""
     from stepper_sim.analysis import analyze, analyze_arrays
     from stepper_sim.cli import execute
-    from stepper_sim.config import load_run
+    from stepper_sim.config import load_run, with_overrides
 
     name, config, motor, mode, duration, bag, overrides = job
-    params = load_run(config, motor)
-    for key, value in (overrides or {}).items():
-        node, param = key.split(".", 1)
-        params[node][param] = value
-    if overrides:  # re-validate the changed sections
-        from stepper_sim.config import NODE_SPECS
-        from stepper_interfaces.params import validate
-
-        for node in {k.split(".", 1)[0] for k in overrides}:
-            v = params[node]
-            params[node] = validate(NODE_SPECS[node](v, f"{node}: "), v, f"{node}: ")
+    params = with_overrides(load_run(config, motor), overrides)
     if bag is not None and Path(bag).exists():
         import shutil
 
@@ -214,7 +204,12 @@ def parse_grid(sets: list[str]) -> list[dict]:
 
 
 def sweep(config, motor, sets, duration, out: Path, bags=True, jobs=2, echo=print):
+    from stepper_sim.config import load_run, with_overrides
+
     grid = parse_grid(sets)
+    base = load_run(config, motor)
+    for point in grid:             # every point refused here, before any run, if it is bad
+        with_overrides(base, point)
     out.mkdir(parents=True, exist_ok=True)
     job_list = [(f"point{i:03d}", str(config), str(motor), "engine", duration,
                  str(out / f"point{i:03d}") if bags else None, point) for i, point in enumerate(grid)]

@@ -72,3 +72,21 @@ def load_run(controller_file, motor_file) -> dict[str, dict]:
         raise ConfigError(f"{motor_file}: no section for {c.PLANT}")
     params.update(ctrl)
     return params
+
+
+def with_overrides(params: dict[str, dict], overrides: dict) -> dict[str, dict]:
+    """``params`` with ``{"node.param": value}`` overrides applied and the changed
+    sections validated again (a bad override raises :class:`ConfigError`)."""
+    out = {node: dict(values) for node, values in params.items()}
+    for key, value in (overrides or {}).items():
+        node, _, param = key.partition(".")
+        if node not in out or not param:
+            raise ConfigError(f"override {key!r}: expected NODE.PARAM with NODE one of {', '.join(out)}")
+        out[node][param] = value
+    for node in {k.partition(".")[0] for k in overrides or {}}:
+        where = f"override {node}."
+        try:
+            out[node] = validate(NODE_SPECS[node](out[node], where), out[node], where)
+        except ParameterError as exc:
+            raise ConfigError(str(exc)) from None
+    return out

@@ -91,7 +91,13 @@ def run_blocks(params: dict, duration_s: float, bag=None, compress: bool = True,
     finally:
         if writer is not None:
             writer.close()
-    out = {"t": np.arange(n) * c.SAMPLE_TIME_S}
+    return columns(P, C, T)
+
+
+def columns(P, C, T) -> dict[str, np.ndarray]:
+    """Per-step outputs (rows: steps) of the position controller, the current
+    controller and the true state as named columns, plus ``t``."""
+    out = {"t": np.arange(len(P)) * c.SAMPLE_TIME_S}
     for prefix, lay, arr in (("pos.", c.POSITION_OUTPUT_LAYOUT, P), ("cur.", c.CURRENT_OUTPUT_LAYOUT, C),
                              ("true.", c.TRUE_STATE_LAYOUT, T)):
         for j, name in enumerate(lay.fields[2:]):

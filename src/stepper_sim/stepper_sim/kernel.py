@@ -21,6 +21,7 @@ import numpy as np
 
 from stepper_control.learning import phi_ramp, sat
 from stepper_interfaces import contract as c
+from stepper_sim.engine import columns
 
 try:
     from numba import njit
@@ -420,7 +421,8 @@ def run_kernel(params: dict, duration_s: float) -> dict[str, np.ndarray]:
         (empty2 if dC is None else dC), (empty1 if dD is None else dD)
     qA, qB, qC, qD = (empty2 if qA is None else qA), (empty1 if qB is None else qB), \
         (empty2 if qC is None else qC), (empty1 if qD is None else qD)
-    P, C, T = np.zeros((n, 11)), np.zeros((n, 10)), np.zeros((n, 13))
+    P, C, T = (np.zeros((n, lay.size - 2)) for lay in
+               (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT))
     K = np.zeros(3)
     K[:filt.order] = filt.K[:, 0]
     x = np.array(plant.x, dtype=np.float64)
@@ -431,9 +433,4 @@ def run_kernel(params: dict, duration_s: float) -> dict[str, np.ndarray]:
     if code:
         raise PlantTrip(FAULTS[code], k_end * ts, {"theta_rad": x[0], "omega_rad_s": x[1], "i_a_A": x[2],
                                                    "i_b_A": x[3]})
-    out = {"t": np.arange(n) * ts}
-    for prefix, lay, arr in (("pos.", c.POSITION_OUTPUT_LAYOUT, P), ("cur.", c.CURRENT_OUTPUT_LAYOUT, C),
-                             ("true.", c.TRUE_STATE_LAYOUT, T)):
-        for j, name in enumerate(lay.fields[2:]):
-            out[prefix + name] = arr[:, j]
-    return out
+    return columns(P, C, T)

@@ -18,6 +18,7 @@ import sys
 import tempfile
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -157,6 +158,22 @@ def write_run_params(path: Path, bag, duration_s, compress, info_file, overrides
     return path
 
 
+@contextmanager
+def run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s):
+    """A leased ROS domain and a scratch folder with the run's parameter file, both
+    given back when the run ends, however it ends. Yields (domain id, run.yaml)."""
+    lease = DomainLease()
+    work = Path(tempfile.mkdtemp(prefix="stepper-run-"))
+    try:
+        info_file = work / "run_info.json"
+        info_file.write_text(json.dumps(run_info or {}))
+        yield lease.domain_id, write_run_params(work / "run.yaml", bag, duration_s, compress, info_file,
+                                                overrides, input_timeout_s)
+    finally:
+        lease.release()
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
               run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
               localhost_only: bool = True, progress=print, input_timeout_s: float = 10.0) -> dict:
@@ -166,13 +183,12 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
     dict; raises :class:`RunError` if a node dies or the run stalls, and
     re-raises KeyboardInterrupt after stopping everything.
     """
-    lease = DomainLease()
-    env = ros_env(lease.domain_id, localhost_only)
-    work = Path(tempfile.mkdtemp(prefix="stepper-run-"))
-    info_file = work / "run_info.json"
-    info_file.write_text(json.dumps(run_info or {}))
-    run_file = write_run_params(work / "run.yaml", bag, duration_s, compress, info_file, overrides,
-                                input_timeout_s)
+    with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (domain, run_file):
+        return _run_processes(params_files, bag, duration_s, domain, run_file, ros_env(domain, localhost_only),
+                              stall_timeout_s, progress)
+
+
+def _run_processes(params_files, bag, duration_s, domain, run_file, env, stall_timeout_s, progress) -> dict:
     children: list[Child] = []
     t0 = time.monotonic()
     state = {"sim_t": 0.0, "changed": t0, "closed": False}
@@ -195,7 +211,7 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
             if node in params_files:
                 cmd += ["--params-file", str(params_files[node])]
             cmd += ["--params-file", str(run_file)]
-            log = work / f"{node}.log"
+            log = run_file.parent / f"{node}.log"
             with open(log, "w") as logf:
                 proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stderr=logf,
                                         stdout=subprocess.PIPE if node == c.RECORDER else logf,
@@ -236,17 +252,31 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
                 last_print = now
         wall = time.monotonic() - t0
         return {"wall_s": wall, "simulated_s": duration_s, "real_time_factor": duration_s / wall,
-                "domain_id": lease.domain_id, "recorder": "\n".join(children[0].lines)}
+                "domain_id": domain, "recorder": "\n".join(children[0].lines)}
     finally:
         stop_all(children)
-        lease.release()
-        shutil.rmtree(work, ignore_errors=True)
 
 
 def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
                  run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
                  localhost_only: bool = True, progress=print, input_timeout_s: float = 10.0) -> dict:
     """Every node and the recorder in this process under one EventsExecutor, real DDS topics."""
+    with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (domain, run_file):
+        keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")
+        saved = {k: os.environ.get(k) for k in keys}
+        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        os.environ.update({k: v for k, v in ros_env(domain, localhost_only).items() if k in keys})
+        try:
+            return _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s, progress)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+
+def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s, progress) -> dict:
     import rclpy
     from rclpy.experimental import EventsExecutor
 
@@ -256,16 +286,6 @@ def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *,
     from stepper_sim.nodes.bag_recorder import BagRecorderNode
     from stepper_sim.nodes.motor_plant import MotorPlantNode
 
-    lease = DomainLease()
-    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")}
-    os.environ.update({k: v for k, v in ros_env(lease.domain_id, localhost_only).items()
-                       if k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    work = Path(tempfile.mkdtemp(prefix="stepper-composed-"))
-    info_file = work / "run_info.json"
-    info_file.write_text(json.dumps(run_info or {}))
-    run_file = write_run_params(work / "run.yaml", bag, duration_s, compress, info_file, overrides,
-                                input_timeout_s)
     files = list(dict.fromkeys(str(f) for f in params_files.values())) + [str(run_file)]
     args = ["stepper", "--ros-args"] + [a for f in files for a in ("--params-file", f)]
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -298,16 +318,9 @@ def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *,
                 last_print = now
         wall = time.monotonic() - t0
         return {"wall_s": wall, "simulated_s": duration_s, "real_time_factor": duration_s / wall,
-                "domain_id": lease.domain_id, "recorder": "\n".join(closed)}
+                "domain_id": domain, "recorder": "\n".join(closed)}
     finally:
         for n in reversed(nodes):   # the recorder last: it closes the bag
             n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-        lease.release()
-        shutil.rmtree(work, ignore_errors=True)

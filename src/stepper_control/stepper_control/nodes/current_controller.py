@@ -1,8 +1,8 @@
 """``current_controller``: the stator current loop (11) and the inverse Park transform.
 
 Inputs (matched by stamp): the phase currents and the position controller's
-output, which carries the encoder angle and filtered speed of the same sample. Output: ``/current_controller/output``,
-whose ``u_a_V``, ``u_b_V`` the plant applies. The law is chosen by the
+output, which carries the encoder angle and filtered speed of the same sample.
+Output: ``/current_controller/output``, whose ``u_a_V``, ``u_b_V`` the plant applies. The law is chosen by the
 ``algorithm`` parameter (:class:`stepper_control.controllers.CurrentController`).
 """
 from __future__ import annotations
@@ -11,9 +11,8 @@ from rclpy.node import Node
 
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import (StampMatcher, main_for, make_publishers,
-                                           recorder_param_specs, subscribe_raw, wait_matched)
-from stepper_interfaces.params import declare
+from stepper_interfaces.node_utils import (OutputPublisher, StampMatcher, declare_with_algorithm, main_for,
+                                           subscribe_raw)
 from stepper_control.controllers import CurrentController, current_specs
 
 _POS = c.POSITION_OUTPUT_LAYOUT.index
@@ -25,19 +24,11 @@ _INPUTS = tuple(_POS[n] for n in ("theta_meas_rad", "omega_hat_rad_s", "i_d_ref_
 class CurrentControllerNode(Node):
     def __init__(self):
         super().__init__(c.CURRENT_CONTROLLER)
-        self.declare_parameter("algorithm", "pi")  # read first: it selects the law's parameters
-        algo = self.get_parameter("algorithm").value
-        self.undeclare_parameter("algorithm")
-        specs = current_specs({"algorithm": algo}, f"{self.get_name()}: ")
-        p = declare(self, specs + recorder_param_specs())
-        self.block = CurrentController({s.name: p[s.name] for s in specs})
-        self.timeout = p["startup_timeout_s"]
-        self.pubs = make_publishers(self, c.topics_of(c.CURRENT_CONTROLLER), p["wait_for_recorder"],
-                                    p["wait_for_consumers"])
-        self.pub = self.pubs[c.CURRENT_OUTPUT.name][0]
+        law, p = declare_with_algorithm(self, current_specs)
+        self.block = CurrentController(law)
+        self.pub = OutputPublisher(self, c.CURRENT_OUTPUT, p)
         self.out = cdr.CODECS[c.CURRENT_OUTPUT.name]
         currents, refs = cdr.CODECS[c.PHASE_CURRENTS.name], cdr.CODECS[c.POSITION_OUTPUT.name]
-        self.matched = False
         self.inputs = StampMatcher(("currents", "refs"), self.on_inputs)
         put = self.inputs.put
 
@@ -56,9 +47,6 @@ class CurrentControllerNode(Node):
         i_a, i_b = x["currents"]
         theta, omega, i_d_ref, i_q_ref, dlearn = x["refs"]
         out = self.block.step(theta, omega, i_a, i_b, i_d_ref, i_q_ref, dlearn)
-        if not self.matched:
-            wait_matched(self.pubs, self.timeout, self.get_name())
-            self.matched = True
         self.pub.publish(self.out.encode(t_ns, out))
 
 

@@ -11,28 +11,19 @@ from rclpy.node import Node
 
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import (StampMatcher, main_for, make_publishers,
-                                           recorder_param_specs, subscribe_raw, wait_matched)
-from stepper_interfaces.params import declare
+from stepper_interfaces.node_utils import (OutputPublisher, StampMatcher, declare_with_algorithm, main_for,
+                                           subscribe_raw)
 from stepper_control.controllers import PositionController, position_specs
 
 
 class PositionControllerNode(Node):
     def __init__(self):
         super().__init__(c.POSITION_CONTROLLER)
-        self.declare_parameter("algorithm", "pi")  # read first: it selects the law's parameters
-        algo = self.get_parameter("algorithm").value
-        self.undeclare_parameter("algorithm")
-        specs = position_specs({"algorithm": algo}, f"{self.get_name()}: ")
-        p = declare(self, specs + recorder_param_specs())
-        self.block = PositionController({s.name: p[s.name] for s in specs})
-        self.timeout = p["startup_timeout_s"]
-        self.pubs = make_publishers(self, c.topics_of(c.POSITION_CONTROLLER), p["wait_for_recorder"],
-                                    p["wait_for_consumers"])
-        self.pub = self.pubs[c.POSITION_OUTPUT.name][0]
+        law, p = declare_with_algorithm(self, position_specs)
+        self.block = PositionController(law)
+        self.pub = OutputPublisher(self, c.POSITION_OUTPUT, p)
         self.out = cdr.CODECS[c.POSITION_OUTPUT.name]
         currents = cdr.CODECS[c.PHASE_CURRENTS.name]
-        self.matched = False
         self.inputs = StampMatcher(("theta", "omega", "currents"), self.on_inputs)
         put = self.inputs.put
 
@@ -53,9 +44,6 @@ class PositionControllerNode(Node):
     def on_inputs(self, t_ns, x):
         i_a, i_b = x["currents"]
         out = self.block.step(x["theta"], x["omega"], i_a, i_b)
-        if not self.matched:
-            wait_matched(self.pubs, self.timeout, self.get_name())
-            self.matched = True
         self.pub.publish(self.out.encode(t_ns, out))
 
 
