@@ -72,3 +72,20 @@ def test_fast_bag_writer_writes_what_rosbags_writes(tmp_path):
         w.close()
         files.append(next((tmp_path / str(fast) / "bag").glob("*.mcap")).read_bytes())
     assert files[0] == files[1]
+
+
+def test_bulk_encoders_write_the_bytes_of_the_single_ones():
+    import numpy as np
+
+    t = np.array([0, c.step_to_ns(1), c.step_to_ns(4001), T_NS, 10**12 + 250_000])
+    pos = np.array([1.5, -2.0, 3.25, np.pi, 1e-300])
+    for vel in (None, pos * 7.0):
+        rows = cdr.JointStateCodec(vel is not None).encode_rows(t, pos, *(() if vel is None else (vel,)))
+        for i in range(len(t)):
+            assert rows[i].tobytes() == cdr.encode_joint_state(int(t[i]), pos[i], None if vel is None else vel[i])
+    rows = cdr.encode_clock_rows(t)
+    assert [r.tobytes() for r in rows] == [cdr.encode_clock(int(x)) for x in t]
+    for name, codec in cdr.CODECS.items():
+        vals = np.random.default_rng(1).standard_normal((len(t), codec.layout.size - 2))
+        rows = codec.encode_rows(t, vals)
+        assert [r.tobytes() for r in rows] == [codec.encode(int(x), v) for x, v in zip(t, vals)], name

@@ -65,6 +65,60 @@ def encode_joint_state(t_ns: int, position: float, velocity: float | None = None
     return b.finish()
 
 
+class JointStateCodec:
+    """Many rotor JointStates at once, byte for byte as :func:`encode_joint_state`
+    (with a velocity if ``velocity``)."""
+
+    def __init__(self, velocity: bool, name: str = JOINT_NAME):
+        self.template = encode_joint_state(0, 0.0, 0.0 if velocity else None, name)
+        b = _Buf()
+        b.b.extend(_STAMP.pack(0, 0))
+        b.string("")
+        b.u32(1)
+        b.string(name)
+        b.u32(1)
+        b.align(8)
+        self.offsets = [len(b.b)]               # position[0]
+        if velocity:
+            b.b.extend(bytes(8))
+            b.u32(1)
+            b.align(8)
+            self.offsets.append(len(b.b))       # velocity[0]
+
+    def encode_rows(self, t_ns, *columns):
+        """Stamps ``t_ns`` (n,) and the position (and velocity) columns -> (n, length) uint8."""
+        import numpy as np
+
+        return _rows(self.template, len(t_ns), [(4, _stamps(t_ns))]
+                     + [(o, np.asarray(v, dtype="<f8")[:, None]) for o, v in zip(self.offsets, columns)])
+
+
+def encode_clock_rows(t_ns):
+    """:func:`encode_clock` of many stamps -> (n, 12) uint8."""
+    return _rows(HEADER + bytes(8), len(t_ns), [(4, _stamps(t_ns))])
+
+
+def _stamps(t_ns):
+    """builtin_interfaces/Time (int32 sec, uint32 nanosec) of stamps in ns, as (n, 8) bytes."""
+    import numpy as np
+
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    st = np.empty((len(t_ns), 2), dtype="<u4")
+    st[:, 0], st[:, 1] = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+    return st
+
+
+def _rows(template: bytes, n: int, fields):
+    """``n`` copies of ``template`` with (byte offset, (n, k) array) fields written in."""
+    import numpy as np
+
+    out = np.tile(np.frombuffer(template, dtype=np.uint8), (n, 1))
+    for off, arr in fields:
+        b = np.ascontiguousarray(arr).view(np.uint8).reshape(n, -1)
+        out[:, off:off + b.shape[1]] = b
+    return out
+
+
 def decode_joint_state(raw) -> tuple[int, list[float], list[float]]:
     """(stamp ns, position, velocity) of a serialized JointState."""
     sec, nsec = _STAMP.unpack_from(raw, 4)
@@ -113,6 +167,17 @@ class ArrayCodec:
 
     def encode(self, t_ns: int, values) -> bytes:
         return self.prefix + self._data.pack(*self.layout.pack(t_ns, values))
+
+    def encode_rows(self, t_ns, values):
+        """:meth:`encode` of many messages at once: stamps ``t_ns`` (n,) and ``values``
+        (n, size - 2) -> (n, length) uint8, row i the bytes of message i."""
+        import numpy as np
+
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        data = np.empty((len(t_ns), self.layout.size), dtype="<f8")
+        data[:, 0], data[:, 1] = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+        data[:, 2:] = values
+        return _rows(self.prefix + bytes(self._data.size), len(t_ns), ((self.offset, data),))
 
     def decode(self, raw) -> tuple[float, ...]:
         """Every element (stamp elements first) of a message with this layout."""

@@ -2,8 +2,10 @@
 waiting for subscribers, and a ``main`` that spins and shuts down cleanly.
 
 The EventsExecutor of this rclpy busy-loops in ``spin()``; nodes are driven
-with ``spin_once(timeout_sec=...)`` in a loop that also watches for SIGINT
-and SIGTERM, so every node stops promptly on either.
+with ``spin_until_future_complete(finished, timeout_sec=...)`` instead, which
+runs every callback in C++ until the node has finished or a signal came: the
+SIGINT and SIGTERM handlers complete the same future, so every node stops
+promptly on either, after the callback that was running.
 """
 from __future__ import annotations
 
@@ -31,6 +33,30 @@ class StampMatcher:
         if len(slot) == len(self.names):
             del self.pending[t_ns]
             self.on_complete(t_ns, slot)
+
+
+class Finishable:
+    """Mixin of the nodes that end by themselves: setting ``done`` also completes
+    ``finished`` (a ``rclpy.task.Future`` that :func:`run` spins on), if one is set."""
+
+    _done = False
+    finished = None
+
+    @property
+    def done(self) -> bool:
+        return self._done
+
+    @done.setter
+    def done(self, value: bool):
+        self._done = bool(value)
+        if value and self.finished is not None and not self.finished.done():
+            self.finished.set_result(True)
+
+
+def spin_until(executor, future, poll_s: float = 0.05):
+    """Run callbacks until ``future`` is done; returns at least every ``poll_s`` while idle
+    (a busy graph runs on in C++, and ends when ``future`` completes)."""
+    executor.spin_until_future_complete(future, timeout_sec=poll_s)
 
 
 STOP = threading.Event()
@@ -123,12 +149,16 @@ def run(node_factory, args=None) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
 
     stop = {"signal": None}
+    wake = Future()
 
     def on_signal(signum, _frame):
         stop["signal"] = signum
         STOP.set()
+        if not wake.done():
+            wake.set_result(signum)
 
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
@@ -137,10 +167,12 @@ def run(node_factory, args=None) -> int:
     status = 0
     try:
         node = node_factory()
+        if isinstance(node, Finishable):
+            node.finished = wake
         ex = EventsExecutor()
         ex.add_node(node)
         while stop["signal"] is None and not getattr(node, "done", False) and rclpy.ok():
-            ex.spin_once(timeout_sec=0.05)
+            spin_until(ex, wake)
         status = getattr(node, "exit_status", 0)
         if stop["signal"] is not None and hasattr(node, "on_stop"):
             node.on_stop()  # a signal is a clean stop: status stays 0
@@ -167,5 +199,5 @@ def main_for(node_factory):
     return main
 
 
-__all__ = ["StampMatcher", "make_publishers", "wait_matched", "subscribe_raw", "run", "main_for",
+__all__ = ["Finishable", "spin_until", "StampMatcher", "make_publishers", "wait_matched", "subscribe_raw", "run", "main_for",
            "RECORDER", "TOPICS"]

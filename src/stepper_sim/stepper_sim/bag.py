@@ -93,6 +93,90 @@ class BagWriter:
         if bio.tell() > 2**20:
             st.close_chunk()
 
+    _MSG = [("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log_time", "<u8"),
+            ("publish_time", "<u8")]                     # the same Message record header, packed
+
+    def write_steps(self, n: int, rows, t_of_step):
+        """Write ``n`` steps of one message per topic per step, in bulk: the same records,
+        in the same order, as ``write`` called for each message of each step.
+
+        ``rows(a, b)`` gives, for steps a..b-1, a list of (topic name, (b - a, length)
+        uint8 payload rows) in the order the topics are written within a step;
+        ``t_of_step(a, b)`` their stamps [ns]. Chunks close at 1 MiB, as rosbags' do.
+        """
+        import numpy as np
+
+        if not self._fast:                       # another rosbags: message by message
+            for a in range(0, n, 4096):
+                b = min(n, a + 4096)
+                t, parts = t_of_step(a, b), rows(a, b)
+                for i in range(b - a):
+                    for name, pay in parts:
+                        self.write(name, int(t[i]), pay[i].tobytes())
+            return
+        st = self.writer.storage
+        if st.chunk.msgs:
+            st.close_chunk()
+        a = 0
+        while a < n:
+            prefix = st.chunk.bio.getvalue()     # schema and channel records not yet in a chunk
+            probe = rows(a, a + 1)
+            row_len = sum(self._HDR.size + p.shape[1] for _, p in probe)
+            b = min(n, a + max(1, (2**20 - len(prefix)) // row_len + 1))
+            t = np.asarray(t_of_step(a, b), dtype=np.uint64)
+            cols, index, col = [], {}, len(prefix)
+            for name, pay in rows(a, b):
+                cid = self.connections[name].id
+                hdr = np.zeros(b - a, dtype=np.dtype(self._MSG))
+                hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + pay.shape[1], cid
+                hdr["log_time"] = hdr["publish_time"] = t
+                cols += [hdr.view(np.uint8).reshape(b - a, -1), pay]
+                index[cid] = np.stack([t, col + row_len * np.arange(b - a, dtype=np.uint64)], axis=1)
+                col += self._HDR.size + pay.shape[1]
+                self.counts[name] += b - a
+            self._put_chunk(prefix + np.hstack(cols).tobytes(), int(t[0]), int(t[-1]), index)
+            a = b
+
+    def _put_chunk(self, data: bytes, t0: int, t1: int, index: dict):
+        """rosbags' McapWriter.close_chunk for a chunk given whole: its bytes, time range and
+        {channel: (m, 2) uint64 rows of (log time, offset)} message indexes."""
+        from collections import defaultdict
+        from io import BytesIO
+
+        from rosbags.rosbag2.storage_mcap import PendingChunk, write_record
+
+        w, st = self.writer, self.writer.storage
+        comp = st.compression.encode()
+        packed = st.compressor(data)
+        rec = BytesIO()
+        rec.write(struct.pack("<QQQI", t0, t1, len(data), 0))
+        rec.write(struct.pack("<I", len(comp)) + comp + struct.pack("<Q", len(packed)))
+        rec.write(packed)
+        chunk_start = st.bio.tell()
+        write_record(st.bio, 0x06, rec)
+        chunk_end = st.bio.tell()
+        offsets = []
+        for cid, idx in index.items():
+            offsets.append((cid, st.bio.tell()))
+            rec = BytesIO()
+            rec.write(struct.pack("<HI", cid, idx.nbytes))
+            rec.write(idx.astype("<u8").tobytes())
+            write_record(st.bio, 0x07, rec)
+            m = len(idx)
+            st.channel_stats[cid] += m
+            w.counts[cid] += m
+        ci = BytesIO()
+        ci.write(struct.pack("<QQQQI", t0, t1, chunk_start, chunk_end - chunk_start, len(offsets) * 10))
+        for cid, off in offsets:
+            ci.write(struct.pack("<HQ", cid, off))
+        ci.write(struct.pack("<Q", st.bio.tell() - chunk_end))
+        ci.write(struct.pack("<I", len(comp)) + comp + struct.pack("<QQ", len(packed), len(data)))
+        st.chunks.append(ci)
+        st.message_start_time = min(st.message_start_time, t0)
+        st.message_end_time = max(st.message_end_time, t1)
+        w.min_timestamp, w.max_timestamp = min(w.min_timestamp, t0), max(w.max_timestamp, t1)
+        st.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+
     def close(self):
         if not self.closed:
             self.writer.close()

@@ -52,10 +52,9 @@ def execute(mode, config, motor, params, duration, bag, compress=True, stall_tim
     if mode == "engine":
         from stepper_sim.engine import run_blocks
 
-        if bag is None:        # load (or compile) the kernel first: a one-off cost, not the run's
-            run_blocks(params, c.SAMPLE_TIME_S, fast=True)
+        run_blocks(params, c.SAMPLE_TIME_S)   # load (or compile) the kernel first: not the run's cost
         t0 = time.monotonic()
-        res = run_blocks(params, duration, bag=bag, compress=compress, run_info=info, fast=bag is None)
+        res = run_blocks(params, duration, bag=bag, compress=compress, run_info=info)
         wall = time.monotonic() - t0
         return {"wall_s": wall, "simulated_s": duration, "real_time_factor": duration / wall,
                 "domain_id": None, "recorder": ""}, res

@@ -229,17 +229,22 @@ def sweep(config, motor, sets, duration, out: Path, bags=True, jobs=2, echo=prin
     return res
 
 
-def block_costs(config, motor, steps=4000) -> dict:
-    """Mean wall time per step of each block, us (the plant stepped with the controller's voltages)."""
+def block_costs(config, motor, steps=4000, plain=False) -> dict:
+    """Mean wall time per step of each block, us (the plant stepped with the controller's voltages):
+    the compiled blocks the nodes run, or with ``plain`` the plain blocks."""
+    from stepper_control import compiled
     from stepper_control.controllers import CurrentController, PositionController
     from stepper_control.kalman import SpeedFilter
     from stepper_sim.config import load_run
+    from stepper_sim.kernel import motor_plant
     from stepper_sim.plant import MotorPlant
 
     p = load_run(config, motor)
-    blocks = {"plant": MotorPlant(p[c.PLANT]), "speed_filter": SpeedFilter(p[c.SPEED_FILTER]),
-              "position_controller": PositionController(p[c.POSITION_CONTROLLER]),
-              "current_controller": CurrentController(p[c.CURRENT_CONTROLLER])}
+    make = ((MotorPlant, SpeedFilter, PositionController, CurrentController) if plain else
+            (motor_plant, compiled.speed_filter, compiled.position_controller, compiled.current_controller))
+    blocks = {name: f(p[node]) for name, f, node in
+              zip(("plant", "speed_filter", "position_controller", "current_controller"), make,
+                  (c.PLANT, c.SPEED_FILTER, c.POSITION_CONTROLLER, c.CURRENT_CONTROLLER))}
     cost = dict.fromkeys(blocks, 0.0)
     pl, sf, pc, cc = blocks.values()
     clock = time.perf_counter
@@ -274,7 +279,8 @@ def bench(config, motor, duration, modes, echo=print):
         echo(f"\n{'mode':14s} {'controller set':28s} {'sim [s]':>8s} {'wall [s]':>9s} {'RTF':>8s}")
         for r in rows:
             echo(f"{r[0]:14s} {r[1]:28s} {r[2]:8g} {r[3]:9.2f} {r[4]:8.2f}")
-        echo("\nper-step cost of each block [us]:")
-        for k, v in block_costs(config, motor).items():
-            echo(f"  {k:22s} {v:8.1f}")
+        echo(f"\nper-step cost of each block [us]: {'compiled':>9s} {'plain':>9s}")
+        fast, slow = block_costs(config, motor), block_costs(config, motor, plain=True)
+        for k, v in fast.items():
+            echo(f"  {k:22s} {v:9.1f} {slow[k]:9.1f}")
     return rows

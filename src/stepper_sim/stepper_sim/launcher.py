@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from stepper_interfaces import contract as c
+from stepper_interfaces.node_utils import spin_until
 
 EXECUTABLES = {
     c.RECORDER: ("bag_recorder", "stepper_sim.nodes.bag_recorder"),
@@ -279,6 +280,7 @@ def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *,
 def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s, progress) -> dict:
     import rclpy
     from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
 
     from stepper_control.nodes.current_controller import CurrentControllerNode
     from stepper_control.nodes.position_controller import PositionControllerNode
@@ -297,14 +299,24 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
             nodes.append(cls())
         recorder, plant = nodes[0], nodes[-1]
         closed = []
-        recorder.on_progress = lambda t: None
+        last_print = [0.0]
+
+        def on_progress(t_sim):              # called by the recorder as the run goes
+            now = time.monotonic()
+            if progress and now - last_print[0] >= 2.0:
+                progress(f"  t = {t_sim:7.3f} / {duration_s:g} s simulated, {now - t0:6.1f} s wall")
+                last_print[0] = now
+
+        recorder.on_progress = on_progress
         recorder.on_closed = closed.append
+        finished = Future()                  # the recorder closed the bag, or the plant stopped
+        recorder.finished = plant.finished = finished
         ex = EventsExecutor()
         for n in nodes:
             ex.add_node(n)
-        last_t, changed, last_print = -1.0, time.monotonic(), 0.0
+        last_t, changed = -1.0, time.monotonic()
         while not recorder.done:
-            ex.spin_once(timeout_sec=0.05)
+            spin_until(ex, finished)         # returns when finished, or every 50 ms while idle
             now = time.monotonic()
             if plant.done and plant.exit_status:
                 raise RunError(f"{c.PLANT} stopped the run: {plant.error_text}")
@@ -313,9 +325,6 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
             elif now - changed > stall_timeout_s:
                 raise RunError(f"run stalled at t = {recorder.sim_t:.3f} s simulated: no progress for "
                                f"{stall_timeout_s:.0f} s of wall time")
-            if progress and now - last_print >= 2.0:
-                progress(f"  t = {recorder.sim_t:7.3f} / {duration_s:g} s simulated, {now - t0:6.1f} s wall")
-                last_print = now
         wall = time.monotonic() - t0
         return {"wall_s": wall, "simulated_s": duration_s, "real_time_factor": duration_s / wall,
                 "domain_id": domain, "recorder": "\n".join(closed)}

@@ -13,7 +13,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import STOP, main_for
+from stepper_interfaces.node_utils import Finishable, STOP, main_for
 from stepper_interfaces.params import ParamSpec, declare
 
 PLAYER_PARAMS = (
@@ -28,7 +28,7 @@ PLAYER_PARAMS = (
 )
 
 
-class BagPlayerNode(Node):
+class BagPlayerNode(Finishable, Node):
     def __init__(self):
         super().__init__("bag_player")
         p = declare(self, PLAYER_PARAMS)

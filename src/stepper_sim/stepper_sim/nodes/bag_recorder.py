@@ -13,7 +13,7 @@ import json
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import main_for
+from stepper_interfaces.node_utils import Finishable, main_for
 from stepper_interfaces.params import ParamSpec, ParameterError, declare
 from stepper_interfaces.cdr import stamp_of_raw
 from stepper_sim.bag import BagWriter
@@ -31,7 +31,7 @@ RECORDER_PARAMS = (
 )
 
 
-class BagRecorderNode(Node):
+class BagRecorderNode(Finishable, Node):
     def __init__(self):
         super().__init__(c.RECORDER)
         p = declare(self, RECORDER_PARAMS)

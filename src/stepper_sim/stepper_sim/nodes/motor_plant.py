@@ -13,10 +13,11 @@ from rclpy.node import Node
 
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import (main_for, make_publishers, recorder_param_specs,
+from stepper_interfaces.node_utils import (Finishable, main_for, make_publishers, recorder_param_specs,
                                            subscribe_raw, subscribers_matched)
 from stepper_interfaces.params import ParamSpec, declare
-from stepper_sim.plant import PLANT_PARAMS, MotorPlant, PlantTrip
+from stepper_sim.kernel import motor_plant
+from stepper_sim.plant import PLANT_PARAMS, PlantTrip
 
 RUN_PARAMS = (
     ParamSpec("duration_s", 0.0, "simulated time to run [s]; 0: until stopped", 0.0, 1e6),
@@ -25,11 +26,11 @@ RUN_PARAMS = (
 ) + recorder_param_specs()
 
 
-class MotorPlantNode(Node):
+class MotorPlantNode(Finishable, Node):
     def __init__(self):
         super().__init__(c.PLANT)
         p = declare(self, PLANT_PARAMS + RUN_PARAMS)
-        self.plant = MotorPlant({k: p[k] for k in (s.name for s in PLANT_PARAMS)})
+        self.plant = motor_plant({k: p[k] for k in (s.name for s in PLANT_PARAMS)})
         self.last_step = round(p["duration_s"] / c.SAMPLE_TIME_S) if p["duration_s"] > 0 else None
         self.input_timeout = p["input_timeout_s"]
         self.startup_timeout = p["startup_timeout_s"]
