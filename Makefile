@@ -11,6 +11,7 @@ $(STAMP): requirements.txt $(SETUP)
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps $(foreach p,$(PKGS),-e $(p))
+	$(PY) -m stepper_sim.kernel    # compile the numba blocks once, into their __pycache__
 	touch $(STAMP)
 
 run: $(STAMP)

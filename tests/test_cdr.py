@@ -65,7 +65,7 @@ def test_fast_bag_writer_writes_what_rosbags_writes(tmp_path):
     for fast in (True, False):
         w = BagWriter(tmp_path / str(fast) / "bag", c.TOPICS, compress=False)   # same name: same metadata
         w._fast = fast
-        for k in range(3000):
+        for k in range(12000):                 # 1.7 MB: one chunk closed by the fast path
             t = c.step_to_ns(k)
             w.write(c.CLOCK.name, t, cdr.encode_clock(t))
             w.write(c.ENCODER.name, t, cdr.encode_joint_state(t, 0.001 * k))
@@ -89,3 +89,39 @@ def test_bulk_encoders_write_the_bytes_of_the_single_ones():
         vals = np.random.default_rng(1).standard_normal((len(t), codec.layout.size - 2))
         rows = codec.encode_rows(t, vals)
         assert [r.tobytes() for r in rows] == [codec.encode(int(x), v) for x, v in zip(t, vals)], name
+
+
+def test_bulk_bag_write_gives_the_messages_of_single_writes(tmp_path):
+    """write_steps (the engine's) and write (the recorder's): the same messages in the same
+    order, and both bags read back by rosbags."""
+    import numpy as np
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    from stepper_sim.bag import BagWriter
+
+    n = 9000
+    t_of = lambda a, b: np.arange(a, b, dtype=np.int64) * c.SAMPLE_TIME_NS
+    theta = np.linspace(0.0, 3.0, n)
+    enc = cdr.JointStateCodec(False)
+    rows = lambda a, b: [(c.ENCODER.name, enc.encode_rows(t_of(a, b), theta[a:b])),
+                         (c.CLOCK.name, cdr.encode_clock_rows(t_of(a, b)))]
+    bags = {}
+    for how in ("bulk", "single"):
+        w = BagWriter(tmp_path / how, c.TOPICS)
+        if how == "bulk":
+            w.write_steps(n, rows, t_of)
+        else:
+            for k in range(n):
+                t = c.step_to_ns(k)
+                w.write(c.ENCODER.name, t, cdr.encode_joint_state(t, theta[k]))
+                w.write(c.CLOCK.name, t, cdr.encode_clock(t))
+        w.close()
+        assert w.counts[c.ENCODER.name] == w.counts[c.CLOCK.name] == n
+        with open(next((tmp_path / how).glob("*.mcap")), "rb") as f:
+            bags[how] = [(ch.topic, m.log_time, m.data) for _, ch, m in make_reader(f).iter_messages(
+                log_time_order=False)]
+        with AnyReader([tmp_path / how]) as r:
+            assert r.message_count == 2 * n
+    assert len(bags["bulk"]) == 2 * n
+    assert bags["bulk"] == bags["single"]

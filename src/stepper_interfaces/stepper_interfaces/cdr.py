@@ -51,9 +51,8 @@ def encode_clock(t_ns: int) -> bytes:
 
 
 # ---- sensor_msgs/JointState ---------------------------------------------------
-def encode_joint_state(t_ns: int, position: float, velocity: float | None = None,
-                       name: str = JOINT_NAME) -> bytes:
-    """A rotor JointState: ``name`` and ``header.stamp`` filled, empty frame_id and effort."""
+def _joint_state(t_ns: int, position: float, velocity: float | None, name: str) -> bytes:
+    """Field by field: a JointState with ``name`` and ``header.stamp``, empty frame_id and effort."""
     b = _Buf()
     b.b.extend(_STAMP.pack(*split_ns(t_ns)))
     b.string("")                      # header.frame_id
@@ -65,12 +64,16 @@ def encode_joint_state(t_ns: int, position: float, velocity: float | None = None
     return b.finish()
 
 
+_D = struct.Struct("<d")
+
+
 class JointStateCodec:
-    """Many rotor JointStates at once, byte for byte as :func:`encode_joint_state`
-    (with a velocity if ``velocity``)."""
+    """Rotor JointStates (with a velocity if ``velocity``) from a template of their
+    fixed bytes: one at a time or many at once, byte for byte as the field-by-field
+    encoding."""
 
     def __init__(self, velocity: bool, name: str = JOINT_NAME):
-        self.template = encode_joint_state(0, 0.0, 0.0 if velocity else None, name)
+        self.template = _joint_state(0, 0.0, 0.0 if velocity else None, name)
         b = _Buf()
         b.b.extend(_STAMP.pack(0, 0))
         b.string("")
@@ -84,6 +87,26 @@ class JointStateCodec:
             b.u32(1)
             b.align(8)
             self.offsets.append(len(b.b))       # velocity[0]
+        o = self.offsets
+        self._fixed = [(12, o[0])] + ([(o[0] + 8, o[1])] if velocity else [])
+
+    def encode(self, t_ns: int, position: float, velocity: float | None = None) -> bytes:
+        b = bytearray(self.template)
+        _STAMP.pack_into(b, 4, *split_ns(t_ns))
+        _D.pack_into(b, self.offsets[0], position)
+        if velocity is not None:
+            _D.pack_into(b, self.offsets[1], velocity)
+        return bytes(b)
+
+    def matches(self, raw) -> bool:
+        """Whether ``raw`` has this template's fixed bytes (then :meth:`values` reads it)."""
+        tpl = self.template
+        return len(raw) == len(tpl) and all(raw[a:e] == tpl[a:e] for a, e in self._fixed)
+
+    def values(self, raw) -> tuple[int, list[float], list[float]]:
+        sec, nsec = _STAMP.unpack_from(raw, 4)
+        return (sec * 1_000_000_000 + nsec, [_D.unpack_from(raw, self.offsets[0])[0]],
+                [_D.unpack_from(raw, o)[0] for o in self.offsets[1:]])
 
     def encode_rows(self, t_ns, *columns):
         """Stamps ``t_ns`` (n,) and the position (and velocity) columns -> (n, length) uint8."""
@@ -91,6 +114,17 @@ class JointStateCodec:
 
         return _rows(self.template, len(t_ns), [(4, _stamps(t_ns))]
                      + [(o, np.asarray(v, dtype="<f8")[:, None]) for o, v in zip(self.offsets, columns)])
+
+
+_ROTOR = {False: JointStateCodec(False), True: JointStateCodec(True)}
+
+
+def encode_joint_state(t_ns: int, position: float, velocity: float | None = None,
+                       name: str = JOINT_NAME) -> bytes:
+    """A rotor JointState: ``name`` and ``header.stamp`` filled, empty frame_id and effort."""
+    if name == JOINT_NAME:
+        return _ROTOR[velocity is not None].encode(t_ns, position, velocity)
+    return _joint_state(t_ns, position, velocity, name)
 
 
 def encode_clock_rows(t_ns):
@@ -121,6 +155,9 @@ def _rows(template: bytes, n: int, fields):
 
 def decode_joint_state(raw) -> tuple[int, list[float], list[float]]:
     """(stamp ns, position, velocity) of a serialized JointState."""
+    for codec in _ROTOR.values():               # the graph's own: fixed offsets
+        if codec.matches(raw):
+            return codec.values(raw)
     sec, nsec = _STAMP.unpack_from(raw, 4)
     pos = 12
     (n,) = _U32.unpack_from(raw, pos)           # frame_id
@@ -166,7 +203,11 @@ class ArrayCodec:
         self._data = struct.Struct(f"<{layout.size}d")
 
     def encode(self, t_ns: int, values) -> bytes:
-        return self.prefix + self._data.pack(*self.layout.pack(t_ns, values))
+        try:
+            return self.prefix + self._data.pack(*split_ns(t_ns), *values)
+        except struct.error:
+            self.layout.pack(t_ns, values)      # names the layout and the counts
+            raise
 
     def encode_rows(self, t_ns, values):
         """:meth:`encode` of many messages at once: stamps ``t_ns`` (n,) and ``values``

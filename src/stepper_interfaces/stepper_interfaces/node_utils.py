@@ -73,6 +73,12 @@ def make_publishers(node, topics, with_recorder: bool, with_consumers: bool = Tr
                      expected_subscribers(t, with_recorder, with_consumers)) for t in topics}
 
 
+def raw_publish(publisher):
+    """``publisher.publish`` for CDR bytes, without its per-call type checks (half its
+    cost, on the hot path of every node)."""
+    return publisher.handle.publish_raw
+
+
 def subscribers_matched(pubs) -> bool:
     return all(p.get_subscription_count() >= n for p, n in pubs.values())
 
@@ -97,6 +103,7 @@ class OutputPublisher:
     def __init__(self, node, topic, p: dict):
         self.pubs = make_publishers(node, (topic,), p["wait_for_recorder"], p["wait_for_consumers"])
         self.pub = self.pubs[topic.name][0]
+        self._publish = raw_publish(self.pub)
         self.timeout, self.node_name = p["startup_timeout_s"], node.get_name()
         self.matched = False
 
@@ -104,7 +111,7 @@ class OutputPublisher:
         if not self.matched:
             wait_matched(self.pubs, self.timeout, self.node_name)
             self.matched = True
-        self.pub.publish(raw)
+        self._publish(raw)
 
 
 def declare_with_algorithm(node, specs_for):

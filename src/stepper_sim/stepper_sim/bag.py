@@ -91,7 +91,15 @@ class BagWriter:
         if t_ns > w.max_timestamp:
             w.max_timestamp = t_ns
         if bio.tell() > 2**20:
-            st.close_chunk()
+            self._close_chunk()
+
+    def _close_chunk(self):
+        """Close the pending chunk of :meth:`_fast_write` (its message indexes built with numpy)."""
+        import numpy as np
+
+        ch = self.writer.storage.chunk
+        self._put_chunk(ch.bio.getvalue(), ch.message_start_time, ch.message_end_time,
+                        {cid: np.array(m, dtype=np.uint64).reshape(-1, 2) for cid, m in ch.msgs.items()})
 
     _MSG = [("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log_time", "<u8"),
             ("publish_time", "<u8")]                     # the same Message record header, packed
@@ -135,17 +143,25 @@ class BagWriter:
                 col += self._HDR.size + pay.shape[1]
                 self.counts[name] += b - a
             self._put_chunk(prefix + np.hstack(cols).tobytes(), int(t[0]), int(t[-1]), index)
+            st.message_start_time = min(st.message_start_time, int(t[0]))
+            st.message_end_time = max(st.message_end_time, int(t[-1]))
+            w = self.writer
+            w.min_timestamp, w.max_timestamp = min(w.min_timestamp, int(t[0])), max(w.max_timestamp, int(t[-1]))
+            for cid in index:
+                st.channel_stats[cid] += b - a
+                w.counts[cid] += b - a
             a = b
 
     def _put_chunk(self, data: bytes, t0: int, t1: int, index: dict):
         """rosbags' McapWriter.close_chunk for a chunk given whole: its bytes, time range and
-        {channel: (m, 2) uint64 rows of (log time, offset)} message indexes."""
+        {channel: (m, 2) uint64 rows of (log time, offset)} message indexes. The message
+        statistics are the caller's."""
         from collections import defaultdict
         from io import BytesIO
 
         from rosbags.rosbag2.storage_mcap import PendingChunk, write_record
 
-        w, st = self.writer, self.writer.storage
+        st = self.writer.storage
         comp = st.compression.encode()
         packed = st.compressor(data)
         rec = BytesIO()
@@ -162,9 +178,6 @@ class BagWriter:
             rec.write(struct.pack("<HI", cid, idx.nbytes))
             rec.write(idx.astype("<u8").tobytes())
             write_record(st.bio, 0x07, rec)
-            m = len(idx)
-            st.channel_stats[cid] += m
-            w.counts[cid] += m
         ci = BytesIO()
         ci.write(struct.pack("<QQQQI", t0, t1, chunk_start, chunk_end - chunk_start, len(offsets) * 10))
         for cid, off in offsets:
@@ -172,9 +185,6 @@ class BagWriter:
         ci.write(struct.pack("<Q", st.bio.tell() - chunk_end))
         ci.write(struct.pack("<I", len(comp)) + comp + struct.pack("<QQ", len(packed), len(data)))
         st.chunks.append(ci)
-        st.message_start_time = min(st.message_start_time, t0)
-        st.message_end_time = max(st.message_end_time, t1)
-        w.min_timestamp, w.max_timestamp = min(w.min_timestamp, t0), max(w.max_timestamp, t1)
         st.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
 
     def close(self):

@@ -248,7 +248,9 @@ def block_costs(config, motor, steps=4000, plain=False) -> dict:
     cost = dict.fromkeys(blocks, 0.0)
     pl, sf, pc, cc = blocks.values()
     clock = time.perf_counter
-    for _ in range(steps):
+    for i in range(steps + 10):         # the first 10 untimed: loading the compiled functions
+        if i == 10:
+            cost = dict.fromkeys(blocks, 0.0)
         t = clock(); m = pl.measure(); cost["plant"] += clock() - t
         t = clock(); _, w = sf.step(m.theta_rad); cost["speed_filter"] += clock() - t
         t = clock(); po = pc.step(m.theta_rad, w, m.i_a_A, m.i_b_A); cost["position_controller"] += clock() - t

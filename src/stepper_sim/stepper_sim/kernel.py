@@ -264,3 +264,22 @@ def run_kernel(params: dict, duration_s: float):
         except PlantTrip as exc:
             trip = exc
     return M[:done], P[:done], C[:done], T[:done], trip
+
+
+def warm():
+    """Compile every compiled function (or load it from its cache) with the types the nodes and
+    the engine call it with; the install step runs it, so that nodes start without compiling."""
+    plant = CompiledPlant({})
+    filt, pos, cur = cc.speed_filter({}), cc.position_controller({}), cc.current_controller({})
+    m = plant.measure()
+    plant.true_state()
+    _, w = filt.step(m.theta_rad)
+    po = pos.step(m.theta_rad, w, m.i_a_A, m.i_b_A)
+    co = cur.step(m.theta_rad, w, m.i_a_A, m.i_b_A, po[9], po[10], po[8])
+    plant.step(co[0], co[1])
+    run_kernel({c.PLANT: {}, c.SPEED_FILTER: {}, c.POSITION_CONTROLLER: pos.plain.p,
+                c.CURRENT_CONTROLLER: cur.plain.p}, 0.001)
+
+
+if __name__ == "__main__":
+    warm()

@@ -184,6 +184,9 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
     dict; raises :class:`RunError` if a node dies or the run stalls, and
     re-raises KeyboardInterrupt after stopping everything.
     """
+    from stepper_sim.kernel import warm
+
+    warm()            # compile the blocks here if their cache is stale, not in every node at once
     with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (domain, run_file):
         return _run_processes(params_files, bag, duration_s, domain, run_file, ros_env(domain, localhost_only),
                               stall_timeout_s, progress)

@@ -13,8 +13,8 @@ from rclpy.node import Node
 
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import (Finishable, main_for, make_publishers, recorder_param_specs,
-                                           subscribe_raw, subscribers_matched)
+from stepper_interfaces.node_utils import (Finishable, main_for, make_publishers, raw_publish,
+                                           recorder_param_specs, subscribe_raw, subscribers_matched)
 from stepper_interfaces.params import ParamSpec, declare
 from stepper_sim.kernel import motor_plant
 from stepper_sim.plant import PLANT_PARAMS, PlantTrip
@@ -36,6 +36,7 @@ class MotorPlantNode(Finishable, Node):
         self.startup_timeout = p["startup_timeout_s"]
         self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_recorder"],
                                     p["wait_for_consumers"])
+        self.publish = {name: raw_publish(pub) for name, (pub, _) in self.pubs.items()}
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
         self.true = cdr.CODECS[c.TRUE_STATE.name]
@@ -72,12 +73,12 @@ class MotorPlantNode(Finishable, Node):
         k = self.plant.k
         t_ns = c.step_to_ns(k)
         m = self.plant.measure()
-        pubs = self.pubs
+        pub = self.publish
         # the loop's inputs first, so the controllers start while the rest goes out
-        pubs[c.ENCODER.name][0].publish(cdr.encode_joint_state(t_ns, m.theta_rad))
-        pubs[c.PHASE_CURRENTS.name][0].publish(self.currents.encode(t_ns, (m.i_a_A, m.i_b_A)))
-        pubs[c.CLOCK.name][0].publish(cdr.encode_clock(t_ns))
-        pubs[c.TRUE_STATE.name][0].publish(self.true.encode(t_ns, self.plant.true_state()))
+        pub[c.ENCODER.name](cdr.encode_joint_state(t_ns, m.theta_rad))
+        pub[c.PHASE_CURRENTS.name](self.currents.encode(t_ns, (m.i_a_A, m.i_b_A)))
+        pub[c.CLOCK.name](cdr.encode_clock(t_ns))
+        pub[c.TRUE_STATE.name](self.true.encode(t_ns, self.plant.true_state()))
         self.waiting_since = time.monotonic()
 
     def on_voltages(self, raw):
