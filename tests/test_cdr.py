@@ -63,8 +63,8 @@ def test_fast_bag_writer_writes_what_rosbags_writes(tmp_path):
 
     files = []
     for fast in (True, False):
-        w = BagWriter(tmp_path / str(fast) / "bag", c.TOPICS, compress=False)   # same name: same metadata
-        w._fast = fast
+        w = BagWriter(tmp_path / str(fast) / "bag", c.TOPICS, compress=False, fast=fast)  # same name and metadata
+        assert w._fast == fast
         for k in range(12000):                 # 1.7 MB: one chunk closed by the fast path
             t = c.step_to_ns(k)
             w.write(c.CLOCK.name, t, cdr.encode_clock(t))

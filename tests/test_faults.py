@@ -89,6 +89,22 @@ def test_killed_node_is_named_everything_stops_and_the_bag_closes(tmp_path):
     assert len(stamps[c.ENCODER.name]) > 4000                               # everything up to the fault
 
 
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_busy_node_stops_promptly_and_cleanly_on_a_signal(tmp_path, sig):
+    """The node is spinning in C++ (mid-run, every callback busy): the signal handler ends its
+    spin after the running callback; it exits 0 within a second, and the launcher names it."""
+    run = Run(*BASE, "--duration", "36", "--bag", str(tmp_path / "sig"))
+    run.wait_sim(0.5)
+    pid = run.node_pid("speed_filter")
+    t0 = time.monotonic()
+    os.kill(pid, sig)
+    while Path(f"/proc/{pid}").exists() and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z":
+        assert time.monotonic() - t0 < 1.0, "speed_filter still running 1 s after the signal"
+        time.sleep(0.01)
+    rc, out, err = run.wait()
+    assert rc == 1 and "node speed_filter stopped (exit status 0)" in err, err
+
+
 def test_stopped_node_makes_the_plant_name_the_missing_input(tmp_path):
     bag = tmp_path / "stopped"
     run = Run(*BASE, "--duration", "36", "--bag", str(bag), "--input-timeout", "2")

@@ -94,9 +94,8 @@ def _ss_out(C, x, row):
 
 
 @njit(cache=True)
-def _ss_advance(A, B, x, u):
-    """x <- A x + B u of :class:`stepper_control.learning.PadeEstimator`."""
-    tmp = np.empty(len(x))
+def _ss_advance(A, B, x, u, tmp):
+    """x <- A x + B u of :class:`stepper_control.learning.PadeEstimator` (``tmp``: len(x) scratch)."""
     for i in range(len(x)):
         s = 0.0
         for j in range(len(x)):
@@ -127,17 +126,19 @@ def kalman_step(kx, K, order, ts, th_m):
 
 
 @njit(cache=True)
-def position_step(k, th_m, w_hat, ima, imb, g, rx, Phi, algo, pp, rho, pA, pB, pC, pD, pbuf, s, out):
+def position_step(k, th_m, w_hat, ima, imb, g, rx, Phi, algo, pp, rho, pA, pB, pC, pD, pbuf, s, work, out):
     """:meth:`PositionController.step` at step k into ``out`` (POSITION_OUTPUT_LAYOUT values).
 
     ``g`` = (Ts, reference gain, reference offset, k_theta, k_omega, k_v, N_r);
     ``rx``, ``Phi``: reference filter (20) state and transition; ``algo``, ``pp``:
-    the law and its constants; ``rho`` / ``pbuf`` / ``s``: its state.
+    the law and its constants; ``rho`` / ``pbuf`` / ``s``: its state; ``work``: scratch of
+    at least len(rx) + max(4 N, len(pbuf)) values.
     """
     ts, ref_gain, ref_off, k_theta, k_omega, k_v, nr = g[0], g[1], g[2], g[3], g[4], g[5], g[6]
     t = k * ts
     th_ref, dth_ref = ref_off + ref_gain * rx[0], ref_gain * rx[1]
-    rtmp = np.empty(len(rx))
+    nx = len(rx)
+    rtmp = work[:nx]
     for i in range(len(rx)):               # reference (20), exact discretisation
         acc = 0.0
         for j in range(len(rx)):
@@ -155,7 +156,8 @@ def position_step(k, th_m, w_hat, ima, imb, g, rx, Phi, algo, pp, rho, pA, pB, p
         s[0] = learn + ts * dlearn
     elif algo == 1:                        # adaptive learning (14)
         N = len(rho)
-        phi, dphi, xi, rdot = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+        phi, dphi, xi, rdot = work[nx:nx + N], work[nx + N:nx + 2 * N], work[nx + 2 * N:nx + 3 * N], \
+            work[nx + 3 * N:nx + 4 * N]
         _basis(t, pp[1], N, phi, dphi)
         for i in range(N):
             xi[i] = -pp[0] * phi[i] * e_omega
@@ -177,7 +179,7 @@ def position_step(k, th_m, w_hat, ima, imb, g, rx, Phi, algo, pp, rho, pA, pB, p
         learn = (c0 + d0 * (e_omega + rs * (i_q - base))) / (1.0 + d0 * rs)
         f_q = e_omega + rs * (i_q - base - learn)             # (12)
         dlearn = c1 + d1 * f_q
-        _ss_advance(pA, pB, pbuf, f_q)
+        _ss_advance(pA, pB, pbuf, f_q, work[nx:nx + len(pbuf)])
     else:                                  # delay line (12)
         w, n_line = int(pp[5]), int(pp[6])
         learn = _delayed(pbuf, k - n_line, w, pp[1], pp[2])
@@ -192,12 +194,13 @@ def position_step(k, th_m, w_hat, ima, imb, g, rx, Phi, algo, pp, rho, pA, pB, p
 
 @njit(cache=True)
 def current_step(k, th_m, w_hat, ima, imb, i_d_ref, i_q_ref, dlearn, g, algo, cp, alpha, delta,
-                 dA, dB, dC, dD, qA, qB, qC, qD, dbuf, qbuf, s, out):
+                 dA, dB, dC, dD, qA, qB, qC, qD, dbuf, qbuf, s, work, out):
     """:meth:`CurrentController.step` at step k into ``out`` (CURRENT_OUTPUT_LAYOUT values).
 
     ``g`` = (Ts, N_r, L0, k_id / r_d, k_iq / r_q); ``algo``, ``cp``: the law and
     its constants; ``alpha``, ``delta``, the Padé matrices, ``dbuf``, ``qbuf``
-    and ``s`` (PI integrals, observer currents): its state.
+    and ``s`` (PI integrals, observer currents): its state; ``work``: scratch of
+    at least max(4 (M_d + M_q), len(dbuf), len(qbuf)) values.
     """
     ts, nr, L0, gd, gq = g[0], g[1], g[2], g[3], g[4]
     t = k * ts
@@ -215,7 +218,10 @@ def current_step(k, th_m, w_hat, ima, imb, i_d_ref, i_q_ref, dlearn, g, algo, cp
         s[1] = qq - ts * cp[1] * e_iq
     elif algo == 1:                        # adaptive learning (15) with the current observer
         Md, Mq = len(alpha), len(delta)
-        phd, dphd, phq, dphq = np.empty(Md), np.empty(Md), np.empty(Mq), np.empty(Mq)
+        phd, dphd, xa, da = work[:Md], work[Md:2 * Md], work[2 * Md:3 * Md], work[3 * Md:4 * Md]
+        o = 4 * Md
+        phq, dphq, xd, dd = work[o:o + Mq], work[o + Mq:o + 2 * Mq], work[o + 2 * Mq:o + 3 * Mq], \
+            work[o + 3 * Mq:o + 4 * Mq]
         _basis(t, cp[10], Md, phd, dphd)
         _basis(t, cp[10], Mq, phq, dphq)
         qd = 0.0
@@ -228,7 +234,6 @@ def current_step(k, th_m, w_hat, ima, imb, i_d_ref, i_q_ref, dlearn, g, algo, cp
         u_d, u_q = v_d + qd, v_q + qq
         did = nw * i_q + u_d / L0 - qd / L0 + cp[8] * e_ed
         diq = -nw * i_d + u_q / L0 - qq / L0 + cp[9] * e_eq
-        xa, da, xd, dd = np.empty(Md), np.empty(Md), np.empty(Mq), np.empty(Mq)
         for i in range(Md):
             xa[i] = -cp[0] * phd[i] / L0 * e_ed
         for i in range(Mq):
@@ -244,8 +249,8 @@ def current_step(k, th_m, w_hat, ima, imb, i_d_ref, i_q_ref, dlearn, g, algo, cp
     elif algo == 2:                        # Padé (17)
         qd = _ss_out(dC, dbuf, 0) + dD[0] * e_id
         qq = _ss_out(qC, qbuf, 0) + qD[0] * e_iq
-        _ss_advance(dA, dB, dbuf, e_id)
-        _ss_advance(qA, qB, qbuf, e_iq)
+        _ss_advance(dA, dB, dbuf, e_id, work[:len(dbuf)])
+        _ss_advance(qA, qB, qbuf, e_iq, work[:len(qbuf)])
     else:                                  # delay lines (13)
         w, nl = int(cp[5]), int(cp[10])
         qd = _delayed(dbuf, k - nl, w, cp[2], cp[4]) - cp[0] * _phi_ramp(t, cp[6]) * e_id
@@ -310,18 +315,19 @@ class CompiledPositionController:
             ln = law.line
             self.pp = np.array([law.mu, ln.bound, ln.delta, law.rs, ln.period, ln.w, ln.n], dtype=np.float64)
             self.buf = np.zeros(ln.size)
+        self.work = np.empty(len(self.rx) + max(4 * len(self.rho), len(self.buf)))
         self.out = np.empty(11)
 
     def step(self, theta_meas, omega_hat, i_a, i_b):
         position_step(self.k, theta_meas, omega_hat, i_a, i_b, self.g, self.rx, self.Phi, self.algo,
-                      self.pp, self.rho, self.A, self.B, self.C, self.D, self.buf, self.s, self.out)
+                      self.pp, self.rho, self.A, self.B, self.C, self.D, self.buf, self.s, self.work, self.out)
         self.k += 1
         return tuple(self.out.tolist())
 
     def args(self):
         """The state and constants :func:`position_step` takes after the inputs."""
         return (self.g, self.rx, self.Phi, self.algo, self.pp, self.rho, self.A, self.B, self.C, self.D,
-                self.buf, self.s)
+                self.buf, self.s, self.work)
 
 
 class CompiledCurrentController:
@@ -353,6 +359,7 @@ class CompiledCurrentController:
             self.cp = np.array([law.mu_a, law.mu_d, d.bound, law.q.bound, d.delta, d.w, d.period,
                                 0.0, 0.0, 0.0, d.n], dtype=np.float64)
             self.dbuf, self.qbuf = np.zeros(d.size), np.zeros(law.q.size)
+        self.work = np.empty(max(4 * (len(self.alpha) + len(self.delta)), len(self.dbuf), len(self.qbuf)))
         self.out = np.empty(10)
 
     def step(self, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning):
@@ -364,7 +371,7 @@ class CompiledCurrentController:
     def args(self):
         """The state and constants :func:`current_step` takes after the inputs."""
         return (self.g, self.algo, self.cp, self.alpha, self.delta, self.dA, self.dB, self.dC, self.dD,
-                self.qA, self.qB, self.qC, self.qD, self.dbuf, self.qbuf, self.s)
+                self.qA, self.qB, self.qC, self.qD, self.dbuf, self.qbuf, self.s, self.work)
 
 
 # ---- factories: what the nodes and the engine build ----------------------------------

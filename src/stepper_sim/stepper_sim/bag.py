@@ -33,9 +33,13 @@ class BagWriter:
         zstd chunk compression (default on).
     custom_data : dict of str to str
         Stored in ``metadata.yaml`` (the run's parameter files, the command).
+    fast : bool
+        Write the MCAP records here rather than through rosbags' writer (the same
+        bytes; off in tests that compare the two).
     """
 
-    def __init__(self, path, topics=c.TOPICS, compress: bool = True, custom_data: dict | None = None):
+    def __init__(self, path, topics=c.TOPICS, compress: bool = True, custom_data: dict | None = None,
+                 fast: bool = True):
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
@@ -54,55 +58,51 @@ class BagWriter:
         self.counts = dict.fromkeys(self.connections, 0)
         self.closed = False
         st = self.writer.storage
-        self._fast = (type(st).__name__ == "McapWriter" and hasattr(st, "chunk")
+        self._fast = fast and (type(st).__name__ == "McapWriter" and hasattr(st, "chunk")
                       and hasattr(st, "channel_stats") and hasattr(self.writer, "min_timestamp"))
-
-    def write(self, topic_name: str, t_ns: int, raw: bytes):
-        conn = self.connections[topic_name]
         if self._fast:
-            self._fast_write(conn.id, t_ns, raw)
-        else:
-            self.writer.write(conn, t_ns, raw)
-        self.counts[topic_name] += 1
+            self._cid = {name: conn.id for name, conn in self.connections.items()}
+            self._new_chunk(st.chunk.bio.getvalue())   # rosbags put the schemas and channels there
+            st.chunk.bio = type(st.chunk.bio)()
 
     _HDR = struct.Struct("<BQHIQQ")  # MCAP Message record: opcode, length, channel, sequence, log/publish time
+    _MSG = [("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log_time", "<u8"),
+            ("publish_time", "<u8")]                     # the same header as a packed numpy record
 
-    def _fast_write(self, cid: int, t_ns: int, raw: bytes):
-        """rosbags' McapWriter.write (pinned rosbags 0.11.9) with one struct.pack instead of a
-        BytesIO per message: the same bytes, about 4 times faster (the recorder's hot path)."""
-        w, st = self.writer, self.writer.storage
-        ch = st.chunk
-        if t_ns < st.message_start_time:
-            st.message_start_time = t_ns
-        if t_ns > st.message_end_time:
-            st.message_end_time = t_ns
-        st.channel_stats[cid] += 1
-        if t_ns < ch.message_start_time:
-            ch.message_start_time = t_ns
-        if t_ns > ch.message_end_time:
-            ch.message_end_time = t_ns
-        bio = ch.bio
-        ch.msgs[cid].append((t_ns, bio.tell()))
-        bio.write(self._HDR.pack(0x05, 22 + len(raw), cid, 0, t_ns, t_ns))
-        bio.write(raw)
-        w.counts[cid] += 1
-        if t_ns < w.min_timestamp:
-            w.min_timestamp = t_ns
-        if t_ns > w.max_timestamp:
-            w.max_timestamp = t_ns
-        if bio.tell() > 2**20:
-            self._close_chunk()
+    def write(self, topic_name: str, t_ns: int, raw: bytes):
+        """One message (CDR bytes) logged at ``t_ns``. The fast path (pinned rosbags 0.11.9)
+        writes the bytes rosbags' McapWriter.write writes, chunk for chunk, at a fraction of
+        its cost per message: the recorder's hot path."""
+        self.counts[topic_name] += 1
+        if not self._fast:
+            self.writer.write(self.connections[topic_name], t_ns, raw)
+            return
+        cid = self._cid[topic_name]
+        idx = self._index.get(cid)
+        if idx is None:
+            idx = self._index[cid] = []
+        idx.append((t_ns, self._size))
+        self._parts += (self._HDR.pack(0x05, 22 + len(raw), cid, 0, t_ns, t_ns), raw)
+        self._size += 31 + len(raw)
+        if t_ns < self._t0:
+            self._t0 = t_ns
+        if t_ns > self._t1:
+            self._t1 = t_ns
+        if self._size > 2**20:
+            self._flush()
 
-    def _close_chunk(self):
-        """Close the pending chunk of :meth:`_fast_write` (its message indexes built with numpy)."""
+    def _new_chunk(self, prefix: bytes = b""):
+        self._parts, self._size, self._index = [prefix], len(prefix), {}
+        self._t0, self._t1 = 2**63 - 1, 0
+
+    def _flush(self):
+        """Close the pending chunk of :meth:`write`: rosbags' close_chunk, indexes built with numpy."""
         import numpy as np
 
-        ch = self.writer.storage.chunk
-        self._put_chunk(ch.bio.getvalue(), ch.message_start_time, ch.message_end_time,
-                        {cid: np.array(m, dtype=np.uint64).reshape(-1, 2) for cid, m in ch.msgs.items()})
-
-    _MSG = [("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log_time", "<u8"),
-            ("publish_time", "<u8")]                     # the same Message record header, packed
+        if self._index:
+            self._put_chunk(b"".join(self._parts), self._t0, self._t1,
+                            {cid: np.array(m, dtype=np.uint64) for cid, m in self._index.items()})
+            self._new_chunk()
 
     def write_steps(self, n: int, rows, t_of_step):
         """Write ``n`` steps of one message per topic per step, in bulk: the same records,
@@ -110,7 +110,8 @@ class BagWriter:
 
         ``rows(a, b)`` gives, for steps a..b-1, a list of (topic name, (b - a, length)
         uint8 payload rows) in the order the topics are written within a step;
-        ``t_of_step(a, b)`` their stamps [ns]. Chunks close at 1 MiB, as rosbags' do.
+        ``t_of_step(a, b)`` their stamps [ns]. Chunks close past 1 MiB, as rosbags' do
+        (at the end of a step).
         """
         import numpy as np
 
@@ -122,19 +123,16 @@ class BagWriter:
                     for name, pay in parts:
                         self.write(name, int(t[i]), pay[i].tobytes())
             return
-        st = self.writer.storage
-        if st.chunk.msgs:
-            st.close_chunk()
+        self._flush()
         a = 0
         while a < n:
-            prefix = st.chunk.bio.getvalue()     # schema and channel records not yet in a chunk
-            probe = rows(a, a + 1)
-            row_len = sum(self._HDR.size + p.shape[1] for _, p in probe)
+            prefix = b"".join(self._parts)       # schema and channel records not yet in a chunk
+            row_len = sum(self._HDR.size + p.shape[1] for _, p in rows(a, a + 1))
             b = min(n, a + max(1, (2**20 - len(prefix)) // row_len + 1))
             t = np.asarray(t_of_step(a, b), dtype=np.uint64)
             cols, index, col = [], {}, len(prefix)
             for name, pay in rows(a, b):
-                cid = self.connections[name].id
+                cid = self._cid[name]
                 hdr = np.zeros(b - a, dtype=np.dtype(self._MSG))
                 hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + pay.shape[1], cid
                 hdr["log_time"] = hdr["publish_time"] = t
@@ -143,25 +141,18 @@ class BagWriter:
                 col += self._HDR.size + pay.shape[1]
                 self.counts[name] += b - a
             self._put_chunk(prefix + np.hstack(cols).tobytes(), int(t[0]), int(t[-1]), index)
-            st.message_start_time = min(st.message_start_time, int(t[0]))
-            st.message_end_time = max(st.message_end_time, int(t[-1]))
-            w = self.writer
-            w.min_timestamp, w.max_timestamp = min(w.min_timestamp, int(t[0])), max(w.max_timestamp, int(t[-1]))
-            for cid in index:
-                st.channel_stats[cid] += b - a
-                w.counts[cid] += b - a
+            self._new_chunk()
             a = b
 
     def _put_chunk(self, data: bytes, t0: int, t1: int, index: dict):
         """rosbags' McapWriter.close_chunk for a chunk given whole: its bytes, time range and
-        {channel: (m, 2) uint64 rows of (log time, offset)} message indexes. The message
-        statistics are the caller's."""
-        from collections import defaultdict
+        {channel: (m, 2) uint64 rows of (log time, offset)} message indexes, with the
+        statistics rosbags keeps."""
         from io import BytesIO
 
-        from rosbags.rosbag2.storage_mcap import PendingChunk, write_record
+        from rosbags.rosbag2.storage_mcap import write_record
 
-        st = self.writer.storage
+        w, st = self.writer, self.writer.storage
         comp = st.compression.encode()
         packed = st.compressor(data)
         rec = BytesIO()
@@ -178,6 +169,8 @@ class BagWriter:
             rec.write(struct.pack("<HI", cid, idx.nbytes))
             rec.write(idx.astype("<u8").tobytes())
             write_record(st.bio, 0x07, rec)
+            st.channel_stats[cid] += len(idx)
+            w.counts[cid] += len(idx)
         ci = BytesIO()
         ci.write(struct.pack("<QQQQI", t0, t1, chunk_start, chunk_end - chunk_start, len(offsets) * 10))
         for cid, off in offsets:
@@ -185,10 +178,15 @@ class BagWriter:
         ci.write(struct.pack("<Q", st.bio.tell() - chunk_end))
         ci.write(struct.pack("<I", len(comp)) + comp + struct.pack("<QQ", len(packed), len(data)))
         st.chunks.append(ci)
-        st.chunk = PendingChunk(2**63 - 1, 0, BytesIO(), defaultdict(list))
+        st.message_start_time, st.message_end_time = min(st.message_start_time, t0), max(st.message_end_time, t1)
+        w.min_timestamp, w.max_timestamp = min(w.min_timestamp, t0), max(w.max_timestamp, t1)
 
     def close(self):
         if not self.closed:
+            if self._fast:
+                self._flush()
+                if self._size:                   # no message at all: rosbags writes the schemas
+                    self.writer.storage.chunk.bio.write(b"".join(self._parts))
             self.writer.close()
             self.closed = True
 

@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from stepper_control import compiled as cc
-from stepper_control.compiled import njit
+from stepper_control.compiled import current_step, kalman_step, njit, position_step
 from stepper_interfaces import contract as c
 from stepper_sim.plant import Measurements, MotorPlant, PlantTrip
 
@@ -31,11 +31,6 @@ available = cc.available
 
 def supported(params) -> bool:
     return available and params[c.PLANT]["pwm_mode"] == "averaged"
-
-
-# pf: the plant's constants, in this order
-_PF = ("nr", "R", "L0", "J", "mgl", "D", "v_bus", "i_lim", "delay", "substeps", "cpr", "lsb", "range",
-       "off_a", "off_b")
 
 
 @njit(cache=True)
@@ -83,10 +78,18 @@ def plant_sense(x, pf, na, nb):
 
 
 @njit(cache=True)
-def plant_true(x, bus, pf, eta, cog, nharm, out):
+def _scratch(work, nharm):
+    """cos/sin harmonics (nharm + 1 each), four RK4 slopes and a state from ``work``."""
+    h = nharm + 1
+    return (work[:h], work[h:2 * h], work[2 * h:2 * h + 4], work[2 * h + 4:2 * h + 8],
+            work[2 * h + 8:2 * h + 12], work[2 * h + 12:2 * h + 16], work[2 * h + 16:2 * h + 20])
+
+
+@njit(cache=True)
+def plant_true(x, bus, pf, eta, cog, nharm, work, out):
     """:meth:`MotorPlant.true_state` into ``out``; ``bus`` = (u_a, u_b applied, i_bus, v_bus,
-    saturated, limited, pending u_a, u_b)."""
-    cs, ss, k1 = np.empty(nharm + 1), np.empty(nharm + 1), np.empty(4)
+    saturated, limited, pending u_a, u_b); ``work``: 2 nharm + 22 values of scratch."""
+    cs, ss, k1, _, _, _, _ = _scratch(work, nharm)
     theta, omega, ia, ib = x[0], x[1], x[2], x[3]
     a = pf[0] * theta
     co, si = math.cos(a), math.sin(a)
@@ -99,7 +102,7 @@ def plant_true(x, bus, pf, eta, cog, nharm, out):
 
 
 @njit(cache=True)
-def plant_advance(x, bus, pf, eta, cog, nharm, u_a, u_b):
+def plant_advance(x, bus, pf, eta, cog, nharm, work, u_a, u_b):
     """:meth:`MotorPlant.step` without the protection: H-bridges, then RK4 of (1) over Ts."""
     v_bus, i_lim, delay, substeps = pf[6], pf[7], pf[8], int(pf[9])
     if delay != 0.0:                       # the command of the previous sample
@@ -120,8 +123,7 @@ def plant_advance(x, bus, pf, eta, cog, nharm, u_a, u_b):
     bus[0], bus[1], bus[2], bus[3] = ua, ub, da * ia + db * ib, v
     bus[4] = 1.0 if sat else 0.0
     bus[5] = 1.0 if lim else 0.0
-    cs, ss = np.empty(nharm + 1), np.empty(nharm + 1)
-    k1, k2, k3, k4, xt = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    cs, ss, k1, k2, k3, k4, xt = _scratch(work, nharm)
     h = pf[15] / substeps
     for _ in range(substeps):
         _deriv(x, ua, ub, pf, eta, cog, cs, ss, k1)
@@ -148,12 +150,14 @@ class CompiledPlant(MotorPlant):
         super().__init__(config, ts)
         if self.switched:
             raise ValueError("the compiled plant has no switched PWM mode")
+        # pf: the constants the compiled functions read, in this order (run_kernel appends the trip limits)
         self.pf = np.array([self.nr, self.R, self.L0, self.J, self.mgl, self.D, self.bridges.v_bus,
                             self.bridges.i_lim, self.delay, self.substeps, self.counts_per_rad, self.lsb,
                             self.rng_range, self.offset[0], self.offset[1], self.ts], dtype=np.float64)
         self.eta = np.array(self._eta, dtype=np.float64)
         self.cog = np.array(self._cog, dtype=np.float64)
         self._out = np.empty(c.TRUE_STATE_LAYOUT.size - 2)
+        self.work = np.empty(2 * self._nharm + 22)
 
     # the state lives in arrays the compiled functions update in place
     x = property(lambda self: tuple(self._x.tolist()),
@@ -170,13 +174,13 @@ class CompiledPlant(MotorPlant):
         return Measurements(*plant_sense(self._x, self.pf, na, nb))
 
     def true_state(self) -> tuple:
-        plant_true(self._x, self._bus, self.pf, self.eta, self.cog, self._nharm, self._out)
+        plant_true(self._x, self._bus, self.pf, self.eta, self.cog, self._nharm, self.work, self._out)
         return tuple(self._out.tolist())
 
     def step(self, u_a_cmd: float, u_b_cmd: float):
         if self.tripped:
             raise PlantTrip(self.tripped, self.k * self.ts, {})
-        plant_advance(self._x, self._bus, self.pf, self.eta, self.cog, self._nharm, u_a_cmd, u_b_cmd)
+        plant_advance(self._x, self._bus, self.pf, self.eta, self.cog, self._nharm, self.work, u_a_cmd, u_b_cmd)
         self.k += 1
         self._protect()
 
@@ -191,34 +195,32 @@ def motor_plant(config: dict | None = None) -> MotorPlant:
 # ---- the whole loop ------------------------------------------------------------------
 
 @njit(cache=True)
-def _loop(n, noise, x, bus, pf, eta, cog, nharm, kx, K, order, pos_g, rx, Phi, pos_algo, pp, rho,
-          pA, pB, pC, pD, pbuf, ps, cur_g, cur_algo, cp, alpha, delta, dA, dB, dC, dD, qA, qB, qC, qD,
-          dbuf, qbuf, cs_, M, P, C, T):
+def _loop(n, noise, x, bus, pf, eta, cog, nharm, work, kx, K, order, pos_g, rx, Phi, pos_algo, pp, rho,
+          pA, pB, pC, pD, pbuf, ps, pwork, cur_g, cur_algo, cp, alpha, delta, dA, dB, dC, dD, qA, qB, qC, qD,
+          dbuf, qbuf, cs_, cwork, M, P, C, T):
     """Steps 0..n-1 in the order of the node graph; returns (steps done, tripped?)."""
     ts = pos_g[0]
     trip_i, trip_w = pf[16], pf[17]
     po, co = np.empty(P.shape[1]), np.empty(C.shape[1])
     for k in range(n):
         th_m, ima, imb = plant_sense(x, pf, noise[k, 0], noise[k, 1])
-        plant_true(x, bus, pf, eta, cog, nharm, T[k])
+        plant_true(x, bus, pf, eta, cog, nharm, work, T[k])
         th_hat, w_hat = kalman_step(kx, K, order, ts, th_m)
-        cc.position_step(k, th_m, w_hat, ima, imb, pos_g, rx, Phi, pos_algo, pp, rho, pA, pB, pC, pD,
-                         pbuf, ps, po)
-        cc.current_step(k, th_m, w_hat, ima, imb, po[9], po[10], po[8], cur_g, cur_algo, cp, alpha, delta,
-                        dA, dB, dC, dD, qA, qB, qC, qD, dbuf, qbuf, cs_, co)
+        position_step(k, th_m, w_hat, ima, imb, pos_g, rx, Phi, pos_algo, pp, rho, pA, pB, pC, pD,
+                         pbuf, ps, pwork, po)
+        current_step(k, th_m, w_hat, ima, imb, po[9], po[10], po[8], cur_g, cur_algo, cp, alpha, delta,
+                        dA, dB, dC, dD, qA, qB, qC, qD, dbuf, qbuf, cs_, cwork, co)
         M[k, 0], M[k, 1], M[k, 2], M[k, 3], M[k, 4] = th_m, ima, imb, th_hat, w_hat
         P[k], C[k] = po, co
         if k == n - 1:
             break
-        plant_advance(x, bus, pf, eta, cog, nharm, co[0], co[1])
+        plant_advance(x, bus, pf, eta, cog, nharm, work, co[0], co[1])
         if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])):
             return k + 1, True
         if max(abs(x[2]), abs(x[3])) > trip_i or abs(x[1]) > trip_w:
             return k + 1, True
     return n, False
 
-
-kalman_step = cc.kalman_step
 
 MEASUREMENTS = ("theta_rad", "i_a_A", "i_b_A", "theta_hat_rad", "omega_hat_rad_s")
 """Columns of the measurement array :func:`run_kernel` returns."""
@@ -255,7 +257,7 @@ def run_kernel(params: dict, duration_s: float):
                (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT))
     pf = np.concatenate([plant.pf, [plant.p["trip_current_A"], plant.p["trip_speed_rad_s"]]])
     done, tripped = _loop(n, _noise(plant, n), plant._x, plant._bus, pf, plant.eta, plant.cog, plant._nharm,
-                          filt.kx, filt.K, filt.order, *pos.args(), *cur.args(), M, P, C, T)
+                          plant.work, filt.kx, filt.K, filt.order, *pos.args(), *cur.args(), M, P, C, T)
     trip = None
     if tripped:
         plant.k = done

@@ -242,7 +242,8 @@ def _run_processes(params_files, bag, duration_s, domain, run_file, env, stall_t
                     raise RunError(f"node {c.RECORDER} died (exit status {rc}) at t = {state['sim_t']:.3f} s "
                                    f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
                                    f"every complete chunk")
-                raise RunError(f"node {ch.name} died (exit status {rc}) at t = {state['sim_t']:.3f} s "
+                how = "stopped (exit status 0)" if rc == 0 else f"died (exit status {rc})"
+                raise RunError(f"node {ch.name} {how} at t = {state['sim_t']:.3f} s "
                                f"simulated; its last output:\n{ch.tail()}")
             rec = children[0]
             if rec.proc.poll() == 0 and state["closed"]:
