@@ -120,6 +120,17 @@ def test_hall_sensors_noise_offset_adc():
     assert again.measure().i_a_A == pytest.approx(samples[0], abs=0)  # seeded
 
 
+def test_noise_rows_are_the_noise_measure_adds_next():
+    """The compiled loop draws a run's noise in one call: the very samples of the steps."""
+    cfg = {"current_noise_std_A": 0.05, "current_adc_bits": 0, "current_offset_A": [0.0, 0.0], "seed": 7}
+    one, bulk = MotorPlant(cfg), MotorPlant(cfg)
+    one.x = (math.pi, 0.0, 0.0, 0.0)
+    stepped = np.array([(m.i_a_A, m.i_b_A) for m in (one.measure() for _ in range(9000))])
+    rows = np.concatenate([bulk.noise_rows(100), bulk.noise_rows(8900)])   # across a 4096 block
+    assert np.array_equal(rows, stepped)
+    assert np.array_equal(MotorPlant({"current_noise_std_A": 0.0}).noise_rows(3), np.zeros((3, 2)))
+
+
 def test_bus_saturation_and_supply_current_limit():
     p = MotorPlant(ideal_plant())
     p.step(200.0, 0.0)                                    # beyond the 80 V bus

@@ -226,19 +226,6 @@ MEASUREMENTS = ("theta_rad", "i_a_A", "i_b_A", "theta_hat_rad", "omega_hat_rad_s
 """Columns of the measurement array :func:`run_kernel` returns."""
 
 
-def _noise(plant: MotorPlant, n: int) -> np.ndarray:
-    """The current noise of steps 0..n-1, drawn as the plant draws it (blocks of 4096)."""
-    noise = np.zeros((n, 2))
-    if plant.noise != 0.0:
-        rng, filled = np.random.default_rng(plant.p["seed"]), 0
-        while filled < n:
-            blk = rng.standard_normal((4096, 2)) * plant.noise
-            m = min(4096, n - filled)
-            noise[filled:filled + m] = blk[:m]
-            filled += m
-    return noise
-
-
 def run_kernel(params: dict, duration_s: float):
     """Steps 0..n-1 (n = duration / Ts + 1) of the loop, compiled.
 
@@ -256,7 +243,7 @@ def run_kernel(params: dict, duration_s: float):
     P, C, T = (np.zeros((n, lay.size - 2)) for lay in
                (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT))
     pf = np.concatenate([plant.pf, [plant.p["trip_current_A"], plant.p["trip_speed_rad_s"]]])
-    done, tripped = _loop(n, _noise(plant, n), plant._x, plant._bus, pf, plant.eta, plant.cog, plant._nharm,
+    done, tripped = _loop(n, plant.noise_rows(n), plant._x, plant._bus, pf, plant.eta, plant.cog, plant._nharm,
                           plant.work, filt.kx, filt.K, filt.order, *pos.args(), *cur.args(), M, P, C, T)
     trip = None
     if tripped:
@@ -271,6 +258,8 @@ def run_kernel(params: dict, duration_s: float):
 def warm():
     """Compile every compiled function (or load it from its cache) with the types the nodes and
     the engine call it with; the install step runs it, so that nodes start without compiling."""
+    if not available:
+        return
     plant = CompiledPlant({})
     filt, pos, cur = cc.speed_filter({}), cc.position_controller({}), cc.current_controller({})
     m = plant.measure()

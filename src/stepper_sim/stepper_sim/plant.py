@@ -258,11 +258,27 @@ class MotorPlant:
         if self.noise == 0.0:
             return 0.0, 0.0
         if self._noise_i >= len(self._noise_buf):
-            self._noise_buf = self._rng.standard_normal((4096, 2)) * self.noise
-            self._noise_i = 0
+            self._refill_noise()
         n = self._noise_buf[self._noise_i]
         self._noise_i += 1
         return float(n[0]), float(n[1])
+
+    def _refill_noise(self):
+        self._noise_buf = self._rng.standard_normal((4096, 2)) * self.noise   # blocks of 4096 samples
+        self._noise_i = 0
+
+    def noise_rows(self, n: int) -> np.ndarray:
+        """The Hall sensor noise [A] (rows i_a, i_b) the next ``n`` :meth:`measure` calls add."""
+        rows = np.zeros((n, 2))
+        filled = 0
+        while self.noise != 0.0 and filled < n:
+            if self._noise_i >= len(self._noise_buf):
+                self._refill_noise()
+            m = min(n - filled, len(self._noise_buf) - self._noise_i)
+            rows[filled:filled + m] = self._noise_buf[self._noise_i:self._noise_i + m]
+            self._noise_i += m
+            filled += m
+        return rows
 
     def _adc(self, i):
         r = self.rng_range
