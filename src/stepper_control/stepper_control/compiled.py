@@ -269,6 +269,11 @@ def current_step(k, th_m, w_hat, ima, imb, i_d_ref, i_q_ref, dlearn, g, algo, cp
 _EMPTY2, _EMPTY1 = np.zeros((1, 1)), np.zeros(1)
 
 
+def _copies(args):
+    """Arguments with every array copied: a call that leaves the block's state as it is."""
+    return tuple(a.copy() if isinstance(a, np.ndarray) else a for a in args)
+
+
 def _ss(est):
     """(A, B, C, D, x) of a PadeEstimator as contiguous arrays (x a fresh zero state)."""
     return (np.ascontiguousarray(est.A), np.ascontiguousarray(est.B), np.ascontiguousarray(est.C),
@@ -284,6 +289,7 @@ class CompiledSpeedFilter:
         self.K = np.zeros(3)
         self.K[:plain.order] = plain.K[:, 0]
         self.kx = np.zeros(4)
+        kalman_step(self.kx.copy(), self.K, self.order, self.ts, 0.0)   # load the code now, not at step 0
 
     def step(self, theta_meas: float) -> tuple[float, float]:
         return kalman_step(self.kx, self.K, self.order, self.ts, theta_meas)
@@ -317,6 +323,7 @@ class CompiledPositionController:
             self.buf = np.zeros(ln.size)
         self.work = np.empty(len(self.rx) + max(4 * len(self.rho), len(self.buf)))
         self.out = np.empty(11)
+        position_step(0, 0.0, 0.0, 0.0, 0.0, *_copies(self.args()), self.out)  # load the code now
 
     def step(self, theta_meas, omega_hat, i_a, i_b):
         position_step(self.k, theta_meas, omega_hat, i_a, i_b, self.g, self.rx, self.Phi, self.algo,
@@ -361,6 +368,7 @@ class CompiledCurrentController:
             self.dbuf, self.qbuf = np.zeros(d.size), np.zeros(law.q.size)
         self.work = np.empty(max(4 * (len(self.alpha) + len(self.delta)), len(self.dbuf), len(self.qbuf)))
         self.out = np.empty(10)
+        current_step(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, *_copies(self.args()), self.out)  # load the code now
 
     def step(self, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning):
         current_step(self.k, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning, *self.args(),

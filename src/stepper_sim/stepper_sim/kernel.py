@@ -158,6 +158,10 @@ class CompiledPlant(MotorPlant):
         self.cog = np.array(self._cog, dtype=np.float64)
         self._out = np.empty(c.TRUE_STATE_LAYOUT.size - 2)
         self.work = np.empty(2 * self._nharm + 22)
+        x, bus = self._x.copy(), self._bus.copy()        # load the compiled code now, not at step 0
+        plant_sense(x, self.pf, 0.0, 0.0)
+        plant_true(x, bus, self.pf, self.eta, self.cog, self._nharm, self.work, self._out.copy())
+        plant_advance(x, bus, self.pf, self.eta, self.cog, self._nharm, self.work, 0.0, 0.0)
 
     # the state lives in arrays the compiled functions update in place
     x = property(lambda self: tuple(self._x.tolist()),

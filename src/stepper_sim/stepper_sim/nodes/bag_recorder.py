@@ -48,7 +48,7 @@ class BagRecorderNode(Finishable, Node):
         self.stop_ns = round(p["stop_after_s"] * 1e9) if p["stop_after_s"] > 0 else None
         self.progress_ns = round(p["progress_interval_s"] * 1e9)
         self.next_progress = 0
-        self.last = {t.name: -1 for t in topics if t.per_step}
+        self.last = {t.name: -1 for t in topics if t.per_step}   # stamps at or past stop_after_s
         self.sim_t = 0.0
         self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
         self.on_closed = lambda text: print(text, flush=True)
@@ -59,21 +59,21 @@ class BagRecorderNode(Finishable, Node):
 
     def _callback(self, topic):
         name, write = topic.name, self.bag.write
+        per_step = name in self.last
 
-        def cb(raw):
+        def cb(raw):                          # the hot path: one call per message of the run
             if self.done:
                 return
             t_ns = stamp_of_raw(topic, raw)
             write(name, t_ns, raw)
-            if name in self.last:
-                self.last[name] = t_ns
             if t_ns >= self.next_progress:
                 self.sim_t = t_ns * 1e-9
                 self.on_progress(self.sim_t)
                 self.next_progress = t_ns + self.progress_ns
-            if self.stop_ns is not None and t_ns >= self.stop_ns and \
-                    min(self.last.values()) >= self.stop_ns:
-                self.close()
+            if self.stop_ns is not None and t_ns >= self.stop_ns and per_step:
+                self.last[name] = t_ns
+                if min(self.last.values()) >= self.stop_ns:
+                    self.close()
         return cb
 
     def close(self):
