@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from stepper_interfaces.contract import POSITION_OUTPUT_LAYOUT
+
 from .controllers import CurrentController, PositionController
 from .kalman import SpeedFilter
 from .learning import phi_ramp, sat
@@ -32,6 +34,10 @@ except ImportError:  # pragma: no cover
 
     def njit(*a, **k):
         return (lambda f: f) if not (a and callable(a[0])) else a[0]
+
+I_D_REF, I_Q_REF, DLEARNING = (POSITION_OUTPUT_LAYOUT.index[k] - 2 for k in
+                                ("i_d_ref_A", "i_q_ref_A", "dlearning_A_s"))
+"""Where the current loop's inputs sit among a position controller's output values."""
 
 POSITION_ALGORITHMS = {"pi": 0, "adaptive_learning": 1, "repetitive_pade": 2, "repetitive_delay": 3}
 CURRENT_ALGORITHMS = POSITION_ALGORITHMS
@@ -326,8 +332,7 @@ class CompiledPositionController:
         position_step(0, 0.0, 0.0, 0.0, 0.0, *_copies(self.args()), self.out)  # load the code now
 
     def step(self, theta_meas, omega_hat, i_a, i_b):
-        position_step(self.k, theta_meas, omega_hat, i_a, i_b, self.g, self.rx, self.Phi, self.algo,
-                      self.pp, self.rho, self.A, self.B, self.C, self.D, self.buf, self.s, self.work, self.out)
+        position_step(self.k, theta_meas, omega_hat, i_a, i_b, *self.args(), self.out)
         self.k += 1
         return tuple(self.out.tolist())
 

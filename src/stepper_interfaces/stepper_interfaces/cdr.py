@@ -35,11 +35,15 @@ class _Buf:
         self.u32(len(data))
         self.b.extend(data)
 
-    def doubles(self, values):
+    def doubles(self, values) -> int | None:
+        """A float64 sequence; returns the byte offset of its first element (None if empty)."""
         self.u32(len(values))
-        if values:
-            self.align(8)
-            self.b.extend(struct.pack(f"<{len(values)}d", *values))
+        if not values:
+            return None
+        self.align(8)
+        at = len(self.b)
+        self.b.extend(struct.pack(f"<{len(values)}d", *values))
+        return at
 
     def finish(self) -> bytes:
         return bytes(self.b)            # no trailing padding (rosbags checks the size)
@@ -51,17 +55,21 @@ def encode_clock(t_ns: int) -> bytes:
 
 
 # ---- sensor_msgs/JointState ---------------------------------------------------
-def _joint_state(t_ns: int, position: float, velocity: float | None, name: str) -> bytes:
-    """Field by field: a JointState with ``name`` and ``header.stamp``, empty frame_id and effort."""
+def _joint_state(t_ns: int, position: float, velocity: float | None, name: str):
+    """Field by field: a JointState with ``name`` and ``header.stamp``, empty frame_id and
+    effort. Returns (bytes, byte offsets of position[0] and velocity[0] if any)."""
     b = _Buf()
     b.b.extend(_STAMP.pack(*split_ns(t_ns)))
     b.string("")                      # header.frame_id
     b.u32(1)                          # name
     b.string(name)
-    b.doubles([position])
-    b.doubles([] if velocity is None else [velocity])
+    offsets = [b.doubles([position])]
+    if velocity is None:
+        b.doubles([])
+    else:
+        offsets.append(b.doubles([velocity]))
     b.doubles([])                     # effort
-    return b.finish()
+    return b.finish(), offsets
 
 
 _D = struct.Struct("<d")
@@ -73,20 +81,7 @@ class JointStateCodec:
     encoding."""
 
     def __init__(self, velocity: bool, name: str = JOINT_NAME):
-        self.template = _joint_state(0, 0.0, 0.0 if velocity else None, name)
-        b = _Buf()
-        b.b.extend(_STAMP.pack(0, 0))
-        b.string("")
-        b.u32(1)
-        b.string(name)
-        b.u32(1)
-        b.align(8)
-        self.offsets = [len(b.b)]               # position[0]
-        if velocity:
-            b.b.extend(bytes(8))
-            b.u32(1)
-            b.align(8)
-            self.offsets.append(len(b.b))       # velocity[0]
+        self.template, self.offsets = _joint_state(0, 0.0, 0.0 if velocity else None, name)
         o = self.offsets
         self._fixed = [(12, o[0])] + ([(o[0] + 8, o[1])] if velocity else [])
 
@@ -124,7 +119,7 @@ def encode_joint_state(t_ns: int, position: float, velocity: float | None = None
     """A rotor JointState: ``name`` and ``header.stamp`` filled, empty frame_id and effort."""
     if name == JOINT_NAME:
         return _ROTOR[velocity is not None].encode(t_ns, position, velocity)
-    return _joint_state(t_ns, position, velocity, name)
+    return _joint_state(t_ns, position, velocity, name)[0]
 
 
 def encode_clock_rows(t_ns):

@@ -124,10 +124,10 @@ class BagWriter:
                         self.write(name, int(t[i]), pay[i].tobytes())
             return
         self._flush()
+        row_len = sum(self._HDR.size + p.shape[1] for _, p in rows(0, 1)) if n else 0   # the same every step
         a = 0
         while a < n:
             prefix = b"".join(self._parts)       # schema and channel records not yet in a chunk
-            row_len = sum(self._HDR.size + p.shape[1] for _, p in rows(a, a + 1))
             b = min(n, a + max(1, (2**20 - len(prefix)) // row_len + 1))
             t = np.asarray(t_of_step(a, b), dtype=np.uint64)
             cols, index, col = [], {}, len(prefix)

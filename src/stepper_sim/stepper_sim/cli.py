@@ -51,8 +51,9 @@ def execute(mode, config, motor, params, duration, bag, compress=True, stall_tim
     info = run_info_for(config, motor, params)
     if mode == "engine":
         from stepper_sim.engine import run_blocks
+        from stepper_sim.kernel import warm
 
-        run_blocks(params, c.SAMPLE_TIME_S)   # load (or compile) the kernel first: not the run's cost
+        warm()                 # load (or compile) the compiled code first: not the run's cost
         t0 = time.monotonic()
         res = run_blocks(params, duration, bag=bag, compress=compress, run_info=info)
         wall = time.monotonic() - t0

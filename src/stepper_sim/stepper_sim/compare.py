@@ -233,6 +233,7 @@ def block_costs(config, motor, steps=4000, plain=False) -> dict:
     """Mean wall time per step of each block, us (the plant stepped with the controller's voltages):
     the compiled blocks the nodes run, or with ``plain`` the plain blocks."""
     from stepper_control import compiled
+    from stepper_control.compiled import DLEARNING, I_D_REF, I_Q_REF
     from stepper_control.controllers import CurrentController, PositionController
     from stepper_control.kalman import SpeedFilter
     from stepper_sim.config import load_run
@@ -254,7 +255,7 @@ def block_costs(config, motor, steps=4000, plain=False) -> dict:
         t = clock(); m = pl.measure(); cost["plant"] += clock() - t
         t = clock(); _, w = sf.step(m.theta_rad); cost["speed_filter"] += clock() - t
         t = clock(); po = pc.step(m.theta_rad, w, m.i_a_A, m.i_b_A); cost["position_controller"] += clock() - t
-        t = clock(); co = cc.step(m.theta_rad, w, m.i_a_A, m.i_b_A, po[9], po[10], po[8])
+        t = clock(); co = cc.step(m.theta_rad, w, m.i_a_A, m.i_b_A, po[I_D_REF], po[I_Q_REF], po[DLEARNING])
         cost["current_controller"] += clock() - t
         t = clock(); pl.step(co[0], co[1]); cost["plant"] += clock() - t
     return {k: v / steps * 1e6 for k, v in cost.items()}

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from stepper_control import compiled
+from stepper_control.compiled import DLEARNING, I_D_REF, I_Q_REF
 from stepper_control.controllers import CurrentController, PositionController
 from stepper_control.kalman import SpeedFilter
 from stepper_interfaces import cdr
@@ -23,8 +24,6 @@ from stepper_interfaces import contract as c
 from stepper_sim import kernel
 from stepper_sim.plant import MotorPlant, PlantTrip
 
-_POS = c.POSITION_OUTPUT_LAYOUT.index
-_I_D_REF, _I_Q_REF, _DLEARN = (_POS[k] - 2 for k in ("i_d_ref_A", "i_q_ref_A", "dlearning_A_s"))
 
 
 def run_blocks(params: dict, duration_s: float, bag=None, compress: bool = True,
@@ -91,7 +90,7 @@ def write_bag(bag, M, P, C, T, trip, compress=True, run_info=None):
 
 def _run_stepwise(params, duration_s, bag, compress, run_info, plain):
     """Step by step in Python: the plain blocks, or the compiled ones where the loop is not
-    compiled as a whole (switched PWM)."""
+    compiled as a whole (switched PWM). The rows, and the bag, are those of the compiled loop."""
     if plain:
         plant = MotorPlant(params.get(c.PLANT))
         filt = SpeedFilter(params.get(c.SPEED_FILTER))
@@ -103,45 +102,27 @@ def _run_stepwise(params, duration_s, bag, compress, run_info, plain):
         pos = compiled.position_controller(params.get(c.POSITION_CONTROLLER))
         cur = compiled.current_controller(params.get(c.CURRENT_CONTROLLER))
     n = round(duration_s / c.SAMPLE_TIME_S) + 1
+    M = np.empty((n, len(kernel.MEASUREMENTS)))
     P, C, T = (np.empty((n, lay.size - 2)) for lay in
                (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT))
-    writer = None
+    trip, done = None, n
+    for k in range(n):
+        m = plant.measure()
+        T[k] = plant.true_state()
+        th_hat, w = filt.step(m.theta_rad)
+        po = pos.step(m.theta_rad, w, m.i_a_A, m.i_b_A)
+        co = cur.step(m.theta_rad, w, m.i_a_A, m.i_b_A, po[I_D_REF], po[I_Q_REF], po[DLEARNING])
+        M[k], P[k], C[k] = (m.theta_rad, m.i_a_A, m.i_b_A, th_hat, w), po, co
+        if k < n - 1:
+            try:
+                plant.step(co[0], co[1])
+            except PlantTrip as exc:
+                trip, done = exc, k + 1
+                break
     if bag is not None:
-        from stepper_sim.bag import BagWriter
-
-        writer = BagWriter(bag, c.TOPICS, compress, run_info)
-        write = writer.write
-        codec = cdr.CODECS
-        enc_cur, enc_true = codec[c.PHASE_CURRENTS.name].encode, codec[c.TRUE_STATE.name].encode
-        enc_pos, enc_out = codec[c.POSITION_OUTPUT.name].encode, codec[c.CURRENT_OUTPUT.name].encode
-    try:
-        for k in range(n):
-            m = plant.measure()
-            true = plant.true_state()
-            th_hat, w = filt.step(m.theta_rad)
-            po = pos.step(m.theta_rad, w, m.i_a_A, m.i_b_A)
-            co = cur.step(m.theta_rad, w, m.i_a_A, m.i_b_A, po[_I_D_REF], po[_I_Q_REF], po[_DLEARN])
-            P[k], C[k], T[k] = po, co, true
-            if writer is not None:             # the order the plant and the nodes publish in
-                t_ns = c.step_to_ns(k)
-                write(c.ENCODER.name, t_ns, cdr.encode_joint_state(t_ns, m.theta_rad))
-                write(c.PHASE_CURRENTS.name, t_ns, enc_cur(t_ns, (m.i_a_A, m.i_b_A)))
-                write(c.CLOCK.name, t_ns, cdr.encode_clock(t_ns))
-                write(c.TRUE_STATE.name, t_ns, enc_true(t_ns, true))
-                write(c.SPEED_ESTIMATE.name, t_ns, cdr.encode_joint_state(t_ns, th_hat, w))
-                write(c.POSITION_OUTPUT.name, t_ns, enc_pos(t_ns, po))
-                write(c.CURRENT_OUTPUT.name, t_ns, enc_out(t_ns, co))
-            if k < n - 1:
-                try:
-                    plant.step(co[0], co[1])
-                except PlantTrip as trip:
-                    if writer is not None:
-                        t_ns = c.step_to_ns(plant.k)
-                        write(c.FAULT.name, t_ns, _fault_bytes(t_ns, trip))
-                    _stopped(trip)
-    finally:
-        if writer is not None:
-            writer.close()
+        write_bag(bag, M[:done], P[:done], C[:done], T[:done], trip, compress, run_info)
+    if trip is not None:
+        _stopped(trip)
     return columns(P, C, T)
 
 

@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from stepper_control import compiled as cc
-from stepper_control.compiled import current_step, kalman_step, njit, position_step
+from stepper_control.compiled import DLEARNING, I_D_REF, I_Q_REF, current_step, kalman_step, njit, position_step
 from stepper_interfaces import contract as c
 from stepper_sim.plant import Measurements, MotorPlant, PlantTrip
 
@@ -212,7 +212,7 @@ def _loop(n, noise, x, bus, pf, eta, cog, nharm, work, kx, K, order, pos_g, rx, 
         th_hat, w_hat = kalman_step(kx, K, order, ts, th_m)
         position_step(k, th_m, w_hat, ima, imb, pos_g, rx, Phi, pos_algo, pp, rho, pA, pB, pC, pD,
                          pbuf, ps, pwork, po)
-        current_step(k, th_m, w_hat, ima, imb, po[9], po[10], po[8], cur_g, cur_algo, cp, alpha, delta,
+        current_step(k, th_m, w_hat, ima, imb, po[I_D_REF], po[I_Q_REF], po[DLEARNING], cur_g, cur_algo, cp, alpha, delta,
                         dA, dB, dC, dD, qA, qB, qC, qD, dbuf, qbuf, cs_, cwork, co)
         M[k, 0], M[k, 1], M[k, 2], M[k, 3], M[k, 4] = th_m, ima, imb, th_hat, w_hat
         P[k], C[k] = po, co
@@ -240,8 +240,8 @@ def run_kernel(params: dict, duration_s: float):
     """
     plant = CompiledPlant(params[c.PLANT])
     filt = cc.speed_filter(params[c.SPEED_FILTER])
-    pos = cc.position_controller(params[c.POSITION_CONTROLLER], validated=True)
-    cur = cc.current_controller(params[c.CURRENT_CONTROLLER], validated=True)
+    pos = cc.position_controller(params[c.POSITION_CONTROLLER])
+    cur = cc.current_controller(params[c.CURRENT_CONTROLLER])
     n = round(duration_s / c.SAMPLE_TIME_S) + 1
     M = np.zeros((n, len(MEASUREMENTS)))
     P, C, T = (np.zeros((n, lay.size - 2)) for lay in
@@ -261,19 +261,11 @@ def run_kernel(params: dict, duration_s: float):
 
 def warm():
     """Compile every compiled function (or load it from its cache) with the types the nodes and
-    the engine call it with; the install step runs it, so that nodes start without compiling."""
-    if not available:
-        return
-    plant = CompiledPlant({})
-    filt, pos, cur = cc.speed_filter({}), cc.position_controller({}), cc.current_controller({})
-    m = plant.measure()
-    plant.true_state()
-    _, w = filt.step(m.theta_rad)
-    po = pos.step(m.theta_rad, w, m.i_a_A, m.i_b_A)
-    co = cur.step(m.theta_rad, w, m.i_a_A, m.i_b_A, po[9], po[10], po[8])
-    plant.step(co[0], co[1])
-    run_kernel({c.PLANT: {}, c.SPEED_FILTER: {}, c.POSITION_CONTROLLER: pos.plain.p,
-                c.CURRENT_CONTROLLER: cur.plain.p}, 0.001)
+    the engine call it with; the install step runs it, so that nodes start without compiling.
+    Building a compiled block loads its functions; the short run loads the loop."""
+    if available:
+        run_kernel(dict.fromkeys((c.PLANT, c.SPEED_FILTER, c.POSITION_CONTROLLER, c.CURRENT_CONTROLLER), {}),
+                   0.001)
 
 
 if __name__ == "__main__":
