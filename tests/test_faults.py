@@ -319,3 +319,32 @@ def test_replay_on_another_domain_does_not_cross_over(tmp_path):
     finally:
         a.release()
         b.release()
+
+
+_SIGNAL_IN_LOCK = """
+import os, signal, time
+from rclpy.node import Node
+from stepper_interfaces.node_utils import Finishable, run
+
+class N(Finishable, Node):
+    def __init__(self):
+        super().__init__("signal_in_lock")
+        self.create_timer(0.05, self.tick)
+
+    def tick(self):
+        with self.finished._lock:            # where spin_until_future_complete's add_done_callback is
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)                 # the handler runs here, in this thread, lock held
+
+raise SystemExit(run(N))
+"""
+
+
+def test_a_signal_that_lands_inside_the_spin_futures_lock_still_stops_the_node(ros_env):
+    """The handler must not take the future's non-reentrant lock in the thread it interrupts
+    (it did, and a node could hang on SIGINT until the launcher's SIGKILL)."""
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", _SIGNAL_IN_LOCK], env=ros_env, capture_output=True, text=True,
+                       timeout=30)
+    assert r.returncode == 0, r.stderr
+    assert time.monotonic() - t0 < 10.0

@@ -4,8 +4,9 @@ waiting for subscribers, and a ``main`` that spins and shuts down cleanly.
 The EventsExecutor of this rclpy busy-loops in ``spin()``; nodes are driven
 with ``spin_until_future_complete(finished, timeout_sec=...)`` instead, which
 runs every callback in C++ until the node has finished or a signal came: the
-SIGINT and SIGTERM handlers complete the same future, so every node stops
-promptly on either, after the callback that was running.
+SIGINT and SIGTERM handlers complete the same future (from a helper thread:
+the handler can interrupt this thread inside the future's own lock), so every
+node stops promptly on either, after the callback that was running.
 """
 from __future__ import annotations
 
@@ -147,6 +148,11 @@ def recorder_param_specs():
     )
 
 
+def _complete(future, value):
+    if not future.done():
+        future.set_result(value)
+
+
 def run(node_factory, args=None) -> int:
     """Create the node, spin it until it is done or signalled, shut down; exit status.
 
@@ -164,8 +170,9 @@ def run(node_factory, args=None) -> int:
     def on_signal(signum, _frame):
         stop["signal"] = signum
         STOP.set()
-        if not wake.done():
-            wake.set_result(signum)
+        # The handler may run while this thread holds the future's (non-reentrant) lock, e.g.
+        # inside spin_until_future_complete's add_done_callback: complete it from another thread.
+        threading.Thread(target=_complete, args=(wake, signum), daemon=True).start()
 
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
