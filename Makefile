@@ -11,7 +11,7 @@ $(STAMP): requirements.txt $(SETUP)
 	test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps $(foreach p,$(PKGS),-e $(p))
-	$(PY) -m stepper_sim.kernel    # compile the numba blocks once, into their __pycache__
+	$(PY) -m stepper_sim.graph.engine    # compile the blocks once, into their digest-named cache
 	touch $(STAMP)
 
 run: $(STAMP)
@@ -22,6 +22,7 @@ paper: $(STAMP)
 	$(VENV)/bin/stepper compare --out out/compare
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check src tests scripts
 	$(PY) -m pytest -q tests
 
 bench: $(STAMP)

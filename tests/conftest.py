@@ -10,7 +10,7 @@ CONFIG = ROOT / "config"
 
 @pytest.fixture
 def ros_env():
-    from stepper_sim.launcher import DomainLease, ros_env as make_env
+    from stepper_sim.graph.launcher import DomainLease, ros_env as make_env
 
     lease = DomainLease()
     yield make_env(lease.domain_id)
@@ -18,7 +18,17 @@ def ros_env():
 
 
 def ideal_plant(**over):
-    """Plant parameters without sensor noise, ADC quantisation or drive trips."""
-    p = {"current_noise_std_A": 0.0, "current_adc_bits": 0, "trip_current_A": 1e308, "trip_speed_rad_s": 1e308}
+    """Validated plant parameters without sensor noise, ADC quantisation or drive trips."""
+    from stepper_sim.config import validate_section
+
+    p = {"current_noise_std_A": 0.0, "current_adc_bits": 0, "trip_current_A": 1e308,
+         "trip_speed_rad_s": 1e308}
     p.update(over)
-    return p
+    return validate_section("motor_plant", p)
+
+
+def plant_values(**values):
+    """Validated plant parameters: the defaults with ``values``."""
+    from stepper_sim.config import validate_section
+
+    return validate_section("motor_plant", values)

@@ -59,7 +59,7 @@ def test_rosbags_deserializes_our_bytes():
 
 def test_fast_bag_writer_writes_what_rosbags_writes(tmp_path):
     """BagWriter's fast path and rosbags' own Writer.write give byte-identical MCAP files."""
-    from stepper_sim.bag import BagWriter
+    from stepper_sim.bags.writer import BagWriter
 
     files = []
     for fast in (True, False):
@@ -98,7 +98,7 @@ def test_bulk_bag_write_gives_the_messages_of_single_writes(tmp_path):
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
 
-    from stepper_sim.bag import BagWriter
+    from stepper_sim.bags.writer import BagWriter
 
     n = 9000
     t_of = lambda a, b: np.arange(a, b, dtype=np.int64) * c.SAMPLE_TIME_NS

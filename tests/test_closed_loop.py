@@ -1,9 +1,9 @@
 """Closed loop on the default plant, blocks in lockstep (3 periods of 4 s per set)."""
 import pytest
 
-from stepper_sim.analysis import rms
+from stepper_sim.analysis.metrics import rms
 from stepper_sim.config import load_run
-from stepper_sim.engine import run_blocks
+from stepper_sim.graph.engine import run_engine
 
 from conftest import CONFIG
 
@@ -14,7 +14,7 @@ DURATION = 12.0
 
 
 def trials(name):
-    r = run_blocks(load_run(CONFIG / f"{name}.yaml", CONFIG / "motor.yaml"), DURATION)
+    r = run_engine(load_run(CONFIG / f"{name}.yaml", CONFIG / "motor.yaml"), DURATION)
     return [rms(r["t"], r["pos.e_theta_rad"], 4 * j, 4 * j + 4) for j in range(3)]
 
 

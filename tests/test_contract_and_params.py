@@ -8,7 +8,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.params import ParameterError
 from stepper_interfaces.cdr import stamp_of_raw
 from stepper_sim.config import ConfigError, load_param_file, load_run
-from stepper_sim.plant import plant_config
+from stepper_sim.config import validate_section
 
 from conftest import CONFIG
 
@@ -72,12 +72,12 @@ def test_missing_file_is_refused(tmp_path):
 
 def test_plant_rule_for_harmonics():
     with pytest.raises(ParameterError, match="n >= 4"):
-        plant_config({"flux_harmonic_ratios": [1.0, 0.0]})
+        validate_section("motor_plant", {"flux_harmonic_ratios": [1.0, 0.0]})
 
 
 def test_node_refuses_a_bad_parameter_at_start_up(ros_env):
     """The real node process exits with status 2 and names parameter, value and range."""
-    from stepper_sim.launcher import node_command
+    from stepper_sim.graph.launcher import node_command
 
     r = subprocess.run(node_command(c.PLANT) + ["--ros-args", "-p", "resistance_ohm:=-1.0"],
                        env=ros_env, capture_output=True, text=True, timeout=60)

@@ -22,7 +22,7 @@ def stepper(*args, timeout=300):
 
 def project_processes(marker: str):
     """Live processes whose command line mentions ``marker``."""
-    from stepper_sim.launcher import processes
+    from stepper_sim.graph.launcher import processes
 
     return processes(lambda pid, ppid, cmd: marker in cmd and pid != os.getpid())
 

@@ -18,7 +18,7 @@ BASE = ["run", "--config", str(CONFIG / "pi_baseline.yaml"), "--motor", str(CONF
 
 
 def children_of(pid):
-    from stepper_sim.launcher import processes
+    from stepper_sim.graph.launcher import processes
 
     return processes(lambda p, ppid, cmd: ppid == pid)
 
@@ -201,7 +201,7 @@ def other_projects_bag(path):
 
 
 def test_bad_bags_give_one_line_errors(tmp_path):
-    from stepper_sim.cli import execute
+    from stepper_sim.graph.modes import execute
     from stepper_sim.config import load_run
 
     good = tmp_path / "good"
@@ -230,8 +230,8 @@ def test_bad_bags_give_one_line_errors(tmp_path):
 def test_same_seed_same_bag_other_seed_other_noise_only(tmp_path):
     import numpy as np
 
-    from stepper_sim.analysis import load_columns
-    from stepper_sim.cli import execute
+    from stepper_sim.bags.reader import load_columns
+    from stepper_sim.graph.modes import execute
     from stepper_sim.config import load_run
 
     def run(name, **plant):
@@ -257,7 +257,7 @@ def test_same_seed_same_bag_other_seed_other_noise_only(tmp_path):
 
 
 def test_two_runs_at_once_do_not_interfere(tmp_path):
-    from stepper_sim.cli import execute
+    from stepper_sim.graph.modes import execute
     from stepper_sim.config import load_run
     from test_modes_and_replay import payloads
 
@@ -288,9 +288,9 @@ def test_every_child_process_stays_on_localhost(tmp_path):
 
 
 def test_replay_on_another_domain_does_not_cross_over(tmp_path):
-    from stepper_sim.cli import execute
+    from stepper_sim.graph.modes import execute
     from stepper_sim.config import load_run
-    from stepper_sim.launcher import DomainLease, node_command, ros_env
+    from stepper_sim.graph.launcher import DomainLease, node_command, ros_env
 
     bag = tmp_path / "src"
     execute("engine", CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml",

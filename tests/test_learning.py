@@ -5,13 +5,37 @@ import numpy as np
 import pytest
 from scipy.interpolate import pade
 
-from stepper_control import laws
-from stepper_control.controllers import CurrentController, PositionController
-from stepper_control.learning import (FourierBasis, PadeEstimator, pade_coefficients, pade_polynomials,
-                                      project, q_pi_roots, sat, phi_ramp)
+from stepper_control.laws import CURRENT_LAWS, POSITION_LAWS
+from stepper_control.learning import (delayed, fourier_basis, pade_coefficients, pade_polynomials,
+                                      phi_ramp, project, q_pi_roots, sat)
 from stepper_interfaces.params import ParameterError
+from stepper_sim.config import validate_section
 
 TS = 2.5e-4
+
+
+def position_law(algo, ts=TS, **values):
+    """A position law's (record, state, step) built by the controller's own path."""
+    v = validate_section("position_controller", {"algorithm": algo, **values})
+    rec, state = POSITION_LAWS[algo].build(v, ts)
+    return rec, state, POSITION_LAWS[algo].step
+
+
+def current_law(algo, ts=TS, **values):
+    """A current law's (record, state, step) built by the controller's own path."""
+    v = validate_section("current_controller", {"algorithm": algo, **values})
+    rec, state = CURRENT_LAWS[algo].build(v, ts)
+    return rec, state, CURRENT_LAWS[algo].step
+
+
+def response(ss, f_hz, ts, row=0):
+    """Discrete frequency response of output ``row`` of a StateSpace at ``f_hz``."""
+    out = []
+    for f in np.atleast_1d(f_hz):
+        z = np.exp(2j * math.pi * f * ts)
+        X = np.linalg.solve(z * np.eye(len(ss.B)) - ss.A, ss.B)
+        out.append(ss.C[row] @ X + ss.D[row])
+    return np.array(out)
 
 
 @pytest.mark.filterwarnings("ignore::scipy.linalg.LinAlgWarning")
@@ -30,40 +54,67 @@ def test_pade_coefficients_closed_form_and_scipy(m):
 
 
 @pytest.mark.parametrize("m", [3, 7])
-def test_q_pi_hurwitz_and_discrete_realisation_matches_continuous(m):
-    assert np.max(q_pi_roots(m, 0.9, 4.0).real) < 0
-    n_p, d_p, q = pade_polynomials(m, 0.9)
-    num = np.trim_zeros(-(d_p + n_p), "f")
-    num[np.abs(num) < 1e-14] = 0.0
-    est = PadeEstimator(np.trim_zeros(num, "f"), q, 4.0, TS, derivative=True)
-    assert np.max(np.abs(np.linalg.eigvals(est.A))) < 1.0               # stable
-    harmonics = np.arange(0, m + 1) / 4.0                                 # k / T*
-    harmonics[0] = 1e-3
-    hd, hc = est.frequency_response(harmonics, TS), est.continuous_response(harmonics)
-    np.testing.assert_allclose(np.abs(hd - hc) / np.abs(hc), 0.0, atol=0.01)
+def test_pade_position_law_is_the_tustin_image_of_16(m):
+    """The production law's Lambda / F_q against -mu beta/(1 + beta) (d_p + n_p)/q_pi (16) at
+    x = j w T*, and its second output against M = s Lambda, at the harmonics k/T* the law must
+    learn, to 1e-5: Tustin's error there is ~(w Ts)^2/12 < 1e-6; a ZOH or Euler map would be
+    ~w Ts / 2 ~ 1e-3 off."""
+    T, beta, mu = 4.0, 0.9, 14.0
+    rec, _, _ = position_law("repetitive_pade", pade_order=m, beta=beta, mu_q=mu, period_s=T)
+    assert np.max(q_pi_roots(m, beta, T).real) < 0
+    assert np.max(np.abs(np.linalg.eigvals(rec.ss.A))) < 1.0               # stable
+    n_p, d_p, q = pade_polynomials(m, beta)
+    f = np.array([0.01, 0.25, 0.5, 1.0, 1.75, m / T])
+    x = 2j * math.pi * f * T
+    lam = -mu * beta / (1 + beta) * (np.polyval(d_p, x) + np.polyval(n_p, x)) / np.polyval(q, x)
+    np.testing.assert_allclose(response(rec.ss, f, TS, 0), lam, rtol=1e-5)
+    np.testing.assert_allclose(response(rec.ss, f, TS, 1), 2j * math.pi * f * lam, rtol=1e-5)
     # the delay model P(s) against e^{-s T*} = 1 at the first harmonic: better with m
-    x = 2j * math.pi
-    assert abs(np.polyval(n_p, x) / np.polyval(d_p, x) - 1) < (0.75 if m == 3 else 0.02)
+    assert abs(np.polyval(n_p, 2j * math.pi) / np.polyval(d_p, 2j * math.pi) - 1) < (
+        0.75 if m == 3 else 0.02)
+
+
+def test_pade_current_law_is_the_tustin_image_of_17():
+    T, beta, mu = 4.0, 0.9, 6.0
+    rec, _, _ = current_law("repetitive_pade", pade_order=7, beta=beta, mu_alpha=mu,
+                            mu_delta=2 * mu, period_s=T)
+    _, d_p, q = pade_polynomials(7, beta)
+    f = np.array([0.25, 1.0, 1.75])
+    x = 2j * math.pi * f * T
+    np.testing.assert_allclose(response(rec.ss_d, f, TS), -mu * np.polyval(d_p, x) /
+                               np.polyval(q, x), rtol=1e-5)
+    np.testing.assert_allclose(response(rec.ss_q, f, TS), -2 * mu * np.polyval(d_p, x) /
+                               np.polyval(q, x), rtol=1e-5)
+
+
+def basis(t, size=15, period=4.0):
+    phi, dphi = np.zeros(size), np.zeros(size)
+    fourier_basis(t, 2 * math.pi / period, phi, dphi)
+    return phi, dphi
 
 
 def test_fourier_basis_is_orthonormal_over_a_period():
-    b = FourierBasis(15, 4.0)
     t = np.arange(16000) * TS
-    phi = np.array([b.at(x)[0] for x in t])
+    phi = np.array([basis(x)[0] for x in t])
     np.testing.assert_allclose(phi.T @ phi / len(t), np.eye(15), atol=1e-9)
-    ph, dph = b.at(0.3)
-    num = (b.at(0.3 + 1e-6)[0] - b.at(0.3 - 1e-6)[0]) / 2e-6
-    np.testing.assert_allclose(dph, num, rtol=1e-6, atol=1e-6)
+    assert basis(0.3)[0][3] == pytest.approx(math.sqrt(2) * math.sin(2 * 2 * math.pi / 4 * 0.3))
+    num = (basis(0.3 + 1e-6)[0] - basis(0.3 - 1e-6)[0]) / 2e-6
+    np.testing.assert_allclose(basis(0.3)[1], num, rtol=1e-6, atol=1e-6)
 
 
 def test_projection_keeps_the_ball_and_is_plain_inside():
     rng = np.random.default_rng(0)
     z = np.array([0.3, -0.2, 0.1])
     xi = rng.standard_normal(3)
-    np.testing.assert_array_equal(project(xi, z, 0.5, 1.0), xi)        # inside the ball
+    def proj(xi, z, nu, bound):
+        out = np.zeros(len(z))
+        project(xi, z, nu, bound, out)
+        return out
+
+    np.testing.assert_array_equal(proj(xi, z, 0.5, 1.0), xi)           # inside the ball
     B, nu = 1.0, 0.5
     for _ in range(20000):                                             # a steady outward push
-        z = z + 1e-3 * project(np.array([5.0, 3.0, -1.0]) + rng.standard_normal(3), z, nu, B)
+        z = z + 1e-3 * proj(np.array([5.0, 3.0, -1.0]) + rng.standard_normal(3), z, nu, B)
         assert np.linalg.norm(z) <= B + nu + 1e-2
     assert np.linalg.norm(z) > B                                        # it did reach the border
 
@@ -97,11 +148,11 @@ POSITION_CASES = {
 @pytest.mark.parametrize("algo", sorted(POSITION_CASES))
 def test_position_estimator_learns_a_periodic_signal(algo):
     """de/dt = -5 e + d(t) + estimate: the estimate learns -d(t)."""
-    law = laws.POSITION_LAWS[algo](POSITION_CASES[algo], {"period_s": PERIOD}, DT)
+    rec, st, step = position_law(algo, DT, period_s=PERIOD, **POSITION_CASES[algo])
     e, es = 0.0, []
     for k in range(12000):
         t = k * DT
-        learn, _ = law.step(t, 0.0, e, 0.0, 0.0)
+        learn, _ = step(rec, st, k, t, 0.0, e, 0.0, 0.0)
         e += DT * (-5.0 * e + disturbance(t) + learn)
         es.append(e)
     r = per_period_rms(np.array(es))
@@ -121,13 +172,13 @@ CURRENT_CASES = {
 def test_current_estimator_learns_a_periodic_voltage(algo):
     """L0 di/dt = -R i + v + q_hat - d(t), v = -k i: q_hat learns d(t)."""
     L0, R, k = 3.5e-3, 0.4, 9.0
-    law = laws.CURRENT_LAWS[algo](CURRENT_CASES[algo], {"period_s": PERIOD, "rotor_teeth": 50,
-                                                          "inductance_H": L0}, DT / 10)
+    rec, st, step = current_law(algo, DT / 10, period_s=PERIOD, inductance_H=L0,
+                                **CURRENT_CASES[algo])
     i, es = 0.0, []
     for n in range(120000):
         t = n * DT / 10
         v = -k * i
-        qd, _ = law.step(t, i, 0.0, (0.0, i, 0.0, v, 0.0))
+        qd, _ = step(rec, st, n, t, i, 0.0, 0.0, i, 0.0, v, 0.0)
         i += DT / 10 * (-R * i + v + qd - disturbance(t)) / L0
         if n % 10 == 0:
             es.append(i)
@@ -146,26 +197,29 @@ def test_current_estimator_learns_a_periodic_voltage(algo):
 def test_bad_pade_parameters_are_refused(key, value, word):
     p = {"algorithm": "repetitive_pade", key: value}
     with pytest.raises(ParameterError) as e:
-        PositionController(p)
+        validate_section("position_controller", p)
     assert word in str(e.value) and repr(value) in str(e.value)
 
 
 def test_bad_adaptive_parameters_are_refused():
     with pytest.raises(ParameterError, match="n_fourier = 4"):
-        PositionController({"algorithm": "adaptive_learning", "n_fourier": 4})
+        position_law("adaptive_learning", n_fourier=4)
     with pytest.raises(ParameterError, match="m_q = 0"):
-        CurrentController({"algorithm": "adaptive_learning", "m_q": 0})
+        current_law("adaptive_learning", m_q=0)
     with pytest.raises(ParameterError, match="bound_qd"):
-        CurrentController({"algorithm": "adaptive_learning", "bound_qd": -1.0})
+        current_law("adaptive_learning", bound_qd=-1.0)
     with pytest.raises(ParameterError, match="unknown parameter 'mu_q'"):
-        CurrentController({"algorithm": "pi", "mu_q": 1.0})
+        current_law("pi", mu_q=1.0)
 
 
 def test_delay_line_q_filter_is_a_centred_average_of_past_samples():
-    line = laws._DelayLine(period_s=1.0, ts=0.01, bound=100.0, delta=1.0, half_width=2)
+    rec, st, _ = position_law("repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=2,
+                              bound_q=100.0)
+    assert rec.n == 100 and len(st.line) == 104
     for k in range(150):
-        line.push(float(k))
+        st.line[k % len(st.line)] = float(k)
     # at step 150 the delayed sample is step 50: mean of steps 48..52
-    assert line.delayed(line.k - line.n) == pytest.approx(50.0)
-    with pytest.raises(ValueError):
-        laws._DelayLine(period_s=1.0, ts=0.01, bound=1.0, delta=1.0, half_width=99)
+    assert delayed(st.line, 150 - rec.n, rec.half_width, 100.0, 1.0) == pytest.approx(50.0)
+    assert delayed(st.line, -3, 2, 100.0, 1.0) == 0.0                  # nothing before t = 0
+    with pytest.raises(ParameterError, match="q_filter_half_width = 99"):
+        position_law("repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=99)

@@ -8,9 +8,9 @@ import pytest
 
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_sim.cli import execute
+from stepper_sim.graph.modes import execute
 from stepper_sim.config import load_run
-from stepper_sim.launcher import DomainLease, node_command, ros_env
+from stepper_sim.graph.launcher import DomainLease, node_command, ros_env
 
 from conftest import CONFIG, ROOT
 

@@ -1,69 +1,130 @@
-"""Physics of the plant block: torque, back-EMF, energy, integration, encoder."""
+"""Physics of the plant block: torque, back-EMF, energy, integration, encoder, sensors, drive."""
 import math
 
 import numpy as np
 import pytest
 
-from conftest import ideal_plant
-from stepper_sim.plant import MotorPlant
+from conftest import CONFIG, ideal_plant, plant_values
+from stepper_sim.errors import PlantTrip
+from stepper_sim.model.plant import G, MotorPlant, SensorNoise, derivative, plant_params
 
 SINUSOIDAL = dict(flux_harmonic_ratios=[1.0, 0.0, 0.0, 0.0], cogging_torques_Nm=[0.0])
+TRUE = {n: i - 2 for i, n in enumerate(__import__("stepper_interfaces.contract", fromlist=["x"])
+                                       .TRUE_STATE_LAYOUT.fields)}
 
 
-def torque_curve(plant, i_a, i_b, n=2001):
-    pitch = 2 * math.pi / plant.nr                       # one electrical period
-    th = np.linspace(0.0, pitch, n)
-    return np.array([plant.electrical_torque(t, i_a, i_b) for t in th])
+def f(p, x, u_a=0.0, u_b=0.0):
+    """dx/dt of the block at state x (tuple) for voltages u_a, u_b."""
+    h = max(len(p.eta), 4 + len(p.cog)) + 1
+    out = np.zeros(4)
+    derivative(p, np.array(x, float), u_a, u_b, np.zeros(h), np.zeros(h), out)
+    return out
 
 
-def test_static_torque_one_phase_peak_is_km_i():
-    p = MotorPlant(ideal_plant(**SINUSOIDAL))
-    tq = torque_curve(p, 2.0, 0.0)
-    assert np.max(np.abs(tq)) == pytest.approx(0.31 * 2.0, rel=1e-5)
-    # torque = -K_m I sin(N_r theta) for phase a alone
+def torque(p, theta, i_a, i_b):
+    """The motor torque from the block: J domega/dt with gravity, friction and cogging removed."""
+    q = p._replace(mgl=0.0, D=0.0, cog=np.zeros(1))
+    return q.J * f(q, (theta, 0.0, i_a, i_b))[1]
+
+
+def torque_curve(p, i_a, i_b, n=2001):
+    th = np.linspace(0.0, 2 * math.pi / p.N_r, n)          # one electrical period
+    return np.array([torque(p, t, i_a, i_b) for t in th])
+
+
+def test_static_torque_one_phase_is_minus_km_i_sin():
+    p = plant_params(ideal_plant(**SINUSOIDAL))
     th = np.linspace(0.0, 2 * math.pi / 50, 2001)
-    np.testing.assert_allclose(tq, -0.31 * 2.0 * np.sin(50 * th), atol=1e-12)
+    np.testing.assert_allclose(torque_curve(p, 2.0, 0.0), -0.31 * 2.0 * np.sin(50 * th),
+                               atol=1e-12)
 
 
 def test_stall_torque_both_phases_6A_near_2_6_Nm():
-    ideal = MotorPlant(ideal_plant(**SINUSOIDAL))
-    assert np.max(torque_curve(ideal, 6.0, 6.0)) == pytest.approx(math.sqrt(2) * 0.31 * 6.0, rel=1e-5)
-    default = MotorPlant(ideal_plant())  # with the flux harmonics of config/motor.yaml
-    peak = np.max(torque_curve(default, 6.0, 6.0))
-    assert peak == pytest.approx(2.6, rel=0.05)
+    ideal = plant_params(ideal_plant(**SINUSOIDAL))
+    assert np.max(torque_curve(ideal, 6.0, 6.0)) == pytest.approx(math.sqrt(2) * 0.31 * 6.0,
+                                                                 rel=1e-5)
+    default = plant_params(ideal_plant())           # with the flux harmonics of config/motor.yaml
+    assert np.max(torque_curve(default, 6.0, 6.0)) == pytest.approx(2.6, rel=0.05)
+
+
+def test_flux_harmonics_enter_eta_q_and_eta_d_as_in_1():
+    """eta_q = K_m sum j r_j cos((j-1) N_r th), eta_d = -K_m sum j r_j sin((j-1) N_r th) (1):
+    with i_q alone (i_d = 0) the torque is eta_q i_q, with i_d alone eta_d i_d."""
+    r = [1.0, 0.0, 0.03, 0.0, 0.01]
+    p = plant_params(ideal_plant(flux_harmonic_ratios=r, cogging_torques_Nm=[0.0]))
+    for th in np.linspace(0.1, 0.2, 7):
+        a = 50 * th
+        eta_q = 0.31 * sum(j * rj * math.cos((j - 1) * a) for j, rj in enumerate(r, 1))
+        eta_d = -0.31 * sum(j * rj * math.sin((j - 1) * a) for j, rj in enumerate(r, 1))
+        i_q, i_d = 1.5, 0.7       # phase currents of these d, q currents (inverse Park)
+        ia_q, ib_q = -math.sin(a) * i_q, math.cos(a) * i_q
+        ia_d, ib_d = math.cos(a) * i_d, math.sin(a) * i_d
+        assert torque(p, th, ia_q, ib_q) == pytest.approx(eta_q * i_q, rel=1e-12)
+        assert torque(p, th, ia_d, ib_d) == pytest.approx(eta_d * i_d, rel=1e-12, abs=1e-15)
+
+
+def test_cogging_and_load_torque_and_the_masses():
+    """T_cog = C_4 sin(4 N_r theta); T_L = m g l sin(theta) with m g l and J of the bar
+    (thin rod about its end) and the ball (point mass) of config/motor.yaml."""
+    v = ideal_plant()
+    p = plant_params(v)
+    bar, ball, lb, arm = 0.165, 0.285, 0.21, 0.23
+    assert p.J == pytest.approx(1.4e-4 + bar * lb ** 2 / 3 + ball * arm ** 2, rel=1e-14)
+    assert p.mgl == pytest.approx(G * (bar * lb / 2 + ball * arm), rel=1e-14)
+    assert p.J == pytest.approx(1.78e-2, rel=0.01) and p.mgl == pytest.approx(0.81, rel=0.01)
+    for th in (0.3, 1.0, 2.5):
+        acc = f(p, (th, 0.0, 0.0, 0.0))[1]                  # no current, at rest
+        expected = -(0.08 * math.sin(4 * 50 * th) + p.mgl * math.sin(th)) / p.J
+        assert acc == pytest.approx(expected, rel=1e-12)
+    assert f(p, (1.0, 2.0, 0.0, 0.0))[1] - f(p, (1.0, 0.0, 0.0, 0.0))[1] == pytest.approx(
+        -2e-3 * 2.0 / p.J, rel=1e-9)                        # viscous friction D omega
 
 
 def test_back_emf_amplitude_is_km_omega():
     omega = 3.0
-    p = MotorPlant(ideal_plant(**SINUSOIDAL))
+    p = plant_params(ideal_plant(**SINUSOIDAL))
     th = np.linspace(0.0, 2 * math.pi / 50, 997)
-    # with zero current and zero voltage, L0 di_a/dt = -e_a
-    e_a = np.array([-p.L0 * p.derivative((t, omega, 0.0, 0.0), 0.0, 0.0)[2] for t in th])
-    e_b = np.array([-p.L0 * p.derivative((t, omega, 0.0, 0.0), 0.0, 0.0)[3] for t in th])
-    assert np.max(np.abs(e_a)) == pytest.approx(0.31 * omega, rel=1e-4)
-    np.testing.assert_allclose(np.hypot(e_a, e_b), 0.31 * omega, rtol=1e-9)
+    e = np.array([-p.L0 * f(p, (t, omega, 0.0, 0.0))[2:] for t in th])   # L0 di/dt = -e
+    assert np.max(np.abs(e[:, 0])) == pytest.approx(0.31 * omega, rel=1e-4)
+    np.testing.assert_allclose(np.hypot(e[:, 0], e[:, 1]), 0.31 * omega, rtol=1e-9)
+    np.testing.assert_allclose(e[:, 0], -0.31 * omega * np.sin(50 * th), atol=1e-12)
+
+
+def stored_energy(p, x):
+    """Kinetic + gravity + cogging + magnetic energy [J] (zero level arbitrary)."""
+    theta, omega, ia, ib = x
+    cog = -sum(cj * math.cos(j * p.N_r * theta) / (j * p.N_r) for j, cj in enumerate(p.cog, 4))
+    return 0.5 * p.J * omega ** 2 - p.mgl * math.cos(theta) + cog + 0.5 * p.L0 * (ia * ia + ib * ib)
 
 
 def test_energy_balance_of_a_driven_run():
-    """Electrical input = copper loss + friction loss + change of kinetic, potential
-    (gravity, cogging) and magnetic energy, within 1 %."""
+    """Electrical input = copper loss + friction loss + change of stored energy to 1e-5, and the
+    mechanics alone: int T omega dt = change of kinetic + gravity + cogging energy + friction.
+    The copper loss is most of the input, so the mechanical balance is checked on its own."""
     h = 1e-5
-    p = MotorPlant(ideal_plant(substeps=1), ts=h)
-    e0 = p.stored_energy()
-    e_in = copper = friction = 0.0
+    plant = MotorPlant(ideal_plant(substeps=1), ts=h)
+    p = plant.p
+    x0 = plant.x
+    e_in = copper = friction = work = 0.0
     for k in range(20000):                           # 0.2 s, rotating field at 10 Hz electrical
         t = k * h
         ua, ub = 6 * math.cos(2 * math.pi * 10 * t), 6 * math.sin(2 * math.pi * 10 * t)
-        _, w0, a0, b0 = p.x
-        p.step(ua, ub)
-        _, w1, a1, b1 = p.x
-        e_in += h * (ua * (a0 + a1) + ub * (b0 + b1)) / 2          # trapezoid, u constant
-        copper += h * p.R * (a0 * a0 + b0 * b0 + a1 * a1 + b1 * b1) / 2
-        friction += h * p.D * (w0 * w0 + w1 * w1) / 2
-    stored = p.stored_energy() - e0
-    assert e_in > 0.5                                   # a real exchange of energy
-    assert abs(p.x[0] - math.pi) > 0.05                 # the link really moved
-    assert copper + friction + stored == pytest.approx(e_in, rel=0.01)
+        a = plant.x
+        ta = torque(p, a[0], a[2], a[3])
+        plant.step(ua, ub)
+        b = plant.x
+        tb = torque(p, b[0], b[2], b[3])
+        e_in += h * (ua * (a[2] + b[2]) + ub * (a[3] + b[3])) / 2          # trapezoid, u constant
+        copper += h * p.R * (a[2] ** 2 + a[3] ** 2 + b[2] ** 2 + b[3] ** 2) / 2
+        friction += h * p.D * (a[1] ** 2 + b[1] ** 2) / 2
+        work += h * (ta * a[1] + tb * b[1]) / 2
+    x1 = plant.x
+    assert e_in > 0.5 and abs(x1[0] - math.pi) > 0.05      # a real exchange; the link moved
+    stored = stored_energy(p, x1) - stored_energy(p, x0)
+    assert copper + friction + stored == pytest.approx(e_in, rel=1e-5)
+    mech = stored_energy(p, (*x1[:2], 0, 0)) - stored_energy(p, (*x0[:2], 0, 0))
+    assert abs(work) > 5e-3
+    assert mech + friction == pytest.approx(work, rel=1e-4)
 
 
 @pytest.mark.parametrize("electrical_hz", [5.0, 25.0, 100.0])
@@ -73,15 +134,12 @@ def test_convergence_justifies_the_configured_rk4_steps(electrical_hz):
     2 rev/s, beyond anything the reference asks), and the error falls like h^4."""
     from stepper_sim.config import load_param_file
 
-    from conftest import CONFIG
-
     n = load_param_file(CONFIG / "motor.yaml")["motor_plant"]["substeps"]
 
     def final(steps):
         p = MotorPlant(ideal_plant(substeps=steps))
         for k in range(400):
-            t = k * 2.5e-4
-            w = 2 * math.pi * electrical_hz * t
+            w = 2 * math.pi * electrical_hz * k * 2.5e-4
             p.step(8 * math.cos(w), 8 * math.sin(w))
         return np.array(p.x)
 
@@ -98,48 +156,49 @@ def test_encoder_is_quantised_never_the_true_angle():
     q = 2 * math.pi / 4000
     for theta in np.linspace(2.0, 4.0, 257):
         p.x = (theta, 0.0, 0.0, 0.0)
-        m = p.measure().theta_rad
-        counts = m / q
-        assert counts == pytest.approx(round(counts), abs=1e-9)   # a whole count
+        m = p.measure()[0]
+        assert m / q == pytest.approx(round(m / q), abs=1e-9)    # a whole count
         assert 0.0 <= theta - m < q + 1e-12                        # floor of the true angle
 
 
-def test_hall_sensors_noise_offset_adc():
-    p = MotorPlant({"current_noise_std_A": 0.0, "current_adc_bits": 12, "current_offset_A": [0.1, -0.2]})
-    p.x = (math.pi, 0.0, 1.0, 2.0)
-    m = p.measure()
+def test_hall_sensors_offset_adc_and_noise():
     lsb = 20.0 / 4096
-    assert m.i_a_A == pytest.approx(round(1.1 / lsb) * lsb)
-    assert m.i_b_A == pytest.approx(round(1.8 / lsb) * lsb)
-    noisy = MotorPlant({"current_noise_std_A": 0.05, "current_adc_bits": 0, "seed": 3})
-    noisy.x = (math.pi, 0.0, 1.0, 0.0)
-    samples = np.array([noisy.measure().i_a_A for _ in range(4000)])
-    assert samples.std() == pytest.approx(0.05, rel=0.05)
-    again = MotorPlant({"current_noise_std_A": 0.05, "current_adc_bits": 0, "seed": 3})
-    again.x = noisy.x = (math.pi, 0.0, 1.0, 0.0)
-    assert again.measure().i_a_A == pytest.approx(samples[0], abs=0)  # seeded
+    p = MotorPlant(plant_values(current_noise_std_A=0.0, current_offset_A=[0.1, -0.2]))
+    p.x = (math.pi, 0.0, 1.0, 2.0)
+    _, ia, ib = p.measure()
+    assert ia == pytest.approx(round(1.1 / lsb) * lsb, abs=1e-15)
+    assert ib == pytest.approx(round(1.8 / lsb) * lsb, abs=1e-15)
+    p.x = (math.pi, 0.0, 30.0, -30.0)                            # clipped to the +/- 10 A range
+    assert p.measure()[1:] == pytest.approx((10.0, -10.0), abs=lsb)
+    noisy = MotorPlant(plant_values(current_noise_std_A=0.05, current_adc_bits=0, seed=3))
+    noisy.x = (math.pi, 0.0, 1.0, -0.5)
+    s = np.array([noisy.measure()[1:] for _ in range(8000)])
+    assert s.mean(axis=0) == pytest.approx([1.0, -0.5], abs=4 * 0.05 / math.sqrt(8000))
+    assert s.std(axis=0) == pytest.approx([0.05, 0.05], rel=0.05)
+    assert abs(np.corrcoef(s[:, 0], s[:, 1])[0, 1]) < 0.05            # independent channels
+    again = MotorPlant(plant_values(current_noise_std_A=0.05, current_adc_bits=0, seed=3))
+    again.x = (math.pi, 0.0, 1.0, -0.5)
+    assert again.measure()[1:] == tuple(s[0])                         # seeded
 
 
-def test_noise_rows_are_the_noise_measure_adds_next():
-    """The compiled loop draws a run's noise in one call: the very samples of the steps."""
-    cfg = {"current_noise_std_A": 0.05, "current_adc_bits": 0, "current_offset_A": [0.0, 0.0], "seed": 7}
-    one, bulk = MotorPlant(cfg), MotorPlant(cfg)
-    one.x = (math.pi, 0.0, 0.0, 0.0)
-    stepped = np.array([(m.i_a_A, m.i_b_A) for m in (one.measure() for _ in range(9000))])
-    rows = np.concatenate([bulk.noise_rows(100), bulk.noise_rows(8900)])   # across a 4096 block
+def test_noise_rows_are_the_samples_next_gives():
+    """The engine draws a run's noise in one call: the very samples the node draws one by one."""
+    one, bulk = SensorNoise(0.05, 7), SensorNoise(0.05, 7)
+    stepped = np.array([one.next() for _ in range(9000)])
+    rows = np.concatenate([bulk.rows(100), bulk.rows(8900)])            # across a 4096 block
     assert np.array_equal(rows, stepped)
-    assert np.array_equal(MotorPlant({"current_noise_std_A": 0.0}).noise_rows(3), np.zeros((3, 2)))
+    assert np.array_equal(SensorNoise(0.0, 1).rows(3), np.zeros((3, 2)))
 
 
 def test_bus_saturation_and_supply_current_limit():
     p = MotorPlant(ideal_plant())
     p.step(200.0, 0.0)                                    # beyond the 80 V bus
-    assert p.u_applied[0] == pytest.approx(80.0)
-    assert p.true_state()[11] == 1.0                      # voltage_saturated
+    assert p.s.u[0] == pytest.approx(80.0)
+    assert p.true_state()[TRUE["voltage_saturated"]] == 1.0
     p.x = (math.pi, 0.0, 12.0, 0.0)                       # 12 A drawn at full duty > 10 A limit
     p.step(80.0, 0.0)
-    assert p.bus[3] is True
-    assert p.u_applied[0] == pytest.approx(80.0 * 10.0 / 12.0)
+    assert p.true_state()[TRUE["supply_current_limited"]] == 1.0
+    assert p.s.u[0] == pytest.approx(80.0 * 10.0 / 12.0)
 
 
 def test_switched_pwm_averages_to_the_averaged_model():
@@ -151,24 +210,23 @@ def test_switched_pwm_averages_to_the_averaged_model():
     # same mean currents; PWM ripple at 4 kHz is small against L0 / R
     assert sw.x[2] == pytest.approx(avg.x[2], abs=0.02)
     assert sw.x[3] == pytest.approx(avg.x[3], abs=0.02)
+    assert sw.x[2] != avg.x[2]
 
 
 def test_computation_delay_holds_the_command_one_sample():
     p = MotorPlant(ideal_plant(computation_delay_samples=1))
     p.step(5.0, 0.0)
-    assert p.u_applied == (0.0, 0.0)
+    assert tuple(p.s.u) == (0.0, 0.0)
     p.step(0.0, 0.0)
-    assert p.u_applied[0] == pytest.approx(5.0)
+    assert p.s.u[0] == pytest.approx(5.0)
 
 
 def test_drive_trips_on_overcurrent_and_stays_off():
-    from stepper_sim.plant import PlantTrip
-
     p = MotorPlant(ideal_plant(trip_current_A=5.0))
     with pytest.raises(PlantTrip) as e:
         for _ in range(4000):
             p.step(40.0, 0.0)                            # 40 V on 0.4 ohm: far beyond 5 A
     assert e.value.fault == "overcurrent" and e.value.values["i_a_A"] > 5.0
-    assert p.u_applied == (0.0, 0.0)
+    assert tuple(p.s.u) == (0.0, 0.0)
     with pytest.raises(PlantTrip):
         p.step(0.0, 0.0)                                 # a tripped drive stays tripped

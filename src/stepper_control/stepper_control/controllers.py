@@ -14,130 +14,250 @@ Current loop, (11), at the measured angle N_r theta::
 then the inverse Park transform gives the phase voltages (u_a, u_b).
 
 The learning term, its derivative and (q_d_hat, q_q_hat) come from the law
-the ``algorithm`` parameter selects (:mod:`stepper_control.laws`).
+the ``algorithm`` parameter selects (:mod:`stepper_control.laws`). Each
+controller is a record (:class:`PositionParams`, :class:`CurrentParams`,
+built once from validated parameters), a state record and a compiled step
+function; :class:`PositionController` and :class:`CurrentController` hold
+the three together for a node.
 """
+
 from __future__ import annotations
 
 import math
+from typing import Any, NamedTuple
 
-from stepper_interfaces.contract import SAMPLE_TIME_S
-from stepper_interfaces.params import ParamSpec, validate
+import numpy as np
 
-from .laws import CURRENT_LAWS, POSITION_LAWS
-from .reference import ReferenceGenerator
+from stepper_interfaces.contract import CURRENT_OUTPUT_LAYOUT, POSITION_OUTPUT_LAYOUT, SAMPLE_TIME_S
+from stepper_interfaces.params import ParamSpec
 
-_KNOWN = ("rotor_teeth", 50, "N_r, number of rotor teeth [-] (known to the controller, section II)", 1, 1000)
-_L0 = ("inductance_H", 3.5e-3, "L0, phase self inductance [H] (known to the controller, section II)", 1e-6, 1.0)
+from .jit import bind, njit
+from .laws import (CURRENT_LAWS, POSITION_LAWS, current_law_step, import_law_modules,
+                   position_law_step)
+from .reference import ReferenceParams, reference_params, reference_state, reference_step
+
+__all__ = ["POSITION_COMMON", "CURRENT_COMMON", "position_specs", "current_specs",
+           "PositionParams", "PositionState", "position_params", "position_step",
+           "CurrentParams", "CurrentState", "current_params", "current_step",
+           "PositionController", "CurrentController", "I_D_REF", "I_Q_REF", "DLEARNING"]
+
+_KNOWN = ("rotor_teeth", 50, "N_r, number of rotor teeth [-] (known to the controller, "
+          "section II)", 1, 1000)
+_L0 = ("inductance_H", 3.5e-3, "L0, phase self inductance [H] (known to the controller, "
+       "section II)", 1e-6, 1.0)
+_PERIOD = ("period_s", 4.0, "T*, period of the reference [s] (paper: 4 s)", 1e-3, 1e4)
+_MODULES = ("law_modules", [""], "Python modules imported before the law is chosen, each "
+            "registering laws of its own (stepper_control.laws); none by default")
 
 POSITION_COMMON = (
-    ParamSpec("algorithm", "pi", "position law: " + ", ".join(POSITION_LAWS), choices=tuple(POSITION_LAWS)),
+    ParamSpec("algorithm", "pi", "position law (stepper_control.laws)"),
+    ParamSpec(*_MODULES),
     ParamSpec(*_KNOWN),
     ParamSpec(*_L0),
-    ParamSpec("period_s", 4.0, "T*, period of the reference [s] (paper: 4 s)", 1e-3, 1e4),
-    ParamSpec("reference_amplitude_rad", 1.2, "amplitude of the input of filter (20) [rad]", 0.0, 100.0),
+    ParamSpec(*_PERIOD),
+    ParamSpec("reference_amplitude_rad", 1.2, "amplitude of the input of filter (20) [rad]",
+              0.0, 100.0),
     ParamSpec("reference_pole_rad_s", 12.0, "triple pole of filter (20) [rad/s]", 1e-3, 1e4),
-    ParamSpec("reference_offset_rad", math.pi, "offset of theta* so that theta*(0) = theta(0) [rad]", -1e6, 1e6),
+    ParamSpec("reference_offset_rad", math.pi, "offset of theta* so that theta*(0) = theta(0) "
+              "[rad]", -1e6, 1e6),
     ParamSpec("k_theta", 13.0, "k_theta of (2) [1/s] (paper: 13)", 1e-9, 1e6),
     ParamSpec("k_omega", 5.0, "k_omega of (10) [A s/rad] (paper: 5)", 1e-9, 1e6),
     ParamSpec("k_v", -2.0, "k_v of (10) [A/rad] (paper: -2)", -1e6, 1e6),
 )
 
 CURRENT_COMMON = (
-    ParamSpec("algorithm", "pi", "current law: " + ", ".join(CURRENT_LAWS), choices=tuple(CURRENT_LAWS)),
+    ParamSpec("algorithm", "pi", "current law (stepper_control.laws)"),
+    ParamSpec(*_MODULES),
     ParamSpec(*_KNOWN),
     ParamSpec(*_L0),
-    ParamSpec("period_s", 4.0, "T*, period of the reference [s] (paper: 4 s)", 1e-3, 1e4),
+    ParamSpec(*_PERIOD),
     ParamSpec("k_id", 9.0, "k_id of (11) [1/s] (paper: 9)", 1e-9, 1e6),
     ParamSpec("k_iq", 9.0, "k_iq of (11) [1/s] (paper: 9)", 1e-9, 1e6),
     ParamSpec("r_d", 3.5e-3, "r_d of (11) [H] (paper: r_d = L0)", 1e-9, 1e3),
     ParamSpec("r_q", 3.5e-3, "r_q of (11) [H] (paper: r_q = L0)", 1e-9, 1e3),
 )
 
+I_D_REF, I_Q_REF, DLEARNING = (POSITION_OUTPUT_LAYOUT.index[k] - 2 for k in
+                                ("i_d_ref_A", "i_q_ref_A", "dlearning_A_s"))
+"""Where the current loop's inputs sit among the position controller's output values."""
 
-def specs_for(common, laws, values: dict, where: str):
-    """Parameter specs of a controller: the common ones plus the selected law's."""
+
+def _specs(common, laws, values: dict, where: str):
+    import_law_modules(common[1].validate(values.get("law_modules", [""]), where), where)
     algo = values.get("algorithm", common[0].default)
-    common[0].validate(algo, where)
-    return common + laws[algo].PARAMS
+    spec = ParamSpec(common[0].name, common[0].default,
+                     common[0].description + ": " + ", ".join(laws), choices=tuple(laws))
+    spec.validate(algo, where)
+    return (spec,) + common[1:] + laws[algo].params
 
 
 def position_specs(values: dict | None = None, where: str = "position_controller: "):
-    return specs_for(POSITION_COMMON, POSITION_LAWS, values or {}, where)
+    """Parameter specs of the position controller: the common ones and the selected law's."""
+    return _specs(POSITION_COMMON, POSITION_LAWS, values or {}, where)
 
 
 def current_specs(values: dict | None = None, where: str = "current_controller: "):
-    return specs_for(CURRENT_COMMON, CURRENT_LAWS, values or {}, where)
+    """Parameter specs of the current controller: the common ones and the selected law's."""
+    return _specs(CURRENT_COMMON, CURRENT_LAWS, values or {}, where)
 
 
-def _validated(specs_fn, config, where):
-    config = config or {}
-    return validate(specs_fn(config, where), config, where)
+class PositionParams(NamedTuple):
+    """The position controller's record."""
+
+    ts: float
+    """Sample time [s]."""
+    N_r: float
+    """Rotor teeth [-]."""
+    k_theta: float
+    """k_theta of (2) [1/s]."""
+    k_omega: float
+    """k_omega of (10) [A s/rad]."""
+    k_v: float
+    """k_v of (10) [A/rad]."""
+    reference: ReferenceParams
+    """The reference filter (20)."""
+    law: Any
+    """The selected law's record."""
+
+
+class PositionState(NamedTuple):
+    """Step count, reference state (and its scratch), the law's state."""
+
+    k: np.ndarray
+    reference: np.ndarray
+    tmp: np.ndarray
+    law: Any
+
+
+def position_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[PositionParams, PositionState]:
+    """The record and a fresh state from validated :func:`position_specs` values ``v``."""
+    law, law_state = POSITION_LAWS[v["algorithm"]].build(v, ts)
+    ref = reference_params(v["reference_amplitude_rad"], v["period_s"],
+                           v["reference_pole_rad_s"], v["reference_offset_rad"], ts)
+    rec = PositionParams(ts, float(v["rotor_teeth"]), v["k_theta"], v["k_omega"], v["k_v"],
+                         ref, law)
+    x = reference_state(v["reference_amplitude_rad"], v["period_s"])
+    return rec, PositionState(np.zeros(1, np.int64), x, np.zeros(len(x)), law_state)
+
+
+@njit(cache=True)
+def position_step(p, s, theta_meas, omega_hat, i_a, i_b, out):
+    """One sample of the position loop into ``out`` (the values of POSITION_OUTPUT_LAYOUT).
+
+    Inputs: encoder angle [rad], speed estimate [rad/s], measured phase currents [A].
+    """
+    k = s.k[0]
+    s.k[0] = k + 1
+    t = k * p.ts
+    th_ref, dth_ref, _ = reference_step(p.reference, s.reference, s.tmp)
+    e_theta = theta_meas - th_ref                              # (3)
+    omega_ref = -p.k_theta * e_theta + dth_ref                 # (2)
+    e_omega = omega_hat - omega_ref                            # (3)
+    x = p.N_r * theta_meas
+    i_q = -math.sin(x) * i_a + math.cos(x) * i_b               # Park transform, q axis
+    base = -p.k_omega * e_omega - p.k_v * e_theta
+    learn, dlearn = position_law_step(p.law, s.law, k, t, e_theta, e_omega, i_q, base)
+    out[0], out[1], out[2], out[3], out[4] = th_ref, dth_ref, theta_meas, e_theta, omega_ref
+    out[5], out[6], out[7], out[8] = omega_hat, e_omega, learn, dlearn
+    out[9], out[10] = 0.0, base + learn                        # i_d* = 0, i_q* of (10)
+
+
+class CurrentParams(NamedTuple):
+    """The current controller's record."""
+
+    ts: float
+    """Sample time [s]."""
+    N_r: float
+    """Rotor teeth [-]."""
+    L0: float
+    """Phase inductance [H]."""
+    k_id: float
+    """k_id of (11) [1/s]."""
+    k_iq: float
+    """k_iq of (11) [1/s]."""
+    r_d: float
+    """r_d of (11) [H]."""
+    r_q: float
+    """r_q of (11) [H]."""
+    law: Any
+    """The selected law's record."""
+
+
+class CurrentState(NamedTuple):
+    """Step count and the law's state."""
+
+    k: np.ndarray
+    law: Any
+
+
+def current_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[CurrentParams, CurrentState]:
+    """The record and a fresh state from validated :func:`current_specs` values ``v``."""
+    law, law_state = CURRENT_LAWS[v["algorithm"]].build(v, ts)
+    rec = CurrentParams(ts, float(v["rotor_teeth"]), v["inductance_H"], v["k_id"], v["k_iq"],
+                        v["r_d"], v["r_q"], law)
+    return rec, CurrentState(np.zeros(1, np.int64), law_state)
+
+
+@njit(cache=True)
+def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning, out):
+    """One sample of the current loops into ``out`` (the values of CURRENT_OUTPUT_LAYOUT).
+
+    Inputs: encoder angle [rad], speed estimate [rad/s], measured phase
+    currents [A], i_d*, i_q* [A] and the derivative of the learning term [A/s].
+    """
+    k = s.k[0]
+    s.k[0] = k + 1
+    x = p.N_r * theta_meas
+    c, sn = math.cos(x), math.sin(x)
+    i_d = c * i_a + sn * i_b                                   # Park transform
+    i_q = -sn * i_a + c * i_b
+    e_id, e_iq = i_d - i_d_ref, i_q - i_q_ref
+    L0, nw = p.L0, p.N_r * omega_hat
+    v_d = L0 * (-nw * i_q - p.k_id / p.r_d * e_id)             # (11) without learning terms
+    v_q = L0 * (nw * i_d - p.k_iq / p.r_q * e_iq + dlearning)
+    q_d, q_q = current_law_step(p.law, s.law, k, k * p.ts, e_id, e_iq, omega_hat, i_d, i_q,
+                                v_d, v_q)
+    u_d, u_q = v_d + q_d, v_q + q_q                            # (11)
+    out[0] = c * u_d - sn * u_q                                # inverse Park transform
+    out[1] = sn * u_d + c * u_q
+    out[2], out[3], out[4], out[5] = u_d, u_q, i_d, i_q
+    out[6], out[7], out[8], out[9] = e_id, e_iq, q_d, q_q
 
 
 class PositionController:
-    """``step(theta_meas, omega_hat, i_a, i_b) -> values of POSITION_OUTPUT_LAYOUT``.
+    """The position controller with its state, for a node.
 
-    Holds the reference generator and the position law; call once per sample.
+    ``step(theta_meas, omega_hat, i_a, i_b)`` returns the values of
+    POSITION_OUTPUT_LAYOUT. ``values``: validated :func:`position_specs` values.
     """
 
-    def __init__(self, config: dict | None = None, ts: float = SAMPLE_TIME_S, validated=False):
-        where = "position_controller: "
-        p = config if validated else _validated(position_specs, config, where)
-        self.p = p
-        self.ts = ts
-        self.k = 0
-        self.ref = ReferenceGenerator(p["reference_amplitude_rad"], p["period_s"],
-                                      p["reference_pole_rad_s"], p["reference_offset_rad"], ts)
-        self.law = POSITION_LAWS[p["algorithm"]](p, p, ts)
-        self.k_theta, self.k_omega, self.k_v = p["k_theta"], p["k_omega"], p["k_v"]
-        self.nr = p["rotor_teeth"]
+    def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
+        self.p, self.s = position_params(values, ts)
+        self.out = np.zeros(POSITION_OUTPUT_LAYOUT.size - 2)
+        self._step = bind(position_step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self.out)
 
-    def step(self, theta_meas, omega_hat, i_a, i_b):
-        t = self.k * self.ts
-        self.k += 1
-        th_ref, dth_ref, _ = self.ref.step()
-        e_theta = theta_meas - th_ref                      # (3)
-        omega_ref = -self.k_theta * e_theta + dth_ref      # (2)
-        e_omega = omega_hat - omega_ref                    # (3)
-        x = self.nr * theta_meas
-        i_q = -math.sin(x) * i_a + math.cos(x) * i_b
-        base = -self.k_omega * e_omega - self.k_v * e_theta
-        learn, dlearn = self.law.step(t, e_theta, e_omega, i_q, base)
-        i_q_ref = base + learn                             # (10)
-        return (th_ref, dth_ref, theta_meas, e_theta, omega_ref, omega_hat, e_omega,
-                learn, dlearn, 0.0, i_q_ref)
+    def step(self, theta_meas, omega_hat, i_a, i_b) -> tuple:
+        """The output values of one sample (call once per sample, in order)."""
+        self._step(self.p, self.s, theta_meas, omega_hat, i_a, i_b, self.out)
+        return tuple(self.out.tolist())
 
 
 class CurrentController:
-    """``step(theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning)
-    -> values of CURRENT_OUTPUT_LAYOUT`` (u_a, u_b first)."""
+    """The current controller with its state, for a node.
 
-    def __init__(self, config: dict | None = None, ts: float = SAMPLE_TIME_S, validated=False):
-        where = "current_controller: "
-        p = config if validated else _validated(current_specs, config, where)
-        self.p = p
-        self.ts = ts
-        self.k = 0
-        self.nr, self.L0 = p["rotor_teeth"], p["inductance_H"]
-        self.gd = p["k_id"] / p["r_d"]
-        self.gq = p["k_iq"] / p["r_q"]
-        self.law = CURRENT_LAWS[p["algorithm"]](p, p, ts)
+    ``step(theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning)``
+    returns the values of CURRENT_OUTPUT_LAYOUT (u_a, u_b first).
+    ``values``: validated :func:`current_specs` values.
+    """
 
-    def step(self, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning):
-        t = self.k * self.ts
-        self.k += 1
-        x = self.nr * theta_meas
-        c, s = math.cos(x), math.sin(x)
-        i_d = c * i_a + s * i_b                    # Park transform
-        i_q = -s * i_a + c * i_b
-        e_id, e_iq = i_d - i_d_ref, i_q - i_q_ref
-        L0, nw = self.L0, self.nr * omega_hat
-        v_d = L0 * (-nw * i_q - self.gd * e_id)                  # (11) without learning terms
-        v_q = L0 * (nw * i_d - self.gq * e_iq + dlearning)
-        ctx = (omega_hat, i_d, i_q, v_d, v_q)
-        q_d, q_q = self.law.step(t, e_id, e_iq, ctx)
-        u_d, u_q = v_d + q_d, v_q + q_q                         # (11)
-        u_a = c * u_d - s * u_q                    # inverse Park transform
-        u_b = s * u_d + c * u_q
-        return (u_a, u_b, u_d, u_q, i_d, i_q, e_id, e_iq, q_d, q_q)
+    def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
+        self.p, self.s = current_params(values, ts)
+        self.out = np.zeros(CURRENT_OUTPUT_LAYOUT.size - 2)
+        self._step = bind(current_step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                          self.out)
 
+    def step(self, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning) -> tuple:
+        """The output values of one sample (call once per sample, in order)."""
+        self._step(self.p, self.s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning,
+                   self.out)
+        return tuple(self.out.tolist())

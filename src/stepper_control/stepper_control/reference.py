@@ -11,46 +11,61 @@ The sine is produced by a harmonic oscillator, so filter and input form one
 autonomous linear system; its exact discretisation ``expm(A Ts)`` makes the
 reference exact at every sample (no integration error).
 """
+
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
 
 from stepper_interfaces.contract import SAMPLE_TIME_S
 
+from .jit import njit
 
-class ReferenceGenerator:
-    """``step() -> (theta*, dtheta*/dt, d2theta*/dt2)`` at t_k, then advances to t_k+1.
+__all__ = ["ReferenceParams", "reference_params", "reference_state", "reference_step"]
 
-    Parameters
-    ----------
-    amplitude_rad : float
-        A, amplitude of the filter input [rad].
-    period_s : float
-        T*, period of the reference [s].
-    pole_rad_s : float
-        p, triple pole of the filter [rad/s].
-    offset_rad : float
-        Added to the filter output [rad].
+
+class ReferenceParams(NamedTuple):
+    """The reference generator's record."""
+
+    Phi: np.ndarray
+    """Transition expm(A Ts) of (zeta1, zeta2, zeta3, w, dw/dt), (5, 5)."""
+    gain: float
+    """p^3, the DC gain correction [rad/s^3 per rad]."""
+    offset: float
+    """Added to the filter output [rad]."""
+
+
+def reference_params(amplitude_rad=1.2, period_s=4.0, pole_rad_s=12.0, offset_rad=math.pi,
+                     ts: float = SAMPLE_TIME_S) -> ReferenceParams:
+    """The record of (20): input amplitude A [rad], period T* [s], triple pole p [rad/s]."""
+    p, w0 = pole_rad_s, 2 * math.pi / period_s
+    A = np.zeros((5, 5))
+    A[0, 1] = A[1, 2] = 1.0
+    A[2, :] = [-p ** 3, -3 * p ** 2, -3 * p, 1.0, 0.0]   # (20)
+    A[3, 4] = 1.0                                        # w'' = -w0^2 w
+    A[4, 3] = -w0 ** 2
+    return ReferenceParams(np.ascontiguousarray(expm(A * ts)), p ** 3, offset_rad)
+
+
+def reference_state(amplitude_rad=1.2, period_s=4.0) -> np.ndarray:
+    """Filter at rest, w(0) = 0 and w'(0) = A w0: (zeta1, zeta2, zeta3, w, dw/dt)."""
+    return np.array([0.0, 0.0, 0.0, 0.0, amplitude_rad * 2 * math.pi / period_s])
+
+
+@njit(cache=True)
+def reference_step(p, x, tmp):
+    """(theta* [rad], dtheta*/dt [rad/s], d2theta*/dt2 [rad/s^2]) at t_k; ``x`` advances to t_k+1.
+
+    ``tmp``: scratch of len(x).
     """
-
-    def __init__(self, amplitude_rad=1.2, period_s=4.0, pole_rad_s=12.0, offset_rad=math.pi,
-                 ts: float = SAMPLE_TIME_S):
-        p, w0 = pole_rad_s, 2 * math.pi / period_s
-        self.gain = p ** 3
-        self.offset = offset_rad
-        A = np.zeros((5, 5))
-        A[0, 1] = A[1, 2] = 1.0
-        A[2, :] = [-p ** 3, -3 * p ** 2, -3 * p, 1.0, 0.0]   # (20)
-        A[3, 4] = 1.0                                        # w'' = -w0^2 w
-        A[4, 3] = -w0 ** 2
-        self.Phi = expm(A * ts)
-        self.x = np.array([0.0, 0.0, 0.0, 0.0, amplitude_rad * w0])  # w(0) = 0, w'(0) = A w0
-
-    def step(self) -> tuple[float, float, float]:
-        z1, z2, z3 = self.x[0], self.x[1], self.x[2]
-        out = (self.offset + self.gain * z1, self.gain * z2, self.gain * z3)
-        self.x = self.Phi @ self.x
-        return float(out[0]), float(out[1]), float(out[2])
+    out = (p.offset + p.gain * x[0], p.gain * x[1], p.gain * x[2])
+    for i in range(len(x)):                # exact discretisation of (20)
+        acc = 0.0
+        for j in range(len(x)):
+            acc += p.Phi[i, j] * x[j]
+        tmp[i] = acc
+    x[:] = tmp
+    return out

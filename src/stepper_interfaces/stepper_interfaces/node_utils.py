@@ -116,16 +116,18 @@ class OutputPublisher:
 
 
 def declare_with_algorithm(node, specs_for):
-    """Declare a controller's parameters: ``algorithm`` first (it selects the law's own
-    parameters), then those specs and :func:`recorder_param_specs`.
+    """Declare a controller's parameters: ``law_modules`` and ``algorithm`` first (they
+    select the law's own parameters), then those specs and :func:`recorder_param_specs`.
 
     Returns (the law's validated parameters, every validated parameter)."""
     from .params import declare
 
-    node.declare_parameter("algorithm", specs_for({})[0].default)
-    algo = node.get_parameter("algorithm").value
-    node.undeclare_parameter("algorithm")
-    specs = specs_for({"algorithm": algo}, f"{node.get_name()}: ")
+    first = {}
+    for spec in specs_for({})[:2]:                    # algorithm, law_modules
+        node.declare_parameter(spec.name, spec.default)
+        first[spec.name] = node.get_parameter(spec.name).value
+        node.undeclare_parameter(spec.name)
+    specs = specs_for(first, f"{node.get_name()}: ")
     p = declare(node, specs + recorder_param_specs())
     return {s.name: p[s.name] for s in specs}, p
 

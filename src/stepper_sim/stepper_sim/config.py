@@ -16,12 +16,11 @@ from stepper_control.controllers import current_specs, position_specs
 from stepper_control.kalman import SPEED_FILTER_PARAMS
 from stepper_interfaces import contract as c
 from stepper_interfaces.params import ParameterError, validate
-from stepper_sim.plant import PLANT_PARAMS
 
+from .errors import ConfigError
+from .model.plant import PLANT_PARAMS
 
-class ConfigError(ValueError):
-    """A parameter file that cannot be used; the message names file, key and value."""
-
+__all__ = ["NODE_SPECS", "validate_section", "load_param_file", "load_run", "with_overrides"]
 
 NODE_SPECS = {
     c.PLANT: lambda v, w: PLANT_PARAMS,
@@ -29,6 +28,15 @@ NODE_SPECS = {
     c.POSITION_CONTROLLER: position_specs,
     c.CURRENT_CONTROLLER: current_specs,
 }
+"""Node name -> ``specs(values, where)``: the parameter declarations of each graph node."""
+
+
+def validate_section(node: str, values: dict | None = None, where: str | None = None) -> dict:
+    """Validated parameters of ``node`` (defaults for what ``values`` leaves out); raises
+    :class:`~stepper_interfaces.params.ParameterError` naming the parameter, value and rule."""
+    values = values or {}
+    where = f"{node}: " if where is None else where
+    return validate(NODE_SPECS[node](values, where), values, where)
 
 
 def load_param_file(path, allowed_nodes=None) -> dict[str, dict]:
@@ -53,9 +61,8 @@ def load_param_file(path, allowed_nodes=None) -> dict[str, dict]:
                 or not isinstance(section["ros__parameters"], dict):
             raise ConfigError(f"{path}: section {node!r} must hold exactly 'ros__parameters: {{...}}'")
         values = section["ros__parameters"]
-        where = f"{path}: {node}."
         try:
-            out[node] = validate(NODE_SPECS[node](values, where), values, where)
+            out[node] = validate_section(node, values, f"{path}: {node}.")
         except ParameterError as exc:
             raise ConfigError(str(exc)) from None
     return out
@@ -84,9 +91,8 @@ def with_overrides(params: dict[str, dict], overrides: dict) -> dict[str, dict]:
             raise ConfigError(f"override {key!r}: expected NODE.PARAM with NODE one of {', '.join(out)}")
         out[node][param] = value
     for node in {k.partition(".")[0] for k in overrides or {}}:
-        where = f"override {node}."
         try:
-            out[node] = validate(NODE_SPECS[node](out[node], where), out[node], where)
+            out[node] = validate_section(node, out[node], f"override {node}.")
         except ParameterError as exc:
             raise ConfigError(str(exc)) from None
     return out

@@ -13,8 +13,7 @@ from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (OutputPublisher, StampMatcher, declare_with_algorithm, main_for,
                                            subscribe_raw)
-from stepper_control import compiled
-from stepper_control.controllers import current_specs
+from stepper_control.controllers import CurrentController, current_specs
 
 _POS = c.POSITION_OUTPUT_LAYOUT.index
 # the position controller's output carries the angle and speed it used, so that
@@ -26,7 +25,7 @@ class CurrentControllerNode(Node):
     def __init__(self):
         super().__init__(c.CURRENT_CONTROLLER)
         law, p = declare_with_algorithm(self, current_specs)
-        self.block = compiled.current_controller(law)
+        self.block = CurrentController(law)
         self.pub = OutputPublisher(self, c.CURRENT_OUTPUT, p)
         self.out = cdr.CODECS[c.CURRENT_OUTPUT.name]
         currents, refs = cdr.CODECS[c.PHASE_CURRENTS.name], cdr.CODECS[c.POSITION_OUTPUT.name]

@@ -13,15 +13,14 @@ from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (OutputPublisher, StampMatcher, declare_with_algorithm, main_for,
                                            subscribe_raw)
-from stepper_control import compiled
-from stepper_control.controllers import position_specs
+from stepper_control.controllers import PositionController, position_specs
 
 
 class PositionControllerNode(Node):
     def __init__(self):
         super().__init__(c.POSITION_CONTROLLER)
         law, p = declare_with_algorithm(self, position_specs)
-        self.block = compiled.position_controller(law)
+        self.block = PositionController(law)
         self.pub = OutputPublisher(self, c.POSITION_OUTPUT, p)
         self.out = cdr.CODECS[c.POSITION_OUTPUT.name]
         currents = cdr.CODECS[c.PHASE_CURRENTS.name]

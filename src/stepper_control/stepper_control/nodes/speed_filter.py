@@ -12,15 +12,14 @@ from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import OutputPublisher, main_for, recorder_param_specs, subscribe_raw
 from stepper_interfaces.params import declare
-from stepper_control import compiled
-from stepper_control.kalman import SPEED_FILTER_PARAMS
+from stepper_control.kalman import SPEED_FILTER_PARAMS, SpeedFilter
 
 
 class SpeedFilterNode(Node):
     def __init__(self):
         super().__init__(c.SPEED_FILTER)
         p = declare(self, SPEED_FILTER_PARAMS + recorder_param_specs())
-        self.filter = compiled.speed_filter({s.name: p[s.name] for s in SPEED_FILTER_PARAMS})
+        self.filter = SpeedFilter({s.name: p[s.name] for s in SPEED_FILTER_PARAMS})
         self.pub = OutputPublisher(self, c.SPEED_ESTIMATE, p)
         subscribe_raw(self, c.ENCODER, self.on_encoder)
 

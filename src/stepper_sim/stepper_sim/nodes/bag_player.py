@@ -14,7 +14,8 @@ from rclpy.node import Node
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import Finishable, STOP, main_for
-from stepper_interfaces.params import ParamSpec, declare
+from stepper_interfaces.params import ParameterError, ParamSpec, declare
+from stepper_sim.bags.reader import open_bag
 
 PLAYER_PARAMS = (
     ParamSpec("bag_path", "", "bag folder to play", check=lambda v: None if v else "must name a bag"),
@@ -33,14 +34,10 @@ class BagPlayerNode(Finishable, Node):
         super().__init__("bag_player")
         p = declare(self, PLAYER_PARAMS)
         topics = p["topics"]
-        from stepper_sim.analysis import _reader
-
-        self.reader = _reader(p["bag_path"])
+        self.reader = open_bag(p["bag_path"])
         conns = [x for x in self.reader.connections if not topics or x.topic in topics]
         unknown = set(topics) - {x.topic for x in conns}
         if unknown:
-            from stepper_interfaces.params import ParameterError
-
             raise ParameterError(f"bag_player: topics = {sorted(unknown)}: not in {p['bag_path']}")
         self.pubs = {}
         for x in conns:

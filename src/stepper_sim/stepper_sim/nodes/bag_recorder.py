@@ -16,7 +16,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import Finishable, main_for
 from stepper_interfaces.params import ParamSpec, ParameterError, declare
 from stepper_interfaces.cdr import stamp_of_raw
-from stepper_sim.bag import BagWriter
+from stepper_sim.bags.writer import BagWriter
 
 RECORDER_PARAMS = (
     ParamSpec("bag_path", "", "folder of the bag to create (must not exist)",

@@ -2,7 +2,7 @@
 
 At step k it publishes /clock = t_k and the measurements stamped t_k, waits
 for the phase voltages stamped t_k, applies them over [t_k, t_k+1) and
-publishes step k+1. The physics is in :class:`stepper_sim.plant.MotorPlant`.
+publishes step k+1. The physics is in :class:`stepper_sim.model.plant.MotorPlant`.
 """
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (Finishable, main_for, make_publishers, raw_publish,
                                            recorder_param_specs, subscribe_raw, subscribers_matched)
 from stepper_interfaces.params import ParamSpec, declare
-from stepper_sim.kernel import motor_plant
-from stepper_sim.plant import PLANT_PARAMS, PlantTrip
+from stepper_sim.errors import PlantTrip
+from stepper_sim.model.plant import PLANT_PARAMS, MotorPlant
 
 RUN_PARAMS = (
     ParamSpec("duration_s", 0.0, "simulated time to run [s]; 0: until stopped", 0.0, 1e6),
@@ -30,7 +30,7 @@ class MotorPlantNode(Finishable, Node):
     def __init__(self):
         super().__init__(c.PLANT)
         p = declare(self, PLANT_PARAMS + RUN_PARAMS)
-        self.plant = motor_plant({k: p[k] for k in (s.name for s in PLANT_PARAMS)})
+        self.plant = MotorPlant({k: p[k] for k in (s.name for s in PLANT_PARAMS)})
         self.last_step = round(p["duration_s"] / c.SAMPLE_TIME_S) if p["duration_s"] > 0 else None
         self.input_timeout = p["input_timeout_s"]
         self.startup_timeout = p["startup_timeout_s"]
@@ -72,11 +72,11 @@ class MotorPlantNode(Finishable, Node):
     def publish_step(self):
         k = self.plant.k
         t_ns = c.step_to_ns(k)
-        m = self.plant.measure()
+        theta, i_a, i_b = self.plant.measure()
         pub = self.publish
         # the loop's inputs first, so the controllers start while the rest goes out
-        pub[c.ENCODER.name](cdr.encode_joint_state(t_ns, m.theta_rad))
-        pub[c.PHASE_CURRENTS.name](self.currents.encode(t_ns, (m.i_a_A, m.i_b_A)))
+        pub[c.ENCODER.name](cdr.encode_joint_state(t_ns, theta))
+        pub[c.PHASE_CURRENTS.name](self.currents.encode(t_ns, (i_a, i_b)))
         pub[c.CLOCK.name](cdr.encode_clock(t_ns))
         pub[c.TRUE_STATE.name](self.true.encode(t_ns, self.plant.true_state()))
         self.waiting_since = time.monotonic()

@@ -1,6 +1,6 @@
-"""``stepper compare``, ``stepper sweep`` and ``stepper bench``.
+"""The paper's comparison: Tables II and III and the findings of section VII.
 
-``compare`` runs the paper's four sets, the delay-line set and the PI
+``stepper compare`` runs the paper's four sets, the delay-line set and the PI
 baseline (plus the learning-position/PI-current variants that isolate the
 effect of learning in the current loops) for 36 s each, analyses every bag
 and writes ``report.md``: Tables II and III side by side with the paper,
@@ -10,14 +10,14 @@ contradict it.
 """
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from stepper_interfaces import contract as c
+from .jobs import run_jobs
+
+__all__ = ["PAPER", "SETS", "findings", "compare"]
 
 CONFIG_DIR = Path("config")
 PAPER = {  # Tables II and III: RMS of e_theta over [32, 36] s [rad]
@@ -27,34 +27,6 @@ PAPER = {  # Tables II and III: RMS of e_theta over [32, 36] s [rad]
 SETS = ["adaptive_learning_n5", "adaptive_learning_n15", "repetitive_pade_m3", "repetitive_pade_m7",
         "repetitive_delay", "pi_baseline",
         "adaptive_learning_n15_pi_current", "repetitive_pade_m7_pi_current", "repetitive_delay_pi_current"]
-
-
-def _run_one(job):
-    """One set in one mode, bag and figures; runs in a worker process for engine mode."""
-    from stepper_sim.analysis import analyze, analyze_arrays
-    from stepper_sim.cli import execute
-    from stepper_sim.config import load_run, with_overrides
-
-    name, config, motor, mode, duration, bag, overrides = job
-    params = with_overrides(load_run(config, motor), overrides)
-    if bag is not None and Path(bag).exists():
-        import shutil
-
-        shutil.rmtree(bag)
-    summary, res = execute(mode, config, motor, params, duration, bag, progress=None)
-    window = (32.0, 36.0) if duration >= 36.0 else (max(0.0, duration - 4.0), duration)
-    period = params[c.POSITION_CONTROLLER]["period_s"]
-    r = analyze(bag, window, period) if bag is not None else analyze_arrays(res, window, period, name)
-    r["wall_s"] = summary["wall_s"]
-    r["set"] = name
-    return name, r
-
-
-def run_jobs(jobs, workers, mode):
-    if mode == "engine" and workers > 1:
-        with ProcessPoolExecutor(workers) as ex:
-            return dict(ex.map(_run_one, jobs))
-    return dict(_run_one(j) for j in jobs)
 
 
 def _fmt(x):
@@ -186,104 +158,3 @@ def _convergence_plot(res, sets, path):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-def parse_grid(sets: list[str]) -> list[dict]:
-    """``["position_controller.mu_q=0.5,1,2", ...]`` -> every combination as {"node.param": value}."""
-    import yaml
-
-    axes = []
-    for item in sets:
-        key, _, values = item.partition("=")
-        if "." not in key or not values:
-            from stepper_sim.config import ConfigError
-
-            raise ConfigError(f"--set {item!r}: expected NODE.PARAM=V1,V2,...")
-        axes.append([(key, yaml.safe_load(v)) for v in values.split(",")])
-    return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
-
-
-def sweep(config, motor, sets, duration, out: Path, bags=True, jobs=2, echo=print):
-    from stepper_sim.config import load_run, with_overrides
-
-    grid = parse_grid(sets)
-    base = load_run(config, motor)
-    for point in grid:             # every point refused here, before any run, if it is bad
-        with_overrides(base, point)
-    out.mkdir(parents=True, exist_ok=True)
-    job_list = [(f"point{i:03d}", str(config), str(motor), "engine", duration,
-                 str(out / f"point{i:03d}") if bags else None, point) for i, point in enumerate(grid)]
-    res = run_jobs(job_list, jobs, "engine")
-    keys = sorted({k for p in grid for k in p})
-    window = next(iter(res.values()))["window_s"]
-    head = "| point | " + " | ".join(keys) + f" | RMS e_theta [{window[0]:g}, {window[1]:g}] s [rad] |"
-    rows = [head, "|---" * (len(keys) + 2) + "|"]
-    for j in job_list:
-        name, point = j[0], j[-1]
-        rows.append(f"| {name} | " + " | ".join(str(point[k]) for k in keys) + f" | {res[name]['rms_e_theta_rad']:.4e} |")
-    (out / "sweep.md").write_text("\n".join(rows) + "\n")
-    (out / "sweep.json").write_text(json.dumps({"grid": grid, "results": res}, indent=2))
-    if echo:
-        echo("\n".join(rows))
-        echo(f"table: {out / 'sweep.md'}")
-    return res
-
-
-def block_costs(config, motor, steps=4000, plain=False) -> dict:
-    """Mean wall time per step of each block, us (the plant stepped with the controller's voltages):
-    the compiled blocks the nodes run, or with ``plain`` the plain blocks."""
-    from stepper_control import compiled
-    from stepper_control.compiled import DLEARNING, I_D_REF, I_Q_REF
-    from stepper_control.controllers import CurrentController, PositionController
-    from stepper_control.kalman import SpeedFilter
-    from stepper_sim.config import load_run
-    from stepper_sim.kernel import motor_plant
-    from stepper_sim.plant import MotorPlant
-
-    p = load_run(config, motor)
-    make = ((MotorPlant, SpeedFilter, PositionController, CurrentController) if plain else
-            (motor_plant, compiled.speed_filter, compiled.position_controller, compiled.current_controller))
-    blocks = {name: f(p[node]) for name, f, node in
-              zip(("plant", "speed_filter", "position_controller", "current_controller"), make,
-                  (c.PLANT, c.SPEED_FILTER, c.POSITION_CONTROLLER, c.CURRENT_CONTROLLER))}
-    cost = dict.fromkeys(blocks, 0.0)
-    pl, sf, pc, cc = blocks.values()
-    clock = time.perf_counter
-    for i in range(steps + 10):         # the first 10 untimed: loading the compiled functions
-        if i == 10:
-            cost = dict.fromkeys(blocks, 0.0)
-        t = clock(); m = pl.measure(); cost["plant"] += clock() - t
-        t = clock(); _, w = sf.step(m.theta_rad); cost["speed_filter"] += clock() - t
-        t = clock(); po = pc.step(m.theta_rad, w, m.i_a_A, m.i_b_A); cost["position_controller"] += clock() - t
-        t = clock(); co = cc.step(m.theta_rad, w, m.i_a_A, m.i_b_A, po[I_D_REF], po[I_Q_REF], po[DLEARNING])
-        cost["current_controller"] += clock() - t
-        t = clock(); pl.step(co[0], co[1]); cost["plant"] += clock() - t
-    return {k: v / steps * 1e6 for k, v in cost.items()}
-
-
-def bench(config, motor, duration, modes, echo=print):
-    import tempfile
-
-    from stepper_sim.cli import execute
-    from stepper_sim.config import load_run
-
-    params = load_run(config, motor)
-    rows = []
-    with tempfile.TemporaryDirectory() as d:
-        for mode in modes:
-            bag = None if mode == "engine-no-bag" else Path(d) / mode
-            summary, _ = execute("engine" if mode.startswith("engine") else mode, config, motor, params,
-                                 duration, bag, progress=None)
-            rows.append((mode, Path(config).stem, duration, summary["wall_s"], summary["real_time_factor"]))
-            if echo:
-                echo(f"{mode:14s} {Path(config).stem:28s} {duration:8g} s {summary['wall_s']:8.2f} s wall "
-                     f"RTF {summary['real_time_factor']:8.2f}")
-    if echo:
-        echo(f"\n{'mode':14s} {'controller set':28s} {'sim [s]':>8s} {'wall [s]':>9s} {'RTF':>8s}")
-        for r in rows:
-            echo(f"{r[0]:14s} {r[1]:28s} {r[2]:8g} {r[3]:9.2f} {r[4]:8.2f}")
-        echo(f"\nper-step cost of each block [us]: {'compiled':>9s} {'plain':>9s}")
-        fast, slow = block_costs(config, motor), block_costs(config, motor, plain=True)
-        for k, v in fast.items():
-            echo(f"  {k:22s} {v:9.1f} {slow[k]:9.1f}")
-    return rows

@@ -1,18 +1,13 @@
-"""Offline analysis of a recorded run, from the bag alone.
+"""Reading the bags of a run: arrays straight from their CDR bytes, the run's own metadata.
 
-The performance index of the paper is (21)::
-
-    RMS_e_theta,[32,36] s = sqrt( 1/4 int_32^36 e_theta(t)^2 dt )
-
-evaluated on the samples t_k in the window (rectangle rule, t_k in
-[t0, t1)). Per-trial RMS uses the same formula over each period
-[j T*, (j + 1) T*). Only the topics an analysis needs are read, and arrays
-are decoded straight from their CDR bytes with numpy.
+Only the topics asked for are read, and Float64MultiArray payloads are
+decoded with numpy; the element names come from the recorded layout labels,
+so a bag stays readable when the contract grows.
 """
+
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -20,9 +15,10 @@ import numpy as np
 from stepper_interfaces import contract as c
 from stepper_interfaces.cdr import array_data_offset
 
+from ..errors import BagError
 
-class BagError(ValueError):
-    """A bag that cannot be analysed; the message says why in one line."""
+__all__ = ["open_bag", "read_arrays", "column", "times", "run_info", "PREFIXES", "load_columns",
+           "bag_info"]
 
 
 def _one_line(exc) -> str:
@@ -46,7 +42,8 @@ def _check_mcap(path: Path):
                            f"try `stepper bag repair {path}`")
 
 
-def _reader(path):
+def open_bag(path):
+    """An open rosbags Reader of ``path``, or :class:`BagError` in one line."""
     from rosbags.rosbag2 import Reader
 
     path = Path(path)
@@ -77,7 +74,7 @@ def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
-    reader = _reader(path)
+    reader = open_bag(path)
     try:
         conns = [x for x in reader.connections if x.topic in topics]
         missing = set(topics) - {x.topic for x in conns}
@@ -112,19 +109,11 @@ def times(table) -> np.ndarray:
     return column(table, "stamp_sec") + column(table, "stamp_nanosec") * 1e-9
 
 
-def rms(t, x, t0, t1) -> float:
-    """Discrete (21): sqrt(mean x^2) over the samples with t0 <= t < t1."""
-    sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
-    if not sel.any():
-        return math.nan
-    return float(np.sqrt(np.mean(x[sel] ** 2)))
-
-
 def run_info(path) -> dict:
     """The run's own description stored in the bag's metadata (custom_data)."""
     import yaml
 
-    _reader(path).close()                       # a clear error for what is not a bag
+    open_bag(path).close()                       # a clear error for what is not a bag
     try:
         doc = yaml.safe_load((Path(path) / "metadata.yaml").read_text())
         meta = doc["rosbag2_bagfile_information"].get("custom_data") or {}
@@ -143,7 +132,7 @@ PREFIXES = {c.POSITION_OUTPUT.name: "pos.", c.CURRENT_OUTPUT.name: "cur.", c.TRU
 
 
 def load_columns(path, topics=tuple(PREFIXES)) -> dict[str, np.ndarray]:
-    """Columns of a bag keyed like :func:`stepper_sim.engine.run_blocks` returns them."""
+    """Columns of a bag keyed like :func:`stepper_sim.graph.engine.run_engine` returns them."""
     tables = read_arrays(path, list(topics))
     cols = {}
     for topic, table in tables.items():
@@ -158,72 +147,9 @@ def load_columns(path, topics=tuple(PREFIXES)) -> dict[str, np.ndarray]:
     return cols
 
 
-def analyze(path, window=(32.0, 36.0), period_s: float | None = None) -> dict:
-    """Performance figures of a recorded run. Raises :class:`BagError` for a bag it cannot use."""
-    info = run_info(path)
-    if period_s is None:
-        period_s = info.get("params", {}).get(c.POSITION_CONTROLLER, {}).get("period_s", 4.0)
-    r = analyze_arrays(load_columns(path), window, period_s, label=str(path))
-    r["controller_set"] = info.get("stepper.controller_set", "?")
-    return r
-
-
-def analyze_arrays(cols, window=(32.0, 36.0), period_s: float = 4.0, label: str = "") -> dict:
-    """The figures of :func:`analyze` from columns (a bag's or an in-memory run's)."""
-    t = cols["t"]
-    end = float(t[-1])
-    t0, t1 = window
-    if t1 > end + 1e-9 or t0 >= t1 or t0 < 0:
-        raise BagError(f"{label}: run covers [0, {end:g}] s, too short for the window [{t0:g}, {t1:g}] s")
-    e_theta = cols["pos.e_theta_rad"]
-    e_theta_true = cols["true.theta_rad"] - cols["pos.theta_ref_rad"]
-    n_trials = int(math.floor(end / period_s + 1e-9))
-    trials = [{"trial": j + 1, "t0_s": j * period_s, "t1_s": (j + 1) * period_s,
-               "rms_e_theta_rad": rms(t, e_theta, j * period_s, (j + 1) * period_s)}
-              for j in range(n_trials)]
-    ia, ib = cols["true.i_a_A"], cols["true.i_b_A"]
-    return {
-        "bag": label,
-        "simulated_s": end,
-        "samples": int(len(t)),
-        "window_s": [t0, t1],
-        "rms_e_theta_rad": rms(t, e_theta, t0, t1),
-        "rms_e_theta_true_rad": rms(t, e_theta_true, t0, t1),
-        "rms_e_id_A": rms(t, cols["cur.e_id_A"], t0, t1),
-        "rms_e_iq_A": rms(t, cols["cur.e_iq_A"], t0, t1),
-        "max_abs_e_theta_rad": float(np.max(np.abs(e_theta))),
-        "peak_phase_current_A": float(np.max(np.maximum(np.abs(ia), np.abs(ib)))),
-        "peak_current_vector_A": float(np.max(np.hypot(ia, ib))),
-        "peak_phase_voltage_V": float(np.max(np.maximum(np.abs(cols["true.u_a_V"]), np.abs(cols["true.u_b_V"])))),
-        "bus_voltage_limit_hit": bool(np.any(cols["true.voltage_saturated"] > 0.5)),
-        "supply_current_limit_hit": bool(np.any(cols["true.supply_current_limited"] > 0.5)),
-        "period_s": period_s,
-        "trials": trials,
-    }
-
-
-def format_report(r: dict) -> str:
-    w = r["window_s"]
-    lines = [
-        f"bag: {r['bag']}  ({r['simulated_s']:g} s simulated, {r['samples']} samples)"
-        + (f", set {r['controller_set']}" if "controller_set" in r else ""),
-        f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), measured position: {r['rms_e_theta_rad']:.4e} rad",
-        f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), true position:     {r['rms_e_theta_true_rad']:.4e} rad",
-        f"RMS e_id over the window: {r['rms_e_id_A']:.4e} A    RMS e_iq: {r['rms_e_iq_A']:.4e} A",
-        f"peak phase current {r['peak_phase_current_A']:.3f} A, peak phase voltage "
-        f"{r['peak_phase_voltage_V']:.2f} V, bus limit hit: {'yes' if r['bus_voltage_limit_hit'] else 'no'}, "
-        f"supply current limit hit: {'yes' if r['supply_current_limit_hit'] else 'no'}",
-        "",
-        "trial  t [s]          RMS e_theta [rad]",
-    ]
-    for tr in r["trials"]:
-        lines.append(f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  {tr['rms_e_theta_rad']:.4e}")
-    return "\n".join(lines)
-
-
 def bag_info(path) -> dict:
     """Topics, types, counts, simulated duration, controller set and parameters of a bag."""
-    reader = _reader(path)
+    reader = open_bag(path)
     try:
         topics = [{"topic": x.topic, "type": x.msgtype, "count": x.msgcount} for x in reader.connections]
         start, end = reader.start_time, reader.end_time
@@ -244,20 +170,3 @@ def bag_info(path) -> dict:
         "parameters": meta.get("params"),
         "files": sorted(k[len("stepper.file."):] for k in meta if k.startswith("stepper.file.")),
     }
-
-
-def format_info(info: dict) -> str:
-    lines = [f"bag: {info['bag']}  ({info['size_bytes'] / 1e6:.1f} MB, {info['messages']} messages, "
-             f"{info['simulated_s']:g} s simulated)",
-             f"controller set: {info['controller_set'] or '(not recorded)'}",
-             f"command: {info['command'] or '(not recorded)'}",
-             f"parameter files stored: {', '.join(info['files']) or '(none)'}", "",
-             f"{'topic':32s} {'type':34s} {'count':>8s}"]
-    for t in info["topics"]:
-        lines.append(f"{t['topic']:32s} {t['type']:34s} {t['count']:8d}")
-    if info["parameters"]:
-        lines.append("")
-        for node, values in info["parameters"].items():
-            lines.append(f"{node}:")
-            lines.extend(f"  {k}: {v}" for k, v in values.items())
-    return "\n".join(lines)

@@ -25,6 +25,9 @@ from pathlib import Path
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import spin_until
 
+from ..errors import RunError
+from .engine import warm
+
 EXECUTABLES = {
     c.RECORDER: ("bag_recorder", "stepper_sim.nodes.bag_recorder"),
     c.SPEED_FILTER: ("speed_filter", "stepper_control.nodes.speed_filter"),
@@ -34,10 +37,6 @@ EXECUTABLES = {
     "bag_player": ("bag_player", "stepper_sim.nodes.bag_player"),
 }
 DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "stepper-ros-domains"
-
-
-class RunError(RuntimeError):
-    """A run that did not complete; the message says which node and why."""
 
 
 def node_command(node: str) -> list[str]:
@@ -177,16 +176,17 @@ def run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_
 
 def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
               run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
-              localhost_only: bool = True, progress=print, input_timeout_s: float = 10.0) -> dict:
+              localhost_only: bool = True, progress=print, input_timeout_s: float = 10.0,
+              params: dict | None = None) -> dict:
     """Run the node graph as processes until ``duration_s`` of simulated time is recorded.
 
-    ``params_files`` maps node name -> parameter file. Returns a summary
-    dict; raises :class:`RunError` if a node dies or the run stalls, and
-    re-raises KeyboardInterrupt after stopping everything.
+    ``params_files`` maps node name -> parameter file; ``params``, their validated
+    values, if known, to compile the blocks here once rather than in every node at
+    once. Returns a summary dict; raises :class:`RunError` if a node dies or the run
+    stalls, and re-raises KeyboardInterrupt after stopping everything.
     """
-    from stepper_sim.kernel import warm
-
-    warm()            # compile the blocks here if their cache is stale, not in every node at once
+    if params is not None:
+        warm(params)            # compile the blocks here if their cache is stale, not in every node at once
     with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (domain, run_file):
         return _run_processes(params_files, bag, duration_s, domain, run_file, ros_env(domain, localhost_only),
                               stall_timeout_s, progress)

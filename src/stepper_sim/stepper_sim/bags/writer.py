@@ -1,4 +1,4 @@
-"""rosbag2 MCAP bags of a run: writing (CDR bytes as received) and reading.
+"""Writing rosbag2 MCAP bags: CDR bytes as received, or a whole run's rows in bulk.
 
 Bags are standard rosbag2 folders (``metadata.yaml`` + one ``.mcap`` file
 with ``ros2msg`` schemas and ``cdr`` payloads), written by ``rosbags``' MCAP
@@ -11,7 +11,13 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
+import numpy as np
+
+from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
+
+__all__ = ["BagWriter", "write_run"]
+
 
 def _qos_profile():
     from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
@@ -191,53 +197,41 @@ class BagWriter:
             self.closed = True
 
 
-def repair(path, out=None) -> dict:
-    """Recover a bag whose writer died (no summary, no metadata.yaml, a cut last chunk).
+def _fault_bytes(t_ns, trip) -> bytes:
+    from rclpy.serialization import serialize_message
 
-    Reads the MCAP file record by record and keeps every message of every
-    complete chunk, then writes them to a new, properly closed bag at ``out``
-    (default: ``<path>_repaired``). Returns ``{topic: count}``.
+    return serialize_message(c.fault_message(t_ns, trip.fault, str(trip), trip.values))
+
+
+def write_run(bag, M, P, C, T, trip=None, compress=True, run_info=None):
+    """The bag of a run from its per-step rows, in bulk: the topics, stamps, payloads and
+    per-step order the node graph records.
+
+    ``M``: rows of (encoder angle, i_a, i_b measured, theta_hat, omega_hat); ``P``, ``C``,
+    ``T``: the values of the position and current controller layouts and of the true
+    state; ``trip``: the :class:`~stepper_sim.errors.PlantTrip` that ended the run, if any.
     """
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
+    codec = cdr.CODECS
+    enc, speed = cdr.JointStateCodec(False), cdr.JointStateCodec(True)
 
-    path = Path(path)
-    files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
-    if not files:
-        raise FileNotFoundError(f"{path}: no .mcap file to repair")
-    out = Path(out) if out else path.with_name(path.name + "_repaired")
-    schemas, channels, messages = {}, {}, []
-    custom = {}
-    meta = path / "metadata.yaml" if path.is_dir() else None
-    for f in files:
-        with open(f, "rb") as fh:
-            try:
-                for rec in StreamReader(fh, skip_magic=False, emit_chunks=False, validate_crcs=True).records:
-                    if isinstance(rec, Schema):
-                        schemas[rec.id] = rec.name
-                    elif isinstance(rec, Channel):
-                        channels[rec.id] = (rec.topic, rec.schema_id)
-                    elif isinstance(rec, Message):
-                        messages.append((rec.channel_id, rec.log_time, rec.data))
-            except (McapError, EOFError, ValueError, OSError, Exception):  # the cut-off end
-                pass
-    if meta is not None and meta.exists():
-        import yaml
+    def t_of(a, b):
+        return np.arange(a, b, dtype=np.int64) * c.SAMPLE_TIME_NS
 
-        try:
-            custom = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"].get("custom_data") or {}
-        except Exception:
-            custom = {}
-    by_topic = {t.name: t for t in c.TOPICS}
-    topics = []
-    for cid, (topic, sid) in channels.items():
-        t = by_topic.get(topic) or c.Topic(topic, schemas[sid], "", ())
-        topics.append(t)
-    writer = BagWriter(out, topics, True, custom)
+    def rows(a, b):
+        t = t_of(a, b)
+        return [(c.ENCODER.name, enc.encode_rows(t, M[a:b, 0])),
+                (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t, M[a:b, 1:3])),
+                (c.CLOCK.name, cdr.encode_clock_rows(t)),
+                (c.TRUE_STATE.name, codec[c.TRUE_STATE.name].encode_rows(t, T[a:b])),
+                (c.SPEED_ESTIMATE.name, speed.encode_rows(t, M[a:b, 3], M[a:b, 4])),
+                (c.POSITION_OUTPUT.name, codec[c.POSITION_OUTPUT.name].encode_rows(t, P[a:b])),
+                (c.CURRENT_OUTPUT.name, codec[c.CURRENT_OUTPUT.name].encode_rows(t, C[a:b]))]
+
+    writer = BagWriter(bag, c.TOPICS, compress, run_info)
     try:
-        for cid, t_ns, data in messages:
-            writer.write(channels[cid][0], t_ns, data)
+        writer.write_steps(len(P), rows, t_of)
+        if trip is not None:
+            t_ns = c.step_to_ns(len(P))
+            writer.write(c.FAULT.name, t_ns, _fault_bytes(t_ns, trip))
     finally:
         writer.close()
-    return dict(writer.counts)

@@ -10,6 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..bags.reader import load_columns
+from .metrics import analyze
+
 
 def _figure(rows, title):
     import matplotlib
@@ -33,8 +36,6 @@ def _save(fig, path):
 
 def write_plots(bag, out_dir, cols=None, result=None) -> list[Path]:
     """Write the figures of ``bag`` into ``out_dir``; returns the files written."""
-    from stepper_sim.analysis import analyze, load_columns
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     cols = cols if cols is not None else load_columns(bag)

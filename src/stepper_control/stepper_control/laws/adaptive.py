@@ -1,0 +1,197 @@
+"""Adaptive learning: the Fourier estimates (14), (15) with projection.
+
+Position loop: rho_hat[N]^T Phi_N(t) in (10) with the adaptation law (14),
+
+    d rho_hat / dt = Proj[-mu_q Phi_N e_omega, rho_hat, nu_q, B_q],
+
+and its time derivative Proj[...]^T Phi_N + rho_hat^T dPhi_N/dt for (11),
+from the adaptation law itself (no differencing).
+
+Current loops: alpha_hat[M_d]^T Phi, delta_hat[M_q]^T Phi of (11), with the
+current observer (i_d_hat, i_q_hat) and the adaptation laws (15). Forward
+Euler at Ts.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from stepper_interfaces.params import ParamSpec, odd_positive
+
+from ..jit import njit
+from ..learning import fourier_basis, project
+from . import register_current_law, register_position_law
+
+
+class AdaptivePosition(NamedTuple):
+    """Parameters of the adaptation law (14)."""
+
+    mu_q: float
+    """Learning gain mu_q [SI]."""
+    w: float
+    """Fundamental 2 pi / T* of the basis [rad/s]."""
+    bound_q: float
+    """B_q, known bound on |q_c(t)| [A]."""
+    nu_q: float
+    """nu of the projection (ball radius B_q + nu) [A]."""
+    ts: float
+    """Sample time [s]."""
+
+
+class AdaptivePositionState(NamedTuple):
+    """rho_hat and the scratch of one step."""
+
+    rho: np.ndarray
+    phi: np.ndarray
+    dphi: np.ndarray
+    xi: np.ndarray
+    rho_dot: np.ndarray
+
+
+@njit(cache=True)
+def position_step(p, s, k, t, e_theta, e_omega, i_q, base):
+    """(rho_hat^T Phi_N, d/dt of it) at step k, then rho_hat advanced by (14)."""
+    rho, phi, dphi, xi, rdot = s.rho, s.phi, s.dphi, s.xi, s.rho_dot
+    n = len(rho)
+    fourier_basis(t, p.w, phi, dphi)
+    for i in range(n):
+        xi[i] = -p.mu_q * phi[i] * e_omega                      # (14)
+    project(xi, rho, p.nu_q, p.bound_q, rdot)
+    learn = 0.0
+    dl1 = 0.0
+    dl2 = 0.0
+    for i in range(n):
+        learn += rho[i] * phi[i]
+        dl1 += rdot[i] * phi[i]
+        dl2 += rho[i] * dphi[i]
+    for i in range(n):
+        rho[i] = rho[i] + p.ts * rdot[i]
+    return learn, dl1 + dl2
+
+
+def _position(v, ts):
+    n = v["n_fourier"]
+    rec = AdaptivePosition(v["mu_q"], 2 * math.pi / v["period_s"], v["bound_q"], v["nu_q"], ts)
+    return rec, AdaptivePositionState(*(np.zeros(n) for _ in range(5)))
+
+
+class AdaptiveCurrent(NamedTuple):
+    """Parameters of the adaptation laws (15) and the current observer."""
+
+    mu_alpha: float
+    """Learning gain mu_alpha."""
+    mu_delta: float
+    """Learning gain mu_delta."""
+    bound_qd: float
+    """B_qd, known bound on |q_d(t)| [V]."""
+    bound_qq: float
+    """B_qq, known bound on |q_q(t)| [V]."""
+    nu_alpha: float
+    """nu of the projection of alpha_hat [V]."""
+    nu_delta: float
+    """nu of the projection of delta_hat [V]."""
+    k_ed: float
+    """Observer gain k_ed [1/s]."""
+    k_eq: float
+    """Observer gain k_eq [1/s]."""
+    w: float
+    """Fundamental 2 pi / T* of the bases [rad/s]."""
+    N_r: float
+    """Rotor teeth [-]."""
+    L0: float
+    """Phase inductance [H]."""
+    ts: float
+    """Sample time [s]."""
+
+
+class AdaptiveCurrentState(NamedTuple):
+    """alpha_hat, delta_hat, the observer currents (i_d_hat, i_q_hat) and scratch."""
+
+    alpha: np.ndarray
+    delta: np.ndarray
+    i_hat: np.ndarray
+    phi_d: np.ndarray
+    dphi_d: np.ndarray
+    xi_d: np.ndarray
+    dalpha: np.ndarray
+    phi_q: np.ndarray
+    dphi_q: np.ndarray
+    xi_q: np.ndarray
+    ddelta: np.ndarray
+
+
+@njit(cache=True)
+def current_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
+    """(q_d_hat, q_q_hat) at step k, then the observer and (15) advanced."""
+    alpha, delta, phd, phq = s.alpha, s.delta, s.phi_d, s.phi_q
+    md, mq = len(alpha), len(delta)
+    L0, nw = p.L0, p.N_r * omega
+    fourier_basis(t, p.w, phd, s.dphi_d)
+    fourier_basis(t, p.w, phq, s.dphi_q)
+    qd = 0.0
+    for i in range(md):
+        qd += alpha[i] * phd[i]
+    qq = 0.0
+    for i in range(mq):
+        qq += delta[i] * phq[i]
+    e_ed, e_eq = i_d - s.i_hat[0], i_q - s.i_hat[1]
+    u_d, u_q = v_d + qd, v_q + qq
+    did = nw * i_q + u_d / L0 - qd / L0 + p.k_ed * e_ed            # observer (15)
+    diq = -nw * i_d + u_q / L0 - qq / L0 + p.k_eq * e_eq
+    for i in range(md):
+        s.xi_d[i] = -p.mu_alpha * phd[i] / L0 * e_ed                # (15)
+    for i in range(mq):
+        s.xi_q[i] = -p.mu_delta * phq[i] / L0 * e_eq
+    project(s.xi_d, alpha, p.nu_alpha, p.bound_qd, s.dalpha)
+    project(s.xi_q, delta, p.nu_delta, p.bound_qq, s.ddelta)
+    s.i_hat[0] += p.ts * did
+    s.i_hat[1] += p.ts * diq
+    for i in range(md):
+        alpha[i] = alpha[i] + p.ts * s.dalpha[i]
+    for i in range(mq):
+        delta[i] = delta[i] + p.ts * s.ddelta[i]
+    return qd, qq
+
+
+def _current(v, ts):
+    md, mq = v["m_d"], v["m_q"]
+    rec = AdaptiveCurrent(v["mu_alpha"], v["mu_delta"], v["bound_qd"], v["bound_qq"],
+                          v["nu_alpha"], v["nu_delta"], v["k_ed"], v["k_eq"],
+                          2 * math.pi / v["period_s"], float(v["rotor_teeth"]),
+                          v["inductance_H"], ts)
+    z = np.zeros
+    state = AdaptiveCurrentState(z(md), z(mq), z(2), z(md), z(md), z(md), z(md),
+                                 z(mq), z(mq), z(mq), z(mq))
+    return rec, state
+
+
+CURRENT_BOUNDS = (
+    ParamSpec("bound_qd", 10.0, "B_qd, known bound on |q_d(t)| [V]", 1e-9, 1e6),
+    ParamSpec("bound_qq", 10.0, "B_qq, known bound on |q_q(t)| [V]", 1e-9, 1e6),
+)
+"""The bounds of the current-loop estimates, shared with the delay-line law."""
+
+register_position_law("adaptive_learning", (
+    ParamSpec("mu_q", 1.0, "learning gain mu_q of (14), SI units (paper: 1)", 1e-12, 1e6),
+    ParamSpec("n_fourier", 15, "N, Fourier terms of rho_hat (positive odd; paper: 5 or 15)",
+              1, 999, check=odd_positive),
+    ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
+    ParamSpec("nu_q", 1.0, "nu of the projection (ball radius B_q + nu) [A]", 1e-9, 1e6),
+), _position, AdaptivePosition, position_step)
+
+register_current_law("adaptive_learning", (
+    ParamSpec("mu_alpha", 0.6, "learning gain mu_alpha of (15) (paper: 0.6)", 1e-12, 1e6),
+    ParamSpec("mu_delta", 0.6, "learning gain mu_delta of (15) (paper: 0.6)", 1e-12, 1e6),
+    ParamSpec("m_d", 15, "M_d, Fourier terms of alpha_hat (positive odd)", 1, 999,
+              check=odd_positive),
+    ParamSpec("m_q", 15, "M_q, Fourier terms of delta_hat (positive odd)", 1, 999,
+              check=odd_positive),
+) + CURRENT_BOUNDS + (
+    ParamSpec("nu_alpha", 1.0, "nu of the projection of alpha_hat [V]", 1e-9, 1e6),
+    ParamSpec("nu_delta", 1.0, "nu of the projection of delta_hat [V]", 1e-9, 1e6),
+    ParamSpec("k_ed", 1000.0, "observer gain k_ed [1/s]", 1e-9, 7000.0),
+    ParamSpec("k_eq", 1000.0, "observer gain k_eq [1/s]", 1e-9, 7000.0),
+), _current, AdaptiveCurrent, current_step)

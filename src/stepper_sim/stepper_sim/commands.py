@@ -1,0 +1,146 @@
+"""What each ``stepper`` subcommand does, given its parsed arguments.
+
+Each function returns the exit status; the errors of :mod:`stepper_sim.errors`
+propagate to :mod:`stepper_sim.cli`, which prints them in one line and maps
+them to exit codes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from .analysis.metrics import analyze, analyze_arrays
+from .analysis.plots import write_plots
+from .analysis.report import format_info, format_report
+from .bags.reader import bag_info, open_bag
+from .bags.repair import repair
+from .config import load_run
+from .errors import BagError
+from .graph.launcher import node_command, ros_env
+from .graph.modes import execute
+from .studies.bench import bench
+from .studies.compare import compare
+from .studies.sweep import sweep
+
+__all__ = ["UsageError", "run", "analyze_bag", "info", "replay", "bag_repair", "compare_sets",
+           "sweep_grid", "bench_modes"]
+
+
+class UsageError(ValueError):
+    """A combination of arguments that cannot be used (exit status 2)."""
+
+
+def run(a) -> int:
+    """``stepper run``: one run in any mode, its figures and plots."""
+    params = load_run(a.config, a.motor)
+    if a.no_bag and a.mode != "engine":
+        raise UsageError("--no-bag needs --mode engine (the node graph is always recorded)")
+    bag = None if a.no_bag else Path(a.bag or f"bags/{Path(a.config).stem}_{a.duration:g}s")
+    if bag is not None:
+        if bag.exists():
+            if not a.overwrite:
+                raise UsageError(f"{bag} exists already (use --overwrite to replace it)")
+            shutil.rmtree(bag)
+        bag.parent.mkdir(parents=True, exist_ok=True)
+    where = f", bag {bag}" if bag else ", no bag"
+    print(f"stepper run: {Path(a.config).stem}, {a.duration:g} s simulated, mode {a.mode}{where}", flush=True)
+    try:
+        summary, res = execute(a.mode, a.config, a.motor, params, a.duration, bag,
+                               not a.no_compress, a.stall_timeout,
+                               progress=lambda s: print(s, flush=True),
+                               input_timeout=a.input_timeout, localhost_only=not a.network)
+    except KeyboardInterrupt:
+        print("stepper run: interrupted; every node stopped, bag closed", file=sys.stderr)
+        return 130
+    print(f"done: {a.duration:g} s simulated in {summary['wall_s']:.1f} s wall "
+          f"(real-time factor {summary['real_time_factor']:.2f})"
+          + (f", ROS_DOMAIN_ID {summary['domain_id']}" if summary["domain_id"] else ""))
+    if summary["recorder"]:
+        print(summary["recorder"])
+    window = (32.0, 36.0) if a.duration >= 36.0 else (max(0.0, a.duration - 4.0), a.duration)
+    r = analyze(bag, window) if bag is not None else analyze_arrays(res, window,
+                                                                     label="(in memory)")
+    print(format_report(r))
+    if a.plots and bag is not None:
+        for f in write_plots(bag, a.plots):
+            print(f"plot: {f}")
+    if bag is not None:
+        print(f"bag: {bag}  (stepper info {bag}; stepper analyze {bag} --plots DIR; stepper replay {bag})")
+    return 0
+
+
+def analyze_bag(a) -> int:
+    """``stepper analyze``: the figures of a bag."""
+    r = analyze(a.bag, tuple(a.window), a.period)
+    files = write_plots(a.bag, a.plots) if a.plots else []
+    if a.json:
+        r["plots"] = [str(f) for f in files]
+        print(json.dumps(r, indent=2))
+    else:
+        print(format_report(r))
+        for f in files:
+            print(f"plot: {f}")
+    return 0
+
+
+def info(a) -> int:
+    """``stepper info``: what a bag holds."""
+    info = bag_info(a.bag)
+    print(json.dumps(info, indent=2) if a.json else format_info(info))
+    return 0
+
+
+def replay(a) -> int:
+    """``stepper replay``: a bag published on its topics by the bag_player node."""
+    open_bag(a.bag).close()
+    env = ros_env(int(a.domain_id) if a.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0")),
+                  localhost_only=not a.network)
+    cmd = node_command("bag_player") + ["--ros-args", "-p", f"bag_path:={a.bag}", "-p", f"rate:={float(a.rate)}",
+                                        "-p", f"start_s:={float(a.start)}", "-p", f"end_s:={float(a.end or 0.0)}",
+                                        "-p", f"wait_for_subscribers:={a.wait_for_subscribers}"]
+    if a.topics:
+        cmd += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in a.topics) + "]"]
+    proc = subprocess.Popen(cmd, env=env)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.send_signal(2)
+        proc.wait(10)
+        return 130
+
+
+def bag_repair(a) -> int:
+    """``stepper bag repair``: recover a bag whose recorder died."""
+    try:
+        counts = repair(a.bag, a.out)
+    except (OSError, ValueError) as exc:
+        raise BagError(str(exc)) from None
+    out = a.out or Path(a.bag).with_name(Path(a.bag).name + "_repaired")
+    print(f"repaired bag: {out}")
+    for topic, n in counts.items():
+        print(f"  {topic:32s} {n:8d}")
+    return 0
+
+
+def compare_sets(a) -> int:
+    """``stepper compare``: the paper's sets, Tables II and III."""
+    compare(Path(a.out), mode=a.mode, duration=a.duration, motor=a.motor, jobs=a.jobs,
+            bags=a.bags)
+    return 0
+
+
+def sweep_grid(a) -> int:
+    """``stepper sweep``: a grid of parameter values."""
+    sweep(a.config, a.motor, a.set, a.duration, Path(a.out), bags=not a.no_bag, jobs=a.jobs)
+    return 0
+
+
+def bench_modes(a) -> int:
+    """``stepper bench``: wall time of each mode."""
+    bench(a.config, a.motor, a.duration, a.modes)
+    return 0

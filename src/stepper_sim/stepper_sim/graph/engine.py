@@ -1,0 +1,156 @@
+"""Engine mode: the blocks of the graph in lockstep in one process, without DDS.
+
+This is the project's one sampling loop. At step k the plant measures, the
+speed filter, the position controller and the current controller step, and
+the plant applies the voltages -- the order of the node graph, with the same
+block functions the nodes call one message at a time, so the numbers are the
+same bit for bit. :func:`loop` is compiled as a whole; :func:`run_steps`
+builds the blocks from validated parameters and runs it; :func:`run_engine`
+adds the bag and the named columns. ``stepper compare``, ``sweep`` and
+``bench`` all run through :func:`run_engine`.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from stepper_control.controllers import (DLEARNING, I_D_REF, I_Q_REF, current_params,
+                                         current_step, position_params, position_step)
+from stepper_control.jit import njit
+from stepper_control.kalman import speed_filter_params, speed_filter_state, speed_filter_step
+from stepper_interfaces import contract as c
+
+from ..bags.writer import write_run
+from ..errors import RunError
+from ..model.plant import (SensorNoise, plant_advance, plant_fault, plant_measure, plant_params,
+                           plant_state, plant_true_state, trip_of)
+
+__all__ = ["MEASUREMENTS", "Blocks", "build_blocks", "loop", "run_steps", "run_engine",
+           "columns"]
+
+MEASUREMENTS = ("theta_rad", "i_a_A", "i_b_A", "theta_hat_rad", "omega_hat_rad_s")
+"""Columns of the measurement rows: encoder angle, measured currents, the speed filter's output."""
+
+
+class Blocks(NamedTuple):
+    """The four blocks of a run: each a record and its state."""
+
+    plant: object
+    plant_state: object
+    noise: SensorNoise
+    speed_filter: object
+    speed_filter_state: object
+    position: object
+    position_state: object
+    current: object
+    current_state: object
+
+
+def build_blocks(params: dict) -> Blocks:
+    """The blocks from validated parameters by node (:func:`stepper_sim.config.load_run`)."""
+    pv = params[c.PLANT]
+    plant = plant_params(pv)
+    pos, pos_s = position_params(params[c.POSITION_CONTROLLER])
+    cur, cur_s = current_params(params[c.CURRENT_CONTROLLER])
+    return Blocks(plant, plant_state(plant, pv), SensorNoise(pv["current_noise_std_A"], pv["seed"]),
+                  speed_filter_params(params[c.SPEED_FILTER]), speed_filter_state(),
+                  pos, pos_s, cur, cur_s)
+
+
+@njit(cache=True)
+def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T):
+    """Steps 0..n-1 (n = len(M)) of the graph into the rows of M, P, C, T.
+
+    Returns (steps done, fault code of :func:`~stepper_sim.model.plant.plant_fault`, 0 if
+    none). After the last step the voltages are computed but not applied, as in the graph.
+    """
+    n = len(M)
+    for k in range(n):
+        th_m, i_a, i_b = plant_measure(plant, plant_s, noise[k, 0], noise[k, 1])
+        plant_true_state(plant, plant_s, T[k])
+        th_hat, w_hat = speed_filter_step(filt, filt_s, th_m)
+        po, co = P[k], C[k]
+        position_step(pos, pos_s, th_m, w_hat, i_a, i_b, po)
+        current_step(cur, cur_s, th_m, w_hat, i_a, i_b, po[I_D_REF], po[I_Q_REF], po[DLEARNING],
+                     co)
+        M[k, 0], M[k, 1], M[k, 2], M[k, 3], M[k, 4] = th_m, i_a, i_b, th_hat, w_hat
+        if k == n - 1:
+            break
+        plant_advance(plant, plant_s, co[0], co[1])
+        fault = plant_fault(plant, plant_s)
+        if fault != 0:
+            return k + 1, fault
+    return n, 0
+
+
+def run_steps(params: dict, n: int):
+    """Steps 0..n-1 of the loop from validated parameters.
+
+    Returns ``(M, P, C, T, trip)``: per-step rows of the measurements
+    (:data:`MEASUREMENTS`), the position and current controller outputs and the
+    true state, cut at the step the drive tripped, and the
+    :class:`~stepper_sim.errors.PlantTrip` or None.
+    """
+    b = build_blocks(params)
+    M = np.zeros((n, len(MEASUREMENTS)))
+    P, C, T = (np.zeros((n, lay.size - 2)) for lay in
+               (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT))
+    done, fault = loop(b.plant, b.plant_state, b.noise.rows(n), b.speed_filter,
+                       b.speed_filter_state, b.position, b.position_state, b.current,
+                       b.current_state, M, P, C, T)
+    trip = trip_of(b.plant, b.plant_state, fault, done) if fault else None
+    return M[:done], P[:done], C[:done], T[:done], trip
+
+
+def run_engine(params: dict, duration_s: float, bag=None, compress: bool = True,
+               run_info: dict | None = None) -> dict[str, np.ndarray]:
+    """Run the loop for ``duration_s`` of simulated time (stamps 0 .. duration inclusive).
+
+    With ``bag`` (a folder) the run is recorded as the node graph records it.
+    Returns :func:`columns`. A drive trip raises :class:`~stepper_sim.errors.RunError`
+    (after the fault is recorded).
+    """
+    M, P, C, T, trip = run_steps(params, round(duration_s / c.SAMPLE_TIME_S) + 1)
+    if bag is not None:
+        write_run(bag, M, P, C, T, trip, compress, run_info)
+    if trip is not None:
+        raise RunError(f"{c.PLANT} stopped the run: {trip}")
+    return columns(P, C, T)
+
+
+def columns(P, C, T) -> dict[str, np.ndarray]:
+    """Per-step outputs (rows: steps) of the position controller, the current
+    controller and the true state as named columns, prefixed ``pos.``, ``cur.`` and
+    ``true.``, plus ``t`` [s]."""
+    out = {"t": np.arange(len(P)) * c.SAMPLE_TIME_S}
+    for prefix, lay, arr in (("pos.", c.POSITION_OUTPUT_LAYOUT, P),
+                             ("cur.", c.CURRENT_OUTPUT_LAYOUT, C),
+                             ("true.", c.TRUE_STATE_LAYOUT, T)):
+        for j, name in enumerate(lay.fields[2:]):
+            out[prefix + name] = arr[:, j]
+    return out
+
+
+def warm(params: dict | None = None):
+    """Compile the loop and every block function (or load them from the cache) for ``params``,
+    or for every pairing of the built-in laws the paper's sets use. The install step runs it,
+    and so does a process run before it starts four nodes, which would compile at once."""
+    from ..config import validate_section
+
+    if params is not None:
+        run_steps(params, 2)
+        return
+    for pos_algo in ("pi", "adaptive_learning", "repetitive_pade", "repetitive_delay"):
+        for cur_algo in sorted({"pi", pos_algo}):
+            run_steps({c.PLANT: validate_section(c.PLANT),
+                       c.SPEED_FILTER: validate_section(c.SPEED_FILTER),
+                       c.POSITION_CONTROLLER: validate_section(c.POSITION_CONTROLLER,
+                                                               {"algorithm": pos_algo}),
+                       c.CURRENT_CONTROLLER: validate_section(c.CURRENT_CONTROLLER,
+                                                              {"algorithm": cur_algo})}, 2)
+
+
+if __name__ == "__main__":
+    warm()

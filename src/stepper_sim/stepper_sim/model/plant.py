@@ -1,0 +1,507 @@
+"""Full-order voltage-fed hybrid step motor with drive, sensors and load.
+
+The motor is model (1) of the paper, written in the fixed (a, b) phase
+frame, where the H-bridges act and the Hall sensors measure:
+
+    dtheta/dt = omega
+    J domega/dt = eta_q(theta) i_q + eta_d(theta) i_d - T_cog(theta)
+                  - T_L(theta) - D omega
+    L0 di_a/dt = u_a - R i_a - e_a,   L0 di_b/dt = u_b - R i_b - e_b
+
+with (i_d, i_q) the Park transform of (i_a, i_b) at angle N_r theta and the
+back-EMF (e_a, e_b) the inverse Park transform of (omega eta_d, omega eta_q).
+Dividing the torque equation by eta_q ... gives exactly the normalised form
+(1) of the paper: ``h_p = J / (i_f N_r sum j L_mj cos((1-j) N_r theta))``,
+``c_p h_p^-1 J = eta_d``, and the (d, q) current equations of (1) follow from
+differentiating the Park transform. With ``K_m = N_r i_f L_m1`` and
+``r_j = L_mj / L_m1``:
+
+    eta_q(theta) =  K_m sum_{j=1..n} j r_j cos((j-1) N_r theta)      (1)
+    eta_d(theta) = -K_m sum_{j=2..n} j r_j sin((j-1) N_r theta)      (1)
+    T_cog(theta) = sum_{j>=4} C_j sin(j N_r theta),  C_j = N_r i_f^2 j L_fj / 2
+    T_L(theta)   = m g l sin(theta)
+
+The block is a record (:class:`PlantParams`, built once by
+:func:`plant_params` from the validated :data:`PLANT_PARAMS`), a state
+(:class:`PlantState`) and compiled functions: :func:`plant_measure` (sensors
+at t_k), :func:`plant_true_state`, :func:`plant_advance` (H-bridges, then
+RK4 of (1) over [t_k, t_k+1)) and :func:`plant_fault` (the drive's
+protection). :class:`MotorPlant` holds them together for the node; the
+engine calls them inside its loop. Every parameter has its unit and
+provenance in :data:`PLANT_PARAMS` and in ``config/motor.yaml``; the sensor
+noise is seeded (:class:`SensorNoise`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from stepper_control.jit import bind, njit
+from stepper_interfaces.contract import SAMPLE_TIME_S, TRUE_STATE_LAYOUT
+from stepper_interfaces.params import ParamSpec
+
+from ..errors import PlantTrip
+
+__all__ = ["G", "PLANT_PARAMS", "PlantParams", "PlantState", "plant_params", "plant_state",
+           "derivative", "plant_measure", "plant_true_state", "plant_advance", "plant_fault",
+           "FAULTS", "trip_of", "SensorNoise", "MotorPlant"]
+
+G = 9.80665
+"""Standard gravity [m/s^2]."""
+
+
+def _ratios_check(v):
+    return None if len(v) >= 4 and v[0] == 1.0 else "needs n >= 4 values, the first 1.0"
+
+
+PLANT_PARAMS = (
+    # motor (Aerotech 310SMB3 class, NEMA 34; values of ../shared/DESIGN.md)
+    ParamSpec("rotor_teeth", 50, "N_r, number of rotor teeth [-]; 1.8 deg hybrid stepper",
+              1, 1000),
+    ParamSpec("torque_constant_Nm_A", 0.31, "K_m = N_r i_f L_m1 [N m/A]; 2.6 N m stall = "
+              "sqrt(2) K_m 6 A", 1e-6, 100.0),
+    ParamSpec("flux_harmonic_ratios", [1.0, 0.0, 0.03, 0.0, 0.01],
+              "L_mj / L_m1 for j = 1..n [-] (n >= 4; first element 1); assumed non-sinusoidal "
+              "flux", -1.0, 1.0, check=_ratios_check),
+    ParamSpec("cogging_torques_Nm", [0.08, 0.0],
+              "C_j = N_r i_f^2 j L_fj / 2 for j = 4, 5, ... [N m]; detent ~3 % of stall "
+              "(assumed)", -10.0, 10.0),
+    ParamSpec("resistance_ohm", 0.4, "R, phase resistance [ohm]; NEMA 34 5.5 A datasheet class",
+              1e-6, 100.0),
+    ParamSpec("inductance_H", 3.5e-3, "L0, phase self inductance [H]; NEMA 34 5.5 A datasheet "
+              "class", 1e-6, 1.0),
+    ParamSpec("rotor_inertia_kg_m2", 1.4e-4, "J_rotor [kg m^2]; datasheet class", 1e-9, 10.0),
+    ParamSpec("viscous_friction_Nm_s_rad", 2e-3, "D, viscous friction [N m s/rad] (assumed)",
+              0.0, 10.0),
+    # single-link load: 21 cm bar with a brass ball at the end
+    ParamSpec("bar_mass_kg", 0.165, "mass of the 21 cm link bar [kg]: steel 20 x 5 mm "
+              "(assumed, see config/motor.yaml)", 0.0, 100.0),
+    ParamSpec("bar_length_m", 0.21, "length of the link bar [m] (paper section VI)", 0.0, 10.0),
+    ParamSpec("ball_mass_kg", 0.285, "mass of the brass ball [kg]: 40 mm diameter (assumed)",
+              0.0, 100.0),
+    ParamSpec("ball_arm_m", 0.23, "distance of the ball centre from the shaft [m]: bar + ball "
+              "radius", 0.0, 10.0),
+    # drive: two H-bridges on the bench supply
+    ParamSpec("bus_voltage_V", 80.0, "DC bus voltage [V] (paper: GEN-300-11 set to 80 V)",
+              0.0, 1000.0),
+    ParamSpec("supply_current_limit_A", 10.0, "bench supply current limit [A] (paper: 10 A)",
+              1e-3, 1000.0),
+    ParamSpec("pwm_mode", "averaged", "H-bridge model: 'averaged' duty cycle or 'switched' "
+              "4 kHz unipolar PWM", choices=("averaged", "switched")),
+    ParamSpec("computation_delay_samples", 0, "0: voltages of step k applied over "
+              "[t_k, t_k+1); 1: over [t_k+1, t_k+2), like a DSP that writes the PWM registers "
+              "one sample late", 0, 1),
+    # sensors
+    ParamSpec("encoder_ppr", 1000, "encoder pulses per revolution [-] (paper: 1000 ppr, x4 "
+              "decoding)", 1, 10**7),
+    ParamSpec("current_noise_std_A", 0.005, "Hall sensor white noise, standard deviation [A] "
+              "(0: ideal)", 0.0, 10.0),
+    ParamSpec("current_offset_A", [0.0, 0.0], "Hall sensor offsets of phases a, b [A]",
+              -10.0, 10.0,
+              check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)"),
+    ParamSpec("current_adc_bits", 12, "ADC resolution of the current channels [bit] (0: not "
+              "quantised)", 0, 24),
+    ParamSpec("current_sensor_range_A", 10.0, "full-scale range of the current channels, +/- "
+              "[A]", 1e-3, 1000.0),
+    ParamSpec("seed", 1, "seed of the sensor noise generator [-]", 0, 2**31 - 1),
+    # drive protection (trips like a real drive)
+    ParamSpec("trip_current_A", 12.0, "phase current trip level of the drive [A] (2x rated "
+              "6 A, assumed)", 1e-3, 1e308),
+    ParamSpec("trip_speed_rad_s", 60.0, "overspeed trip level [rad/s] (~570 rpm, assumed)",
+              1e-3, 1e308),
+    # integration and initial state
+    ParamSpec("substeps", 1, "RK4 steps per sample Ts [-] (justified by "
+              "tests/test_plant.py::test_convergence*)", 1, 1000),
+    ParamSpec("initial_theta_rad", math.pi, "theta(0) [rad] (paper: pi, link vertical)",
+              -1e6, 1e6),
+    ParamSpec("initial_omega_rad_s", 0.0, "omega(0) [rad/s] (paper: at rest)", -1e6, 1e6),
+)
+
+
+class PlantParams(NamedTuple):
+    """The plant's record: every constant the equations read, by name, in SI units."""
+
+    N_r: float
+    """Rotor teeth [-]."""
+    eta: np.ndarray
+    """K_m j r_j for j = 1..n, the coefficients of eta_q and eta_d in (1) [N m/A]."""
+    cog: np.ndarray
+    """C_j for j = 4, 5, ... [N m]."""
+    R: float
+    """Phase resistance [ohm]."""
+    L0: float
+    """Phase inductance [H]."""
+    J: float
+    """Rotor plus load inertia [kg m^2]."""
+    mgl: float
+    """m g l of the load torque T_L = m g l sin(theta) [N m]."""
+    D: float
+    """Viscous friction [N m s/rad]."""
+    V_bus: float
+    """DC bus voltage [V]."""
+    I_supply: float
+    """Supply current limit [A]."""
+    switched: bool
+    """Switched 4 kHz PWM (else the averaged bridge)."""
+    delay: int
+    """Computation delay [samples], 0 or 1."""
+    substeps: int
+    """RK4 steps per sample."""
+    counts_per_rad: float
+    """Encoder counts per radian, 4 ppr / (2 pi)."""
+    adc_lsb: float
+    """Current ADC step [A] (0: not quantised)."""
+    sensor_range: float
+    """Current channel full scale, +/- [A]."""
+    offset_a: float
+    """Hall offset of phase a [A]."""
+    offset_b: float
+    """Hall offset of phase b [A]."""
+    trip_current: float
+    """Phase current trip level [A]."""
+    trip_speed: float
+    """Overspeed trip level [rad/s]."""
+    ts: float
+    """Sample time [s]."""
+
+
+class PlantState(NamedTuple):
+    """The plant's state, updated in place."""
+
+    x: np.ndarray
+    """(theta [rad], omega [rad/s], i_a [A], i_b [A])."""
+    u: np.ndarray
+    """Phase voltages applied over the last interval (u_a, u_b) [V]."""
+    bus: np.ndarray
+    """Last interval's (bus current [A], bus voltage [V], saturated, current-limited)."""
+    pending: np.ndarray
+    """The command held back by the computation delay (u_a, u_b) [V]."""
+    work: np.ndarray
+    """Scratch: harmonics, RK4 slopes and stage state."""
+
+
+def load_inertia(v: dict) -> float:
+    """J of the thin bar and the point-mass ball [kg m^2]."""
+    return v["bar_mass_kg"] * v["bar_length_m"] ** 2 / 3.0 + v["ball_mass_kg"] * v["ball_arm_m"] ** 2
+
+
+def plant_params(v: dict, ts: float = SAMPLE_TIME_S) -> PlantParams:
+    """The record from validated :data:`PLANT_PARAMS` values ``v``."""
+    km = v["torque_constant_Nm_A"]
+    bits = v["current_adc_bits"]
+    rng = v["current_sensor_range_A"]
+    mgl = G * (v["bar_mass_kg"] * v["bar_length_m"] / 2.0 + v["ball_mass_kg"] * v["ball_arm_m"])
+    return PlantParams(
+        N_r=float(v["rotor_teeth"]),
+        eta=np.array([km * j * r for j, r in enumerate(v["flux_harmonic_ratios"], start=1)]),
+        cog=np.array(v["cogging_torques_Nm"], dtype=np.float64),
+        R=v["resistance_ohm"], L0=v["inductance_H"],
+        J=v["rotor_inertia_kg_m2"] + load_inertia(v), mgl=mgl,
+        D=v["viscous_friction_Nm_s_rad"],
+        V_bus=v["bus_voltage_V"], I_supply=v["supply_current_limit_A"],
+        switched=v["pwm_mode"] == "switched", delay=v["computation_delay_samples"],
+        substeps=v["substeps"], counts_per_rad=4 * v["encoder_ppr"] / (2 * math.pi),
+        adc_lsb=2 * rng / 2 ** bits if bits else 0.0, sensor_range=rng,
+        offset_a=v["current_offset_A"][0], offset_b=v["current_offset_A"][1],
+        trip_current=v["trip_current_A"], trip_speed=v["trip_speed_rad_s"], ts=ts)
+
+
+def _harmonics(p):
+    """How many harmonics of N_r theta the flux and cogging terms need."""
+    return max(len(p.eta), 4 + len(p.cog))
+
+
+def plant_state(p: PlantParams, v: dict) -> PlantState:
+    """The state at t = 0 (``v``: the validated values with the initial conditions)."""
+    h = _harmonics(p) + 1
+    x = np.array([v["initial_theta_rad"], v["initial_omega_rad_s"], 0.0, 0.0])
+    return PlantState(x, np.zeros(2), np.array([0.0, p.V_bus, 0.0, 0.0]), np.zeros(2),
+                      np.zeros(2 * h + 20))
+
+
+@njit(cache=True)
+def derivative(p, x, u_a, u_b, cs, ss, out):
+    """dx/dt of (1) into ``out`` for applied phase voltages [V]; returns (eta_q, eta_d).
+
+    ``cs``, ``ss``: scratch for cos(j N_r theta), sin(j N_r theta), j = 0..n.
+    """
+    theta, omega, i_a, i_b = x[0], x[1], x[2], x[3]
+    a = p.N_r * theta
+    c1, s1 = math.cos(a), math.sin(a)
+    cs[0], ss[0], cs[1], ss[1] = 1.0, 0.0, c1, s1
+    for j in range(2, len(cs)):            # Chebyshev recurrence of the harmonics
+        cs[j] = cs[j - 1] * c1 - ss[j - 1] * s1
+        ss[j] = ss[j - 1] * c1 + cs[j - 1] * s1
+    eta_q = 0.0
+    for j in range(len(p.eta)):
+        eta_q += p.eta[j] * cs[j]          # eta_q (1), cos((j-1) N_r theta)
+    eta_d = 0.0
+    for j in range(1, len(p.eta)):
+        eta_d -= p.eta[j] * ss[j]          # eta_d (1), sin((j-1) N_r theta)
+    t_cog = 0.0
+    for j in range(len(p.cog)):
+        t_cog += p.cog[j] * ss[j + 4]      # cogging, sin(j N_r theta), j >= 4
+    i_d = c1 * i_a + s1 * i_b              # Park transform at N_r theta
+    i_q = -s1 * i_a + c1 * i_b
+    torque = eta_q * i_q + eta_d * i_d
+    out[0] = omega
+    out[1] = (torque - t_cog - p.mgl * math.sin(theta) - p.D * omega) / p.J       # (1)
+    e_d, e_q = omega * eta_d, omega * eta_q
+    inv_l = 1.0 / p.L0
+    out[2] = (u_a - p.R * i_a - (c1 * e_d - s1 * e_q)) * inv_l    # back-EMF: inverse Park
+    out[3] = (u_b - p.R * i_b - (s1 * e_d + c1 * e_q)) * inv_l
+    return eta_q, eta_d
+
+
+@njit(cache=True)
+def _scratch(p, work):
+    """Harmonics (2 of n + 1), four RK4 slopes and a stage state from ``work``."""
+    h = (len(work) - 20) // 2
+    return (work[:h], work[h:2 * h], work[2 * h:2 * h + 4], work[2 * h + 4:2 * h + 8],
+            work[2 * h + 8:2 * h + 12], work[2 * h + 12:2 * h + 16], work[2 * h + 16:2 * h + 20])
+
+
+@njit(cache=True)
+def _rk4(p, x, u_a, u_b, h, n, work):
+    """``n`` classical RK4 steps of length ``h`` [s] of (1) at constant voltages, in place."""
+    cs, ss, k1, k2, k3, k4, xt = _scratch(p, work)
+    for _ in range(n):
+        derivative(p, x, u_a, u_b, cs, ss, k1)
+        for i in range(4):
+            xt[i] = x[i] + 0.5 * h * k1[i]
+        derivative(p, xt, u_a, u_b, cs, ss, k2)
+        for i in range(4):
+            xt[i] = x[i] + 0.5 * h * k2[i]
+        derivative(p, xt, u_a, u_b, cs, ss, k3)
+        for i in range(4):
+            xt[i] = x[i] + h * k3[i]
+        derivative(p, xt, u_a, u_b, cs, ss, k4)
+        for i in range(4):
+            x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def plant_measure(p, s, noise_a, noise_b):
+    """Sensor readings at t_k: (encoder angle [rad], i_a [A], i_b [A]).
+
+    The encoder counts floor(theta 4 ppr / 2 pi); each Hall channel adds its
+    offset and the noise sample ``noise_*`` [A], clips to its range and
+    rounds to the ADC step.
+    """
+    x = s.x
+    counts = math.floor(x[0] * p.counts_per_rad + 1e-9)
+    i_a = max(-p.sensor_range, min(p.sensor_range, x[2] + p.offset_a + noise_a))
+    i_b = max(-p.sensor_range, min(p.sensor_range, x[3] + p.offset_b + noise_b))
+    if p.adc_lsb != 0.0:
+        i_a = np.rint(i_a / p.adc_lsb) * p.adc_lsb
+        i_b = np.rint(i_b / p.adc_lsb) * p.adc_lsb
+    return counts / p.counts_per_rad, i_a, i_b
+
+
+@njit(cache=True)
+def plant_true_state(p, s, out):
+    """Values of the contract's TRUE_STATE layout at t_k into ``out`` (voltages and bus:
+    of the last interval)."""
+    cs, ss, k1, _, _, _, _ = _scratch(p, s.work)
+    x = s.x
+    theta, i_a, i_b = x[0], x[2], x[3]
+    a = p.N_r * theta
+    co, si = math.cos(a), math.sin(a)
+    eta_q, eta_d = derivative(p, x, 0.0, 0.0, cs, ss, k1)
+    out[0], out[1], out[2], out[3] = theta, x[1], i_a, i_b
+    out[4], out[5] = co * i_a + si * i_b, -si * i_a + co * i_b
+    out[6], out[7] = s.u[0], s.u[1]
+    out[8] = eta_q * (-si * i_a + co * i_b) + eta_d * (co * i_a + si * i_b)   # torque
+    out[9], out[10], out[11], out[12] = s.bus[0], s.bus[1], s.bus[2], s.bus[3]
+
+
+@njit(cache=True)
+def _switched_interval(p, s, d_a, d_b, v):
+    """Unipolar centre-aligned PWM over one period: a symmetric triangular carrier
+    compared with |d| gives +/-V over the centred fraction |d| of the period and 0
+    outside; the comparison instants are exact and each constant-voltage segment
+    is integrated with RK4 (sub-steps in proportion to its length)."""
+    ts = p.ts
+    edges = np.sort(np.array([0.0, ts, (1 - abs(d_a)) * ts / 2, (1 + abs(d_a)) * ts / 2,
+                              (1 - abs(d_b)) * ts / 2, (1 + abs(d_b)) * ts / 2]))
+    for i in range(len(edges) - 1):
+        t0, t1 = edges[i], edges[i + 1]
+        if t1 - t0 <= 0.0:
+            continue
+        mid = 0.5 * (t0 + t1)
+        u_a = math.copysign(v, d_a) if abs(mid - ts / 2) < abs(d_a) * ts / 2 else 0.0
+        u_b = math.copysign(v, d_b) if abs(mid - ts / 2) < abs(d_b) * ts / 2 else 0.0
+        n = max(1, math.ceil(p.substeps * (t1 - t0) / ts))
+        _rk4(p, s.x, u_a, u_b, (t1 - t0) / n, n, s.work)
+
+
+@njit(cache=True)
+def plant_advance(p, s, u_a, u_b):
+    """Apply the commanded phase voltages [V] over [t_k, t_k+1) and advance the state.
+
+    Two H-bridges on a current-limited bench supply: the command becomes the
+    duty cycle d = u / V_bus clipped to [-1, 1]; when the supply current
+    sum d_j i_j exceeds the limit, the supply leaves constant-voltage mode
+    and the bus voltage is scaled by I_lim / i_bus for that sample.
+    Regenerated current is absorbed by the supply's output RC filter.
+    """
+    if p.delay != 0:                       # the command of the previous sample
+        u_a, u_b, s.pending[0], s.pending[1] = s.pending[0], s.pending[1], u_a, u_b
+    i_a, i_b = s.x[2], s.x[3]
+    v = p.V_bus
+    if v <= 0.0:
+        d_a, d_b, v, sat, lim = 0.0, 0.0, 0.0, True, False
+    else:
+        d_a, d_b = u_a / v, u_b / v
+        sat = abs(d_a) > 1.0 or abs(d_b) > 1.0
+        d_a, d_b = max(-1.0, min(1.0, d_a)), max(-1.0, min(1.0, d_b))
+        i_bus = d_a * i_a + d_b * i_b
+        lim = i_bus > p.I_supply
+        if lim:
+            v = v * p.I_supply / i_bus
+    s.u[0], s.u[1] = d_a * v, d_b * v
+    s.bus[0], s.bus[1] = d_a * i_a + d_b * i_b, v
+    s.bus[2] = 1.0 if sat else 0.0
+    s.bus[3] = 1.0 if lim else 0.0
+    if p.switched:
+        _switched_interval(p, s, d_a, d_b, v)
+    else:
+        _rk4(p, s.x, s.u[0], s.u[1], p.ts / p.substeps, p.substeps, s.work)
+
+
+FAULTS = ("", "non-finite state", "overcurrent", "overspeed")
+"""The drive's faults by the code :func:`plant_fault` returns."""
+
+
+@njit(cache=True)
+def plant_fault(p, s):
+    """The drive's protection: 0, or the index in :data:`FAULTS` of the fault of this state."""
+    x = s.x
+    if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])
+            and math.isfinite(x[3])):
+        return 1
+    if max(abs(x[2]), abs(x[3])) > p.trip_current:
+        return 2
+    if abs(x[1]) > p.trip_speed:
+        return 3
+    return 0
+
+
+def trip_of(p: PlantParams, s: PlantState, fault: int, step: int) -> PlantTrip:
+    """The :class:`PlantTrip` of fault code ``fault`` found after ``step`` steps."""
+    theta, omega, i_a, i_b = (float(v) for v in s.x)
+    values = {"theta_rad": theta, "omega_rad_s": omega, "i_a_A": i_a, "i_b_A": i_b}
+    if FAULTS[fault] == "overcurrent":
+        values["trip_current_A"] = p.trip_current
+    elif FAULTS[fault] == "overspeed":
+        values["trip_speed_rad_s"] = p.trip_speed
+    return PlantTrip(FAULTS[fault], step * p.ts, values)
+
+
+class SensorNoise:
+    """The Hall sensors' white noise [A], seeded: drawn in blocks of 4096 samples of (a, b).
+
+    Parameters
+    ----------
+    std_A : float
+        Standard deviation [A] (0: none).
+    seed : int
+        Seed of numpy's default generator.
+    """
+
+    BLOCK = 4096
+
+    def __init__(self, std_A: float, seed: int):
+        self.std = std_A
+        self._rng = np.random.default_rng(seed)
+        self._buf = np.empty((0, 2))
+        self._i = 0
+
+    def _refill(self):
+        self._buf = self._rng.standard_normal((self.BLOCK, 2)) * self.std
+        self._i = 0
+
+    def rows(self, n: int) -> np.ndarray:
+        """The next ``n`` samples, rows (a, b)."""
+        rows = np.zeros((n, 2))
+        filled = 0
+        while self.std != 0.0 and filled < n:
+            if self._i >= len(self._buf):
+                self._refill()
+            m = min(n - filled, len(self._buf) - self._i)
+            rows[filled:filled + m] = self._buf[self._i:self._i + m]
+            self._i += m
+            filled += m
+        return rows
+
+    def next(self) -> tuple[float, float]:
+        """The next sample (a, b)."""
+        if self.std == 0.0:
+            return 0.0, 0.0
+        if self._i >= len(self._buf):
+            self._refill()
+        n = self._buf[self._i]
+        self._i += 1
+        return float(n[0]), float(n[1])
+
+
+class MotorPlant:
+    """The plant with its state, for the node: measure at t_k, then step to t_k+1.
+
+    Parameters
+    ----------
+    values : dict
+        Validated :data:`PLANT_PARAMS` values.
+    ts : float
+        Sample time [s].
+
+    A step that ends in a tripped state raises :class:`PlantTrip`, after
+    which the drive stays off (voltages zero) and every step raises again.
+    """
+
+    def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
+        self.p = plant_params(values, ts)
+        self.s = plant_state(self.p, values)
+        self.noise = SensorNoise(values["current_noise_std_A"], values["seed"])
+        self.k = 0
+        self.tripped: PlantTrip | None = None
+        self._true = np.zeros(TRUE_STATE_LAYOUT.size - 2)
+        self._measure = bind(plant_measure, self.p, self.s, 0.0, 0.0)
+        self._true_state = bind(plant_true_state, self.p, self.s, self._true)
+        self._advance = bind(plant_advance, self.p, self.s, 0.0, 0.0)
+        self._fault = bind(plant_fault, self.p, self.s)
+
+    def measure(self) -> tuple[float, float, float]:
+        """(encoder angle [rad], i_a [A], i_b [A]) at t_k."""
+        na, nb = self.noise.next()
+        return self._measure(self.p, self.s, na, nb)
+
+    def true_state(self) -> tuple:
+        """Values of TRUE_STATE_LAYOUT at t_k."""
+        self._true_state(self.p, self.s, self._true)
+        return tuple(self._true.tolist())
+
+    def step(self, u_a: float, u_b: float):
+        """Apply the commanded phase voltages [V] over one sample and advance to t_k+1."""
+        if self.tripped is not None:
+            raise self.tripped
+        self._advance(self.p, self.s, u_a, u_b)
+        self.k += 1
+        fault = self._fault(self.p, self.s)
+        if fault:
+            self.tripped = trip_of(self.p, self.s, fault, self.k)
+            self.s.u[:] = 0.0                  # bridges off
+            self.s.pending[:] = 0.0
+            raise self.tripped
+
+    @property
+    def x(self) -> tuple[float, float, float, float]:
+        """(theta [rad], omega [rad/s], i_a [A], i_b [A])."""
+        return tuple(self.s.x.tolist())
+
+    @x.setter
+    def x(self, value):
+        self.s.x[:] = value

@@ -1,0 +1,73 @@
+"""``stepper bench``: wall time and real-time factor of each mode, and each block's cost."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+from stepper_control.controllers import DLEARNING, I_D_REF, I_Q_REF, CurrentController, PositionController
+from stepper_control.kalman import SpeedFilter
+from stepper_interfaces import contract as c
+
+from ..config import load_run
+from ..graph.engine import run_steps
+from ..graph.modes import execute
+from ..model.plant import MotorPlant
+
+__all__ = ["block_costs", "bench"]
+
+
+def block_costs(config, motor, steps=4000) -> dict:
+    """Mean wall time per step of each block as a node calls it [us].
+
+    The inputs are those of an engine run of the same configuration (its rows),
+    fed to each block one step at a time; the first 10 steps are not timed.
+    """
+    p = load_run(config, motor)
+    M, P, C, _, _ = run_steps(p, steps + 10)
+    plant, filt = MotorPlant(p[c.PLANT]), SpeedFilter(p[c.SPEED_FILTER])
+    pos, cur = PositionController(p[c.POSITION_CONTROLLER]), CurrentController(p[c.CURRENT_CONTROLLER])
+    clock = time.perf_counter
+    calls = {
+        "plant": lambda k: (plant.measure(), plant.step(C[k, 0], C[k, 1])),
+        "plant_true_state": lambda k: plant.true_state(),
+        "speed_filter": lambda k: filt.step(M[k, 0]),
+        "position_controller": lambda k: pos.step(M[k, 0], M[k, 4], M[k, 1], M[k, 2]),
+        "current_controller": lambda k: cur.step(M[k, 0], M[k, 4], M[k, 1], M[k, 2], P[k, I_D_REF],
+                                                 P[k, I_Q_REF], P[k, DLEARNING]),
+    }
+    cost = {}
+    for name, call in calls.items():
+        for k in range(10):
+            call(k)
+        t = clock()
+        for k in range(10, steps + 10):
+            call(k)
+        cost[name] = (clock() - t) / steps * 1e6
+    return cost
+
+
+def bench(config, motor, duration, modes, echo=print):
+    """Time one run of ``config`` in each of ``modes`` (``engine-no-bag``, ``engine``,
+    ``composed``, ``processes``) and print the table and each block's cost."""
+    params = load_run(config, motor)
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        for mode in modes:
+            bag = None if mode == "engine-no-bag" else Path(d) / mode
+            summary, _ = execute("engine" if mode.startswith("engine") else mode, config, motor,
+                                 params, duration, bag, progress=None)
+            rows.append((mode, Path(config).stem, duration, summary["wall_s"],
+                         summary["real_time_factor"]))
+            if echo:
+                echo(f"{mode:14s} {Path(config).stem:28s} {duration:8g} s "
+                     f"{summary['wall_s']:8.2f} s wall RTF {summary['real_time_factor']:8.2f}")
+    if echo:
+        echo(f"\n{'mode':14s} {'controller set':28s} {'sim [s]':>8s} {'wall [s]':>9s} {'RTF':>8s}")
+        for r in rows:
+            echo(f"{r[0]:14s} {r[1]:28s} {r[2]:8g} {r[3]:9.2f} {r[4]:8.2f}")
+        echo("\nper-step cost of each block as a node calls it [us]:")
+        for k, v in block_costs(config, motor).items():
+            echo(f"  {k:22s} {v:9.1f}")
+    return rows

@@ -1,0 +1,41 @@
+"""Runs of several configurations, on all cores in engine mode."""
+
+from __future__ import annotations
+
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from stepper_interfaces import contract as c
+
+from ..analysis.metrics import analyze, analyze_arrays
+from ..config import load_run, with_overrides
+from ..graph.modes import execute
+
+__all__ = ["run_one", "run_jobs"]
+
+
+def run_one(job):
+    """One set in one mode, bag and figures; runs in a worker process for engine mode.
+
+    ``job`` = (name, config file, motor file, mode, duration [s], bag or None, overrides).
+    """
+    name, config, motor, mode, duration, bag, overrides = job
+    params = with_overrides(load_run(config, motor), overrides)
+    if bag is not None and Path(bag).exists():
+        shutil.rmtree(bag)
+    summary, res = execute(mode, config, motor, params, duration, bag, progress=None)
+    window = (32.0, 36.0) if duration >= 36.0 else (max(0.0, duration - 4.0), duration)
+    period = params[c.POSITION_CONTROLLER]["period_s"]
+    r = analyze(bag, window, period) if bag is not None else analyze_arrays(res, window, period, name)
+    r["wall_s"] = summary["wall_s"]
+    r["set"] = name
+    return name, r
+
+
+def run_jobs(jobs, workers, mode):
+    """``{name: figures}`` of every job, on ``workers`` processes in engine mode."""
+    if mode == "engine" and workers > 1:
+        with ProcessPoolExecutor(workers) as ex:
+            return dict(ex.map(run_one, jobs))
+    return dict(run_one(j) for j in jobs)
