@@ -23,6 +23,7 @@ paper: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check src tests scripts
+	$(VENV)/bin/ruff format --check -q src tests scripts
 	$(PY) -m pytest -q tests
 
 bench: $(STAMP)

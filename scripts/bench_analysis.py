@@ -4,6 +4,7 @@
 Targets on the 2-core machine: at most 10 s for the table, 20 s with the plots.
 Usage: bench_analysis.py [BAG]  (default: records a 36 s adaptive N = 15 bag in engine mode first)
 """
+
 import sys
 import tempfile
 import time
@@ -32,8 +33,10 @@ def main():
         t1 = time.monotonic()
         write_plots(bag, Path(d) / "plots")
         t2 = time.monotonic()
-    print(f"bag {size / 1e6:.1f} MB: RMS table {t1 - t0:.2f} s (target 10 s), "
-          f"plots {t2 - t1:.2f} s, table + plots {t2 - t0:.2f} s (target 20 s)")
+    print(
+        f"bag {size / 1e6:.1f} MB: RMS table {t1 - t0:.2f} s (target 10 s), "
+        f"plots {t2 - t1:.2f} s, table + plots {t2 - t0:.2f} s (target 20 s)"
+    )
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ Runs `stepper compare` (engine mode, compiled kernel) into a temporary folder
 and prints Tables II and III next to the paper's values, the current-error
 RMS of every set and the findings of section VII with their numbers.
 """
+
 import tempfile
 from pathlib import Path
 
@@ -18,7 +19,10 @@ def main():
         res = compare(Path(d), motor=ROOT / "config/motor.yaml", config_dir=ROOT / "config")
     print(f"\n{'set':34s} {'RMS e_theta':>12s} {'RMS e_id':>10s} {'RMS e_iq':>10s}")
     for name, r in res.items():
-        print(f"{name:34s} {r['rms_e_theta_rad']:12.3e} {r['rms_e_id_A']:10.3e} {r['rms_e_iq_A']:10.3e}")
+        print(
+            f"{name:34s} {r['rms_e_theta_rad']:12.3e} {r['rms_e_id_A']:10.3e} "
+            f"{r['rms_e_iq_A']:10.3e}"
+        )
 
 
 if __name__ == "__main__":

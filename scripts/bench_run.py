@@ -4,6 +4,7 @@
 Prints wall time and real-time factor; the target on the 2-core machine is
 36 s simulated within 180 s of wall time, bag included.
 """
+
 import subprocess
 import sys
 import tempfile
@@ -18,19 +19,34 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         bag = Path(d) / "bench"
         t0 = time.monotonic()
-        r = subprocess.run([str(Path(sys.executable).parent / "stepper"), "run", "--config",
-                            str(ROOT / "config/pi_baseline.yaml"), "--motor", str(ROOT / "config/motor.yaml"),
-                            "--duration", str(duration), "--bag", str(bag)],
-                           capture_output=True, text=True, cwd=ROOT)
+        r = subprocess.run(
+            [
+                str(Path(sys.executable).parent / "stepper"),
+                "run",
+                "--config",
+                str(ROOT / "config/pi_baseline.yaml"),
+                "--motor",
+                str(ROOT / "config/motor.yaml"),
+                "--duration",
+                str(duration),
+                "--bag",
+                str(bag),
+            ],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+        )
         wall = time.monotonic() - t0
         size = sum(f.stat().st_size for f in bag.glob("*")) if bag.exists() else 0
     print(r.stdout[-1500:])
     if r.returncode:
         print(r.stderr, file=sys.stderr)
         sys.exit(r.returncode)
-    print(f"mode processes, set pi_baseline, simulated {duration:g} s, wall {wall:.1f} s, "
-          f"real-time factor {duration / wall:.3f}, bag {size / 1e6:.1f} MB, "
-          f"target 180 s: {'met' if wall <= 180 else 'MISSED'}")
+    print(
+        f"mode processes, set pi_baseline, simulated {duration:g} s, wall {wall:.1f} s, "
+        f"real-time factor {duration / wall:.3f}, bag {size / 1e6:.1f} MB, "
+        f"target 180 s: {'met' if wall <= 180 else 'MISSED'}"
+    )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
 """Our CDR bytes against rclpy's serializer, both directions."""
+
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
@@ -29,7 +30,9 @@ def test_clock_and_stamps():
     assert cdr.stamp_of_raw(c.ENCODER, cdr.encode_joint_state(T_NS, 0.0)) == T_NS
 
 
-@pytest.mark.parametrize("topic", [t for t in c.TOPICS if t.layout is not None], ids=lambda t: t.name)
+@pytest.mark.parametrize(
+    "topic", [t for t in c.TOPICS if t.layout is not None], ids=lambda t: t.name
+)
 def test_arrays_round_trip_with_rclpy(topic):
     codec = cdr.ArrayCodec(topic.layout)
     values = [0.5 * i - 3.0 for i in range(topic.layout.size - 2)]
@@ -54,7 +57,9 @@ def test_rosbags_deserializes_our_bytes():
     assert msg.clock.nanosec == T_NS % 10**9
     for topic in (t for t in c.TOPICS if t.layout is not None):
         raw = cdr.CODECS[topic.name].encode(T_NS, range(topic.layout.size - 2))
-        assert list(store.deserialize_cdr(raw, c.ARRAY).data)[2:] == list(range(topic.layout.size - 2))
+        assert list(store.deserialize_cdr(raw, c.ARRAY).data)[2:] == list(
+            range(topic.layout.size - 2)
+        )
 
 
 def test_fast_bag_writer_writes_what_rosbags_writes(tmp_path):
@@ -63,9 +68,11 @@ def test_fast_bag_writer_writes_what_rosbags_writes(tmp_path):
 
     files = []
     for fast in (True, False):
-        w = BagWriter(tmp_path / str(fast) / "bag", c.TOPICS, compress=False, fast=fast)  # same name and metadata
+        w = BagWriter(
+            tmp_path / str(fast) / "bag", c.TOPICS, compress=False, fast=fast
+        )  # same name and metadata
         assert w._fast == fast
-        for k in range(12000):                 # 1.7 MB: one chunk closed by the fast path
+        for k in range(12000):  # 1.7 MB: one chunk closed by the fast path
             t = c.step_to_ns(k)
             w.write(c.CLOCK.name, t, cdr.encode_clock(t))
             w.write(c.ENCODER.name, t, cdr.encode_joint_state(t, 0.001 * k))
@@ -80,15 +87,21 @@ def test_bulk_encoders_write_the_bytes_of_the_single_ones():
     t = np.array([0, c.step_to_ns(1), c.step_to_ns(4001), T_NS, 10**12 + 250_000])
     pos = np.array([1.5, -2.0, 3.25, np.pi, 1e-300])
     for vel in (None, pos * 7.0):
-        rows = cdr.JointStateCodec(vel is not None).encode_rows(t, pos, *(() if vel is None else (vel,)))
+        rows = cdr.JointStateCodec(vel is not None).encode_rows(
+            t, pos, *(() if vel is None else (vel,))
+        )
         for i in range(len(t)):
-            assert rows[i].tobytes() == cdr.encode_joint_state(int(t[i]), pos[i], None if vel is None else vel[i])
+            assert rows[i].tobytes() == cdr.encode_joint_state(
+                int(t[i]), pos[i], None if vel is None else vel[i]
+            )
     rows = cdr.encode_clock_rows(t)
     assert [r.tobytes() for r in rows] == [cdr.encode_clock(int(x)) for x in t]
     for name, codec in cdr.CODECS.items():
         vals = np.random.default_rng(1).standard_normal((len(t), codec.layout.size - 2))
         rows = codec.encode_rows(t, vals)
-        assert [r.tobytes() for r in rows] == [codec.encode(int(x), v) for x, v in zip(t, vals)], name
+        assert [r.tobytes() for r in rows] == [codec.encode(int(x), v) for x, v in zip(t, vals)], (
+            name
+        )
 
 
 def test_bulk_bag_write_gives_the_messages_of_single_writes(tmp_path):
@@ -104,8 +117,10 @@ def test_bulk_bag_write_gives_the_messages_of_single_writes(tmp_path):
     t_of = lambda a, b: np.arange(a, b, dtype=np.int64) * c.SAMPLE_TIME_NS
     theta = np.linspace(0.0, 3.0, n)
     enc = cdr.JointStateCodec(False)
-    rows = lambda a, b: [(c.ENCODER.name, enc.encode_rows(t_of(a, b), theta[a:b])),
-                         (c.CLOCK.name, cdr.encode_clock_rows(t_of(a, b)))]
+    rows = lambda a, b: [
+        (c.ENCODER.name, enc.encode_rows(t_of(a, b), theta[a:b])),
+        (c.CLOCK.name, cdr.encode_clock_rows(t_of(a, b))),
+    ]
     bags = {}
     for how in ("bulk", "single"):
         w = BagWriter(tmp_path / how, c.TOPICS)
@@ -119,8 +134,10 @@ def test_bulk_bag_write_gives_the_messages_of_single_writes(tmp_path):
         w.close()
         assert w.counts[c.ENCODER.name] == w.counts[c.CLOCK.name] == n
         with open(next((tmp_path / how).glob("*.mcap")), "rb") as f:
-            bags[how] = [(ch.topic, m.log_time, m.data) for _, ch, m in make_reader(f).iter_messages(
-                log_time_order=False)]
+            bags[how] = [
+                (ch.topic, m.log_time, m.data)
+                for _, ch, m in make_reader(f).iter_messages(log_time_order=False)
+            ]
         with AnyReader([tmp_path / how]) as r:
             assert r.message_count == 2 * n
     assert len(bags["bulk"]) == 2 * n

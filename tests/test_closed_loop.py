@@ -1,4 +1,5 @@
 """Closed loop on the default plant, blocks in lockstep (3 periods of 4 s per set)."""
+
 import pytest
 
 from stepper_sim.analysis.metrics import rms
@@ -7,9 +8,16 @@ from stepper_sim.graph.engine import run_engine
 
 from conftest import CONFIG
 
-SETS = ["adaptive_learning_n15", "adaptive_learning_n5", "repetitive_pade_m7", "repetitive_pade_m3",
-        "repetitive_delay", "adaptive_learning_n15_pi_current", "repetitive_pade_m7_pi_current",
-        "repetitive_delay_pi_current"]
+SETS = [
+    "adaptive_learning_n15",
+    "adaptive_learning_n5",
+    "repetitive_pade_m7",
+    "repetitive_pade_m3",
+    "repetitive_delay",
+    "adaptive_learning_n15_pi_current",
+    "repetitive_pade_m7_pi_current",
+    "repetitive_delay_pi_current",
+]
 DURATION = 12.0
 
 
@@ -26,6 +34,6 @@ def baseline():
 @pytest.mark.parametrize("name", SETS)
 def test_learning_set_learns_and_beats_the_pi_baseline(name, baseline):
     r = trials(name)
-    assert r[2] < 0.7 * r[0], r                 # per-trial RMS falls from trial 1 to trial 3
-    assert r[2] < baseline[2], (r, baseline)     # and beats the PI baseline by the last trial
+    assert r[2] < 0.7 * r[0], r  # per-trial RMS falls from trial 1 to trial 3
+    assert r[2] < baseline[2], (r, baseline)  # and beats the PI baseline by the last trial
     assert r[2] < 0.02

@@ -1,14 +1,14 @@
 """Topic contract helpers, parameter validation, parameter files."""
+
 import math
 import subprocess
 
 import pytest
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.params import ParameterError
 from stepper_interfaces.cdr import stamp_of_raw
-from stepper_sim.config import ConfigError, load_param_file, load_run
-from stepper_sim.config import validate_section
+from stepper_interfaces.params import ParameterError
+from stepper_sim.config import ConfigError, load_param_file, load_run, validate_section
 
 from conftest import CONFIG
 
@@ -38,7 +38,7 @@ def test_every_topic_has_a_producer_and_named_elements():
         assert t.producer in c.GRAPH_NODES
         if t.type == c.ARRAY:
             assert t.layout is not None and t.layout.fields[:2] == c.STAMP_FIELDS
-    assert c.TRUE_STATE.consumers == ()            # no controller may read the true state
+    assert c.TRUE_STATE.consumers == ()  # no controller may read the true state
 
 
 def test_shipped_parameter_files_are_valid():
@@ -47,14 +47,23 @@ def test_shipped_parameter_files_are_valid():
     assert params[c.POSITION_CONTROLLER]["k_theta"] == 13.0
 
 
-@pytest.mark.parametrize("text, words", [
-    ("motor_plant: {ros__parameters: {resistance_ohm: -1.0}}", ["resistance_ohm", "-1.0", "[1e-06, 100.0]"]),
-    ("motor_plant: {ros__parameters: {resistanse_ohm: 1.0}}", ["unknown parameter", "resistanse_ohm"]),
-    ("motor_plant: {ros__parameters: {pwm_mode: fast}}", ["pwm_mode", "fast", "averaged"]),
-    ("motor_plant: {ros__parameters: {encoder_ppr: 10.5}}", ["encoder_ppr", "10.5", "int"]),
-    ("plant: {ros__parameters: {}}", ["unknown node section", "plant"]),
-    ("motor_plant: {ros__parameters: [1, 2", ["YAML syntax error", "line"]),
-])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        (
+            "motor_plant: {ros__parameters: {resistance_ohm: -1.0}}",
+            ["resistance_ohm", "-1.0", "[1e-06, 100.0]"],
+        ),
+        (
+            "motor_plant: {ros__parameters: {resistanse_ohm: 1.0}}",
+            ["unknown parameter", "resistanse_ohm"],
+        ),
+        ("motor_plant: {ros__parameters: {pwm_mode: fast}}", ["pwm_mode", "fast", "averaged"]),
+        ("motor_plant: {ros__parameters: {encoder_ppr: 10.5}}", ["encoder_ppr", "10.5", "int"]),
+        ("plant: {ros__parameters: {}}", ["unknown node section", "plant"]),
+        ("motor_plant: {ros__parameters: [1, 2", ["YAML syntax error", "line"]),
+    ],
+)
 def test_bad_parameter_files_are_refused_naming_key_and_value(tmp_path, text, words):
     f = tmp_path / "bad.yaml"
     f.write_text(text)
@@ -79,12 +88,22 @@ def test_node_refuses_a_bad_parameter_at_start_up(ros_env):
     """The real node process exits with status 2 and names parameter, value and range."""
     from stepper_sim.graph.launcher import node_command
 
-    r = subprocess.run(node_command(c.PLANT) + ["--ros-args", "-p", "resistance_ohm:=-1.0"],
-                       env=ros_env, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        node_command(c.PLANT) + ["--ros-args", "-p", "resistance_ohm:=-1.0"],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2
     assert "resistance_ohm" in r.stderr and "-1.0" in r.stderr and "[1e-06, 100.0]" in r.stderr
-    r = subprocess.run(node_command(c.POSITION_CONTROLLER) + ["--ros-args", "-p", "algorithm:=magic"],
-                       env=ros_env, capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        node_command(c.POSITION_CONTROLLER) + ["--ros-args", "-p", "algorithm:=magic"],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "algorithm" in r.stderr and "magic" in r.stderr
 
 

@@ -4,6 +4,7 @@ This is the recipe of the README's "Add your own control law": one file with
 the law's parameters, its record and state, a compiled step function and a
 register call; a controller set that names its module in ``law_modules``.
 """
+
 from typing import NamedTuple
 
 import numpy as np
@@ -24,10 +25,8 @@ from test_modes_and_replay import payloads
 class Proportional(NamedTuple):
     """A proportional-only learning term: q = -k_p e_omega."""
 
-    k_p: float
-    """Gain [A s/rad]."""
-    ts: float
-    """Sample time [s]."""
+    k_p: float  # Gain [A s/rad]
+    ts: float  # Sample time [s]
 
 
 class ProportionalState(NamedTuple):
@@ -49,13 +48,15 @@ register_position_law(
     "proportional_test_law",
     (ParamSpec("k_p", 1.0, "gain of the proportional learning term [A s/rad]", 0.0, 100.0),),
     lambda v, ts: (Proportional(v["k_p"], ts), ProportionalState(np.zeros(1))),
-    Proportional, proportional_step)
+    Proportional,
+    proportional_step,
+)
 
 
 @pytest.fixture
 def custom_set(tmp_path, monkeypatch):
     """pi_baseline with the position law replaced by the one above, by its module's name."""
-    monkeypatch.setenv("PYTHONPATH", str(CONFIG.parent / "tests"))   # for the node processes
+    monkeypatch.setenv("PYTHONPATH", str(CONFIG.parent / "tests"))  # for the node processes
     doc = yaml.safe_load((CONFIG / "pi_baseline.yaml").read_text())
     pos = doc[c.POSITION_CONTROLLER]["ros__parameters"]
     del pos["ki_omega"]

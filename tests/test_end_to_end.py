@@ -1,4 +1,5 @@
 """The real nodes as processes over real DDS: 2 s of simulated time, recorded and checked."""
+
 import json
 import os
 import subprocess
@@ -12,12 +13,14 @@ from stepper_interfaces import contract as c
 from conftest import CONFIG, ROOT
 
 DURATION = 2.0
-STEPS = round(DURATION / c.SAMPLE_TIME_S) + 1          # stamps 0 .. 2 s inclusive
+STEPS = round(DURATION / c.SAMPLE_TIME_S) + 1  # stamps 0 .. 2 s inclusive
 
 
 def stepper(*args, timeout=300):
     exe = Path(sys.executable).parent / "stepper"
-    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    return subprocess.run(
+        [str(exe), *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )
 
 
 def project_processes(marker: str):
@@ -30,11 +33,20 @@ def project_processes(marker: str):
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
     path = tmp_path_factory.mktemp("e2e") / "pi_2s"
-    r = stepper("run", "--config", str(CONFIG / "pi_baseline.yaml"), "--motor", str(CONFIG / "motor.yaml"),
-                "--duration", str(DURATION), "--bag", str(path))
+    r = stepper(
+        "run",
+        "--config",
+        str(CONFIG / "pi_baseline.yaml"),
+        "--motor",
+        str(CONFIG / "motor.yaml"),
+        "--duration",
+        str(DURATION),
+        "--bag",
+        str(path),
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "real-time factor" in r.stdout
-    assert not project_processes(str(path))             # every node stopped
+    assert not project_processes(str(path))  # every node stopped
     return path
 
 
@@ -49,21 +61,23 @@ def test_every_per_step_topic_has_one_message_per_step(bag):
         for conn, t_log, raw in reader.messages():
             msg = store.deserialize_cdr(raw, conn.msgtype)
             if conn.msgtype == c.ARRAY:
-                assert msg.layout.dim[0].label.split(",") == list(c.TOPIC_BY_NAME[conn.topic].layout.fields)
+                assert msg.layout.dim[0].label.split(",") == list(
+                    c.TOPIC_BY_NAME[conn.topic].layout.fields
+                )
                 t = c.Layout.stamp_ns(msg.data)
             elif conn.msgtype == c.JOINT_STATE:
                 assert list(msg.name) == [c.JOINT_NAME]
                 t = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
             else:
                 t = msg.clock.sec * 10**9 + msg.clock.nanosec
-            assert t == t_log                                     # logged at its sim stamp
+            assert t == t_log  # logged at its sim stamp
             stamps[conn.topic].append(t)
     expected = [c.step_to_ns(k) for k in range(STEPS)]
     for topic, ts in stamps.items():
         if c.TOPIC_BY_NAME[topic].per_step:
-            assert sorted(ts) == expected, topic                   # none lost, none twice
+            assert sorted(ts) == expected, topic  # none lost, none twice
         else:
-            assert ts == [], topic                                 # no fault in a good run
+            assert ts == [], topic  # no fault in a good run
 
 
 def test_mcap_reader_with_ros2_decoder_opens_the_bag(bag):
@@ -85,7 +99,7 @@ def test_the_loop_tracked(bag):
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["samples"] == STEPS
-    assert res["max_abs_e_theta_rad"] < 0.05                      # bounded tracking error
+    assert res["max_abs_e_theta_rad"] < 0.05  # bounded tracking error
     assert 1e-4 < res["rms_e_theta_rad"] < 0.02
     assert res["rms_e_iq_A"] < 0.2
     assert not res["bus_voltage_limit_hit"]

@@ -1,4 +1,5 @@
 """Faults during a run, bad input, determinism and isolation -- each really done."""
+
 import os
 import signal
 import subprocess
@@ -27,8 +28,9 @@ class Run:
     """``stepper run`` in the background, its output collected line by line."""
 
     def __init__(self, *args):
-        self.proc = subprocess.Popen([STEPPER, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, cwd=ROOT)
+        self.proc = subprocess.Popen(
+            [STEPPER, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
+        )
         self.out, self.err = [], []
         for stream, sink in ((self.proc.stdout, self.out), (self.proc.stderr, self.err)):
             threading.Thread(target=lambda s=stream, k=sink: k.extend(s), daemon=True).start()
@@ -66,7 +68,9 @@ def assert_bag_consistent(bag):
         for conn, t, _raw in r.messages():
             stamps.setdefault(conn.topic, []).append(t)
     with open(next(Path(bag).glob("*.mcap")), "rb") as f:
-        n = sum(1 for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages())
+        n = sum(
+            1 for _ in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+        )
     assert n == sum(len(v) for v in stamps.values())
     for topic in (t.name for t in c.TOPICS if t.per_step):
         ts = stamps[topic]
@@ -84,9 +88,11 @@ def test_killed_node_is_named_everything_stops_and_the_bag_closes(tmp_path):
     rc, out, err = run.wait()
     assert time.monotonic() - t0 < 5.0
     assert rc == 1 and "position_controller died" in err
-    assert all(not Path(f"/proc/{pid}").exists() for pid in children)      # every other process stopped
+    assert all(
+        not Path(f"/proc/{pid}").exists() for pid in children
+    )  # every other process stopped
     stamps = assert_bag_consistent(bag)
-    assert len(stamps[c.ENCODER.name]) > 4000                               # everything up to the fault
+    assert len(stamps[c.ENCODER.name]) > 4000  # everything up to the fault
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
@@ -98,7 +104,9 @@ def test_a_busy_node_stops_promptly_and_cleanly_on_a_signal(tmp_path, sig):
     pid = run.node_pid("speed_filter")
     t0 = time.monotonic()
     os.kill(pid, sig)
-    while Path(f"/proc/{pid}").exists() and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z":
+    while (
+        Path(f"/proc/{pid}").exists() and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    ):
         assert time.monotonic() - t0 < 1.0, "speed_filter still running 1 s after the signal"
         time.sleep(0.01)
     rc, out, err = run.wait()
@@ -113,7 +121,11 @@ def test_stopped_node_makes_the_plant_name_the_missing_input(tmp_path):
     os.kill(run.node_pid("speed_filter"), signal.SIGSTOP)
     rc, out, err = run.wait(timeout=40)
     assert rc == 1
-    assert "motor_plant stopped the run" in err and c.CURRENT_OUTPUT.name in err and "after 2.0 s" in err
+    assert (
+        "motor_plant stopped the run" in err
+        and c.CURRENT_OUTPUT.name in err
+        and "after 2.0 s" in err
+    )
     assert all(not Path(f"/proc/{pid}").exists() for pid in children)
     assert_bag_consistent(bag)
 
@@ -127,11 +139,14 @@ def test_killed_recorder_leaves_a_repairable_bag(tmp_path):
     assert rc == 1 and "bag_recorder died" in err and "stepper bag repair" in err
     bad = subprocess.run([STEPPER, "analyze", str(bag)], capture_output=True, text=True)
     assert bad.returncode == 1 and "Traceback" not in bad.stderr and "bag repair" in bad.stderr
-    rep = subprocess.run([STEPPER, "bag", "repair", str(bag), "--out", str(tmp_path / "fixed")],
-                         capture_output=True, text=True)
+    rep = subprocess.run(
+        [STEPPER, "bag", "repair", str(bag), "--out", str(tmp_path / "fixed")],
+        capture_output=True,
+        text=True,
+    )
     assert rep.returncode == 0, rep.stderr
     stamps = assert_bag_consistent(tmp_path / "fixed")
-    assert len(stamps[c.CLOCK.name]) > 4000             # at least the complete 1 MiB chunks
+    assert len(stamps[c.CLOCK.name]) > 4000  # at least the complete 1 MiB chunks
 
 
 def test_ctrl_c_stops_everything_and_closes_the_bag(tmp_path):
@@ -162,29 +177,80 @@ def motor_with(tmp_path, **values):
 def test_overcurrent_trips_the_drive(tmp_path, mode):
     motor = motor_with(tmp_path, trip_current_A=1.0)
     bag = tmp_path / "trip"
-    r = subprocess.run([STEPPER, "run", "--config", str(CONFIG / "pi_baseline.yaml"), "--motor", str(motor),
-                        "--duration", "2", "--bag", str(bag), "--mode", mode],
-                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    r = subprocess.run(
+        [
+            STEPPER,
+            "run",
+            "--config",
+            str(CONFIG / "pi_baseline.yaml"),
+            "--motor",
+            str(motor),
+            "--duration",
+            "2",
+            "--bag",
+            str(bag),
+            "--mode",
+            mode,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert r.returncode == 1
-    assert "overcurrent at t = " in r.stderr and "i_a_A = " in r.stderr and "trip_current_A = 1" in r.stderr
+    assert (
+        "overcurrent at t = " in r.stderr
+        and "i_a_A = " in r.stderr
+        and "trip_current_A = 1" in r.stderr
+    )
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
     with Reader(bag) as reader:
-        faults = [store.deserialize_cdr(raw, conn.msgtype) for conn, _t, raw in reader.messages()
-                  if conn.topic == c.FAULT.name]
-    assert len(faults) == 1 and faults[0].status[0].level == 2 and "overcurrent" in faults[0].status[0].name
+        faults = [
+            store.deserialize_cdr(raw, conn.msgtype)
+            for conn, _t, raw in reader.messages()
+            if conn.topic == c.FAULT.name
+        ]
+    assert (
+        len(faults) == 1
+        and faults[0].status[0].level == 2
+        and "overcurrent" in faults[0].status[0].name
+    )
 
 
-@pytest.mark.parametrize("values, fault", [
-    (dict(inductance_H=1e-6, trip_current_A=1e308, trip_speed_rad_s=1e308), "non-finite state"),
-    (dict(trip_speed_rad_s=0.5), "overspeed"),
-])
+@pytest.mark.parametrize(
+    "values, fault",
+    [
+        (
+            dict(inductance_H=1e-6, trip_current_A=1e308, trip_speed_rad_s=1e308),
+            "non-finite state",
+        ),
+        (dict(trip_speed_rad_s=0.5), "overspeed"),
+    ],
+)
 def test_numerical_and_speed_faults_trip(tmp_path, values, fault):
-    r = subprocess.run([STEPPER, "run", "--config", str(CONFIG / "pi_baseline.yaml"),
-                        "--motor", str(motor_with(tmp_path, **values)), "--duration", "2", "--mode", "engine",
-                        "--bag", str(tmp_path / "b")], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    r = subprocess.run(
+        [
+            STEPPER,
+            "run",
+            "--config",
+            str(CONFIG / "pi_baseline.yaml"),
+            "--motor",
+            str(motor_with(tmp_path, **values)),
+            "--duration",
+            "2",
+            "--mode",
+            "engine",
+            "--bag",
+            str(tmp_path / "b"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
     assert r.returncode == 1 and fault in r.stderr and "Traceback" not in r.stderr
 
 
@@ -197,16 +263,26 @@ def other_projects_bag(path):
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         conn = w.add_connection("/chatter", "std_msgs/msg/String", typestore=store)
         for i in range(10):
-            w.write(conn, i * 1000, store.serialize_cdr(String(data=f"hello {i}"), "std_msgs/msg/String"))
+            w.write(
+                conn,
+                i * 1000,
+                store.serialize_cdr(String(data=f"hello {i}"), "std_msgs/msg/String"),
+            )
 
 
 def test_bad_bags_give_one_line_errors(tmp_path):
-    from stepper_sim.graph.modes import execute
     from stepper_sim.config import load_run
+    from stepper_sim.graph.modes import execute
 
     good = tmp_path / "good"
-    execute("engine", CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml",
-            load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"), 1.0, good)
+    execute(
+        "engine",
+        CONFIG / "pi_baseline.yaml",
+        CONFIG / "motor.yaml",
+        load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"),
+        1.0,
+        good,
+    )
     trunc = tmp_path / "trunc"
     import shutil
 
@@ -215,30 +291,47 @@ def test_bad_bags_give_one_line_errors(tmp_path):
     f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
     (tmp_path / "empty").mkdir()
     other_projects_bag(tmp_path / "other")
-    cases = {tmp_path / "missing": "no such bag", tmp_path / "empty": "empty folder",
-             trunc: "bag repair", tmp_path / "other": "not a stepper bag", good: "too short for the window"}
+    cases = {
+        tmp_path / "missing": "no such bag",
+        tmp_path / "empty": "empty folder",
+        trunc: "bag repair",
+        tmp_path / "other": "not a stepper bag",
+        good: "too short for the window",
+    }
     for bag, words in cases.items():
-        for cmd in (["analyze", str(bag)], ["info", str(bag)], ["replay", str(bag), "--rate", "0"]):
+        for cmd in (
+            ["analyze", str(bag)],
+            ["info", str(bag)],
+            ["replay", str(bag), "--rate", "0"],
+        ):
             if cmd[0] != "analyze" and words in ("not a stepper bag", "too short for the window"):
-                continue                                  # info and replay take any bag
+                continue  # info and replay take any bag
             r = subprocess.run([STEPPER, *cmd], capture_output=True, text=True, timeout=60)
             assert r.returncode == 1, (cmd, r.stdout, r.stderr)
             lines = r.stderr.strip().splitlines()
-            assert len(lines) == 1 and lines[0].startswith("stepper: error:") and words in lines[0], (cmd, r.stderr)
+            assert (
+                len(lines) == 1 and lines[0].startswith("stepper: error:") and words in lines[0]
+            ), (cmd, r.stderr)
 
 
 def test_same_seed_same_bag_other_seed_other_noise_only(tmp_path):
     import numpy as np
 
     from stepper_sim.bags.reader import load_columns
-    from stepper_sim.graph.modes import execute
     from stepper_sim.config import load_run
+    from stepper_sim.graph.modes import execute
 
     def run(name, **plant):
         params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
         params[c.PLANT].update(plant)
-        execute("engine", CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml", params, 1.0,
-                tmp_path / name)
+        execute(
+            "engine",
+            CONFIG / "adaptive_learning_n15.yaml",
+            CONFIG / "motor.yaml",
+            params,
+            1.0,
+            tmp_path / name,
+        )
         return tmp_path / name
 
     from test_modes_and_replay import payloads
@@ -247,7 +340,7 @@ def test_same_seed_same_bag_other_seed_other_noise_only(tmp_path):
     assert payloads(a) == payloads(b)
     pa, po = payloads(a), payloads(other)
     assert pa[c.PHASE_CURRENTS.name] != po[c.PHASE_CURRENTS.name]
-    assert pa[c.ENCODER.name][0] == po[c.ENCODER.name][0]          # same plant, same start
+    assert pa[c.ENCODER.name][0] == po[c.ENCODER.name][0]  # same plant, same start
     # the seed only draws the sensor noise: without noise it changes nothing
     q1, q2 = run("q1", current_noise_std_A=0.0), run("q2", current_noise_std_A=0.0, seed=7)
     assert payloads(q1) == payloads(q2)
@@ -257,13 +350,24 @@ def test_same_seed_same_bag_other_seed_other_noise_only(tmp_path):
 
 
 def test_two_runs_at_once_do_not_interfere(tmp_path):
-    from stepper_sim.graph.modes import execute
     from stepper_sim.config import load_run
+    from stepper_sim.graph.modes import execute
+
     from test_modes_and_replay import payloads
 
     cfg = CONFIG / "repetitive_pade_m7.yaml"
-    execute("engine", cfg, CONFIG / "motor.yaml", load_run(cfg, CONFIG / "motor.yaml"), 1.0, tmp_path / "alone")
-    runs = [Run("run", "--config", str(cfg), "--duration", "1", "--bag", str(tmp_path / f"r{i}")) for i in (0, 1)]
+    execute(
+        "engine",
+        cfg,
+        CONFIG / "motor.yaml",
+        load_run(cfg, CONFIG / "motor.yaml"),
+        1.0,
+        tmp_path / "alone",
+    )
+    runs = [
+        Run("run", "--config", str(cfg), "--duration", "1", "--bag", str(tmp_path / f"r{i}"))
+        for i in (0, 1)
+    ]
     results = [r.wait(timeout=180) for r in runs]
     assert all(rc == 0 for rc, _o, _e in results), results
     domains = {o.split("ROS_DOMAIN_ID ")[1].split()[0] for _rc, o, _e in results}
@@ -283,31 +387,55 @@ def test_every_child_process_stays_on_localhost(tmp_path):
     run.proc.send_signal(signal.SIGINT)
     run.wait()
     assert len(envs) == 5
-    assert all(e.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST" for e in envs.values()), envs.keys()
+    assert all(e.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST" for e in envs.values()), (
+        envs.keys()
+    )
     assert len({e["ROS_DOMAIN_ID"] for e in envs.values()}) == 1
 
 
 def test_replay_on_another_domain_does_not_cross_over(tmp_path):
-    from stepper_sim.graph.modes import execute
     from stepper_sim.config import load_run
     from stepper_sim.graph.launcher import DomainLease, node_command, ros_env
+    from stepper_sim.graph.modes import execute
 
     bag = tmp_path / "src"
-    execute("engine", CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml",
-            load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"), 0.5, bag)
+    execute(
+        "engine",
+        CONFIG / "pi_baseline.yaml",
+        CONFIG / "motor.yaml",
+        load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"),
+        0.5,
+        bag,
+    )
     a, b = DomainLease(), DomainLease()
     try:
         counts = {}
         for name, play_domain in (("other", b.domain_id), ("same", a.domain_id)):
             out = tmp_path / name
-            rec = subprocess.Popen(node_command(c.RECORDER) + [
-                "--ros-args", "-p", f"bag_path:={out}", "-p", "topics:=['/motor/encoder']"],
-                env=ros_env(a.domain_id), stdout=subprocess.DEVNULL)
+            rec = subprocess.Popen(
+                node_command(c.RECORDER)
+                + ["--ros-args", "-p", f"bag_path:={out}", "-p", "topics:=['/motor/encoder']"],
+                env=ros_env(a.domain_id),
+                stdout=subprocess.DEVNULL,
+            )
             time.sleep(3.0)
-            r = subprocess.run([STEPPER, "replay", str(bag), "--rate", "0", "--topics", "/motor/encoder",
-                                "--domain-id", str(play_domain)] +
-                               (["--wait-for-subscribers", "1"] if name == "same" else []),
-                               capture_output=True, text=True, timeout=60)
+            r = subprocess.run(
+                [
+                    STEPPER,
+                    "replay",
+                    str(bag),
+                    "--rate",
+                    "0",
+                    "--topics",
+                    "/motor/encoder",
+                    "--domain-id",
+                    str(play_domain),
+                ]
+                + (["--wait-for-subscribers", "1"] if name == "same" else []),
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
             assert r.returncode == 0, r.stderr
             time.sleep(1.0)
             rec.send_signal(signal.SIGINT)
@@ -332,7 +460,8 @@ class N(Finishable, Node):
         self.create_timer(0.05, self.tick)
 
     def tick(self):
-        with self.finished._lock:            # where spin_until_future_complete's add_done_callback is
+        # where spin_until_future_complete's add_done_callback is
+        with self.finished._lock:
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(0.05)                 # the handler runs here, in this thread, lock held
 
@@ -344,7 +473,12 @@ def test_a_signal_that_lands_inside_the_spin_futures_lock_still_stops_the_node(r
     """The handler must not take the future's non-reentrant lock in the thread it interrupts
     (it did, and a node could hang on SIGINT until the launcher's SIGKILL)."""
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-c", _SIGNAL_IN_LOCK], env=ros_env, capture_output=True, text=True,
-                       timeout=30)
+    r = subprocess.run(
+        [sys.executable, "-c", _SIGNAL_IN_LOCK],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert r.returncode == 0, r.stderr
     assert time.monotonic() - t0 < 10.0

@@ -1,4 +1,5 @@
 """The learning laws: Padé, projection, Fourier basis, open-loop learning, bad parameters."""
+
 import math
 
 import numpy as np
@@ -6,8 +7,16 @@ import pytest
 from scipy.interpolate import pade
 
 from stepper_control.laws import CURRENT_LAWS, POSITION_LAWS
-from stepper_control.learning import (delayed, fourier_basis, pade_coefficients, pade_polynomials,
-                                      phi_ramp, project, q_pi_roots, sat)
+from stepper_control.learning import (
+    delayed,
+    fourier_basis,
+    pade_coefficients,
+    pade_polynomials,
+    phi_ramp,
+    project,
+    q_pi_roots,
+    sat,
+)
 from stepper_interfaces.params import ParameterError
 from stepper_sim.config import validate_section
 
@@ -42,7 +51,9 @@ def response(ss, f_hz, ts, row=0):
 @pytest.mark.parametrize("m", [1, 3, 5, 7, 9])
 def test_pade_coefficients_closed_form_and_scipy(m):
     ck = pade_coefficients(m)
-    closed = [math.comb(m, k) * math.factorial(2 * m - k) / math.factorial(2 * m) for k in range(m + 1)]
+    closed = [
+        math.comb(m, k) * math.factorial(2 * m - k) / math.factorial(2 * m) for k in range(m + 1)
+    ]
     np.testing.assert_allclose(ck, closed, rtol=1e-15)
     # scipy's [m/m] Padé approximant of e^{-x}: numerator P_m(-x), denominator P_m(x)
     taylor = [(-1.0) ** k / math.factorial(k) for k in range(2 * m + 1)]
@@ -62,7 +73,7 @@ def test_pade_position_law_is_the_tustin_image_of_16(m):
     T, beta, mu = 4.0, 0.9, 14.0
     rec, _, _ = position_law("repetitive_pade", pade_order=m, beta=beta, mu_q=mu, period_s=T)
     assert np.max(q_pi_roots(m, beta, T).real) < 0
-    assert np.max(np.abs(np.linalg.eigvals(rec.ss.A))) < 1.0               # stable
+    assert np.max(np.abs(np.linalg.eigvals(rec.ss.A))) < 1.0  # stable
     n_p, d_p, q = pade_polynomials(m, beta)
     f = np.array([0.01, 0.25, 0.5, 1.0, 1.75, m / T])
     x = 2j * math.pi * f * T
@@ -71,20 +82,24 @@ def test_pade_position_law_is_the_tustin_image_of_16(m):
     np.testing.assert_allclose(response(rec.ss, f, TS, 1), 2j * math.pi * f * lam, rtol=1e-5)
     # the delay model P(s) against e^{-s T*} = 1 at the first harmonic: better with m
     assert abs(np.polyval(n_p, 2j * math.pi) / np.polyval(d_p, 2j * math.pi) - 1) < (
-        0.75 if m == 3 else 0.02)
+        0.75 if m == 3 else 0.02
+    )
 
 
 def test_pade_current_law_is_the_tustin_image_of_17():
     T, beta, mu = 4.0, 0.9, 6.0
-    rec, _, _ = current_law("repetitive_pade", pade_order=7, beta=beta, mu_alpha=mu,
-                            mu_delta=2 * mu, period_s=T)
+    rec, _, _ = current_law(
+        "repetitive_pade", pade_order=7, beta=beta, mu_alpha=mu, mu_delta=2 * mu, period_s=T
+    )
     _, d_p, q = pade_polynomials(7, beta)
     f = np.array([0.25, 1.0, 1.75])
     x = 2j * math.pi * f * T
-    np.testing.assert_allclose(response(rec.ss_d, f, TS), -mu * np.polyval(d_p, x) /
-                               np.polyval(q, x), rtol=1e-5)
-    np.testing.assert_allclose(response(rec.ss_q, f, TS), -2 * mu * np.polyval(d_p, x) /
-                               np.polyval(q, x), rtol=1e-5)
+    np.testing.assert_allclose(
+        response(rec.ss_d, f, TS), -mu * np.polyval(d_p, x) / np.polyval(q, x), rtol=1e-5
+    )
+    np.testing.assert_allclose(
+        response(rec.ss_q, f, TS), -2 * mu * np.polyval(d_p, x) / np.polyval(q, x), rtol=1e-5
+    )
 
 
 def basis(t, size=15, period=4.0):
@@ -106,22 +121,25 @@ def test_projection_keeps_the_ball_and_is_plain_inside():
     rng = np.random.default_rng(0)
     z = np.array([0.3, -0.2, 0.1])
     xi = rng.standard_normal(3)
+
     def proj(xi, z, nu, bound):
         out = np.zeros(len(z))
         project(xi, z, nu, bound, out)
         return out
 
-    np.testing.assert_array_equal(proj(xi, z, 0.5, 1.0), xi)           # inside the ball
+    np.testing.assert_array_equal(proj(xi, z, 0.5, 1.0), xi)  # inside the ball
     B, nu = 1.0, 0.5
-    for _ in range(20000):                                             # a steady outward push
+    for _ in range(20000):  # a steady outward push
         z = z + 1e-3 * proj(np.array([5.0, 3.0, -1.0]) + rng.standard_normal(3), z, nu, B)
         assert np.linalg.norm(z) <= B + nu + 1e-2
-    assert np.linalg.norm(z) > B                                        # it did reach the border
+    assert np.linalg.norm(z) > B  # it did reach the border
 
 
 def test_sat_and_phi():
     assert sat(0.5, 1.0, 0.2) == 0.5 and sat(-0.5, 1.0, 0.2) == -0.5
-    assert sat(100.0, 1.0, 0.2) == pytest.approx(1.2) and sat(-100.0, 1.0, 0.2) == pytest.approx(-1.2)
+    assert sat(100.0, 1.0, 0.2) == pytest.approx(1.2) and sat(-100.0, 1.0, 0.2) == pytest.approx(
+        -1.2
+    )
     assert phi_ramp(0.0, 4.0) == 0.0 and phi_ramp(4.0, 4.0) == 1.0 and phi_ramp(2.0, 4.0) == 0.5
 
 
@@ -135,13 +153,15 @@ def disturbance(t):
 
 def per_period_rms(e):
     n = round(PERIOD / DT)
-    return [float(np.sqrt(np.mean(e[i:i + n] ** 2))) for i in range(0, len(e), n)]
+    return [float(np.sqrt(np.mean(e[i : i + n] ** 2))) for i in range(0, len(e), n)]
 
 
 POSITION_CASES = {
     "adaptive_learning": dict(mu_q=50.0, n_fourier=5, bound_q=5.0, nu_q=1.0),
     "repetitive_pade": dict(pade_order=7, beta=0.99, mu_q=3.0, r_q=0.0, sign_b_c=1),
-    "repetitive_delay": dict(mu_q=3.0, bound_q=5.0, delta_s=0.5, r_q=0.0, sign_b_c=1, q_filter_half_width=0),
+    "repetitive_delay": dict(
+        mu_q=3.0, bound_q=5.0, delta_s=0.5, r_q=0.0, sign_b_c=1, q_filter_half_width=0
+    ),
 }
 
 
@@ -160,11 +180,27 @@ def test_position_estimator_learns_a_periodic_signal(algo):
 
 
 CURRENT_CASES = {
-    "adaptive_learning": dict(mu_alpha=2.0, mu_delta=2.0, m_d=5, m_q=5, bound_qd=10.0, bound_qq=10.0,
-                              nu_alpha=1.0, nu_delta=1.0, k_ed=200.0, k_eq=200.0),
+    "adaptive_learning": dict(
+        mu_alpha=2.0,
+        mu_delta=2.0,
+        m_d=5,
+        m_q=5,
+        bound_qd=10.0,
+        bound_qq=10.0,
+        nu_alpha=1.0,
+        nu_delta=1.0,
+        k_ed=200.0,
+        k_eq=200.0,
+    ),
     "repetitive_pade": dict(pade_order=7, beta=0.99, mu_alpha=40.0, mu_delta=40.0),
-    "repetitive_delay": dict(mu_alpha=3.0, mu_delta=3.0, bound_qd=10.0, bound_qq=10.0, delta_s=1.0,
-                             q_filter_half_width=0),
+    "repetitive_delay": dict(
+        mu_alpha=3.0,
+        mu_delta=3.0,
+        bound_qd=10.0,
+        bound_qq=10.0,
+        delta_s=1.0,
+        q_filter_half_width=0,
+    ),
 }
 
 
@@ -172,8 +208,9 @@ CURRENT_CASES = {
 def test_current_estimator_learns_a_periodic_voltage(algo):
     """L0 di/dt = -R i + v + q_hat - d(t), v = -k i: q_hat learns d(t)."""
     L0, R, k = 3.5e-3, 0.4, 9.0
-    rec, st, step = current_law(algo, DT / 10, period_s=PERIOD, inductance_H=L0,
-                                **CURRENT_CASES[algo])
+    rec, st, step = current_law(
+        algo, DT / 10, period_s=PERIOD, inductance_H=L0, **CURRENT_CASES[algo]
+    )
     i, es = 0.0, []
     for n in range(120000):
         t = n * DT / 10
@@ -186,14 +223,17 @@ def test_current_estimator_learns_a_periodic_voltage(algo):
     assert r[9] < r[0] / 10, r
 
 
-@pytest.mark.parametrize("key, value, word", [
-    ("algorithm", "magic", "algorithm"),
-    ("pade_order", 4, "positive odd"),
-    ("beta", 1.0, "beta"),
-    ("beta", 0.0, "beta"),
-    ("mu_q", -1.0, "mu_q"),
-    ("period_s", 0.0, "period_s"),
-])
+@pytest.mark.parametrize(
+    "key, value, word",
+    [
+        ("algorithm", "magic", "algorithm"),
+        ("pade_order", 4, "positive odd"),
+        ("beta", 1.0, "beta"),
+        ("beta", 0.0, "beta"),
+        ("mu_q", -1.0, "mu_q"),
+        ("period_s", 0.0, "period_s"),
+    ],
+)
 def test_bad_pade_parameters_are_refused(key, value, word):
     p = {"algorithm": "repetitive_pade", key: value}
     with pytest.raises(ParameterError) as e:
@@ -213,13 +253,14 @@ def test_bad_adaptive_parameters_are_refused():
 
 
 def test_delay_line_q_filter_is_a_centred_average_of_past_samples():
-    rec, st, _ = position_law("repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=2,
-                              bound_q=100.0)
+    rec, st, _ = position_law(
+        "repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=2, bound_q=100.0
+    )
     assert rec.n == 100 and len(st.line) == 104
     for k in range(150):
         st.line[k % len(st.line)] = float(k)
     # at step 150 the delayed sample is step 50: mean of steps 48..52
     assert delayed(st.line, 150 - rec.n, rec.half_width, 100.0, 1.0) == pytest.approx(50.0)
-    assert delayed(st.line, -3, 2, 100.0, 1.0) == 0.0                  # nothing before t = 0
+    assert delayed(st.line, -3, 2, 100.0, 1.0) == 0.0  # nothing before t = 0
     with pytest.raises(ParameterError, match="q_filter_half_width = 99"):
         position_law("repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=99)

@@ -1,4 +1,5 @@
 """The three modes give the same bag; replay into a fresh speed filter; info, plots, sweep."""
+
 import subprocess
 import sys
 from pathlib import Path
@@ -8,9 +9,9 @@ import pytest
 
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_sim.graph.modes import execute
 from stepper_sim.config import load_run
 from stepper_sim.graph.launcher import DomainLease, node_command, ros_env
+from stepper_sim.graph.modes import execute
 
 from conftest import CONFIG, ROOT
 
@@ -34,13 +35,13 @@ def test_three_modes_write_bit_identical_payloads(tmp_path, name):
         bags[mode] = tmp_path / mode
         execute(mode, cfg, motor, params, 2.0, bags[mode])
     ref = payloads(bags["engine"])
-    assert set(ref) == {t.name for t in c.TOPICS if t.per_step}    # and no fault
+    assert set(ref) == {t.name for t in c.TOPICS if t.per_step}  # and no fault
     for topic, msgs in ref.items():
         assert len(msgs) == 8001
     for mode in ("composed", "processes"):
         got = payloads(bags[mode])
         for topic in ref:
-            assert got[topic] == ref[topic], (mode, topic)    # every stamp and every byte
+            assert got[topic] == ref[topic], (mode, topic)  # every stamp and every byte
 
 
 def run_refilter(bag, out, bandwidth_hz):
@@ -49,15 +50,57 @@ def run_refilter(bag, out, bandwidth_hz):
     env = ros_env(lease.domain_id)
     procs = []
     try:
-        procs.append(subprocess.Popen(node_command(c.RECORDER) + [
-            "--ros-args", "-p", f"bag_path:={out}", "-p", "topics:=['/speed_filter/state']",
-            "-p", "stop_after_s:=1.0"], env=env, stdout=subprocess.DEVNULL))
-        procs.append(subprocess.Popen(node_command(c.SPEED_FILTER) + [
-            "--ros-args", "--params-file", str(CONFIG / "pi_baseline.yaml"), "-p", f"bandwidth_hz:={bandwidth_hz}",
-            "-p", "wait_for_consumers:=false", "-p", "wait_for_recorder:=true"], env=env))
-        player = subprocess.run(node_command("bag_player") + [
-            "--ros-args", "-p", f"bag_path:={bag}", "-p", "topics:=['/motor/encoder']", "-p", "rate:=0.0",
-            "-p", "wait_for_subscribers:=1"], env=env, timeout=120, capture_output=True, text=True)
+        procs.append(
+            subprocess.Popen(
+                node_command(c.RECORDER)
+                + [
+                    "--ros-args",
+                    "-p",
+                    f"bag_path:={out}",
+                    "-p",
+                    "topics:=['/speed_filter/state']",
+                    "-p",
+                    "stop_after_s:=1.0",
+                ],
+                env=env,
+                stdout=subprocess.DEVNULL,
+            )
+        )
+        procs.append(
+            subprocess.Popen(
+                node_command(c.SPEED_FILTER)
+                + [
+                    "--ros-args",
+                    "--params-file",
+                    str(CONFIG / "pi_baseline.yaml"),
+                    "-p",
+                    f"bandwidth_hz:={bandwidth_hz}",
+                    "-p",
+                    "wait_for_consumers:=false",
+                    "-p",
+                    "wait_for_recorder:=true",
+                ],
+                env=env,
+            )
+        )
+        player = subprocess.run(
+            node_command("bag_player")
+            + [
+                "--ros-args",
+                "-p",
+                f"bag_path:={bag}",
+                "-p",
+                "topics:=['/motor/encoder']",
+                "-p",
+                "rate:=0.0",
+                "-p",
+                "wait_for_subscribers:=1",
+            ],
+            env=env,
+            timeout=120,
+            capture_output=True,
+            text=True,
+        )
         assert player.returncode == 0, player.stderr
         assert procs[0].wait(60) == 0
     finally:
@@ -75,11 +118,11 @@ def test_replaying_the_encoder_into_a_fresh_filter_reproduces_it(tmp_path):
     execute("engine", cfg, motor, load_run(cfg, motor), 1.0, bag)
     recorded = [cdr.decode_joint_state(raw)[1:] for _, raw in payloads(bag)[c.SPEED_ESTIMATE.name]]
     same = run_refilter(bag, tmp_path / "same", 20.0)
-    assert same == recorded                                        # exactly, every sample
+    assert same == recorded  # exactly, every sample
     other = run_refilter(bag, tmp_path / "other", 40.0)
     assert len(other) == len(recorded)
     diff = np.array([o[1][0] - r[1][0] for o, r in zip(other, recorded)])
-    assert np.sqrt(np.mean(diff ** 2)) > 1e-3                      # rad/s: measurably different
+    assert np.sqrt(np.mean(diff**2)) > 1e-3  # rad/s: measurably different
 
 
 def stepper(*args):
@@ -89,27 +132,57 @@ def stepper(*args):
 
 def test_info_plots_and_json_from_the_bag_alone(tmp_path):
     bag = tmp_path / "run"
-    r = stepper("run", "--config", str(CONFIG / "repetitive_pade_m7.yaml"), "--duration", "8",
-                "--mode", "engine", "--bag", str(bag))
+    r = stepper(
+        "run",
+        "--config",
+        str(CONFIG / "repetitive_pade_m7.yaml"),
+        "--duration",
+        "8",
+        "--mode",
+        "engine",
+        "--bag",
+        str(bag),
+    )
     assert r.returncode == 0, r.stderr
     info = stepper("info", str(bag))
     assert info.returncode == 0
-    assert "repetitive_pade_m7" in info.stdout and "/motor/encoder" in info.stdout and "32001" in info.stdout
+    assert (
+        "repetitive_pade_m7" in info.stdout
+        and "/motor/encoder" in info.stdout
+        and "32001" in info.stdout
+    )
     assert "pade_order: 7" in info.stdout
     an = stepper("analyze", str(bag), "--window", "4", "8", "--plots", str(tmp_path / "plots"))
     assert an.returncode == 0, an.stderr
     pngs = sorted(p.name for p in (tmp_path / "plots").glob("*.png"))
-    assert pngs == ["current_errors.png", "e_theta.png", "phase_currents.png", "speed_learning.png",
-                    "trial_rms.png"]
+    assert pngs == [
+        "current_errors.png",
+        "e_theta.png",
+        "phase_currents.png",
+        "speed_learning.png",
+        "trial_rms.png",
+    ]
     assert all((tmp_path / "plots" / p).stat().st_size > 10_000 for p in pngs)
     assert "trial" in an.stdout and "    2  [  4.0,   8.0)" in an.stdout
 
 
 def test_sweep_runs_the_grid(tmp_path):
-    r = stepper("sweep", "--config", str(CONFIG / "pi_baseline.yaml"), "--duration", "1",
-                "--set", "position_controller.ki_omega=10.0,40.0", "--no-bag", "--out", str(tmp_path))
+    r = stepper(
+        "sweep",
+        "--config",
+        str(CONFIG / "pi_baseline.yaml"),
+        "--duration",
+        "1",
+        "--set",
+        "position_controller.ki_omega=10.0,40.0",
+        "--no-bag",
+        "--out",
+        str(tmp_path),
+    )
     assert r.returncode == 0, r.stderr
-    rows = [l for l in (tmp_path / "sweep.md").read_text().splitlines() if l.startswith("| point0")]
+    rows = [
+        l for l in (tmp_path / "sweep.md").read_text().splitlines() if l.startswith("| point0")
+    ]
     assert len(rows) == 2
     values = [float(l.split("|")[-2]) for l in rows]
     assert values[0] != values[1]
@@ -119,16 +192,34 @@ def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
     r = stepper("compare", "--out", str(tmp_path), "--duration", "36")
     assert r.returncode == 0, r.stderr
     report = (tmp_path / "report.md").read_text()
-    for words in ("Table II", "Table III", "| adaptive_learning_n15 |", "| repetitive_pade_m3 |", "2.400e-03",
-                  "1.460e-02", "convergence.png", "More Fourier terms", "higher Padé order",
-                  "Learning in the current loops", "first trial", "similar steady-state"):
+    for words in (
+        "Table II",
+        "Table III",
+        "| adaptive_learning_n15 |",
+        "| repetitive_pade_m3 |",
+        "2.400e-03",
+        "1.460e-02",
+        "convergence.png",
+        "More Fourier terms",
+        "higher Padé order",
+        "Learning in the current loops",
+        "first trial",
+        "similar steady-state",
+    ):
         assert words in report, words
     assert (tmp_path / "convergence.png").stat().st_size > 10_000
     import json
 
     res = json.loads((tmp_path / "results.json").read_text())
     # the paper's orderings, as measured by the compiled kernel
-    assert res["adaptive_learning_n15"]["rms_e_theta_rad"] < res["adaptive_learning_n5"]["rms_e_theta_rad"]
-    assert res["repetitive_pade_m7"]["rms_e_theta_rad"] < res["repetitive_pade_m3"]["rms_e_theta_rad"]
-    assert res["pi_baseline"]["rms_e_theta_rad"] > 3 * res["adaptive_learning_n15"]["rms_e_theta_rad"]
+    assert (
+        res["adaptive_learning_n15"]["rms_e_theta_rad"]
+        < res["adaptive_learning_n5"]["rms_e_theta_rad"]
+    )
+    assert (
+        res["repetitive_pade_m7"]["rms_e_theta_rad"] < res["repetitive_pade_m3"]["rms_e_theta_rad"]
+    )
+    assert (
+        res["pi_baseline"]["rms_e_theta_rad"] > 3 * res["adaptive_learning_n15"]["rms_e_theta_rad"]
+    )
     assert "Table II" in r.stdout

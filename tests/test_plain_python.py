@@ -1,5 +1,6 @@
 """The same source without the compiler: ``NUMBA_DISABLE_JIT=1`` runs every block as plain
 Python, and the closed loop gives the compiled loop's numbers."""
+
 import os
 import subprocess
 import sys
@@ -12,8 +13,13 @@ from stepper_sim.graph.engine import run_engine
 
 from conftest import CONFIG, ROOT
 
-SETS = ["pi_baseline", "adaptive_learning_n15", "repetitive_pade_m7", "repetitive_delay",
-        "adaptive_learning_n15_pi_current"]
+SETS = [
+    "pi_baseline",
+    "adaptive_learning_n15",
+    "repetitive_pade_m7",
+    "repetitive_delay",
+    "adaptive_learning_n15_pi_current",
+]
 DURATION = 0.05
 
 SCRIPT = """
@@ -32,8 +38,13 @@ def test_plain_python_loop_matches_the_compiled_loop(tmp_path, name):
     cfg, motor = CONFIG / f"{name}.yaml", CONFIG / "motor.yaml"
     out = tmp_path / "plain.npz"
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
-    subprocess.run([sys.executable, "-c", SCRIPT, str(cfg), str(motor), str(DURATION), str(out)],
-                   env=env, cwd=ROOT, check=True, timeout=300)
+    subprocess.run(
+        [sys.executable, "-c", SCRIPT, str(cfg), str(motor), str(DURATION), str(out)],
+        env=env,
+        cwd=ROOT,
+        check=True,
+        timeout=300,
+    )
     plain = np.load(out)
     fast = run_engine(load_run(cfg, motor), DURATION)
     assert set(plain.files) == set(fast)

@@ -1,16 +1,22 @@
 """Physics of the plant block: torque, back-EMF, energy, integration, encoder, sensors, drive."""
+
 import math
 
 import numpy as np
 import pytest
 
-from conftest import CONFIG, ideal_plant, plant_values
 from stepper_sim.errors import PlantTrip
 from stepper_sim.model.plant import G, MotorPlant, SensorNoise, derivative, plant_params
 
+from conftest import CONFIG, ideal_plant, plant_values
+
 SINUSOIDAL = dict(flux_harmonic_ratios=[1.0, 0.0, 0.0, 0.0], cogging_torques_Nm=[0.0])
-TRUE = {n: i - 2 for i, n in enumerate(__import__("stepper_interfaces.contract", fromlist=["x"])
-                                       .TRUE_STATE_LAYOUT.fields)}
+TRUE = {
+    n: i - 2
+    for i, n in enumerate(
+        __import__("stepper_interfaces.contract", fromlist=["x"]).TRUE_STATE_LAYOUT.fields
+    )
+}
 
 
 def f(p, x, u_a=0.0, u_b=0.0):
@@ -28,22 +34,24 @@ def torque(p, theta, i_a, i_b):
 
 
 def torque_curve(p, i_a, i_b, n=2001):
-    th = np.linspace(0.0, 2 * math.pi / p.N_r, n)          # one electrical period
+    th = np.linspace(0.0, 2 * math.pi / p.N_r, n)  # one electrical period
     return np.array([torque(p, t, i_a, i_b) for t in th])
 
 
 def test_static_torque_one_phase_is_minus_km_i_sin():
     p = plant_params(ideal_plant(**SINUSOIDAL))
     th = np.linspace(0.0, 2 * math.pi / 50, 2001)
-    np.testing.assert_allclose(torque_curve(p, 2.0, 0.0), -0.31 * 2.0 * np.sin(50 * th),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        torque_curve(p, 2.0, 0.0), -0.31 * 2.0 * np.sin(50 * th), atol=1e-12
+    )
 
 
 def test_stall_torque_both_phases_6A_near_2_6_Nm():
     ideal = plant_params(ideal_plant(**SINUSOIDAL))
-    assert np.max(torque_curve(ideal, 6.0, 6.0)) == pytest.approx(math.sqrt(2) * 0.31 * 6.0,
-                                                                 rel=1e-5)
-    default = plant_params(ideal_plant())           # with the flux harmonics of config/motor.yaml
+    assert np.max(torque_curve(ideal, 6.0, 6.0)) == pytest.approx(
+        math.sqrt(2) * 0.31 * 6.0, rel=1e-5
+    )
+    default = plant_params(ideal_plant())  # with the flux harmonics of config/motor.yaml
     assert np.max(torque_curve(default, 6.0, 6.0)) == pytest.approx(2.6, rel=0.05)
 
 
@@ -56,7 +64,7 @@ def test_flux_harmonics_enter_eta_q_and_eta_d_as_in_1():
         a = 50 * th
         eta_q = 0.31 * sum(j * rj * math.cos((j - 1) * a) for j, rj in enumerate(r, 1))
         eta_d = -0.31 * sum(j * rj * math.sin((j - 1) * a) for j, rj in enumerate(r, 1))
-        i_q, i_d = 1.5, 0.7       # phase currents of these d, q currents (inverse Park)
+        i_q, i_d = 1.5, 0.7  # phase currents of these d, q currents (inverse Park)
         ia_q, ib_q = -math.sin(a) * i_q, math.cos(a) * i_q
         ia_d, ib_d = math.cos(a) * i_d, math.sin(a) * i_d
         assert torque(p, th, ia_q, ib_q) == pytest.approx(eta_q * i_q, rel=1e-12)
@@ -69,22 +77,23 @@ def test_cogging_and_load_torque_and_the_masses():
     v = ideal_plant()
     p = plant_params(v)
     bar, ball, lb, arm = 0.165, 0.285, 0.21, 0.23
-    assert p.J == pytest.approx(1.4e-4 + bar * lb ** 2 / 3 + ball * arm ** 2, rel=1e-14)
+    assert p.J == pytest.approx(1.4e-4 + bar * lb**2 / 3 + ball * arm**2, rel=1e-14)
     assert p.mgl == pytest.approx(G * (bar * lb / 2 + ball * arm), rel=1e-14)
     assert p.J == pytest.approx(1.78e-2, rel=0.01) and p.mgl == pytest.approx(0.81, rel=0.01)
     for th in (0.3, 1.0, 2.5):
-        acc = f(p, (th, 0.0, 0.0, 0.0))[1]                  # no current, at rest
+        acc = f(p, (th, 0.0, 0.0, 0.0))[1]  # no current, at rest
         expected = -(0.08 * math.sin(4 * 50 * th) + p.mgl * math.sin(th)) / p.J
         assert acc == pytest.approx(expected, rel=1e-12)
     assert f(p, (1.0, 2.0, 0.0, 0.0))[1] - f(p, (1.0, 0.0, 0.0, 0.0))[1] == pytest.approx(
-        -2e-3 * 2.0 / p.J, rel=1e-9)                        # viscous friction D omega
+        -2e-3 * 2.0 / p.J, rel=1e-9
+    )  # viscous friction D omega
 
 
 def test_back_emf_amplitude_is_km_omega():
     omega = 3.0
     p = plant_params(ideal_plant(**SINUSOIDAL))
     th = np.linspace(0.0, 2 * math.pi / 50, 997)
-    e = np.array([-p.L0 * f(p, (t, omega, 0.0, 0.0))[2:] for t in th])   # L0 di/dt = -e
+    e = np.array([-p.L0 * f(p, (t, omega, 0.0, 0.0))[2:] for t in th])  # L0 di/dt = -e
     assert np.max(np.abs(e[:, 0])) == pytest.approx(0.31 * omega, rel=1e-4)
     np.testing.assert_allclose(np.hypot(e[:, 0], e[:, 1]), 0.31 * omega, rtol=1e-9)
     np.testing.assert_allclose(e[:, 0], -0.31 * omega * np.sin(50 * th), atol=1e-12)
@@ -94,7 +103,7 @@ def stored_energy(p, x):
     """Kinetic + gravity + cogging + magnetic energy [J] (zero level arbitrary)."""
     theta, omega, ia, ib = x
     cog = -sum(cj * math.cos(j * p.N_r * theta) / (j * p.N_r) for j, cj in enumerate(p.cog, 4))
-    return 0.5 * p.J * omega ** 2 - p.mgl * math.cos(theta) + cog + 0.5 * p.L0 * (ia * ia + ib * ib)
+    return 0.5 * p.J * omega**2 - p.mgl * math.cos(theta) + cog + 0.5 * p.L0 * (ia * ia + ib * ib)
 
 
 def test_energy_balance_of_a_driven_run():
@@ -106,7 +115,7 @@ def test_energy_balance_of_a_driven_run():
     p = plant.p
     x0 = plant.x
     e_in = copper = friction = work = 0.0
-    for k in range(20000):                           # 0.2 s, rotating field at 10 Hz electrical
+    for k in range(20000):  # 0.2 s, rotating field at 10 Hz electrical
         t = k * h
         ua, ub = 6 * math.cos(2 * math.pi * 10 * t), 6 * math.sin(2 * math.pi * 10 * t)
         a = plant.x
@@ -114,12 +123,12 @@ def test_energy_balance_of_a_driven_run():
         plant.step(ua, ub)
         b = plant.x
         tb = torque(p, b[0], b[2], b[3])
-        e_in += h * (ua * (a[2] + b[2]) + ub * (a[3] + b[3])) / 2          # trapezoid, u constant
+        e_in += h * (ua * (a[2] + b[2]) + ub * (a[3] + b[3])) / 2  # trapezoid, u constant
         copper += h * p.R * (a[2] ** 2 + a[3] ** 2 + b[2] ** 2 + b[3] ** 2) / 2
         friction += h * p.D * (a[1] ** 2 + b[1] ** 2) / 2
         work += h * (ta * a[1] + tb * b[1]) / 2
     x1 = plant.x
-    assert e_in > 0.5 and abs(x1[0] - math.pi) > 0.05      # a real exchange; the link moved
+    assert e_in > 0.5 and abs(x1[0] - math.pi) > 0.05  # a real exchange; the link moved
     stored = stored_energy(p, x1) - stored_energy(p, x0)
     assert copper + friction + stored == pytest.approx(e_in, rel=1e-5)
     mech = stored_energy(p, (*x1[:2], 0, 0)) - stored_energy(p, (*x0[:2], 0, 0))
@@ -148,7 +157,7 @@ def test_convergence_justifies_the_configured_rk4_steps(electrical_hz):
     quantum, lsb = 2 * math.pi / 4000, 20.0 / 4096
     assert e1[0] < 1e-3 * quantum
     assert max(e1[2], e1[3]) < 1e-3 * lsb
-    assert max(e1[2], e1[3]) / max(e2[2], e2[3], 1e-300) > 8      # 4th order: 16 in theory
+    assert max(e1[2], e1[3]) / max(e2[2], e2[3], 1e-300) > 8  # 4th order: 16 in theory
 
 
 def test_encoder_is_quantised_never_the_true_angle():
@@ -157,8 +166,8 @@ def test_encoder_is_quantised_never_the_true_angle():
     for theta in np.linspace(2.0, 4.0, 257):
         p.x = (theta, 0.0, 0.0, 0.0)
         m = p.measure()[0]
-        assert m / q == pytest.approx(round(m / q), abs=1e-9)    # a whole count
-        assert 0.0 <= theta - m < q + 1e-12                        # floor of the true angle
+        assert m / q == pytest.approx(round(m / q), abs=1e-9)  # a whole count
+        assert 0.0 <= theta - m < q + 1e-12  # floor of the true angle
 
 
 def test_hall_sensors_offset_adc_and_noise():
@@ -168,34 +177,34 @@ def test_hall_sensors_offset_adc_and_noise():
     _, ia, ib = p.measure()
     assert ia == pytest.approx(round(1.1 / lsb) * lsb, abs=1e-15)
     assert ib == pytest.approx(round(1.8 / lsb) * lsb, abs=1e-15)
-    p.x = (math.pi, 0.0, 30.0, -30.0)                            # clipped to the +/- 10 A range
+    p.x = (math.pi, 0.0, 30.0, -30.0)  # clipped to the +/- 10 A range
     assert p.measure()[1:] == pytest.approx((10.0, -10.0), abs=lsb)
     noisy = MotorPlant(plant_values(current_noise_std_A=0.05, current_adc_bits=0, seed=3))
     noisy.x = (math.pi, 0.0, 1.0, -0.5)
     s = np.array([noisy.measure()[1:] for _ in range(8000)])
     assert s.mean(axis=0) == pytest.approx([1.0, -0.5], abs=4 * 0.05 / math.sqrt(8000))
     assert s.std(axis=0) == pytest.approx([0.05, 0.05], rel=0.05)
-    assert abs(np.corrcoef(s[:, 0], s[:, 1])[0, 1]) < 0.05            # independent channels
+    assert abs(np.corrcoef(s[:, 0], s[:, 1])[0, 1]) < 0.05  # independent channels
     again = MotorPlant(plant_values(current_noise_std_A=0.05, current_adc_bits=0, seed=3))
     again.x = (math.pi, 0.0, 1.0, -0.5)
-    assert again.measure()[1:] == tuple(s[0])                         # seeded
+    assert again.measure()[1:] == tuple(s[0])  # seeded
 
 
 def test_noise_rows_are_the_samples_next_gives():
     """The engine draws a run's noise in one call: the very samples the node draws one by one."""
     one, bulk = SensorNoise(0.05, 7), SensorNoise(0.05, 7)
     stepped = np.array([one.next() for _ in range(9000)])
-    rows = np.concatenate([bulk.rows(100), bulk.rows(8900)])            # across a 4096 block
+    rows = np.concatenate([bulk.rows(100), bulk.rows(8900)])  # across a 4096 block
     assert np.array_equal(rows, stepped)
     assert np.array_equal(SensorNoise(0.0, 1).rows(3), np.zeros((3, 2)))
 
 
 def test_bus_saturation_and_supply_current_limit():
     p = MotorPlant(ideal_plant())
-    p.step(200.0, 0.0)                                    # beyond the 80 V bus
+    p.step(200.0, 0.0)  # beyond the 80 V bus
     assert p.s.u[0] == pytest.approx(80.0)
     assert p.true_state()[TRUE["voltage_saturated"]] == 1.0
-    p.x = (math.pi, 0.0, 12.0, 0.0)                       # 12 A drawn at full duty > 10 A limit
+    p.x = (math.pi, 0.0, 12.0, 0.0)  # 12 A drawn at full duty > 10 A limit
     p.step(80.0, 0.0)
     assert p.true_state()[TRUE["supply_current_limited"]] == 1.0
     assert p.s.u[0] == pytest.approx(80.0 * 10.0 / 12.0)
@@ -225,8 +234,8 @@ def test_drive_trips_on_overcurrent_and_stays_off():
     p = MotorPlant(ideal_plant(trip_current_A=5.0))
     with pytest.raises(PlantTrip) as e:
         for _ in range(4000):
-            p.step(40.0, 0.0)                            # 40 V on 0.4 ohm: far beyond 5 A
+            p.step(40.0, 0.0)  # 40 V on 0.4 ohm: far beyond 5 A
     assert e.value.fault == "overcurrent" and e.value.values["i_a_A"] > 5.0
     assert tuple(p.s.u) == (0.0, 0.0)
     with pytest.raises(PlantTrip):
-        p.step(0.0, 0.0)                                 # a tripped drive stays tripped
+        p.step(0.0, 0.0)  # a tripped drive stays tripped

@@ -1,10 +1,12 @@
 """The Kalman speed filter: 20 Hz bandwidth, measured by a sweep of the block."""
+
 import math
 
 import numpy as np
 import pytest
 
-from stepper_control.kalman import SpeedFilter as _SpeedFilter, bandwidth_hz, speed_response
+from stepper_control.kalman import SpeedFilter as _SpeedFilter
+from stepper_control.kalman import bandwidth_hz, speed_response
 from stepper_sim.config import validate_section
 
 
@@ -19,17 +21,19 @@ def swept_gain(filt, f_hz, amp=0.05, periods=12):
     t = np.arange(n) * ts
     theta = math.pi + amp * np.sin(2 * math.pi * f_hz * t)
     w_hat = np.array([filt.step(th)[1] for th in theta])
-    tail = slice(n // 2, n)                                # steady state: last half
+    tail = slice(n // 2, n)  # steady state: last half
     ref = np.exp(-2j * math.pi * f_hz * t[tail])
-    est = 2 * np.mean(w_hat[tail] * ref)                    # complex amplitude at f
+    est = 2 * np.mean(w_hat[tail] * ref)  # complex amplitude at f
     return abs(est) / (amp * 2 * math.pi * f_hz)
 
 
 @pytest.mark.parametrize("model", ["constant_velocity", "constant_acceleration"])
 def test_bandwidth_is_20_hz(model):
     f = SpeedFilter({"model": model})
-    assert bandwidth_hz(f.p.K[:f.p.order, None]) == pytest.approx(20.0, rel=0.10)
-    assert swept_gain(SpeedFilter({"model": model}), 20.0) == pytest.approx(1 / math.sqrt(2), rel=0.10)
+    assert bandwidth_hz(f.p.K[: f.p.order, None]) == pytest.approx(20.0, rel=0.10)
+    assert swept_gain(SpeedFilter({"model": model}), 20.0) == pytest.approx(
+        1 / math.sqrt(2), rel=0.10
+    )
 
 
 def test_two_state_filter_is_a_20_hz_butterworth():
@@ -43,7 +47,7 @@ def test_two_state_filter_is_a_20_hz_butterworth():
 def test_constant_speed_is_estimated_without_bias():
     f = SpeedFilter()
     q = 2 * math.pi / 4000
-    for k in range(8000):                                  # 2 rad/s through the quantiser
+    for k in range(8000):  # 2 rad/s through the quantiser
         th = math.pi + 2.0 * k * f.p.ts
         _, w = f.step(math.floor(th / q) * q)
     assert w == pytest.approx(2.0, rel=0.02)

@@ -1,3 +1,5 @@
+"""ament_python package setup (colcon, or pip on a machine without ROS)."""
+
 from setuptools import find_packages, setup
 
 package_name = "stepper_control"
@@ -12,11 +14,14 @@ setup(
     ],
     install_requires=["setuptools", "numpy", "scipy"],
     zip_safe=True,
-    description="Kalman speed filter, reference generator, position/learning controller and current loop of the learning position controls for hybrid step motors.",
+    description="Kalman speed filter, reference generator, position/learning controller and "
+    "current loop of the learning position controls for hybrid step motors.",
     license="Apache-2.0",
-    entry_points={"console_scripts": [
-        "speed_filter = stepper_control.nodes.speed_filter:main",
-        "position_controller = stepper_control.nodes.position_controller:main",
-        "current_controller = stepper_control.nodes.current_controller:main",
-    ]},
+    entry_points={
+        "console_scripts": [
+            "speed_filter = stepper_control.nodes.speed_filter:main",
+            "position_controller = stepper_control.nodes.position_controller:main",
+            "current_controller = stepper_control.nodes.current_controller:main",
+        ]
+    },
 )

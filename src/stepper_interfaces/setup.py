@@ -1,3 +1,5 @@
+"""ament_python package setup (colcon, or pip on a machine without ROS)."""
+
 from setuptools import find_packages, setup
 
 package_name = "stepper_interfaces"
@@ -12,7 +14,8 @@ setup(
     ],
     install_requires=["setuptools"],
     zip_safe=True,
-    description="Topic contract of the stepper learning-control graph: topic names, QoS, Float64MultiArray layouts, parameter declarations and node helpers.",
+    description="Topic contract of the stepper learning-control graph: topic names, QoS, "
+    "Float64MultiArray layouts, parameter declarations and node helpers.",
     license="Apache-2.0",
     entry_points={"console_scripts": []},
 )

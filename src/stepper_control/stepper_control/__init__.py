@@ -1,0 +1,1 @@
+"""The control blocks of the paper: speed filter, reference, controllers, laws."""

@@ -28,26 +28,65 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from stepper_interfaces.contract import CURRENT_OUTPUT_LAYOUT, POSITION_OUTPUT_LAYOUT, SAMPLE_TIME_S
+from stepper_interfaces.contract import (
+    CURRENT_OUTPUT_LAYOUT,
+    POSITION_OUTPUT_LAYOUT,
+    SAMPLE_TIME_S,
+)
 from stepper_interfaces.params import ParamSpec
 
 from .jit import bind, njit
-from .laws import (CURRENT_LAWS, POSITION_LAWS, current_law_step, import_law_modules,
-                   position_law_step)
+from .laws import (
+    CURRENT_LAWS,
+    POSITION_LAWS,
+    compiled_for,
+    current_law_step,
+    import_law_modules,
+    position_law_step,
+)
 from .reference import ReferenceParams, reference_params, reference_state, reference_step
 
-__all__ = ["POSITION_COMMON", "CURRENT_COMMON", "position_specs", "current_specs",
-           "PositionParams", "PositionState", "position_params", "position_step",
-           "CurrentParams", "CurrentState", "current_params", "current_step",
-           "PositionController", "CurrentController", "I_D_REF", "I_Q_REF", "DLEARNING"]
+__all__ = [
+    "POSITION_COMMON",
+    "CURRENT_COMMON",
+    "position_specs",
+    "current_specs",
+    "PositionParams",
+    "PositionState",
+    "position_params",
+    "position_step",
+    "CurrentParams",
+    "CurrentState",
+    "current_params",
+    "current_step",
+    "PositionController",
+    "CurrentController",
+    "I_D_REF",
+    "I_Q_REF",
+    "DLEARNING",
+]
 
-_KNOWN = ("rotor_teeth", 50, "N_r, number of rotor teeth [-] (known to the controller, "
-          "section II)", 1, 1000)
-_L0 = ("inductance_H", 3.5e-3, "L0, phase self inductance [H] (known to the controller, "
-       "section II)", 1e-6, 1.0)
+_KNOWN = (
+    "rotor_teeth",
+    50,
+    "N_r, number of rotor teeth [-] (known to the controller, section II)",
+    1,
+    1000,
+)
+_L0 = (
+    "inductance_H",
+    3.5e-3,
+    "L0, phase self inductance [H] (known to the controller, section II)",
+    1e-6,
+    1.0,
+)
 _PERIOD = ("period_s", 4.0, "T*, period of the reference [s] (paper: 4 s)", 1e-3, 1e4)
-_MODULES = ("law_modules", [""], "Python modules imported before the law is chosen, each "
-            "registering laws of its own (stepper_control.laws); none by default")
+_MODULES = (
+    "law_modules",
+    [""],
+    "Python modules imported before the law is chosen, each "
+    "registering laws of its own (stepper_control.laws); none by default",
+)
 
 POSITION_COMMON = (
     ParamSpec("algorithm", "pi", "position law (stepper_control.laws)"),
@@ -55,11 +94,17 @@ POSITION_COMMON = (
     ParamSpec(*_KNOWN),
     ParamSpec(*_L0),
     ParamSpec(*_PERIOD),
-    ParamSpec("reference_amplitude_rad", 1.2, "amplitude of the input of filter (20) [rad]",
-              0.0, 100.0),
+    ParamSpec(
+        "reference_amplitude_rad", 1.2, "amplitude of the input of filter (20) [rad]", 0.0, 100.0
+    ),
     ParamSpec("reference_pole_rad_s", 12.0, "triple pole of filter (20) [rad/s]", 1e-3, 1e4),
-    ParamSpec("reference_offset_rad", math.pi, "offset of theta* so that theta*(0) = theta(0) "
-              "[rad]", -1e6, 1e6),
+    ParamSpec(
+        "reference_offset_rad",
+        math.pi,
+        "offset of theta* so that theta*(0) = theta(0) [rad]",
+        -1e6,
+        1e6,
+    ),
     ParamSpec("k_theta", 13.0, "k_theta of (2) [1/s] (paper: 13)", 1e-9, 1e6),
     ParamSpec("k_omega", 5.0, "k_omega of (10) [A s/rad] (paper: 5)", 1e-9, 1e6),
     ParamSpec("k_v", -2.0, "k_v of (10) [A/rad] (paper: -2)", -1e6, 1e6),
@@ -77,16 +122,21 @@ CURRENT_COMMON = (
     ParamSpec("r_q", 3.5e-3, "r_q of (11) [H] (paper: r_q = L0)", 1e-9, 1e3),
 )
 
-I_D_REF, I_Q_REF, DLEARNING = (POSITION_OUTPUT_LAYOUT.index[k] - 2 for k in
-                                ("i_d_ref_A", "i_q_ref_A", "dlearning_A_s"))
+I_D_REF, I_Q_REF, DLEARNING = (
+    POSITION_OUTPUT_LAYOUT.index[k] - 2 for k in ("i_d_ref_A", "i_q_ref_A", "dlearning_A_s")
+)
 """Where the current loop's inputs sit among the position controller's output values."""
 
 
 def _specs(common, laws, values: dict, where: str):
     import_law_modules(common[1].validate(values.get("law_modules", [""]), where), where)
     algo = values.get("algorithm", common[0].default)
-    spec = ParamSpec(common[0].name, common[0].default,
-                     common[0].description + ": " + ", ".join(laws), choices=tuple(laws))
+    spec = ParamSpec(
+        common[0].name,
+        common[0].default,
+        common[0].description + ": " + ", ".join(laws),
+        choices=tuple(laws),
+    )
     spec.validate(algo, where)
     return (spec,) + common[1:] + laws[algo].params
 
@@ -104,20 +154,13 @@ def current_specs(values: dict | None = None, where: str = "current_controller: 
 class PositionParams(NamedTuple):
     """The position controller's record."""
 
-    ts: float
-    """Sample time [s]."""
-    N_r: float
-    """Rotor teeth [-]."""
-    k_theta: float
-    """k_theta of (2) [1/s]."""
-    k_omega: float
-    """k_omega of (10) [A s/rad]."""
-    k_v: float
-    """k_v of (10) [A/rad]."""
-    reference: ReferenceParams
-    """The reference filter (20)."""
-    law: Any
-    """The selected law's record."""
+    ts: float  # Sample time [s]
+    N_r: float  # Rotor teeth [-]
+    k_theta: float  # k_theta of (2) [1/s]
+    k_omega: float  # k_omega of (10) [A s/rad]
+    k_v: float  # k_v of (10) [A/rad]
+    reference: ReferenceParams  # The reference filter (20)
+    law: Any  # The selected law's record
 
 
 class PositionState(NamedTuple):
@@ -132,10 +175,16 @@ class PositionState(NamedTuple):
 def position_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[PositionParams, PositionState]:
     """The record and a fresh state from validated :func:`position_specs` values ``v``."""
     law, law_state = POSITION_LAWS[v["algorithm"]].build(v, ts)
-    ref = reference_params(v["reference_amplitude_rad"], v["period_s"],
-                           v["reference_pole_rad_s"], v["reference_offset_rad"], ts)
-    rec = PositionParams(ts, float(v["rotor_teeth"]), v["k_theta"], v["k_omega"], v["k_v"],
-                         ref, law)
+    ref = reference_params(
+        v["reference_amplitude_rad"],
+        v["period_s"],
+        v["reference_pole_rad_s"],
+        v["reference_offset_rad"],
+        ts,
+    )
+    rec = PositionParams(
+        ts, float(v["rotor_teeth"]), v["k_theta"], v["k_omega"], v["k_v"], ref, law
+    )
     x = reference_state(v["reference_amplitude_rad"], v["period_s"])
     return rec, PositionState(np.zeros(1, np.int64), x, np.zeros(len(x)), law_state)
 
@@ -150,37 +199,29 @@ def position_step(p, s, theta_meas, omega_hat, i_a, i_b, out):
     s.k[0] = k + 1
     t = k * p.ts
     th_ref, dth_ref, _ = reference_step(p.reference, s.reference, s.tmp)
-    e_theta = theta_meas - th_ref                              # (3)
-    omega_ref = -p.k_theta * e_theta + dth_ref                 # (2)
-    e_omega = omega_hat - omega_ref                            # (3)
+    e_theta = theta_meas - th_ref  # (3)
+    omega_ref = -p.k_theta * e_theta + dth_ref  # (2)
+    e_omega = omega_hat - omega_ref  # (3)
     x = p.N_r * theta_meas
-    i_q = -math.sin(x) * i_a + math.cos(x) * i_b               # Park transform, q axis
+    i_q = -math.sin(x) * i_a + math.cos(x) * i_b  # Park transform, q axis
     base = -p.k_omega * e_omega - p.k_v * e_theta
     learn, dlearn = position_law_step(p.law, s.law, k, t, e_theta, e_omega, i_q, base)
     out[0], out[1], out[2], out[3], out[4] = th_ref, dth_ref, theta_meas, e_theta, omega_ref
     out[5], out[6], out[7], out[8] = omega_hat, e_omega, learn, dlearn
-    out[9], out[10] = 0.0, base + learn                        # i_d* = 0, i_q* of (10)
+    out[9], out[10] = 0.0, base + learn  # i_d* = 0, i_q* of (10)
 
 
 class CurrentParams(NamedTuple):
     """The current controller's record."""
 
-    ts: float
-    """Sample time [s]."""
-    N_r: float
-    """Rotor teeth [-]."""
-    L0: float
-    """Phase inductance [H]."""
-    k_id: float
-    """k_id of (11) [1/s]."""
-    k_iq: float
-    """k_iq of (11) [1/s]."""
-    r_d: float
-    """r_d of (11) [H]."""
-    r_q: float
-    """r_q of (11) [H]."""
-    law: Any
-    """The selected law's record."""
+    ts: float  # Sample time [s]
+    N_r: float  # Rotor teeth [-]
+    L0: float  # Phase inductance [H]
+    k_id: float  # k_id of (11) [1/s]
+    k_iq: float  # k_iq of (11) [1/s]
+    r_d: float  # r_d of (11) [H]
+    r_q: float  # r_q of (11) [H]
+    law: Any  # The selected law's record
 
 
 class CurrentState(NamedTuple):
@@ -193,8 +234,16 @@ class CurrentState(NamedTuple):
 def current_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[CurrentParams, CurrentState]:
     """The record and a fresh state from validated :func:`current_specs` values ``v``."""
     law, law_state = CURRENT_LAWS[v["algorithm"]].build(v, ts)
-    rec = CurrentParams(ts, float(v["rotor_teeth"]), v["inductance_H"], v["k_id"], v["k_iq"],
-                        v["r_d"], v["r_q"], law)
+    rec = CurrentParams(
+        ts,
+        float(v["rotor_teeth"]),
+        v["inductance_H"],
+        v["k_id"],
+        v["k_iq"],
+        v["r_d"],
+        v["r_q"],
+        law,
+    )
     return rec, CurrentState(np.zeros(1, np.int64), law_state)
 
 
@@ -209,16 +258,17 @@ def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearn
     s.k[0] = k + 1
     x = p.N_r * theta_meas
     c, sn = math.cos(x), math.sin(x)
-    i_d = c * i_a + sn * i_b                                   # Park transform
+    i_d = c * i_a + sn * i_b  # Park transform
     i_q = -sn * i_a + c * i_b
     e_id, e_iq = i_d - i_d_ref, i_q - i_q_ref
     L0, nw = p.L0, p.N_r * omega_hat
-    v_d = L0 * (-nw * i_q - p.k_id / p.r_d * e_id)             # (11) without learning terms
+    v_d = L0 * (-nw * i_q - p.k_id / p.r_d * e_id)  # (11) without learning terms
     v_q = L0 * (nw * i_d - p.k_iq / p.r_q * e_iq + dlearning)
-    q_d, q_q = current_law_step(p.law, s.law, k, k * p.ts, e_id, e_iq, omega_hat, i_d, i_q,
-                                v_d, v_q)
-    u_d, u_q = v_d + q_d, v_q + q_q                            # (11)
-    out[0] = c * u_d - sn * u_q                                # inverse Park transform
+    q_d, q_q = current_law_step(
+        p.law, s.law, k, k * p.ts, e_id, e_iq, omega_hat, i_d, i_q, v_d, v_q
+    )
+    u_d, u_q = v_d + q_d, v_q + q_q  # (11)
+    out[0] = c * u_d - sn * u_q  # inverse Park transform
     out[1] = sn * u_d + c * u_q
     out[2], out[3], out[4], out[5] = u_d, u_q, i_d, i_q
     out[6], out[7], out[8], out[9] = e_id, e_iq, q_d, q_q
@@ -234,7 +284,8 @@ class PositionController:
     def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
         self.p, self.s = position_params(values, ts)
         self.out = np.zeros(POSITION_OUTPUT_LAYOUT.size - 2)
-        self._step = bind(position_step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self.out)
+        step = compiled_for(position_step, self.p.law)
+        self._step = bind(step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self.out)
 
     def step(self, theta_meas, omega_hat, i_a, i_b) -> tuple:
         """The output values of one sample (call once per sample, in order)."""
@@ -253,11 +304,12 @@ class CurrentController:
     def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
         self.p, self.s = current_params(values, ts)
         self.out = np.zeros(CURRENT_OUTPUT_LAYOUT.size - 2)
-        self._step = bind(current_step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                          self.out)
+        step = compiled_for(current_step, self.p.law)
+        self._step = bind(step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self.out)
 
     def step(self, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning) -> tuple:
         """The output values of one sample (call once per sample, in order)."""
-        self._step(self.p, self.s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning,
-                   self.out)
+        self._step(
+            self.p, self.s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning, self.out
+        )
         return tuple(self.out.tolist())

@@ -16,24 +16,24 @@ set): an edit of any block starts a fresh cache.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
+import types
 from pathlib import Path
 
-__all__ = ["njit", "bind", "enabled", "note_law_source"]
+__all__ = ["njit", "bind", "enabled", "uncached"]
 
 
 def _cache_dir() -> str:
-    import importlib.util
-
     roots = [Path(__file__).resolve().parent]
-    sim = importlib.util.find_spec("stepper_sim")      # found, not imported
+    sim = importlib.util.find_spec("stepper_sim")  # found, not imported
     if sim is not None and sim.submodule_search_locations:
         roots += [Path(p) for p in sim.submodule_search_locations]
     digest = hashlib.sha256()
     for root in roots:
         for f in sorted(root.rglob("*.py")) if root.is_dir() else ():
             text = f.read_bytes()
-            if b"@njit" in text:                 # the files of compiled functions
+            if b"@njit" in text:  # the files of compiled functions
                 digest.update(text)
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     return str(base / "stepper" / "numba" / digest.hexdigest()[:16])
@@ -66,23 +66,20 @@ def bind(fn, *args):
     return fn.compile(tuple(numba.typeof(a) for a in args))
 
 
-COMPOSING = ("controllers.position_step", "controllers.current_step", "engine.loop")
-"""The cached functions that carry the machine code of the laws they call."""
+def uncached(fn, **callees):
+    """A twin of the compiled function ``fn`` that is never cached, calling ``callees``
+    (name -> function) in place of the functions of those names; ``fn`` itself without numba.
 
-
-def note_law_source(path) -> None:
-    """Forget the cached code of :data:`COMPOSING` if the law file ``path``, from outside this
-    workspace, changed since it was cached (numba would not notice: see the module docstring)."""
+    numba's cache index of a function lists every signature compiled for it, and reading
+    the index imports the classes of all of them: a law whose record class lives in a module
+    other processes cannot import (a test module, a user's file) must not be compiled into
+    the cached controllers and loop. Such a law runs through these twins instead (and, being
+    uncached, they never hold stale machine code of a law that changed).
+    """
     if not enabled:
-        return
-    path = Path(path).resolve()
-    cache = Path(numba.config.CACHE_DIR)
-    mark = cache / "laws" / (hashlib.sha256(str(path).encode()).hexdigest()[:16] + ".sha256")
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    if mark.is_file() and mark.read_text() == digest:
-        return
-    for index in cache.rglob("*.nbi"):
-        if index.name.split("-")[0] in COMPOSING:
-            index.unlink(missing_ok=True)
-    mark.parent.mkdir(parents=True, exist_ok=True)
-    mark.write_text(digest)
+        return fn
+    py = fn.py_func
+    scope = dict(py.__globals__)
+    scope.update(callees)
+    twin = types.FunctionType(py.__code__, scope, py.__name__, py.__defaults__, py.__closure__)
+    return numba.njit(cache=False)(twin)

@@ -25,18 +25,39 @@ from stepper_interfaces.params import ParamSpec
 
 from .jit import bind, njit
 
-__all__ = ["SPEED_FILTER_PARAMS", "SpeedFilterParams", "SpeedFilterState", "speed_filter_params",
-           "speed_filter_step", "steady_state_gain", "speed_response", "bandwidth_hz",
-           "SpeedFilter"]
+__all__ = [
+    "SPEED_FILTER_PARAMS",
+    "SpeedFilterParams",
+    "SpeedFilterState",
+    "speed_filter_params",
+    "speed_filter_step",
+    "steady_state_gain",
+    "speed_response",
+    "bandwidth_hz",
+    "SpeedFilter",
+]
 
 SPEED_FILTER_PARAMS = (
-    ParamSpec("model", "constant_velocity", "process model: 'constant_velocity' (2 states) "
-              "or 'constant_acceleration' (3 states)",
-              choices=("constant_velocity", "constant_acceleration")),
-    ParamSpec("bandwidth_hz", 20.0, "-3 dB bandwidth of the speed estimate [Hz] (paper: 20 Hz)",
-              0.1, 1000.0),
-    ParamSpec("encoder_ppr", 1000, "encoder pulses per revolution [-]; sets the quantum "
-              "2 pi/(4 ppr)", 1, 10**7),
+    ParamSpec(
+        "model",
+        "constant_velocity",
+        "process model: 'constant_velocity' (2 states) or 'constant_acceleration' (3 states)",
+        choices=("constant_velocity", "constant_acceleration"),
+    ),
+    ParamSpec(
+        "bandwidth_hz",
+        20.0,
+        "-3 dB bandwidth of the speed estimate [Hz] (paper: 20 Hz)",
+        0.1,
+        1000.0,
+    ),
+    ParamSpec(
+        "encoder_ppr",
+        1000,
+        "encoder pulses per revolution [-]; sets the quantum 2 pi/(4 ppr)",
+        1,
+        10**7,
+    ),
 )
 
 
@@ -60,7 +81,7 @@ def _model(order: int, ts: float):
 def steady_state_gain(order: int, q: float, r: float, ts: float = SAMPLE_TIME_S) -> np.ndarray:
     """Steady-state Kalman gain K (order x 1) for process intensity q, measurement variance r."""
     F, H, Q = _model(order, ts)
-    P = solve_discrete_are(F.T, H.T, q * Q, np.array([[r]]))   # prior covariance
+    P = solve_discrete_are(F.T, H.T, q * Q, np.array([[r]]))  # prior covariance
     return P @ H.T / (H @ P @ H.T + r)
 
 
@@ -68,15 +89,15 @@ def speed_response(K: np.ndarray, f_hz, ts: float = SAMPLE_TIME_S) -> np.ndarray
     """Frequency response omega_hat / omega at ``f_hz`` [Hz] (true angle in, no noise)."""
     order = K.shape[0]
     F, H, _ = _model(order, ts)
-    A = (np.eye(order) - K @ H) @ F           # x_k = A x_{k-1} + K y_k
+    A = (np.eye(order) - K @ H) @ F  # x_k = A x_{k-1} + K y_k
     C = np.zeros((1, order))
     C[0, 1] = 1.0
     out = []
     for f in np.atleast_1d(f_hz):
         w = 2 * math.pi * f
         z = np.exp(1j * w * ts)
-        X = np.linalg.solve(np.eye(order) - A / z, K)   # x = (I - A z^-1)^-1 K y
-        out.append((C @ X)[0, 0] / (1j * w))            # divide by the true speed jw
+        X = np.linalg.solve(np.eye(order) - A / z, K)  # x = (I - A z^-1)^-1 K y
+        out.append((C @ X)[0, 0] / (1j * w))  # divide by the true speed jw
     return np.array(out)
 
 
@@ -90,10 +111,8 @@ class SpeedFilterParams(NamedTuple):
 
     K: np.ndarray
     """Steady-state Kalman gain, 3 values (the third 0 for the 2-state model) [-, 1/s, 1/s^2]."""
-    order: int
-    """Number of states, 2 or 3."""
-    ts: float
-    """Sample time [s]."""
+    order: int  # Number of states, 2 or 3
+    ts: float  # Sample time [s]
 
 
 class SpeedFilterState(NamedTuple):
@@ -111,16 +130,16 @@ def speed_filter_params(v: dict, ts: float = SAMPLE_TIME_S) -> SpeedFilterParams
     """
     order = 2 if v["model"] == "constant_velocity" else 3
     quantum = 2 * math.pi / (4 * v["encoder_ppr"])
-    r = quantum ** 2 / 12.0
+    r = quantum**2 / 12.0
     target = v["bandwidth_hz"]
     lq0 = math.log10((2 * math.pi * target) ** (2 * order) * r * ts)
 
     def err(lq):
-        return bandwidth_hz(steady_state_gain(order, 10 ** lq, r, ts), ts) - target
+        return bandwidth_hz(steady_state_gain(order, 10**lq, r, ts), ts) - target
 
     lq = brentq(err, lq0 - 2, lq0 + 2, xtol=1e-10)
     K = np.zeros(3)
-    K[:order] = steady_state_gain(order, 10 ** lq, r, ts)[:, 0]
+    K[:order] = steady_state_gain(order, 10**lq, r, ts)[:, 0]
     return SpeedFilterParams(K, order, ts)
 
 
@@ -133,12 +152,12 @@ def speed_filter_state() -> SpeedFilterState:
 def speed_filter_step(p, s, theta_meas):
     """Filtered (angle [rad], speed [rad/s]) after the measurement ``theta_meas`` [rad] at t_k."""
     x, K, ts = s.x, p.K, p.ts
-    if s.started[0] == 0.0:                # first sample: at rest where the encoder says
+    if s.started[0] == 0.0:  # first sample: at rest where the encoder says
         x[0], x[1], x[2], s.started[0] = theta_meas, 0.0, 0.0, 1.0
     elif p.order == 2:
-        p0, p1 = x[0] + ts * x[1], x[1]                        # predict
+        p0, p1 = x[0] + ts * x[1], x[1]  # predict
         inn = theta_meas - p0
-        x[0], x[1] = p0 + K[0] * inn, p1 + K[1] * inn           # correct
+        x[0], x[1] = p0 + K[0] * inn, p1 + K[1] * inn  # correct
     else:
         p0 = x[0] + ts * x[1] + 0.5 * ts * ts * x[2]
         p1 = x[1] + ts * x[2]

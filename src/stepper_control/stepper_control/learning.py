@@ -24,9 +24,20 @@ import numpy as np
 
 from .jit import njit
 
-__all__ = ["fourier_basis", "project", "sat", "phi_ramp", "delayed", "pade_coefficients",
-           "pade_polynomials", "q_pi_roots", "StateSpace", "pade_estimator", "ss_output",
-           "ss_advance"]
+__all__ = [
+    "fourier_basis",
+    "project",
+    "sat",
+    "phi_ramp",
+    "delayed",
+    "pade_coefficients",
+    "pade_polynomials",
+    "q_pi_roots",
+    "StateSpace",
+    "pade_estimator",
+    "ss_output",
+    "ss_advance",
+]
 
 
 @njit(cache=True)
@@ -112,8 +123,9 @@ def delayed(buf, j, half_width, bound, delta):
 
 def pade_coefficients(m: int) -> np.ndarray:
     """Coefficients c_k of P_m(x) = sum_k C(m, k) (2m-k)! / (2m)! x^k, k = 0..m (18)."""
-    return np.array([math.comb(m, k) * math.factorial(2 * m - k) / math.factorial(2 * m)
-                     for k in range(m + 1)])
+    return np.array(
+        [math.comb(m, k) * math.factorial(2 * m - k) / math.factorial(2 * m) for k in range(m + 1)]
+    )
 
 
 def pade_polynomials(m: int, beta: float):
@@ -135,14 +147,10 @@ def q_pi_roots(m: int, beta: float, period_s: float = 1.0) -> np.ndarray:
 class StateSpace(NamedTuple):
     """A discrete linear estimator y(k) = C x(k) + D u(k), x(k+1) = A x(k) + B u(k)."""
 
-    A: np.ndarray
-    """State transition, (n, n)."""
-    B: np.ndarray
-    """Input vector, (n,)."""
-    C: np.ndarray
-    """Output rows, (outputs, n)."""
-    D: np.ndarray
-    """Direct terms, (outputs,)."""
+    A: np.ndarray  # State transition, (n, n)
+    B: np.ndarray  # Input vector, (n,)
+    C: np.ndarray  # Output rows, (outputs, n)
+    D: np.ndarray  # Direct terms, (outputs,)
 
 
 def pade_estimator(num, den, period_s: float, ts: float, derivative: bool = False) -> StateSpace:
@@ -155,7 +163,7 @@ def pade_estimator(num, den, period_s: float, ts: float, derivative: bool = Fals
     for a strictly proper num/den).
     """
     from scipy.linalg import matrix_balance
-    from scipy.signal import cont2discrete, tf2ss   # slow to import: only when a law is built
+    from scipy.signal import cont2discrete, tf2ss  # slow to import: only when a law is built
 
     A, B, C, D = tf2ss(num, den)
     _, (scale, _) = matrix_balance(A, permute=False, separate=True)
@@ -167,8 +175,12 @@ def pade_estimator(num, den, period_s: float, ts: float, derivative: bool = Fals
             raise ValueError("the derivative output needs a strictly proper transfer function")
         C, D = np.vstack([C, C @ A]), np.vstack([D, C @ B])
     Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, C, D), ts, method="bilinear")
-    return StateSpace(np.ascontiguousarray(Ad), np.ascontiguousarray(Bd[:, 0]),
-                      np.ascontiguousarray(Cd), np.ascontiguousarray(Dd[:, 0]))
+    return StateSpace(
+        np.ascontiguousarray(Ad),
+        np.ascontiguousarray(Bd[:, 0]),
+        np.ascontiguousarray(Cd),
+        np.ascontiguousarray(Dd[:, 0]),
+    )
 
 
 @njit(cache=True)

@@ -30,24 +30,22 @@ __all__ = ["ReferenceParams", "reference_params", "reference_state", "reference_
 class ReferenceParams(NamedTuple):
     """The reference generator's record."""
 
-    Phi: np.ndarray
-    """Transition expm(A Ts) of (zeta1, zeta2, zeta3, w, dw/dt), (5, 5)."""
-    gain: float
-    """p^3, the DC gain correction [rad/s^3 per rad]."""
-    offset: float
-    """Added to the filter output [rad]."""
+    Phi: np.ndarray  # Transition expm(A Ts) of (zeta1, zeta2, zeta3, w, dw/dt), (5, 5)
+    gain: float  # p^3, the DC gain correction [rad/s^3 per rad]
+    offset: float  # Added to the filter output [rad]
 
 
-def reference_params(amplitude_rad=1.2, period_s=4.0, pole_rad_s=12.0, offset_rad=math.pi,
-                     ts: float = SAMPLE_TIME_S) -> ReferenceParams:
+def reference_params(
+    amplitude_rad=1.2, period_s=4.0, pole_rad_s=12.0, offset_rad=math.pi, ts: float = SAMPLE_TIME_S
+) -> ReferenceParams:
     """The record of (20): input amplitude A [rad], period T* [s], triple pole p [rad/s]."""
     p, w0 = pole_rad_s, 2 * math.pi / period_s
     A = np.zeros((5, 5))
     A[0, 1] = A[1, 2] = 1.0
-    A[2, :] = [-p ** 3, -3 * p ** 2, -3 * p, 1.0, 0.0]   # (20)
-    A[3, 4] = 1.0                                        # w'' = -w0^2 w
-    A[4, 3] = -w0 ** 2
-    return ReferenceParams(np.ascontiguousarray(expm(A * ts)), p ** 3, offset_rad)
+    A[2, :] = [-(p**3), -3 * p**2, -3 * p, 1.0, 0.0]  # (20)
+    A[3, 4] = 1.0  # w'' = -w0^2 w
+    A[4, 3] = -(w0**2)
+    return ReferenceParams(np.ascontiguousarray(expm(A * ts)), p**3, offset_rad)
 
 
 def reference_state(amplitude_rad=1.2, period_s=4.0) -> np.ndarray:
@@ -62,7 +60,7 @@ def reference_step(p, x, tmp):
     ``tmp``: scratch of len(x).
     """
     out = (p.offset + p.gain * x[0], p.gain * x[1], p.gain * x[2])
-    for i in range(len(x)):                # exact discretisation of (20)
+    for i in range(len(x)):  # exact discretisation of (20)
         acc = 0.0
         for j in range(len(x)):
             acc += p.Phi[i, j] * x[j]

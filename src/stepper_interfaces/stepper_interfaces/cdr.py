@@ -8,11 +8,14 @@ bytes are zero (rclpy's own serializer leaves them uninitialised); the
 decoders accept either. ``tests/test_cdr.py`` checks both directions against
 rclpy's serializer.
 """
+
 from __future__ import annotations
 
 import struct
 
-from .contract import JOINT_NAME, Layout, split_ns
+import numpy as np
+
+from .contract import JOINT_NAME, TOPICS, Layout, split_ns
 
 HEADER = b"\x00\x01\x00\x00"  # CDR little endian, no options
 _U32 = struct.Struct("<I")
@@ -46,11 +49,12 @@ class _Buf:
         return at
 
     def finish(self) -> bytes:
-        return bytes(self.b)            # no trailing padding (rosbags checks the size)
+        return bytes(self.b)  # no trailing padding (rosbags checks the size)
 
 
 # ---- rosgraph_msgs/Clock ------------------------------------------------------
 def encode_clock(t_ns: int) -> bytes:
+    """CDR bytes of a rosgraph_msgs/Clock at ``t_ns``."""
     return HEADER + _STAMP.pack(*split_ns(t_ns))
 
 
@@ -60,15 +64,15 @@ def _joint_state(t_ns: int, position: float, velocity: float | None, name: str):
     effort. Returns (bytes, byte offsets of position[0] and velocity[0] if any)."""
     b = _Buf()
     b.b.extend(_STAMP.pack(*split_ns(t_ns)))
-    b.string("")                      # header.frame_id
-    b.u32(1)                          # name
+    b.string("")  # header.frame_id
+    b.u32(1)  # name
     b.string(name)
     offsets = [b.doubles([position])]
     if velocity is None:
         b.doubles([])
     else:
         offsets.append(b.doubles([velocity]))
-    b.doubles([])                     # effort
+    b.doubles([])  # effort
     return b.finish(), offsets
 
 
@@ -100,22 +104,28 @@ class JointStateCodec:
 
     def values(self, raw) -> tuple[int, list[float], list[float]]:
         sec, nsec = _STAMP.unpack_from(raw, 4)
-        return (sec * 1_000_000_000 + nsec, [_D.unpack_from(raw, self.offsets[0])[0]],
-                [_D.unpack_from(raw, o)[0] for o in self.offsets[1:]])
+        return (
+            sec * 1_000_000_000 + nsec,
+            [_D.unpack_from(raw, self.offsets[0])[0]],
+            [_D.unpack_from(raw, o)[0] for o in self.offsets[1:]],
+        )
 
     def encode_rows(self, t_ns, *columns):
         """Stamps ``t_ns`` (n,) and the position (and velocity) columns -> (n, length) uint8."""
-        import numpy as np
-
-        return _rows(self.template, len(t_ns), [(4, _stamps(t_ns))]
-                     + [(o, np.asarray(v, dtype="<f8")[:, None]) for o, v in zip(self.offsets, columns)])
+        return _rows(
+            self.template,
+            len(t_ns),
+            [(4, _stamps(t_ns))]
+            + [(o, np.asarray(v, dtype="<f8")[:, None]) for o, v in zip(self.offsets, columns)],
+        )
 
 
 _ROTOR = {False: JointStateCodec(False), True: JointStateCodec(True)}
 
 
-def encode_joint_state(t_ns: int, position: float, velocity: float | None = None,
-                       name: str = JOINT_NAME) -> bytes:
+def encode_joint_state(
+    t_ns: int, position: float, velocity: float | None = None, name: str = JOINT_NAME
+) -> bytes:
     """A rotor JointState: ``name`` and ``header.stamp`` filled, empty frame_id and effort."""
     if name == JOINT_NAME:
         return _ROTOR[velocity is not None].encode(t_ns, position, velocity)
@@ -129,8 +139,6 @@ def encode_clock_rows(t_ns):
 
 def _stamps(t_ns):
     """builtin_interfaces/Time (int32 sec, uint32 nanosec) of stamps in ns, as (n, 8) bytes."""
-    import numpy as np
-
     t_ns = np.asarray(t_ns, dtype=np.int64)
     st = np.empty((len(t_ns), 2), dtype="<u4")
     st[:, 0], st[:, 1] = t_ns // 1_000_000_000, t_ns % 1_000_000_000
@@ -139,33 +147,31 @@ def _stamps(t_ns):
 
 def _rows(template: bytes, n: int, fields):
     """``n`` copies of ``template`` with (byte offset, (n, k) array) fields written in."""
-    import numpy as np
-
     out = np.tile(np.frombuffer(template, dtype=np.uint8), (n, 1))
     for off, arr in fields:
         b = np.ascontiguousarray(arr).view(np.uint8).reshape(n, -1)
-        out[:, off:off + b.shape[1]] = b
+        out[:, off : off + b.shape[1]] = b
     return out
 
 
 def decode_joint_state(raw) -> tuple[int, list[float], list[float]]:
     """(stamp ns, position, velocity) of a serialized JointState."""
-    for codec in _ROTOR.values():               # the graph's own: fixed offsets
+    for codec in _ROTOR.values():  # the graph's own: fixed offsets
         if codec.matches(raw):
             return codec.values(raw)
     sec, nsec = _STAMP.unpack_from(raw, 4)
     pos = 12
-    (n,) = _U32.unpack_from(raw, pos)           # frame_id
+    (n,) = _U32.unpack_from(raw, pos)  # frame_id
     pos += 4 + n
     pos += (-(pos - 4)) % 4
-    (count,) = _U32.unpack_from(raw, pos)       # names
+    (count,) = _U32.unpack_from(raw, pos)  # names
     pos += 4
     for _ in range(count):
         pos += (-(pos - 4)) % 4
         (n,) = _U32.unpack_from(raw, pos)
         pos += 4 + n
     seqs = []
-    for _ in range(2):                          # position, velocity
+    for _ in range(2):  # position, velocity
         pos += (-(pos - 4)) % 4
         (count,) = _U32.unpack_from(raw, pos)
         pos += 4
@@ -185,13 +191,13 @@ class ArrayCodec:
     def __init__(self, layout: Layout):
         self.layout = layout
         b = _Buf()
-        b.u32(1)                        # one dimension
+        b.u32(1)  # one dimension
         b.string(layout.label)
-        b.u32(layout.size)              # size
-        b.u32(layout.size)              # stride
-        b.u32(0)                        # data_offset
+        b.u32(layout.size)  # size
+        b.u32(layout.size)  # stride
+        b.u32(0)  # data_offset
         self.count_pos = len(b.b)
-        b.u32(layout.size)              # data sequence length
+        b.u32(layout.size)  # data sequence length
         b.align(8)
         self.prefix = bytes(b.b)
         self.offset = len(self.prefix)
@@ -201,14 +207,12 @@ class ArrayCodec:
         try:
             return self.prefix + self._data.pack(*split_ns(t_ns), *values)
         except struct.error:
-            self.layout.pack(t_ns, values)      # names the layout and the counts
+            self.layout.pack(t_ns, values)  # names the layout and the counts
             raise
 
     def encode_rows(self, t_ns, values):
         """:meth:`encode` of many messages at once: stamps ``t_ns`` (n,) and ``values``
         (n, size - 2) -> (n, length) uint8, row i the bytes of message i."""
-        import numpy as np
-
         t_ns = np.asarray(t_ns, dtype=np.int64)
         data = np.empty((len(t_ns), self.layout.size), dtype="<f8")
         data[:, 0], data[:, 1] = t_ns // 1_000_000_000, t_ns % 1_000_000_000
@@ -217,10 +221,12 @@ class ArrayCodec:
 
     def decode(self, raw) -> tuple[float, ...]:
         """Every element (stamp elements first) of a message with this layout."""
-        if len(raw) >= self.offset + self._data.size and \
-                _U32.unpack_from(raw, self.count_pos)[0] == self.layout.size:
+        if (
+            len(raw) >= self.offset + self._data.size
+            and _U32.unpack_from(raw, self.count_pos)[0] == self.layout.size
+        ):
             return self._data.unpack_from(raw, self.offset)
-        off = array_data_offset(raw)            # another label length: walk the layout
+        off = array_data_offset(raw)  # another label length: walk the layout
         return self._data.unpack_from(raw, off)
 
 
@@ -231,17 +237,18 @@ def array_data_offset(raw) -> int:
     pos += 4
     for _ in range(ndim):
         pos += (-(pos - 4)) % 4
-        (n,) = _U32.unpack_from(raw, pos)       # label
+        (n,) = _U32.unpack_from(raw, pos)  # label
         pos += 4 + n
         pos += (-(pos - 4)) % 4
-        pos += 8                                # size, stride
+        pos += 8  # size, stride
     pos += (-(pos - 4)) % 4
-    pos += 8                                    # data_offset, sequence length
+    pos += 8  # data_offset, sequence length
     pos += (-(pos - 4)) % 8
     return pos
 
 
 def array_stamp_ns(raw, offset: int) -> int:
+    """Stamp [ns] of a contract array whose data starts at ``offset``."""
     sec, nsec = struct.unpack_from("<dd", raw, offset)
     return int(sec) * 1_000_000_000 + int(nsec)
 
@@ -252,7 +259,10 @@ def header_stamp_ns(raw) -> int:
     return sec * 1_000_000_000 + nsec
 
 
-def stamp_of_raw(topic, raw, _offsets={}) -> int:
+_OFFSETS: dict = {}
+
+
+def stamp_of_raw(topic, raw, _offsets=_OFFSETS) -> int:
     """Sim-time stamp [ns] of a serialized contract message."""
     if topic.layout is None:
         return header_stamp_ns(raw)
@@ -263,8 +273,6 @@ def stamp_of_raw(topic, raw, _offsets={}) -> int:
 
 
 def _codecs():
-    from .contract import TOPICS
-
     return {t.name: ArrayCodec(t.layout) for t in TOPICS if t.layout is not None}
 
 

@@ -19,6 +19,7 @@ dimension whose ``label`` lists the element names separated by commas, e.g.
 elements). A bag alone therefore says what each number is; the element name
 carries its SI unit as a suffix.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -90,7 +91,9 @@ class Layout:
         data = [float(sec), float(nsec)]
         data.extend(float(v) for v in values)
         if len(data) != self.size:
-            raise ValueError(f"layout {self.label!r} needs {self.size - 2} values, got {len(data) - 2}")
+            raise ValueError(
+                f"layout {self.label!r} needs {self.size - 2} values, got {len(data) - 2}"
+            )
         return data
 
     def fill(self, msg, t_ns: int, values):
@@ -118,6 +121,8 @@ class Layout:
 
 @dataclass(frozen=True)
 class Topic:
+    """One topic of the contract: name, ROS type, producer, consumers, layout."""
+
     name: str
     type: str  # ROS 2 type name, e.g. "sensor_msgs/msg/JointState"
     producer: str
@@ -138,43 +143,95 @@ ARRAY = "std_msgs/msg/Float64MultiArray"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 
 PHASE_CURRENTS_LAYOUT = Layout(["i_a_A", "i_b_A"])
-TRUE_STATE_LAYOUT = Layout([
-    "theta_rad", "omega_rad_s", "i_a_A", "i_b_A", "i_d_A", "i_q_A",
-    "u_a_V", "u_b_V", "torque_Nm", "bus_current_A", "bus_voltage_V",
-    "voltage_saturated", "supply_current_limited",
-])
-POSITION_OUTPUT_LAYOUT = Layout([
-    "theta_ref_rad", "dtheta_ref_rad_s", "theta_meas_rad", "e_theta_rad",
-    "omega_ref_rad_s", "omega_hat_rad_s", "e_omega_rad_s",
-    "learning_A", "dlearning_A_s", "i_d_ref_A", "i_q_ref_A",
-])
-CURRENT_OUTPUT_LAYOUT = Layout([
-    "u_a_V", "u_b_V", "u_d_V", "u_q_V", "i_d_A", "i_q_A",
-    "e_id_A", "e_iq_A", "q_d_hat_V", "q_q_hat_V",
-])
+TRUE_STATE_LAYOUT = Layout(
+    [
+        "theta_rad",
+        "omega_rad_s",
+        "i_a_A",
+        "i_b_A",
+        "i_d_A",
+        "i_q_A",
+        "u_a_V",
+        "u_b_V",
+        "torque_Nm",
+        "bus_current_A",
+        "bus_voltage_V",
+        "voltage_saturated",
+        "supply_current_limited",
+    ]
+)
+POSITION_OUTPUT_LAYOUT = Layout(
+    [
+        "theta_ref_rad",
+        "dtheta_ref_rad_s",
+        "theta_meas_rad",
+        "e_theta_rad",
+        "omega_ref_rad_s",
+        "omega_hat_rad_s",
+        "e_omega_rad_s",
+        "learning_A",
+        "dlearning_A_s",
+        "i_d_ref_A",
+        "i_q_ref_A",
+    ]
+)
+CURRENT_OUTPUT_LAYOUT = Layout(
+    [
+        "u_a_V",
+        "u_b_V",
+        "u_d_V",
+        "u_q_V",
+        "i_d_A",
+        "i_q_A",
+        "e_id_A",
+        "e_iq_A",
+        "q_d_hat_V",
+        "q_q_hat_V",
+    ]
+)
 
 CLOCK = Topic("/clock", CLOCK_TYPE, PLANT, ())
 ENCODER = Topic("/motor/encoder", JOINT_STATE, PLANT, (SPEED_FILTER, POSITION_CONTROLLER))
-PHASE_CURRENTS = Topic("/motor/phase_currents", ARRAY, PLANT,
-                       (POSITION_CONTROLLER, CURRENT_CONTROLLER), PHASE_CURRENTS_LAYOUT)
+PHASE_CURRENTS = Topic(
+    "/motor/phase_currents",
+    ARRAY,
+    PLANT,
+    (POSITION_CONTROLLER, CURRENT_CONTROLLER),
+    PHASE_CURRENTS_LAYOUT,
+)
 TRUE_STATE = Topic("/motor/true_state", ARRAY, PLANT, (), TRUE_STATE_LAYOUT)
 """The plant's true state, for analysis only: no controller may subscribe."""
 SPEED_ESTIMATE = Topic("/speed_filter/state", JOINT_STATE, SPEED_FILTER, (POSITION_CONTROLLER,))
-POSITION_OUTPUT = Topic("/position_controller/output", ARRAY, POSITION_CONTROLLER,
-                        (CURRENT_CONTROLLER,), POSITION_OUTPUT_LAYOUT)
-CURRENT_OUTPUT = Topic("/current_controller/output", ARRAY, CURRENT_CONTROLLER,
-                       (PLANT,), CURRENT_OUTPUT_LAYOUT)
+POSITION_OUTPUT = Topic(
+    "/position_controller/output",
+    ARRAY,
+    POSITION_CONTROLLER,
+    (CURRENT_CONTROLLER,),
+    POSITION_OUTPUT_LAYOUT,
+)
+CURRENT_OUTPUT = Topic(
+    "/current_controller/output", ARRAY, CURRENT_CONTROLLER, (PLANT,), CURRENT_OUTPUT_LAYOUT
+)
 """Phase voltage commands u_a, u_b (plus the current loop's diagnostics)."""
 
 FAULT = Topic("/motor/fault", "diagnostic_msgs/msg/DiagnosticArray", PLANT, (), per_step=False)
 """Published once when the drive trips: level ERROR, the fault, its time and the values."""
 
-TOPICS = (CLOCK, ENCODER, PHASE_CURRENTS, TRUE_STATE, SPEED_ESTIMATE,
-          POSITION_OUTPUT, CURRENT_OUTPUT, FAULT)
+TOPICS = (
+    CLOCK,
+    ENCODER,
+    PHASE_CURRENTS,
+    TRUE_STATE,
+    SPEED_ESTIMATE,
+    POSITION_OUTPUT,
+    CURRENT_OUTPUT,
+    FAULT,
+)
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 
 
 def topics_of(producer: str, per_step_only: bool = True) -> tuple[Topic, ...]:
+    """The topics ``producer`` publishes (by default only those of every step)."""
     return tuple(t for t in TOPICS if t.producer == producer and (t.per_step or not per_step_only))
 
 
@@ -184,8 +241,12 @@ def fault_message(t_ns: int, fault: str, text: str, values: dict):
 
     msg = DiagnosticArray()
     msg.header.stamp.sec, msg.header.stamp.nanosec = split_ns(t_ns)
-    st = DiagnosticStatus(level=DiagnosticStatus.ERROR, name=f"{PLANT}: {fault}", message=text,
-                          hardware_id="simulated hybrid step motor drive")
+    st = DiagnosticStatus(
+        level=DiagnosticStatus.ERROR,
+        name=f"{PLANT}: {fault}",
+        message=text,
+        hardware_id="simulated hybrid step motor drive",
+    )
     st.values = [KeyValue(key=k, value=repr(float(v))) for k, v in values.items()]
     msg.status = [st]
     return msg
@@ -195,8 +256,12 @@ def qos():
     """QoS of every topic: reliable, keep-all, volatile (nothing is ever dropped)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    return QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE, depth=0)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.VOLATILE,
+        depth=0,
+    )
 
 
 def stamp_of_header(msg) -> int:

@@ -8,6 +8,7 @@ SIGINT and SIGTERM handlers complete the same future (from a helper thread:
 the handler can interrupt this thread inside the future's own lock), so every
 node stops promptly on either, after the callback that was running.
 """
+
 from __future__ import annotations
 
 import signal
@@ -16,7 +17,7 @@ import threading
 import time
 
 from .contract import RECORDER, TOPICS, qos
-from .params import ParameterError
+from .params import ParameterError, ParamSpec, declare
 
 
 class StampMatcher:
@@ -70,8 +71,13 @@ def expected_subscribers(topic, with_recorder: bool, with_consumers: bool = True
 
 def make_publishers(node, topics, with_recorder: bool, with_consumers: bool = True):
     """Publishers for ``topics`` plus the subscriber count each one waits for."""
-    return {t.name: (node.create_publisher(t.msg_class, t.name, qos()),
-                     expected_subscribers(t, with_recorder, with_consumers)) for t in topics}
+    return {
+        t.name: (
+            node.create_publisher(t.msg_class, t.name, qos()),
+            expected_subscribers(t, with_recorder, with_consumers),
+        )
+        for t in topics
+    }
 
 
 def raw_publish(publisher):
@@ -90,9 +96,14 @@ def wait_matched(pubs, timeout_s: float, node_name: str):
     end = time.monotonic() + timeout_s
     while not subscribers_matched(pubs):
         if time.monotonic() > end:
-            missing = [f"{name} ({p.get_subscription_count()}/{n})" for name, (p, n) in pubs.items()
-                       if p.get_subscription_count() < n]
-            raise TimeoutError(f"{node_name}: no subscribers after {timeout_s} s on {', '.join(missing)}")
+            missing = [
+                f"{name} ({p.get_subscription_count()}/{n})"
+                for name, (p, n) in pubs.items()
+                if p.get_subscription_count() < n
+            ]
+            raise TimeoutError(
+                f"{node_name}: no subscribers after {timeout_s} s on {', '.join(missing)}"
+            )
         time.sleep(0.002)
 
 
@@ -102,7 +113,9 @@ class OutputPublisher:
     CDR bytes. ``p`` holds the node's :func:`recorder_param_specs` values."""
 
     def __init__(self, node, topic, p: dict):
-        self.pubs = make_publishers(node, (topic,), p["wait_for_recorder"], p["wait_for_consumers"])
+        self.pubs = make_publishers(
+            node, (topic,), p["wait_for_recorder"], p["wait_for_consumers"]
+        )
         self.pub = self.pubs[topic.name][0]
         self._publish = raw_publish(self.pub)
         self.timeout, self.node_name = p["startup_timeout_s"], node.get_name()
@@ -120,10 +133,8 @@ def declare_with_algorithm(node, specs_for):
     select the law's own parameters), then those specs and :func:`recorder_param_specs`.
 
     Returns (the law's validated parameters, every validated parameter)."""
-    from .params import declare
-
     first = {}
-    for spec in specs_for({})[:2]:                    # algorithm, law_modules
+    for spec in specs_for({})[:2]:  # algorithm, law_modules
         node.declare_parameter(spec.name, spec.default)
         first[spec.name] = node.get_parameter(spec.name).value
         node.undeclare_parameter(spec.name)
@@ -139,14 +150,26 @@ def subscribe_raw(node, topic, callback):
 
 
 def recorder_param_specs():
-    from .params import ParamSpec
-
     return (
-        ParamSpec("wait_for_recorder", False, "wait at start-up until the bag recorder subscribes "
-                  "to every output (the launcher sets it)"),
-        ParamSpec("wait_for_consumers", True, "wait at start-up until the nodes of the contract that "
-                  "consume each output subscribe (off: e.g. re-filtering a replayed bag)"),
-        ParamSpec("startup_timeout_s", 60.0, "wall time to wait for subscribers at start-up [s]", 0.1, 3600.0),
+        ParamSpec(
+            "wait_for_recorder",
+            False,
+            "wait at start-up until the bag recorder subscribes "
+            "to every output (the launcher sets it)",
+        ),
+        ParamSpec(
+            "wait_for_consumers",
+            True,
+            "wait at start-up until the nodes of the contract that "
+            "consume each output subscribe (off: e.g. re-filtering a replayed bag)",
+        ),
+        ParamSpec(
+            "startup_timeout_s",
+            60.0,
+            "wall time to wait for subscribers at start-up [s]",
+            0.1,
+            3600.0,
+        ),
     )
 
 
@@ -210,10 +233,22 @@ def run(node_factory, args=None) -> int:
 
 def main_for(node_factory):
     """A console-script ``main`` for a node class."""
+
     def main(args=None):
         sys.exit(run(node_factory, args))
+
     return main
 
 
-__all__ = ["Finishable", "spin_until", "StampMatcher", "make_publishers", "wait_matched", "subscribe_raw", "run", "main_for",
-           "RECORDER", "TOPICS"]
+__all__ = [
+    "Finishable",
+    "spin_until",
+    "StampMatcher",
+    "make_publishers",
+    "wait_matched",
+    "subscribe_raw",
+    "run",
+    "main_for",
+    "RECORDER",
+    "TOPICS",
+]

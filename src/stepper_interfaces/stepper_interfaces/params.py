@@ -7,6 +7,7 @@ parameter descriptor); a runner without ROS validates a parameter-file
 section with :func:`validate`. Both refuse a bad value with a
 :class:`ParameterError` that names the parameter, the value and the rule.
 """
+
 from __future__ import annotations
 
 import math
@@ -54,7 +55,9 @@ class ParamSpec:
     def coerce(self, value, where: str):
         """Return ``value`` converted to this parameter's type or raise."""
         kind = self.kind
-        bad = ParameterError(f"{where}{self.name} = {value!r}: expected {kind.__name__} ({self.rule()})")
+        bad = ParameterError(
+            f"{where}{self.name} = {value!r}: expected {kind.__name__} ({self.rule()})"
+        )
         if kind is bool:
             if not isinstance(value, bool):
                 raise bad
@@ -71,10 +74,11 @@ class ParamSpec:
         elif kind is list and self.default and isinstance(self.default[0], str):
             if not isinstance(value, (list, tuple)) or any(not isinstance(v, str) for v in value):
                 raise bad
-            value = [v for v in value if v]     # [""] is ROS's empty string array
+            value = [v for v in value if v]  # [""] is ROS's empty string array
         elif kind is list:
             if not isinstance(value, (list, tuple)) or any(
-                    isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+                isinstance(v, bool) or not isinstance(v, (int, float)) for v in value
+            ):
                 raise bad
             value = [float(v) for v in value]
         return value
@@ -106,12 +110,15 @@ def validate(specs, values: dict, where: str = "") -> dict:
     by_name = {s.name: s for s in specs}
     unknown = sorted(set(values) - set(by_name))
     if unknown:
-        raise ParameterError(f"{where}unknown parameter {unknown[0]!r} = {values[unknown[0]]!r}; "
-                             f"known: {', '.join(sorted(by_name))}")
+        raise ParameterError(
+            f"{where}unknown parameter {unknown[0]!r} = {values[unknown[0]]!r}; "
+            f"known: {', '.join(sorted(by_name))}"
+        )
     return {s.name: s.validate(values.get(s.name, s.default), where) for s in specs}
 
 
 def odd_positive(v) -> str | None:
+    """Refuse what is not a positive odd integer (a ParamSpec check)."""
     return None if v >= 1 and v % 2 == 1 else "must be a positive odd integer"
 
 
@@ -127,20 +134,31 @@ def declare(node, specs) -> dict:
     overrides = getattr(node, "_parameter_overrides", {})
     values = {}
     for s in specs:
-        desc = ParameterDescriptor(name=s.name, description=f"{s.description} (allowed: {s.rule()})")
+        desc = ParameterDescriptor(
+            name=s.name, description=f"{s.description} (allowed: {s.rule()})"
+        )
         if s.kind is float and (s.lo is not None or s.hi is not None):
-            desc.floating_point_range = [FloatingPointRange(
-                from_value=-1e308 if s.lo is None else float(s.lo),
-                to_value=1e308 if s.hi is None else float(s.hi), step=0.0)]
+            desc.floating_point_range = [
+                FloatingPointRange(
+                    from_value=-1e308 if s.lo is None else float(s.lo),
+                    to_value=1e308 if s.hi is None else float(s.hi),
+                    step=0.0,
+                )
+            ]
         elif s.kind is int and (s.lo is not None or s.hi is not None):
-            desc.integer_range = [IntegerRange(
-                from_value=-(2**62) if s.lo is None else int(s.lo),
-                to_value=2**62 if s.hi is None else int(s.hi), step=1)]
+            desc.integer_range = [
+                IntegerRange(
+                    from_value=-(2**62) if s.lo is None else int(s.lo),
+                    to_value=2**62 if s.hi is None else int(s.hi),
+                    step=1,
+                )
+            ]
         if s.name in overrides:
             raw = overrides[s.name].value
             if s.kind is float and isinstance(raw, int) and not isinstance(raw, bool):
                 # a YAML "13" for a double parameter: accept it as 13.0
                 from rclpy.parameter import Parameter
+
                 overrides[s.name] = Parameter(s.name, Parameter.Type.DOUBLE, float(raw))
             # validate first: our message names the value and the range
             s.validate(overrides[s.name].value, where)
@@ -152,5 +170,7 @@ def declare(node, specs) -> dict:
     known = {s.name for s in specs} | {"use_sim_time"}
     unknown = sorted(set(overrides) - known)
     if unknown:
-        raise ParameterError(f"{where}unknown parameter {unknown[0]!r}; known: {', '.join(sorted(known))}")
+        raise ParameterError(
+            f"{where}unknown parameter {unknown[0]!r}; known: {', '.join(sorted(known))}"
+        )
     return values

@@ -1,0 +1,1 @@
+"""The simulated drive and what runs it: plant model, nodes, runners, bags, analysis, CLI."""

@@ -1,13 +1,14 @@
 """``stepper``: run the graph, record, replay, analyse and compare.
 
-    stepper run --config config/adaptive_learning_n15.yaml --duration 36 --bag bags/NAME [--mode ...]
-    stepper analyze BAG [--window 32 36] [--plots DIR] [--json]
-    stepper info BAG
-    stepper replay BAG [--rate R] [--topics T ...] [--start S] [--end E]
-    stepper compare [--out DIR]
-    stepper sweep --config BASE.yaml --set position_controller.mu_q=0.5,1,2
-    stepper bench
+stepper run --config config/adaptive_learning_n15.yaml --duration 36 --bag bags/NAME [--mode ...]
+stepper analyze BAG [--window 32 36] [--plots DIR] [--json]
+stepper info BAG
+stepper replay BAG [--rate R] [--topics T ...] [--start S] [--end E]
+stepper compare [--out DIR]
+stepper sweep --config BASE.yaml --set position_controller.mu_q=0.5,1,2
+stepper bench
 """
+
 from __future__ import annotations
 
 import argparse
@@ -28,68 +29,114 @@ def _fail(text: str, status: int = 1) -> int:
 
 
 def _add_run_args(r):
-    r.add_argument("--motor", default=str(DEFAULT_MOTOR), help="plant parameter file (default %(default)s)")
-    r.add_argument("--duration", type=float, default=36.0, help="simulated seconds (default %(default)s)")
+    r.add_argument(
+        "--motor", default=str(DEFAULT_MOTOR), help="plant parameter file (default %(default)s)"
+    )
+    r.add_argument(
+        "--duration", type=float, default=36.0, help="simulated seconds (default %(default)s)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="stepper", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    """The parser of every subcommand and option."""
+    p = argparse.ArgumentParser(
+        prog="stepper", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run the graph and record a bag")
     r.add_argument("--config", required=True, help="controller set, e.g. config/pi_baseline.yaml")
     _add_run_args(r)
     r.add_argument("--bag", help="bag folder to write (default bags/<set>_<duration>s)")
-    r.add_argument("--mode", choices=MODES, default="processes",
-                   help="processes: one OS process per node (default); composed: every node in one "
-                        "process, real DDS; engine: the blocks in lockstep, no DDS")
-    r.add_argument("--no-bag", action="store_true", help="engine mode only: no bag, figures from memory")
+    r.add_argument(
+        "--mode",
+        choices=MODES,
+        default="processes",
+        help="processes: one OS process per node (default); composed: every node in one "
+        "process, real DDS; engine: the blocks in lockstep, no DDS",
+    )
+    r.add_argument(
+        "--no-bag", action="store_true", help="engine mode only: no bag, figures from memory"
+    )
     r.add_argument("--overwrite", action="store_true", help="replace an existing bag")
-    r.add_argument("--no-compress", action="store_true", help="write the MCAP file without zstd chunks")
+    r.add_argument(
+        "--no-compress", action="store_true", help="write the MCAP file without zstd chunks"
+    )
     r.add_argument("--plots", metavar="DIR", help="also write the paper's figures as PNG into DIR")
-    r.add_argument("--stall-timeout", type=float, default=30.0,
-                   help="wall seconds without progress before the run is stopped (default %(default)s)")
-    r.add_argument("--input-timeout", type=float, default=10.0,
-                   help="wall seconds the plant waits for a step's voltages before it stops the run "
-                        "naming the missing topic (default %(default)s)")
-    r.add_argument("--network", action="store_true",
-                   help="let DDS discovery leave this machine (default: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)")
+    r.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=30.0,
+        help="wall seconds without progress before the run is stopped (default %(default)s)",
+    )
+    r.add_argument(
+        "--input-timeout",
+        type=float,
+        default=10.0,
+        help="wall seconds the plant waits for a step's voltages before it stops the run "
+        "naming the missing topic (default %(default)s)",
+    )
+    r.add_argument(
+        "--network",
+        action="store_true",
+        help="let DDS discovery leave this machine (default: "
+        "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)",
+    )
     r.set_defaults(func=commands.run)
-    an = sub.add_parser("analyze", help="RMS of e_theta (21), per-trial RMS, current errors, from a bag")
+    an = sub.add_parser(
+        "analyze", help="RMS of e_theta (21), per-trial RMS, current errors, from a bag"
+    )
     an.add_argument("bag")
     an.add_argument("--window", type=float, nargs=2, default=[32.0, 36.0], metavar=("T0", "T1"))
-    an.add_argument("--period", type=float, default=None, help="trial length T* [s] (default: the bag's)")
+    an.add_argument(
+        "--period", type=float, default=None, help="trial length T* [s] (default: the bag's)"
+    )
     an.add_argument("--plots", metavar="DIR", help="write the paper's figures as PNG into DIR")
     an.add_argument("--json", action="store_true", help="print the figures as JSON")
     an.set_defaults(func=commands.analyze_bag)
-    i = sub.add_parser("info", help="topics, types, counts, duration, controller set and parameters of a bag")
+    i = sub.add_parser(
+        "info", help="topics, types, counts, duration, controller set and parameters of a bag"
+    )
     i.add_argument("bag")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=commands.info)
     rp = sub.add_parser("replay", help="publish a bag's messages on their topics, /clock included")
     rp.add_argument("bag")
-    rp.add_argument("--rate", type=float, default=1.0, help="times real time; 0: as fast as possible")
+    rp.add_argument(
+        "--rate", type=float, default=1.0, help="times real time; 0: as fast as possible"
+    )
     rp.add_argument("--topics", nargs="+", help="only these topics")
     rp.add_argument("--start", type=float, default=0.0, help="first recorded second to play")
     rp.add_argument("--end", type=float, default=None, help="last recorded second to play")
-    rp.add_argument("--wait-for-subscribers", type=int, default=0, help="subscribers per topic to wait for")
+    rp.add_argument(
+        "--wait-for-subscribers", type=int, default=0, help="subscribers per topic to wait for"
+    )
     rp.add_argument("--domain-id", help="ROS_DOMAIN_ID to play on (default: this shell's)")
-    rp.add_argument("--network", action="store_true",
-                    help="let DDS discovery leave this machine (default: LOCALHOST only)")
+    rp.add_argument(
+        "--network",
+        action="store_true",
+        help="let DDS discovery leave this machine (default: LOCALHOST only)",
+    )
     rp.set_defaults(func=commands.replay)
     bg = sub.add_parser("bag", help="bag tools")
     bsub = bg.add_subparsers(dest="bag_command", required=True)
-    rep = bsub.add_parser("repair", help="recover every complete chunk of a bag whose recorder died")
+    rep = bsub.add_parser(
+        "repair", help="recover every complete chunk of a bag whose recorder died"
+    )
     rep.add_argument("bag")
     rep.add_argument("--out", help="repaired bag folder (default BAG_repaired)")
     rep.set_defaults(func=commands.bag_repair)
-    cp = sub.add_parser("compare", help="the paper's sets for 36 s each: Tables II and III, report.md")
+    cp = sub.add_parser(
+        "compare", help="the paper's sets for 36 s each: Tables II and III, report.md"
+    )
     cp.add_argument("--out", default="out/compare", help="report folder (default %(default)s)")
     cp.add_argument("--mode", choices=MODES, default="engine")
     cp.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    cp.add_argument("--bags", action="store_true",
-                    help="record a bag per set under OUT/bags (engine mode records none by default: "
-                         "the compiled kernel then runs each set in well under a second)")
+    cp.add_argument(
+        "--bags",
+        action="store_true",
+        help="record a bag per set under OUT/bags (engine mode records none by default: "
+        "the compiled kernel then runs each set in well under a second)",
+    )
     _add_run_args(cp)
     cp.set_defaults(func=commands.compare_sets)
     sw = sub.add_parser("sweep", help="a grid of parameter values in engine mode on all cores")
@@ -102,7 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=commands.sweep_grid)
     b = sub.add_parser("bench", help="wall time and real-time factor of each mode (a benchmark)")
     b.add_argument("--config", default="config/adaptive_learning_n15.yaml")
-    b.add_argument("--modes", nargs="+", default=["engine-no-bag", "engine", "composed", "processes"])
+    b.add_argument(
+        "--modes", nargs="+", default=["engine-no-bag", "engine", "composed", "processes"]
+    )
     _add_run_args(b)
     b.set_defaults(func=commands.bench_modes)
     return p

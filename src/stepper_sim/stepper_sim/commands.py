@@ -27,8 +27,17 @@ from .studies.bench import bench
 from .studies.compare import compare
 from .studies.sweep import sweep
 
-__all__ = ["UsageError", "run", "analyze_bag", "info", "replay", "bag_repair", "compare_sets",
-           "sweep_grid", "bench_modes"]
+__all__ = [
+    "UsageError",
+    "run",
+    "analyze_bag",
+    "info",
+    "replay",
+    "bag_repair",
+    "compare_sets",
+    "sweep_grid",
+    "bench_modes",
+]
 
 
 class UsageError(ValueError):
@@ -48,29 +57,49 @@ def run(a) -> int:
             shutil.rmtree(bag)
         bag.parent.mkdir(parents=True, exist_ok=True)
     where = f", bag {bag}" if bag else ", no bag"
-    print(f"stepper run: {Path(a.config).stem}, {a.duration:g} s simulated, mode {a.mode}{where}", flush=True)
+    print(
+        f"stepper run: {Path(a.config).stem}, {a.duration:g} s simulated, mode {a.mode}{where}",
+        flush=True,
+    )
     try:
-        summary, res = execute(a.mode, a.config, a.motor, params, a.duration, bag,
-                               not a.no_compress, a.stall_timeout,
-                               progress=lambda s: print(s, flush=True),
-                               input_timeout=a.input_timeout, localhost_only=not a.network)
+        summary, res = execute(
+            a.mode,
+            a.config,
+            a.motor,
+            params,
+            a.duration,
+            bag,
+            not a.no_compress,
+            a.stall_timeout,
+            progress=lambda s: print(s, flush=True),
+            input_timeout=a.input_timeout,
+            localhost_only=not a.network,
+        )
     except KeyboardInterrupt:
         print("stepper run: interrupted; every node stopped, bag closed", file=sys.stderr)
         return 130
-    print(f"done: {a.duration:g} s simulated in {summary['wall_s']:.1f} s wall "
-          f"(real-time factor {summary['real_time_factor']:.2f})"
-          + (f", ROS_DOMAIN_ID {summary['domain_id']}" if summary["domain_id"] else ""))
+    print(
+        f"done: {a.duration:g} s simulated in {summary['wall_s']:.1f} s wall "
+        f"(real-time factor {summary['real_time_factor']:.2f})"
+        + (f", ROS_DOMAIN_ID {summary['domain_id']}" if summary["domain_id"] else "")
+    )
     if summary["recorder"]:
         print(summary["recorder"])
     window = (32.0, 36.0) if a.duration >= 36.0 else (max(0.0, a.duration - 4.0), a.duration)
-    r = analyze(bag, window) if bag is not None else analyze_arrays(res, window,
-                                                                     label="(in memory)")
+    r = (
+        analyze(bag, window)
+        if bag is not None
+        else analyze_arrays(res, window, label="(in memory)")
+    )
     print(format_report(r))
     if a.plots and bag is not None:
         for f in write_plots(bag, a.plots):
             print(f"plot: {f}")
     if bag is not None:
-        print(f"bag: {bag}  (stepper info {bag}; stepper analyze {bag} --plots DIR; stepper replay {bag})")
+        print(
+            f"bag: {bag}  (stepper info {bag}; stepper analyze {bag} --plots DIR; stepper "
+            f"replay {bag})"
+        )
     return 0
 
 
@@ -98,11 +127,23 @@ def info(a) -> int:
 def replay(a) -> int:
     """``stepper replay``: a bag published on its topics by the bag_player node."""
     open_bag(a.bag).close()
-    env = ros_env(int(a.domain_id) if a.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0")),
-                  localhost_only=not a.network)
-    cmd = node_command("bag_player") + ["--ros-args", "-p", f"bag_path:={a.bag}", "-p", f"rate:={float(a.rate)}",
-                                        "-p", f"start_s:={float(a.start)}", "-p", f"end_s:={float(a.end or 0.0)}",
-                                        "-p", f"wait_for_subscribers:={a.wait_for_subscribers}"]
+    env = ros_env(
+        int(a.domain_id) if a.domain_id is not None else int(os.environ.get("ROS_DOMAIN_ID", "0")),
+        localhost_only=not a.network,
+    )
+    cmd = node_command("bag_player") + [
+        "--ros-args",
+        "-p",
+        f"bag_path:={a.bag}",
+        "-p",
+        f"rate:={float(a.rate)}",
+        "-p",
+        f"start_s:={float(a.start)}",
+        "-p",
+        f"end_s:={float(a.end or 0.0)}",
+        "-p",
+        f"wait_for_subscribers:={a.wait_for_subscribers}",
+    ]
     if a.topics:
         cmd += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in a.topics) + "]"]
     proc = subprocess.Popen(cmd, env=env)
@@ -129,8 +170,7 @@ def bag_repair(a) -> int:
 
 def compare_sets(a) -> int:
     """``stepper compare``: the paper's sets, Tables II and III."""
-    compare(Path(a.out), mode=a.mode, duration=a.duration, motor=a.motor, jobs=a.jobs,
-            bags=a.bags)
+    compare(Path(a.out), mode=a.mode, duration=a.duration, motor=a.motor, jobs=a.jobs, bags=a.bags)
     return 0
 
 

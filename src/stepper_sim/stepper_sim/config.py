@@ -6,6 +6,7 @@ plant and one controller set (``config/<set>.yaml``) with a section for each
 control node. Every section is validated against the node's own parameter
 declarations, so a bad file is refused with the file, key and value named.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -49,17 +50,26 @@ def load_param_file(path, allowed_nodes=None) -> dict[str, dict]:
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError(f"{path}: YAML syntax error{where}: {getattr(exc, 'problem', exc)}") from None
+        raise ConfigError(
+            f"{path}: YAML syntax error{where}: {getattr(exc, 'problem', exc)}"
+        ) from None
     if not isinstance(doc, dict) or not doc:
         raise ConfigError(f"{path}: expected sections 'node_name: {{ros__parameters: ...}}'")
     allowed = tuple(allowed_nodes or NODE_SPECS)
     out = {}
     for node, section in doc.items():
         if node not in allowed:
-            raise ConfigError(f"{path}: unknown node section {node!r}; allowed: {', '.join(allowed)}")
-        if not isinstance(section, dict) or set(section) != {"ros__parameters"} \
-                or not isinstance(section["ros__parameters"], dict):
-            raise ConfigError(f"{path}: section {node!r} must hold exactly 'ros__parameters: {{...}}'")
+            raise ConfigError(
+                f"{path}: unknown node section {node!r}; allowed: {', '.join(allowed)}"
+            )
+        if (
+            not isinstance(section, dict)
+            or set(section) != {"ros__parameters"}
+            or not isinstance(section["ros__parameters"], dict)
+        ):
+            raise ConfigError(
+                f"{path}: section {node!r} must hold exactly 'ros__parameters: {{...}}'"
+            )
         values = section["ros__parameters"]
         try:
             out[node] = validate_section(node, values, f"{path}: {node}.")
@@ -88,7 +98,9 @@ def with_overrides(params: dict[str, dict], overrides: dict) -> dict[str, dict]:
     for key, value in (overrides or {}).items():
         node, _, param = key.partition(".")
         if node not in out or not param:
-            raise ConfigError(f"override {key!r}: expected NODE.PARAM with NODE one of {', '.join(out)}")
+            raise ConfigError(
+                f"override {key!r}: expected NODE.PARAM with NODE one of {', '.join(out)}"
+            )
         out[node][param] = value
     for node in {k.partition(".")[0] for k in overrides or {}}:
         try:

@@ -31,18 +31,23 @@ L0 and T* (``common``).
 from __future__ import annotations
 
 import importlib
-import sys
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 from stepper_interfaces.params import ParameterError, ParamSpec
 
-from ..jit import enabled, note_law_source
+from ..jit import enabled, uncached
 
-__all__ = ["Law", "POSITION_LAWS", "CURRENT_LAWS", "register_position_law",
-           "register_current_law", "import_law_modules", "position_law_step",
-           "current_law_step"]
+__all__ = [
+    "Law",
+    "POSITION_LAWS",
+    "CURRENT_LAWS",
+    "register_position_law",
+    "register_current_law",
+    "import_law_modules",
+    "position_law_step",
+    "current_law_step",
+]
 
 
 @dataclass(frozen=True)
@@ -83,16 +88,32 @@ def _register(table, name, params, build, record, step):
     if name in table and table[name].record is not record:
         raise ValueError(f"a law named {name!r} is registered already")
     if record in _BY_RECORD and _BY_RECORD[record].name != name:
-        raise ValueError(f"record {record.__name__} belongs to the law {_BY_RECORD[record].name!r}")
+        raise ValueError(
+            f"record {record.__name__} belongs to the law {_BY_RECORD[record].name!r}"
+        )
     law = Law(name, tuple(params), build, record, step)
     table[name] = _BY_RECORD[record] = law
-    source = getattr(sys.modules.get(step.__module__), "__file__", None)
-    if source and not Path(source).resolve().is_relative_to(_HERE):
-        note_law_source(source)
     return law
 
 
-_HERE = Path(__file__).resolve().parents[1]
+_TWINS: dict = {}
+
+
+def compiled_for(fn, *records, **callees):
+    """``fn`` if every law record in ``records`` is built in, else its uncached twin calling
+    ``callees`` (:func:`stepper_control.jit.uncached`), made once per process."""
+    if all(is_builtin(r) for r in records):
+        return fn
+    if fn not in _TWINS:
+        _TWINS[fn] = uncached(fn, **callees)
+    return _TWINS[fn]
+
+
+def is_builtin(record) -> bool:
+    """Whether a law record (or its class) is one of this package's built-in laws, which the
+    cached controllers may carry; any other runs through uncached twins (:func:`jit.uncached`)."""
+    cls = record if isinstance(record, type) else type(record)
+    return cls.__module__.startswith(__name__ + ".")
 
 
 def import_law_modules(names, where: str = "") -> None:
@@ -105,8 +126,9 @@ def import_law_modules(names, where: str = "") -> None:
         try:
             importlib.import_module(name)
         except ImportError as exc:
-            raise ParameterError(f"{where}law_modules = {list(names)!r}: cannot import {name!r} "
-                                 f"({exc})") from None
+            raise ParameterError(
+                f"{where}law_modules = {list(names)!r}: cannot import {name!r} ({exc})"
+            ) from None
 
 
 def register_position_law(name: str, params, build, record: type, step) -> Law:
@@ -138,6 +160,7 @@ if enabled:
 
         def impl(p, s, k, t, e_theta, e_omega, i_q, base):
             return step(p, s, k, t, e_theta, e_omega, i_q, base)
+
         return impl
 
     @overload(current_law_step)
@@ -146,6 +169,7 @@ if enabled:
 
         def impl(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
             return step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q)
+
         return impl
 
 

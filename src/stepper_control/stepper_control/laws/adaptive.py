@@ -29,16 +29,11 @@ from . import register_current_law, register_position_law
 class AdaptivePosition(NamedTuple):
     """Parameters of the adaptation law (14)."""
 
-    mu_q: float
-    """Learning gain mu_q [SI]."""
-    w: float
-    """Fundamental 2 pi / T* of the basis [rad/s]."""
-    bound_q: float
-    """B_q, known bound on |q_c(t)| [A]."""
-    nu_q: float
-    """nu of the projection (ball radius B_q + nu) [A]."""
-    ts: float
-    """Sample time [s]."""
+    mu_q: float  # Learning gain mu_q [SI]
+    w: float  # Fundamental 2 pi / T* of the basis [rad/s]
+    bound_q: float  # B_q, known bound on |q_c(t)| [A]
+    nu_q: float  # nu of the projection (ball radius B_q + nu) [A]
+    ts: float  # Sample time [s]
 
 
 class AdaptivePositionState(NamedTuple):
@@ -58,7 +53,7 @@ def position_step(p, s, k, t, e_theta, e_omega, i_q, base):
     n = len(rho)
     fourier_basis(t, p.w, phi, dphi)
     for i in range(n):
-        xi[i] = -p.mu_q * phi[i] * e_omega                      # (14)
+        xi[i] = -p.mu_q * phi[i] * e_omega  # (14)
     project(xi, rho, p.nu_q, p.bound_q, rdot)
     learn = 0.0
     dl1 = 0.0
@@ -81,30 +76,18 @@ def _position(v, ts):
 class AdaptiveCurrent(NamedTuple):
     """Parameters of the adaptation laws (15) and the current observer."""
 
-    mu_alpha: float
-    """Learning gain mu_alpha."""
-    mu_delta: float
-    """Learning gain mu_delta."""
-    bound_qd: float
-    """B_qd, known bound on |q_d(t)| [V]."""
-    bound_qq: float
-    """B_qq, known bound on |q_q(t)| [V]."""
-    nu_alpha: float
-    """nu of the projection of alpha_hat [V]."""
-    nu_delta: float
-    """nu of the projection of delta_hat [V]."""
-    k_ed: float
-    """Observer gain k_ed [1/s]."""
-    k_eq: float
-    """Observer gain k_eq [1/s]."""
-    w: float
-    """Fundamental 2 pi / T* of the bases [rad/s]."""
-    N_r: float
-    """Rotor teeth [-]."""
-    L0: float
-    """Phase inductance [H]."""
-    ts: float
-    """Sample time [s]."""
+    mu_alpha: float  # Learning gain mu_alpha
+    mu_delta: float  # Learning gain mu_delta
+    bound_qd: float  # B_qd, known bound on |q_d(t)| [V]
+    bound_qq: float  # B_qq, known bound on |q_q(t)| [V]
+    nu_alpha: float  # nu of the projection of alpha_hat [V]
+    nu_delta: float  # nu of the projection of delta_hat [V]
+    k_ed: float  # Observer gain k_ed [1/s]
+    k_eq: float  # Observer gain k_eq [1/s]
+    w: float  # Fundamental 2 pi / T* of the bases [rad/s]
+    N_r: float  # Rotor teeth [-]
+    L0: float  # Phase inductance [H]
+    ts: float  # Sample time [s]
 
 
 class AdaptiveCurrentState(NamedTuple):
@@ -139,10 +122,10 @@ def current_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
         qq += delta[i] * phq[i]
     e_ed, e_eq = i_d - s.i_hat[0], i_q - s.i_hat[1]
     u_d, u_q = v_d + qd, v_q + qq
-    did = nw * i_q + u_d / L0 - qd / L0 + p.k_ed * e_ed            # observer (15)
+    did = nw * i_q + u_d / L0 - qd / L0 + p.k_ed * e_ed  # observer (15)
     diq = -nw * i_d + u_q / L0 - qq / L0 + p.k_eq * e_eq
     for i in range(md):
-        s.xi_d[i] = -p.mu_alpha * phd[i] / L0 * e_ed                # (15)
+        s.xi_d[i] = -p.mu_alpha * phd[i] / L0 * e_ed  # (15)
     for i in range(mq):
         s.xi_q[i] = -p.mu_delta * phq[i] / L0 * e_eq
     project(s.xi_d, alpha, p.nu_alpha, p.bound_qd, s.dalpha)
@@ -158,13 +141,24 @@ def current_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
 
 def _current(v, ts):
     md, mq = v["m_d"], v["m_q"]
-    rec = AdaptiveCurrent(v["mu_alpha"], v["mu_delta"], v["bound_qd"], v["bound_qq"],
-                          v["nu_alpha"], v["nu_delta"], v["k_ed"], v["k_eq"],
-                          2 * math.pi / v["period_s"], float(v["rotor_teeth"]),
-                          v["inductance_H"], ts)
+    rec = AdaptiveCurrent(
+        v["mu_alpha"],
+        v["mu_delta"],
+        v["bound_qd"],
+        v["bound_qq"],
+        v["nu_alpha"],
+        v["nu_delta"],
+        v["k_ed"],
+        v["k_eq"],
+        2 * math.pi / v["period_s"],
+        float(v["rotor_teeth"]),
+        v["inductance_H"],
+        ts,
+    )
     z = np.zeros
-    state = AdaptiveCurrentState(z(md), z(mq), z(2), z(md), z(md), z(md), z(md),
-                                 z(mq), z(mq), z(mq), z(mq))
+    state = AdaptiveCurrentState(
+        z(md), z(mq), z(2), z(md), z(md), z(md), z(md), z(mq), z(mq), z(mq), z(mq)
+    )
     return rec, state
 
 
@@ -174,24 +168,46 @@ CURRENT_BOUNDS = (
 )
 """The bounds of the current-loop estimates, shared with the delay-line law."""
 
-register_position_law("adaptive_learning", (
-    ParamSpec("mu_q", 1.0, "learning gain mu_q of (14), SI units (paper: 1)", 1e-12, 1e6),
-    ParamSpec("n_fourier", 15, "N, Fourier terms of rho_hat (positive odd; paper: 5 or 15)",
-              1, 999, check=odd_positive),
-    ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
-    ParamSpec("nu_q", 1.0, "nu of the projection (ball radius B_q + nu) [A]", 1e-9, 1e6),
-), _position, AdaptivePosition, position_step)
+register_position_law(
+    "adaptive_learning",
+    (
+        ParamSpec("mu_q", 1.0, "learning gain mu_q of (14), SI units (paper: 1)", 1e-12, 1e6),
+        ParamSpec(
+            "n_fourier",
+            15,
+            "N, Fourier terms of rho_hat (positive odd; paper: 5 or 15)",
+            1,
+            999,
+            check=odd_positive,
+        ),
+        ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
+        ParamSpec("nu_q", 1.0, "nu of the projection (ball radius B_q + nu) [A]", 1e-9, 1e6),
+    ),
+    _position,
+    AdaptivePosition,
+    position_step,
+)
 
-register_current_law("adaptive_learning", (
-    ParamSpec("mu_alpha", 0.6, "learning gain mu_alpha of (15) (paper: 0.6)", 1e-12, 1e6),
-    ParamSpec("mu_delta", 0.6, "learning gain mu_delta of (15) (paper: 0.6)", 1e-12, 1e6),
-    ParamSpec("m_d", 15, "M_d, Fourier terms of alpha_hat (positive odd)", 1, 999,
-              check=odd_positive),
-    ParamSpec("m_q", 15, "M_q, Fourier terms of delta_hat (positive odd)", 1, 999,
-              check=odd_positive),
-) + CURRENT_BOUNDS + (
-    ParamSpec("nu_alpha", 1.0, "nu of the projection of alpha_hat [V]", 1e-9, 1e6),
-    ParamSpec("nu_delta", 1.0, "nu of the projection of delta_hat [V]", 1e-9, 1e6),
-    ParamSpec("k_ed", 1000.0, "observer gain k_ed [1/s]", 1e-9, 7000.0),
-    ParamSpec("k_eq", 1000.0, "observer gain k_eq [1/s]", 1e-9, 7000.0),
-), _current, AdaptiveCurrent, current_step)
+register_current_law(
+    "adaptive_learning",
+    (
+        ParamSpec("mu_alpha", 0.6, "learning gain mu_alpha of (15) (paper: 0.6)", 1e-12, 1e6),
+        ParamSpec("mu_delta", 0.6, "learning gain mu_delta of (15) (paper: 0.6)", 1e-12, 1e6),
+        ParamSpec(
+            "m_d", 15, "M_d, Fourier terms of alpha_hat (positive odd)", 1, 999, check=odd_positive
+        ),
+        ParamSpec(
+            "m_q", 15, "M_q, Fourier terms of delta_hat (positive odd)", 1, 999, check=odd_positive
+        ),
+    )
+    + CURRENT_BOUNDS
+    + (
+        ParamSpec("nu_alpha", 1.0, "nu of the projection of alpha_hat [V]", 1e-9, 1e6),
+        ParamSpec("nu_delta", 1.0, "nu of the projection of delta_hat [V]", 1e-9, 1e6),
+        ParamSpec("k_ed", 1000.0, "observer gain k_ed [1/s]", 1e-9, 7000.0),
+        ParamSpec("k_eq", 1000.0, "observer gain k_eq [1/s]", 1e-9, 7000.0),
+    ),
+    _current,
+    AdaptiveCurrent,
+    current_step,
+)

@@ -30,22 +30,14 @@ from .pade import sign_check
 class DelayPosition(NamedTuple):
     """Parameters of (12)."""
 
-    mu_q: float
-    """Learning gain mu_q."""
-    bound_q: float
-    """B_q of sat_B [A]."""
-    delta_s: float
-    """delta_s of sat_B [A]."""
-    r_s: float
-    """r_q sgn(b_c) of F_q [H]."""
-    period_s: float
-    """T* [s]."""
-    half_width: int
-    """Q-filter half width w [samples]."""
-    n: int
-    """Samples per period, T* / Ts."""
-    ts: float
-    """Sample time [s]."""
+    mu_q: float  # Learning gain mu_q
+    bound_q: float  # B_q of sat_B [A]
+    delta_s: float  # delta_s of sat_B [A]
+    r_s: float  # r_q sgn(b_c) of F_q [H]
+    period_s: float  # T* [s]
+    half_width: int  # Q-filter half width w [samples]
+    n: int  # Samples per period, T* / Ts
+    ts: float  # Sample time [s]
 
 
 class DelayState(NamedTuple):
@@ -59,10 +51,12 @@ def position_step(p, s, k, t, e_theta, e_omega, i_q, base):
     """(sat q_c(t - T*), its derivative) at step k; stores q_c(t) of (12)."""
     w, n, buf = p.half_width, p.n, s.line
     learn = delayed(buf, k - n, w, p.bound_q, p.delta_s)
-    dlearn = (delayed(buf, k - n + 1, w, p.bound_q, p.delta_s)
-              - delayed(buf, k - n - 1, w, p.bound_q, p.delta_s)) / (2 * p.ts)
-    f_q = e_omega + p.r_s * (i_q - base - learn)                         # (12)
-    buf[k % len(buf)] = learn - p.mu_q * phi_ramp(t, p.period_s) * f_q    # (12)
+    dlearn = (
+        delayed(buf, k - n + 1, w, p.bound_q, p.delta_s)
+        - delayed(buf, k - n - 1, w, p.bound_q, p.delta_s)
+    ) / (2 * p.ts)
+    f_q = e_omega + p.r_s * (i_q - base - learn)  # (12)
+    buf[k % len(buf)] = learn - p.mu_q * phi_ramp(t, p.period_s) * f_q  # (12)
     return learn, dlearn
 
 
@@ -70,37 +64,31 @@ def _samples(v, ts):
     n = max(2, round(v["period_s"] / ts))
     w = v["q_filter_half_width"]
     if w > n - 2:
-        raise ParameterError(f"q_filter_half_width = {w!r}: must be shorter than one period "
-                             f"({n - 2} samples)")
+        raise ParameterError(
+            f"q_filter_half_width = {w!r}: must be shorter than one period ({n - 2} samples)"
+        )
     return n, w
 
 
 def _position(v, ts):
     n, w = _samples(v, ts)
-    rec = DelayPosition(v["mu_q"], v["bound_q"], v["delta_s"], v["r_q"] * v["sign_b_c"],
-                        v["period_s"], w, n, ts)
+    rec = DelayPosition(
+        v["mu_q"], v["bound_q"], v["delta_s"], v["r_q"] * v["sign_b_c"], v["period_s"], w, n, ts
+    )
     return rec, DelayState(np.zeros(n + w + 2))
 
 
 class DelayCurrent(NamedTuple):
     """Parameters of (13)."""
 
-    mu_alpha: float
-    """Learning gain mu_alpha [V/A]."""
-    mu_delta: float
-    """Learning gain mu_delta [V/A]."""
-    bound_qd: float
-    """B_qd [V]."""
-    bound_qq: float
-    """B_qq [V]."""
-    delta_s: float
-    """delta_s of sat_B [V]."""
-    half_width: int
-    """Q-filter half width w [samples]."""
-    period_s: float
-    """T* [s]."""
-    n: int
-    """Samples per period."""
+    mu_alpha: float  # Learning gain mu_alpha [V/A]
+    mu_delta: float  # Learning gain mu_delta [V/A]
+    bound_qd: float  # B_qd [V]
+    bound_qq: float  # B_qq [V]
+    delta_s: float  # delta_s of sat_B [V]
+    half_width: int  # Q-filter half width w [samples]
+    period_s: float  # T* [s]
+    n: int  # Samples per period
 
 
 class DelayCurrentState(NamedTuple):
@@ -114,7 +102,7 @@ class DelayCurrentState(NamedTuple):
 def current_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
     """(q_d_hat, q_q_hat) of (13) at step k, each stored for the next period."""
     w, n, ramp = p.half_width, p.n, phi_ramp(t, p.period_s)
-    qd = delayed(s.line_d, k - n, w, p.bound_qd, p.delta_s) - p.mu_alpha * ramp * e_id   # (13)
+    qd = delayed(s.line_d, k - n, w, p.bound_qd, p.delta_s) - p.mu_alpha * ramp * e_id  # (13)
     s.line_d[k % len(s.line_d)] = qd
     qq = delayed(s.line_q, k - n, w, p.bound_qq, p.delta_s) - p.mu_delta * ramp * e_iq
     s.line_q[k % len(s.line_q)] = qq
@@ -123,29 +111,60 @@ def current_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
 
 def _current(v, ts):
     n, w = _samples(v, ts)
-    rec = DelayCurrent(v["mu_alpha"], v["mu_delta"], v["bound_qd"], v["bound_qq"],
-                       v["delta_s"], w, v["period_s"], n)
+    rec = DelayCurrent(
+        v["mu_alpha"],
+        v["mu_delta"],
+        v["bound_qd"],
+        v["bound_qq"],
+        v["delta_s"],
+        w,
+        v["period_s"],
+        n,
+    )
     return rec, DelayCurrentState(np.zeros(n + w + 2), np.zeros(n + w + 2))
 
 
-Q_FILTER = ParamSpec("q_filter_half_width", 0, "half width w of the centred moving average "
-                     "(2w + 1 samples) applied to the stored period [samples]; 0: none, "
-                     "as the paper", 0, 4000)
+Q_FILTER = ParamSpec(
+    "q_filter_half_width",
+    0,
+    "half width w of the centred moving average "
+    "(2w + 1 samples) applied to the stored period [samples]; 0: none, "
+    "as the paper",
+    0,
+    4000,
+)
 
-register_position_law("repetitive_delay", (
-    ParamSpec("mu_q", 3.0, "learning gain mu_q of (12)", 1e-12, 1e6),
-    ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
-    ParamSpec("delta_s", 0.5, "delta_s of sat_B [A]", 1e-9, 1e6),
-    ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
-    ParamSpec("sign_b_c", -1, "sgn(b_c), b_c = k_omega L0 - R h_p (known sign)", -1, 1,
-              check=sign_check),
-    Q_FILTER,
-), _position, DelayPosition, position_step)
+register_position_law(
+    "repetitive_delay",
+    (
+        ParamSpec("mu_q", 3.0, "learning gain mu_q of (12)", 1e-12, 1e6),
+        ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
+        ParamSpec("delta_s", 0.5, "delta_s of sat_B [A]", 1e-9, 1e6),
+        ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
+        ParamSpec(
+            "sign_b_c",
+            -1,
+            "sgn(b_c), b_c = k_omega L0 - R h_p (known sign)",
+            -1,
+            1,
+            check=sign_check,
+        ),
+        Q_FILTER,
+    ),
+    _position,
+    DelayPosition,
+    position_step,
+)
 
-register_current_law("repetitive_delay", (
-    ParamSpec("mu_alpha", 3.0, "learning gain mu_alpha of (13) [V/A]", 1e-12, 1e6),
-    ParamSpec("mu_delta", 3.0, "learning gain mu_delta of (13) [V/A]", 1e-12, 1e6),
-) + CURRENT_BOUNDS + (
-    ParamSpec("delta_s", 1.0, "delta_s of sat_B [V]", 1e-9, 1e6),
-    Q_FILTER,
-), _current, DelayCurrent, current_step)
+register_current_law(
+    "repetitive_delay",
+    (
+        ParamSpec("mu_alpha", 3.0, "learning gain mu_alpha of (13) [V/A]", 1e-12, 1e6),
+        ParamSpec("mu_delta", 3.0, "learning gain mu_delta of (13) [V/A]", 1e-12, 1e6),
+    )
+    + CURRENT_BOUNDS
+    + (ParamSpec("delta_s", 1.0, "delta_s of sat_B [V]", 1e-9, 1e6), Q_FILTER),
+    _current,
+    DelayCurrent,
+    current_step,
+)

@@ -26,7 +26,14 @@ import numpy as np
 from stepper_interfaces.params import ParameterError, ParamSpec, odd_positive
 
 from ..jit import njit
-from ..learning import StateSpace, pade_estimator, pade_polynomials, q_pi_roots, ss_advance, ss_output
+from ..learning import (
+    StateSpace,
+    pade_estimator,
+    pade_polynomials,
+    q_pi_roots,
+    ss_advance,
+    ss_output,
+)
 from . import register_current_law, register_position_law
 
 
@@ -40,28 +47,40 @@ def sign_check(v):
 
 
 PADE_COMMON = (
-    ParamSpec("pade_order", 7, "m, order of the [m, m] Padé approximant of e^{-sT*} "
-              "(positive odd)", 1, 99, check=odd_positive),
-    ParamSpec("beta", 0.9, "beta < 1 of q_pi = d_p - beta n_p (q_pi must be Hurwitz)",
-              1e-9, 1.0 - 1e-12, check=_beta_check),
+    ParamSpec(
+        "pade_order",
+        7,
+        "m, order of the [m, m] Padé approximant of e^{-sT*} (positive odd)",
+        1,
+        99,
+        check=odd_positive,
+    ),
+    ParamSpec(
+        "beta",
+        0.9,
+        "beta < 1 of q_pi = d_p - beta n_p (q_pi must be Hurwitz)",
+        1e-9,
+        1.0 - 1e-12,
+        check=_beta_check,
+    ),
 )
 
 
 def _hurwitz(v):
     roots = q_pi_roots(v["pade_order"], v["beta"])
     if np.max(roots.real) >= 0.0:
-        raise ParameterError(f"beta = {v['beta']!r}: q_pi is not Hurwitz for m = "
-                             f"{v['pade_order']} (largest real part of a root "
-                             f"{np.max(roots.real):.3g})")
+        raise ParameterError(
+            f"beta = {v['beta']!r}: q_pi is not Hurwitz for m = "
+            f"{v['pade_order']} (largest real part of a root "
+            f"{np.max(roots.real):.3g})"
+        )
 
 
 class PadePosition(NamedTuple):
     """Parameters of the position estimator (16)."""
 
-    r_s: float
-    """r_q sgn(b_c) of F_q [H]."""
-    ss: StateSpace
-    """Lambda (output 0) and M = s Lambda (output 1) from F_q, discretised."""
+    r_s: float  # r_q sgn(b_c) of F_q [H]
+    ss: StateSpace  # Lambda (output 0) and M = s Lambda (output 1) from F_q, discretised
 
 
 class PadeState(NamedTuple):
@@ -77,9 +96,9 @@ def position_step(p, s, k, t, e_theta, e_omega, i_q, base):
     rs, ss = p.r_s, p.ss
     c0, c1 = ss_output(ss, s.x, 0), ss_output(ss, s.x, 1)
     d0, d1 = ss.D[0], ss.D[1]
-    lam = (c0 + d0 * (e_omega + rs * (i_q - base))) / (1.0 + d0 * rs)   # loop solved
-    f_q = e_omega + rs * (i_q - base - lam)                               # (12)
-    m = c1 + d1 * f_q                                                     # M = s Lambda
+    lam = (c0 + d0 * (e_omega + rs * (i_q - base))) / (1.0 + d0 * rs)  # loop solved
+    f_q = e_omega + rs * (i_q - base - lam)  # (12)
+    m = c1 + d1 * f_q  # M = s Lambda
     ss_advance(ss, s.x, f_q, s.tmp)
     return lam, m
 
@@ -88,7 +107,7 @@ def _position(v, ts):
     _hurwitz(v)
     n, d, q = pade_polynomials(v["pade_order"], v["beta"])
     num = np.trim_zeros(-v["mu_q"] * v["beta"] / (1 + v["beta"]) * (d + n), "f")
-    num[np.abs(num) < 1e-14 * np.max(np.abs(num))] = 0.0     # exact zeros of d_p + n_p
+    num[np.abs(num) < 1e-14 * np.max(np.abs(num))] = 0.0  # exact zeros of d_p + n_p
     ss = pade_estimator(np.trim_zeros(num, "f"), q, v["period_s"], ts, derivative=True)
     nx = len(ss.B)
     return PadePosition(v["r_q"] * v["sign_b_c"], ss), PadeState(np.zeros(nx), np.zeros(nx))
@@ -97,10 +116,8 @@ def _position(v, ts):
 class PadeCurrent(NamedTuple):
     """Parameters of the current estimators (17)."""
 
-    ss_d: StateSpace
-    """q_d_hat from e_id."""
-    ss_q: StateSpace
-    """q_q_hat from e_iq."""
+    ss_d: StateSpace  # q_d_hat from e_id
+    ss_q: StateSpace  # q_q_hat from e_iq
 
 
 class PadeCurrentState(NamedTuple):
@@ -130,14 +147,34 @@ def _current(v, ts):
     return PadeCurrent(ss_d, ss_q), PadeCurrentState(np.zeros(nx), np.zeros(nx), np.zeros(nx))
 
 
-register_position_law("repetitive_pade", PADE_COMMON + (
-    ParamSpec("mu_q", 14.0, "learning gain mu_q of (17) (paper: 14)", 1e-12, 1e6),
-    ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
-    ParamSpec("sign_b_c", -1, "sgn(b_c), b_c = k_omega L0 - R h_p (known sign, section IV)",
-              -1, 1, check=sign_check),
-), _position, PadePosition, position_step)
+register_position_law(
+    "repetitive_pade",
+    PADE_COMMON
+    + (
+        ParamSpec("mu_q", 14.0, "learning gain mu_q of (17) (paper: 14)", 1e-12, 1e6),
+        ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
+        ParamSpec(
+            "sign_b_c",
+            -1,
+            "sgn(b_c), b_c = k_omega L0 - R h_p (known sign, section IV)",
+            -1,
+            1,
+            check=sign_check,
+        ),
+    ),
+    _position,
+    PadePosition,
+    position_step,
+)
 
-register_current_law("repetitive_pade", PADE_COMMON + (
-    ParamSpec("mu_alpha", 6.0, "learning gain mu_alpha of (17) [V/A] (paper: 6)", 1e-12, 1e6),
-    ParamSpec("mu_delta", 6.0, "learning gain mu_delta of (17) [V/A] (paper: 6)", 1e-12, 1e6),
-), _current, PadeCurrent, current_step)
+register_current_law(
+    "repetitive_pade",
+    PADE_COMMON
+    + (
+        ParamSpec("mu_alpha", 6.0, "learning gain mu_alpha of (17) [V/A] (paper: 6)", 1e-12, 1e6),
+        ParamSpec("mu_delta", 6.0, "learning gain mu_delta of (17) [V/A] (paper: 6)", 1e-12, 1e6),
+    ),
+    _current,
+    PadeCurrent,
+    current_step,
+)

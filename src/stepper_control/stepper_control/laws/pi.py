@@ -25,10 +25,8 @@ from . import register_current_law, register_position_law
 class PIPosition(NamedTuple):
     """Parameters of the integral action of the position loop."""
 
-    ki_omega: float
-    """Integral gain on e_omega [A/rad]."""
-    ts: float
-    """Sample time [s]."""
+    ki_omega: float  # Integral gain on e_omega [A/rad]
+    ts: float  # Sample time [s]
 
 
 class PIState(NamedTuple):
@@ -49,12 +47,9 @@ def position_step(p, s, k, t, e_theta, e_omega, i_q, base):
 class PICurrent(NamedTuple):
     """Parameters of the integral actions of the current loops."""
 
-    ki_d: float
-    """Integral gain of the d-axis loop [V/(A s)]."""
-    ki_q: float
-    """Integral gain of the q-axis loop [V/(A s)]."""
-    ts: float
-    """Sample time [s]."""
+    ki_d: float  # Integral gain of the d-axis loop [V/(A s)]
+    ki_q: float  # Integral gain of the q-axis loop [V/(A s)]
+    ts: float  # Sample time [s]
 
 
 @njit(cache=True)
@@ -70,11 +65,17 @@ register_position_law(
     "pi",
     (ParamSpec("ki_omega", 20.0, "integral gain on e_omega [A/rad]", 0.0, 1e6),),
     lambda v, ts: (PIPosition(v["ki_omega"], ts), PIState(np.zeros(1))),
-    PIPosition, position_step)
+    PIPosition,
+    position_step,
+)
 
 register_current_law(
     "pi",
-    (ParamSpec("ki_d", 1000.0, "integral gain of the d-axis current loop [V/(A s)]", 0.0, 1e9),
-     ParamSpec("ki_q", 1000.0, "integral gain of the q-axis current loop [V/(A s)]", 0.0, 1e9)),
+    (
+        ParamSpec("ki_d", 1000.0, "integral gain of the d-axis current loop [V/(A s)]", 0.0, 1e9),
+        ParamSpec("ki_q", 1000.0, "integral gain of the q-axis current loop [V/(A s)]", 0.0, 1e9),
+    ),
     lambda v, ts: (PICurrent(v["ki_d"], v["ki_q"], ts), PIState(np.zeros(2))),
-    PICurrent, current_step)
+    PICurrent,
+    current_step,
+)

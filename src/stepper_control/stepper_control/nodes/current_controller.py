@@ -2,26 +2,38 @@
 
 Inputs (matched by stamp): the phase currents and the position controller's
 output, which carries the encoder angle and filtered speed of the same sample.
-Output: ``/current_controller/output``, whose ``u_a_V``, ``u_b_V`` the plant applies. The law is chosen by the
+Output: ``/current_controller/output``, whose ``u_a_V``, ``u_b_V`` the plant applies.
+The law is chosen by the
 ``algorithm`` parameter (:class:`stepper_control.controllers.CurrentController`).
 """
+
 from __future__ import annotations
 
 from rclpy.node import Node
 
+from stepper_control.controllers import CurrentController, current_specs
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import (OutputPublisher, StampMatcher, declare_with_algorithm, main_for,
-                                           subscribe_raw)
-from stepper_control.controllers import CurrentController, current_specs
+from stepper_interfaces.node_utils import (
+    OutputPublisher,
+    StampMatcher,
+    declare_with_algorithm,
+    main_for,
+    subscribe_raw,
+)
 
 _POS = c.POSITION_OUTPUT_LAYOUT.index
 # the position controller's output carries the angle and speed it used, so that
 # both loops act on the same sample and this node needs two inputs, not four
-_INPUTS = tuple(_POS[n] for n in ("theta_meas_rad", "omega_hat_rad_s", "i_d_ref_A", "i_q_ref_A", "dlearning_A_s"))
+_INPUTS = tuple(
+    _POS[n]
+    for n in ("theta_meas_rad", "omega_hat_rad_s", "i_d_ref_A", "i_q_ref_A", "dlearning_A_s")
+)
 
 
 class CurrentControllerNode(Node):
+    """The current controller node: phase currents and i_q* in, phase voltages out."""
+
     def __init__(self):
         super().__init__(c.CURRENT_CONTROLLER)
         law, p = declare_with_algorithm(self, current_specs)

@@ -5,18 +5,26 @@ Output: ``/position_controller/output`` with i_d*, i_q*, the learning term
 and its derivative, and the errors of (2)-(3). The law is chosen by the
 ``algorithm`` parameter (:class:`stepper_control.controllers.PositionController`).
 """
+
 from __future__ import annotations
 
 from rclpy.node import Node
 
+from stepper_control.controllers import PositionController, position_specs
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import (OutputPublisher, StampMatcher, declare_with_algorithm, main_for,
-                                           subscribe_raw)
-from stepper_control.controllers import PositionController, position_specs
+from stepper_interfaces.node_utils import (
+    OutputPublisher,
+    StampMatcher,
+    declare_with_algorithm,
+    main_for,
+    subscribe_raw,
+)
 
 
 class PositionControllerNode(Node):
+    """The position controller node: angle, speed and currents in, i_q* out."""
+
     def __init__(self):
         super().__init__(c.POSITION_CONTROLLER)
         law, p = declare_with_algorithm(self, position_specs)
@@ -31,6 +39,7 @@ class PositionControllerNode(Node):
             def cb(raw):
                 t_ns, pos, vel = cdr.decode_joint_state(raw)
                 put(name, t_ns, (pos, vel)[field][0])
+
             return cb
 
         def on_currents(raw):

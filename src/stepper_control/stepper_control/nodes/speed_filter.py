@@ -4,18 +4,26 @@ Subscribes to the encoder, publishes the filtered angle and speed stamped
 like the encoder sample they come from. The filter is
 :class:`stepper_control.kalman.SpeedFilter`.
 """
+
 from __future__ import annotations
 
 from rclpy.node import Node
 
+from stepper_control.kalman import SPEED_FILTER_PARAMS, SpeedFilter
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import OutputPublisher, main_for, recorder_param_specs, subscribe_raw
+from stepper_interfaces.node_utils import (
+    OutputPublisher,
+    main_for,
+    recorder_param_specs,
+    subscribe_raw,
+)
 from stepper_interfaces.params import declare
-from stepper_control.kalman import SPEED_FILTER_PARAMS, SpeedFilter
 
 
 class SpeedFilterNode(Node):
+    """The speed filter node: encoder angle in, filtered angle and speed out."""
+
     def __init__(self):
         super().__init__(c.SPEED_FILTER)
         p = declare(self, SPEED_FILTER_PARAMS + recorder_param_specs())

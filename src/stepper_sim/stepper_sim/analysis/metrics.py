@@ -10,6 +10,7 @@ evaluated on the samples t_k in the window (rectangle rule, t_k in
 are decoded straight from their CDR bytes with numpy
 (:mod:`stepper_sim.bags.reader`).
 """
+
 from __future__ import annotations
 
 import math
@@ -48,13 +49,21 @@ def analyze_arrays(cols, window=(32.0, 36.0), period_s: float = 4.0, label: str 
     end = float(t[-1])
     t0, t1 = window
     if t1 > end + 1e-9 or t0 >= t1 or t0 < 0:
-        raise BagError(f"{label}: run covers [0, {end:g}] s, too short for the window [{t0:g}, {t1:g}] s")
+        raise BagError(
+            f"{label}: run covers [0, {end:g}] s, too short for the window [{t0:g}, {t1:g}] s"
+        )
     e_theta = cols["pos.e_theta_rad"]
     e_theta_true = cols["true.theta_rad"] - cols["pos.theta_ref_rad"]
     n_trials = int(math.floor(end / period_s + 1e-9))
-    trials = [{"trial": j + 1, "t0_s": j * period_s, "t1_s": (j + 1) * period_s,
-               "rms_e_theta_rad": rms(t, e_theta, j * period_s, (j + 1) * period_s)}
-              for j in range(n_trials)]
+    trials = [
+        {
+            "trial": j + 1,
+            "t0_s": j * period_s,
+            "t1_s": (j + 1) * period_s,
+            "rms_e_theta_rad": rms(t, e_theta, j * period_s, (j + 1) * period_s),
+        }
+        for j in range(n_trials)
+    ]
     ia, ib = cols["true.i_a_A"], cols["true.i_b_A"]
     return {
         "bag": label,
@@ -68,7 +77,9 @@ def analyze_arrays(cols, window=(32.0, 36.0), period_s: float = 4.0, label: str 
         "max_abs_e_theta_rad": float(np.max(np.abs(e_theta))),
         "peak_phase_current_A": float(np.max(np.maximum(np.abs(ia), np.abs(ib)))),
         "peak_current_vector_A": float(np.max(np.hypot(ia, ib))),
-        "peak_phase_voltage_V": float(np.max(np.maximum(np.abs(cols["true.u_a_V"]), np.abs(cols["true.u_b_V"])))),
+        "peak_phase_voltage_V": float(
+            np.max(np.maximum(np.abs(cols["true.u_a_V"]), np.abs(cols["true.u_b_V"])))
+        ),
         "bus_voltage_limit_hit": bool(np.any(cols["true.voltage_saturated"] > 0.5)),
         "supply_current_limit_hit": bool(np.any(cols["true.supply_current_limited"] > 0.5)),
         "period_s": period_s,

@@ -6,6 +6,7 @@
 * ``current_errors.png`` -- e_id, e_iq (Figs. 8, 10, 14, 16)
 * ``trial_rms.png``      -- RMS of e_theta per trial (21)
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -52,12 +53,26 @@ def write_plots(bag, out_dir, cols=None, result=None) -> list[Path]:
     files.append(_save(fig, out / "e_theta.png"))
 
     stacks = (
-        ("speed_learning.png", "speed, speed error, learning estimate, i_q*",
-         [("true.omega_rad_s", "omega [rad/s]"), ("pos.e_omega_rad_s", "e_omega [rad/s]"),
-          ("pos.learning_A", "learning estimate [A]"), ("pos.i_q_ref_A", "i_q* [A]")]),
-        ("phase_currents.png", "stator phase currents", [("true.i_a_A", "i_a [A]"), ("true.i_b_A", "i_b [A]")]),
-        ("current_errors.png", "(d, q) stator current tracking errors",
-         [("cur.e_id_A", "e_id [A]"), ("cur.e_iq_A", "e_iq [A]")]),
+        (
+            "speed_learning.png",
+            "speed, speed error, learning estimate, i_q*",
+            [
+                ("true.omega_rad_s", "omega [rad/s]"),
+                ("pos.e_omega_rad_s", "e_omega [rad/s]"),
+                ("pos.learning_A", "learning estimate [A]"),
+                ("pos.i_q_ref_A", "i_q* [A]"),
+            ],
+        ),
+        (
+            "phase_currents.png",
+            "stator phase currents",
+            [("true.i_a_A", "i_a [A]"), ("true.i_b_A", "i_b [A]")],
+        ),
+        (
+            "current_errors.png",
+            "(d, q) stator current tracking errors",
+            [("cur.e_id_A", "e_id [A]"), ("cur.e_iq_A", "e_iq [A]")],
+        ),
     )
     for fname, title, series in stacks:
         fig, axes = _figure(len(series), f"{name}: {title}")

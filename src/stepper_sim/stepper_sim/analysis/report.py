@@ -6,31 +6,42 @@ __all__ = ["format_report", "format_info"]
 
 
 def format_report(r: dict) -> str:
+    """The figures of :func:`~stepper_sim.analysis.metrics.analyze` as text."""
     w = r["window_s"]
     lines = [
         f"bag: {r['bag']}  ({r['simulated_s']:g} s simulated, {r['samples']} samples)"
         + (f", set {r['controller_set']}" if "controller_set" in r else ""),
-        f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), measured position: {r['rms_e_theta_rad']:.4e} rad",
-        f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), true position:     {r['rms_e_theta_true_rad']:.4e} rad",
+        f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), measured position: "
+        f"{r['rms_e_theta_rad']:.4e} rad",
+        f"RMS e_theta over [{w[0]:g}, {w[1]:g}] s (21), true position:     "
+        f"{r['rms_e_theta_true_rad']:.4e} rad",
         f"RMS e_id over the window: {r['rms_e_id_A']:.4e} A    RMS e_iq: {r['rms_e_iq_A']:.4e} A",
         f"peak phase current {r['peak_phase_current_A']:.3f} A, peak phase voltage "
-        f"{r['peak_phase_voltage_V']:.2f} V, bus limit hit: {'yes' if r['bus_voltage_limit_hit'] else 'no'}, "
+        f"{r['peak_phase_voltage_V']:.2f} V, bus limit hit: "
+        f"{'yes' if r['bus_voltage_limit_hit'] else 'no'}, "
         f"supply current limit hit: {'yes' if r['supply_current_limit_hit'] else 'no'}",
         "",
         "trial  t [s]          RMS e_theta [rad]",
     ]
     for tr in r["trials"]:
-        lines.append(f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  {tr['rms_e_theta_rad']:.4e}")
+        lines.append(
+            f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  "
+            f"{tr['rms_e_theta_rad']:.4e}"
+        )
     return "\n".join(lines)
 
 
 def format_info(info: dict) -> str:
-    lines = [f"bag: {info['bag']}  ({info['size_bytes'] / 1e6:.1f} MB, {info['messages']} messages, "
-             f"{info['simulated_s']:g} s simulated)",
-             f"controller set: {info['controller_set'] or '(not recorded)'}",
-             f"command: {info['command'] or '(not recorded)'}",
-             f"parameter files stored: {', '.join(info['files']) or '(none)'}", "",
-             f"{'topic':32s} {'type':34s} {'count':>8s}"]
+    """What :func:`~stepper_sim.bags.reader.bag_info` found, as text."""
+    lines = [
+        f"bag: {info['bag']}  ({info['size_bytes'] / 1e6:.1f} MB, {info['messages']} messages, "
+        f"{info['simulated_s']:g} s simulated)",
+        f"controller set: {info['controller_set'] or '(not recorded)'}",
+        f"command: {info['command'] or '(not recorded)'}",
+        f"parameter files stored: {', '.join(info['files']) or '(none)'}",
+        "",
+        f"{'topic':32s} {'type':34s} {'count':>8s}",
+    ]
     for t in info["topics"]:
         lines.append(f"{t['topic']:32s} {t['type']:34s} {t['count']:8d}")
     if info["parameters"]:

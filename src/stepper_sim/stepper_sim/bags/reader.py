@@ -11,14 +11,23 @@ import json
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.cdr import array_data_offset
 
 from ..errors import BagError
 
-__all__ = ["open_bag", "read_arrays", "column", "times", "run_info", "PREFIXES", "load_columns",
-           "bag_info"]
+__all__ = [
+    "open_bag",
+    "read_arrays",
+    "column",
+    "times",
+    "run_info",
+    "PREFIXES",
+    "load_columns",
+    "bag_info",
+]
 
 
 def _one_line(exc) -> str:
@@ -35,11 +44,15 @@ def _check_mcap(path: Path):
             with open(f, "rb") as fh:
                 summary = make_reader(fh).get_summary()
         except Exception as exc:
-            raise BagError(f"{path}: {f.name} is truncated or damaged ({_one_line(exc)}); "
-                           f"try `stepper bag repair {path}`") from None
+            raise BagError(
+                f"{path}: {f.name} is truncated or damaged ({_one_line(exc)}); "
+                f"try `stepper bag repair {path}`"
+            ) from None
         if summary is None:
-            raise BagError(f"{path}: {f.name} has no summary (its writer did not close it); "
-                           f"try `stepper bag repair {path}`")
+            raise BagError(
+                f"{path}: {f.name} has no summary (its writer did not close it); "
+                f"try `stepper bag repair {path}`"
+            )
 
 
 def open_bag(path):
@@ -55,8 +68,10 @@ def open_bag(path):
         reader = Reader(path)
         reader.open()
     except Exception as exc:  # rosbags raises several types for broken bags
-        raise BagError(f"{path}: not a readable rosbag2 bag ({_one_line(exc)}); if its recorder died, "
-                       f"try `stepper bag repair {path}`") from None
+        raise BagError(
+            f"{path}: not a readable rosbag2 bag ({_one_line(exc)}); if its recorder died, "
+            f"try `stepper bag repair {path}`"
+        ) from None
     try:
         _check_mcap(path)
     except BagError:
@@ -95,25 +110,25 @@ def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
         first = store.deserialize_cdr(msgs[0], c.ARRAY)
         names = tuple(first.layout.dim[0].label.split(","))
         off, n = array_data_offset(msgs[0]), len(names)
-        buf = b"".join(m[off:off + 8 * n] for m in msgs)
+        buf = b"".join(m[off : off + 8 * n] for m in msgs)
         out[topic] = (names, np.frombuffer(buf, dtype="<f8").reshape(len(msgs), n))
     return out
 
 
 def column(table, name) -> np.ndarray:
+    """The column ``name`` of a table of :func:`read_arrays`."""
     names, arr = table
     return arr[:, names.index(name)]
 
 
 def times(table) -> np.ndarray:
+    """The stamps [s] of a table of :func:`read_arrays`."""
     return column(table, "stamp_sec") + column(table, "stamp_nanosec") * 1e-9
 
 
 def run_info(path) -> dict:
     """The run's own description stored in the bag's metadata (custom_data)."""
-    import yaml
-
-    open_bag(path).close()                       # a clear error for what is not a bag
+    open_bag(path).close()  # a clear error for what is not a bag
     try:
         doc = yaml.safe_load((Path(path) / "metadata.yaml").read_text())
         meta = doc["rosbag2_bagfile_information"].get("custom_data") or {}
@@ -128,7 +143,11 @@ def run_info(path) -> dict:
     return out
 
 
-PREFIXES = {c.POSITION_OUTPUT.name: "pos.", c.CURRENT_OUTPUT.name: "cur.", c.TRUE_STATE.name: "true."}
+PREFIXES = {
+    c.POSITION_OUTPUT.name: "pos.",
+    c.CURRENT_OUTPUT.name: "cur.",
+    c.TRUE_STATE.name: "true.",
+}
 
 
 def load_columns(path, topics=tuple(PREFIXES)) -> dict[str, np.ndarray]:
@@ -151,7 +170,9 @@ def bag_info(path) -> dict:
     """Topics, types, counts, simulated duration, controller set and parameters of a bag."""
     reader = open_bag(path)
     try:
-        topics = [{"topic": x.topic, "type": x.msgtype, "count": x.msgcount} for x in reader.connections]
+        topics = [
+            {"topic": x.topic, "type": x.msgtype, "count": x.msgcount} for x in reader.connections
+        ]
         start, end = reader.start_time, reader.end_time
         count = reader.message_count
     finally:
@@ -168,5 +189,5 @@ def bag_info(path) -> dict:
         "controller_set": meta.get("stepper.controller_set"),
         "command": meta.get("stepper.command"),
         "parameters": meta.get("params"),
-        "files": sorted(k[len("stepper.file."):] for k in meta if k.startswith("stepper.file.")),
+        "files": sorted(k[len("stepper.file.") :] for k in meta if k.startswith("stepper.file.")),
     }

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import yaml
+
 from stepper_interfaces import contract as c
 
 from .writer import BagWriter
@@ -33,7 +35,9 @@ def repair(path, out=None) -> dict:
     for f in files:
         with open(f, "rb") as fh:
             try:
-                for rec in StreamReader(fh, skip_magic=False, emit_chunks=False, validate_crcs=True).records:
+                for rec in StreamReader(
+                    fh, skip_magic=False, emit_chunks=False, validate_crcs=True
+                ).records:
                     if isinstance(rec, Schema):
                         schemas[rec.id] = rec.name
                     elif isinstance(rec, Channel):
@@ -43,10 +47,11 @@ def repair(path, out=None) -> dict:
             except (McapError, EOFError, ValueError, OSError, Exception):  # the cut-off end
                 pass
     if meta is not None and meta.exists():
-        import yaml
-
         try:
-            custom = yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"].get("custom_data") or {}
+            custom = (
+                yaml.safe_load(meta.read_text())["rosbag2_bagfile_information"].get("custom_data")
+                or {}
+            )
         except Exception:
             custom = {}
     by_topic = {t.name: t for t in c.TOPICS}

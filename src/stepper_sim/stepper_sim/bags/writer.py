@@ -6,9 +6,11 @@ writer with zstd chunk compression unless turned off. The log time of every
 message is its simulated stamp t_k (not the wall time it arrived), so a bag
 does not depend on how fast the graph ran.
 """
+
 from __future__ import annotations
 
 import struct
+from io import BytesIO
 from pathlib import Path
 
 import numpy as np
@@ -20,11 +22,27 @@ __all__ = ["BagWriter", "write_run"]
 
 
 def _qos_profile():
-    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
 
     zero = QosTime(0, 0)
-    return Qos(QosHistory.KEEP_ALL, 0, QosReliability.RELIABLE, QosDurability.VOLATILE,
-               zero, zero, QosLiveliness.AUTOMATIC, zero, False)
+    return Qos(
+        QosHistory.KEEP_ALL,
+        0,
+        QosReliability.RELIABLE,
+        QosDurability.VOLATILE,
+        zero,
+        zero,
+        QosLiveliness.AUTOMATIC,
+        zero,
+        False,
+    )
 
 
 class BagWriter:
@@ -44,8 +62,14 @@ class BagWriter:
         bytes; off in tests that compare the two).
     """
 
-    def __init__(self, path, topics=c.TOPICS, compress: bool = True, custom_data: dict | None = None,
-                 fast: bool = True):
+    def __init__(
+        self,
+        path,
+        topics=c.TOPICS,
+        compress: bool = True,
+        custom_data: dict | None = None,
+        fast: bool = True,
+    ):
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
@@ -58,22 +82,37 @@ class BagWriter:
         self.writer.open()
         store = get_typestore(Stores.ROS2_JAZZY)
         qos = [_qos_profile()]
-        self.connections = {t.name: self.writer.add_connection(t.name, t.type, typestore=store,
-                                                               offered_qos_profiles=qos)
-                            for t in topics}
+        self.connections = {
+            t.name: self.writer.add_connection(
+                t.name, t.type, typestore=store, offered_qos_profiles=qos
+            )
+            for t in topics
+        }
         self.counts = dict.fromkeys(self.connections, 0)
         self.closed = False
         st = self.writer.storage
-        self._fast = fast and (type(st).__name__ == "McapWriter" and hasattr(st, "chunk")
-                      and hasattr(st, "channel_stats") and hasattr(self.writer, "min_timestamp"))
+        self._fast = fast and (
+            type(st).__name__ == "McapWriter"
+            and hasattr(st, "chunk")
+            and hasattr(st, "channel_stats")
+            and hasattr(self.writer, "min_timestamp")
+        )
         if self._fast:
             self._cid = {name: conn.id for name, conn in self.connections.items()}
-            self._new_chunk(st.chunk.bio.getvalue())   # rosbags put the schemas and channels there
+            self._new_chunk(st.chunk.bio.getvalue())  # rosbags put the schemas and channels there
             st.chunk.bio = type(st.chunk.bio)()
 
-    _HDR = struct.Struct("<BQHIQQ")  # MCAP Message record: opcode, length, channel, sequence, log/publish time
-    _MSG = [("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log_time", "<u8"),
-            ("publish_time", "<u8")]                     # the same header as a packed numpy record
+    _HDR = struct.Struct(
+        "<BQHIQQ"
+    )  # MCAP Message record: opcode, length, channel, sequence, log/publish time
+    _MSG = [
+        ("op", "u1"),
+        ("length", "<u8"),
+        ("channel", "<u2"),
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+    ]  # the same header as a packed numpy record
 
     def write(self, topic_name: str, t_ns: int, raw: bytes):
         """One message (CDR bytes) logged at ``t_ns``. The fast path (pinned rosbags 0.11.9)
@@ -102,12 +141,14 @@ class BagWriter:
         self._t0, self._t1 = 2**63 - 1, 0
 
     def _flush(self):
-        """Close the pending chunk of :meth:`write`: rosbags' close_chunk, indexes built with numpy."""
-        import numpy as np
-
+        """Close the pending chunk of :meth:`write`: rosbags' close_chunk, numpy indexes."""
         if self._index:
-            self._put_chunk(b"".join(self._parts), self._t0, self._t1,
-                            {cid: np.array(m, dtype=np.uint64) for cid, m in self._index.items()})
+            self._put_chunk(
+                b"".join(self._parts),
+                self._t0,
+                self._t1,
+                {cid: np.array(m, dtype=np.uint64) for cid, m in self._index.items()},
+            )
             self._new_chunk()
 
     def write_steps(self, n: int, rows, t_of_step):
@@ -119,9 +160,7 @@ class BagWriter:
         ``t_of_step(a, b)`` their stamps [ns]. Chunks close past 1 MiB, as rosbags' do
         (at the end of a step).
         """
-        import numpy as np
-
-        if not self._fast:                       # another rosbags: message by message
+        if not self._fast:  # another rosbags: message by message
             for a in range(0, n, 4096):
                 b = min(n, a + 4096)
                 t, parts = t_of_step(a, b), rows(a, b)
@@ -130,10 +169,12 @@ class BagWriter:
                         self.write(name, int(t[i]), pay[i].tobytes())
             return
         self._flush()
-        row_len = sum(self._HDR.size + p.shape[1] for _, p in rows(0, 1)) if n else 0   # the same every step
+        row_len = (
+            sum(self._HDR.size + p.shape[1] for _, p in rows(0, 1)) if n else 0
+        )  # the same every step
         a = 0
         while a < n:
-            prefix = b"".join(self._parts)       # schema and channel records not yet in a chunk
+            prefix = b"".join(self._parts)  # schema and channel records not yet in a chunk
             b = min(n, a + max(1, (2**20 - len(prefix)) // row_len + 1))
             t = np.asarray(t_of_step(a, b), dtype=np.uint64)
             cols, index, col = [], {}, len(prefix)
@@ -143,7 +184,9 @@ class BagWriter:
                 hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + pay.shape[1], cid
                 hdr["log_time"] = hdr["publish_time"] = t
                 cols += [hdr.view(np.uint8).reshape(b - a, -1), pay]
-                index[cid] = np.stack([t, col + row_len * np.arange(b - a, dtype=np.uint64)], axis=1)
+                index[cid] = np.stack(
+                    [t, col + row_len * np.arange(b - a, dtype=np.uint64)], axis=1
+                )
                 col += self._HDR.size + pay.shape[1]
                 self.counts[name] += b - a
             self._put_chunk(prefix + np.hstack(cols).tobytes(), int(t[0]), int(t[-1]), index)
@@ -154,8 +197,6 @@ class BagWriter:
         """rosbags' McapWriter.close_chunk for a chunk given whole: its bytes, time range and
         {channel: (m, 2) uint64 rows of (log time, offset)} message indexes, with the
         statistics rosbags keeps."""
-        from io import BytesIO
-
         from rosbags.rosbag2.storage_mcap import write_record
 
         w, st = self.writer, self.writer.storage
@@ -178,20 +219,25 @@ class BagWriter:
             st.channel_stats[cid] += len(idx)
             w.counts[cid] += len(idx)
         ci = BytesIO()
-        ci.write(struct.pack("<QQQQI", t0, t1, chunk_start, chunk_end - chunk_start, len(offsets) * 10))
+        ci.write(
+            struct.pack("<QQQQI", t0, t1, chunk_start, chunk_end - chunk_start, len(offsets) * 10)
+        )
         for cid, off in offsets:
             ci.write(struct.pack("<HQ", cid, off))
         ci.write(struct.pack("<Q", st.bio.tell() - chunk_end))
         ci.write(struct.pack("<I", len(comp)) + comp + struct.pack("<QQ", len(packed), len(data)))
         st.chunks.append(ci)
-        st.message_start_time, st.message_end_time = min(st.message_start_time, t0), max(st.message_end_time, t1)
+        st.message_start_time, st.message_end_time = (
+            min(st.message_start_time, t0),
+            max(st.message_end_time, t1),
+        )
         w.min_timestamp, w.max_timestamp = min(w.min_timestamp, t0), max(w.max_timestamp, t1)
 
     def close(self):
         if not self.closed:
             if self._fast:
                 self._flush()
-                if self._size:                   # no message at all: rosbags writes the schemas
+                if self._size:  # no message at all: rosbags writes the schemas
                     self.writer.storage.chunk.bio.write(b"".join(self._parts))
             self.writer.close()
             self.closed = True
@@ -219,13 +265,15 @@ def write_run(bag, M, P, C, T, trip=None, compress=True, run_info=None):
 
     def rows(a, b):
         t = t_of(a, b)
-        return [(c.ENCODER.name, enc.encode_rows(t, M[a:b, 0])),
-                (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t, M[a:b, 1:3])),
-                (c.CLOCK.name, cdr.encode_clock_rows(t)),
-                (c.TRUE_STATE.name, codec[c.TRUE_STATE.name].encode_rows(t, T[a:b])),
-                (c.SPEED_ESTIMATE.name, speed.encode_rows(t, M[a:b, 3], M[a:b, 4])),
-                (c.POSITION_OUTPUT.name, codec[c.POSITION_OUTPUT.name].encode_rows(t, P[a:b])),
-                (c.CURRENT_OUTPUT.name, codec[c.CURRENT_OUTPUT.name].encode_rows(t, C[a:b]))]
+        return [
+            (c.ENCODER.name, enc.encode_rows(t, M[a:b, 0])),
+            (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t, M[a:b, 1:3])),
+            (c.CLOCK.name, cdr.encode_clock_rows(t)),
+            (c.TRUE_STATE.name, codec[c.TRUE_STATE.name].encode_rows(t, T[a:b])),
+            (c.SPEED_ESTIMATE.name, speed.encode_rows(t, M[a:b, 3], M[a:b, 4])),
+            (c.POSITION_OUTPUT.name, codec[c.POSITION_OUTPUT.name].encode_rows(t, P[a:b])),
+            (c.CURRENT_OUTPUT.name, codec[c.CURRENT_OUTPUT.name].encode_rows(t, C[a:b])),
+        ]
 
     writer = BagWriter(bag, c.TOPICS, compress, run_info)
     try:

@@ -1,0 +1,1 @@
+"""Running the graph: the engine's sampling loop, the launcher, the three modes."""

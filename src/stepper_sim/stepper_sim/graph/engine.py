@@ -16,19 +16,35 @@ from typing import NamedTuple
 
 import numpy as np
 
-from stepper_control.controllers import (DLEARNING, I_D_REF, I_Q_REF, current_params,
-                                         current_step, position_params, position_step)
+from stepper_control.controllers import (
+    DLEARNING,
+    I_D_REF,
+    I_Q_REF,
+    current_params,
+    current_step,
+    position_params,
+    position_step,
+)
 from stepper_control.jit import njit
 from stepper_control.kalman import speed_filter_params, speed_filter_state, speed_filter_step
+from stepper_control.laws import compiled_for
 from stepper_interfaces import contract as c
 
 from ..bags.writer import write_run
+from ..config import validate_section
 from ..errors import RunError
-from ..model.plant import (SensorNoise, plant_advance, plant_fault, plant_measure, plant_params,
-                           plant_state, plant_true_state, trip_of)
+from ..model.plant import (
+    SensorNoise,
+    plant_advance,
+    plant_fault,
+    plant_measure,
+    plant_params,
+    plant_state,
+    plant_true_state,
+    trip_of,
+)
 
-__all__ = ["MEASUREMENTS", "Blocks", "build_blocks", "loop", "run_steps", "run_engine",
-           "columns"]
+__all__ = ["MEASUREMENTS", "Blocks", "build_blocks", "loop", "run_steps", "run_engine", "columns"]
 
 MEASUREMENTS = ("theta_rad", "i_a_A", "i_b_A", "theta_hat_rad", "omega_hat_rad_s")
 """Columns of the measurement rows: encoder angle, measured currents, the speed filter's output."""
@@ -54,9 +70,17 @@ def build_blocks(params: dict) -> Blocks:
     plant = plant_params(pv)
     pos, pos_s = position_params(params[c.POSITION_CONTROLLER])
     cur, cur_s = current_params(params[c.CURRENT_CONTROLLER])
-    return Blocks(plant, plant_state(plant, pv), SensorNoise(pv["current_noise_std_A"], pv["seed"]),
-                  speed_filter_params(params[c.SPEED_FILTER]), speed_filter_state(),
-                  pos, pos_s, cur, cur_s)
+    return Blocks(
+        plant,
+        plant_state(plant, pv),
+        SensorNoise(pv["current_noise_std_A"], pv["seed"]),
+        speed_filter_params(params[c.SPEED_FILTER]),
+        speed_filter_state(),
+        pos,
+        pos_s,
+        cur,
+        cur_s,
+    )
 
 
 @njit(cache=True)
@@ -73,8 +97,9 @@ def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T
         th_hat, w_hat = speed_filter_step(filt, filt_s, th_m)
         po, co = P[k], C[k]
         position_step(pos, pos_s, th_m, w_hat, i_a, i_b, po)
-        current_step(cur, cur_s, th_m, w_hat, i_a, i_b, po[I_D_REF], po[I_Q_REF], po[DLEARNING],
-                     co)
+        current_step(
+            cur, cur_s, th_m, w_hat, i_a, i_b, po[I_D_REF], po[I_Q_REF], po[DLEARNING], co
+        )
         M[k, 0], M[k, 1], M[k, 2], M[k, 3], M[k, 4] = th_m, i_a, i_b, th_hat, w_hat
         if k == n - 1:
             break
@@ -95,17 +120,39 @@ def run_steps(params: dict, n: int):
     """
     b = build_blocks(params)
     M = np.zeros((n, len(MEASUREMENTS)))
-    P, C, T = (np.zeros((n, lay.size - 2)) for lay in
-               (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT))
-    done, fault = loop(b.plant, b.plant_state, b.noise.rows(n), b.speed_filter,
-                       b.speed_filter_state, b.position, b.position_state, b.current,
-                       b.current_state, M, P, C, T)
+    P, C, T = (
+        np.zeros((n, lay.size - 2))
+        for lay in (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT)
+    )
+    run = compiled_for(
+        loop,
+        b.position.law,
+        b.current.law,
+        position_step=compiled_for(position_step, b.position.law, b.current.law),
+        current_step=compiled_for(current_step, b.position.law, b.current.law),
+    )
+    done, fault = run(
+        b.plant,
+        b.plant_state,
+        b.noise.rows(n),
+        b.speed_filter,
+        b.speed_filter_state,
+        b.position,
+        b.position_state,
+        b.current,
+        b.current_state,
+        M,
+        P,
+        C,
+        T,
+    )
     trip = trip_of(b.plant, b.plant_state, fault, done) if fault else None
     return M[:done], P[:done], C[:done], T[:done], trip
 
 
-def run_engine(params: dict, duration_s: float, bag=None, compress: bool = True,
-               run_info: dict | None = None) -> dict[str, np.ndarray]:
+def run_engine(
+    params: dict, duration_s: float, bag=None, compress: bool = True, run_info: dict | None = None
+) -> dict[str, np.ndarray]:
     """Run the loop for ``duration_s`` of simulated time (stamps 0 .. duration inclusive).
 
     With ``bag`` (a folder) the run is recorded as the node graph records it.
@@ -125,9 +172,11 @@ def columns(P, C, T) -> dict[str, np.ndarray]:
     controller and the true state as named columns, prefixed ``pos.``, ``cur.`` and
     ``true.``, plus ``t`` [s]."""
     out = {"t": np.arange(len(P)) * c.SAMPLE_TIME_S}
-    for prefix, lay, arr in (("pos.", c.POSITION_OUTPUT_LAYOUT, P),
-                             ("cur.", c.CURRENT_OUTPUT_LAYOUT, C),
-                             ("true.", c.TRUE_STATE_LAYOUT, T)):
+    for prefix, lay, arr in (
+        ("pos.", c.POSITION_OUTPUT_LAYOUT, P),
+        ("cur.", c.CURRENT_OUTPUT_LAYOUT, C),
+        ("true.", c.TRUE_STATE_LAYOUT, T),
+    ):
         for j, name in enumerate(lay.fields[2:]):
             out[prefix + name] = arr[:, j]
     return out
@@ -137,19 +186,24 @@ def warm(params: dict | None = None):
     """Compile the loop and every block function (or load them from the cache) for ``params``,
     or for every pairing of the built-in laws the paper's sets use. The install step runs it,
     and so does a process run before it starts four nodes, which would compile at once."""
-    from ..config import validate_section
-
     if params is not None:
         run_steps(params, 2)
         return
     for pos_algo in ("pi", "adaptive_learning", "repetitive_pade", "repetitive_delay"):
         for cur_algo in sorted({"pi", pos_algo}):
-            run_steps({c.PLANT: validate_section(c.PLANT),
-                       c.SPEED_FILTER: validate_section(c.SPEED_FILTER),
-                       c.POSITION_CONTROLLER: validate_section(c.POSITION_CONTROLLER,
-                                                               {"algorithm": pos_algo}),
-                       c.CURRENT_CONTROLLER: validate_section(c.CURRENT_CONTROLLER,
-                                                              {"algorithm": cur_algo})}, 2)
+            run_steps(
+                {
+                    c.PLANT: validate_section(c.PLANT),
+                    c.SPEED_FILTER: validate_section(c.SPEED_FILTER),
+                    c.POSITION_CONTROLLER: validate_section(
+                        c.POSITION_CONTROLLER, {"algorithm": pos_algo}
+                    ),
+                    c.CURRENT_CONTROLLER: validate_section(
+                        c.CURRENT_CONTROLLER, {"algorithm": cur_algo}
+                    ),
+                },
+                2,
+            )
 
 
 if __name__ == "__main__":

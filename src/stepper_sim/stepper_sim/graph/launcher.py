@@ -5,6 +5,7 @@ own OS process with its parameter file, on a ROS domain of its own and with
 DDS discovery kept on this machine; shows progress in simulated seconds;
 stops every process at the end or as soon as one dies or the run stalls.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -21,6 +22,8 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import yaml
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import spin_until
@@ -87,6 +90,7 @@ class DomainLease:
 
 
 def ros_env(domain_id: int, localhost_only: bool = True) -> dict:
+    """The environment of every ROS process of a run: its domain, discovery on this machine."""
     env = dict(os.environ)
     env["ROS_DOMAIN_ID"] = str(domain_id)
     if localhost_only:
@@ -98,6 +102,8 @@ def ros_env(domain_id: int, localhost_only: bool = True) -> dict:
 
 @dataclass
 class Child:
+    """A node process of a run, with its log file."""
+
     name: str
     proc: subprocess.Popen
     log: Path
@@ -140,20 +146,27 @@ def run_params(bag, duration_s, compress, info_file, overrides=None, input_timeo
     out = {n: {"wait_for_recorder": True} for n in c.GRAPH_NODES}
     out[c.PLANT]["duration_s"] = float(duration_s)
     out[c.PLANT]["input_timeout_s"] = float(input_timeout_s)
-    out[c.RECORDER] = {"bag_path": str(bag), "stop_after_s": float(duration_s), "compress": bool(compress),
-                       "run_info_file": str(info_file)}
+    out[c.RECORDER] = {
+        "bag_path": str(bag),
+        "stop_after_s": float(duration_s),
+        "compress": bool(compress),
+        "run_info_file": str(info_file),
+    }
     for node, values in (overrides or {}).items():
         out.setdefault(node, {}).update(values)
     return out
 
 
-def write_run_params(path: Path, bag, duration_s, compress, info_file, overrides=None,
-                     input_timeout_s=10.0) -> Path:
+def write_run_params(
+    path: Path, bag, duration_s, compress, info_file, overrides=None, input_timeout_s=10.0
+) -> Path:
     """A ROS 2 parameter file with :func:`run_params` (one section per node)."""
-    import yaml
-
-    doc = {n: {"ros__parameters": v} for n, v in run_params(bag, duration_s, compress, info_file,
-                                                                overrides, input_timeout_s).items()}
+    doc = {
+        n: {"ros__parameters": v}
+        for n, v in run_params(
+            bag, duration_s, compress, info_file, overrides, input_timeout_s
+        ).items()
+    }
     path.write_text(yaml.safe_dump(doc))
     return path
 
@@ -167,17 +180,31 @@ def run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_
     try:
         info_file = work / "run_info.json"
         info_file.write_text(json.dumps(run_info or {}))
-        yield lease.domain_id, write_run_params(work / "run.yaml", bag, duration_s, compress, info_file,
-                                                overrides, input_timeout_s)
+        yield (
+            lease.domain_id,
+            write_run_params(
+                work / "run.yaml", bag, duration_s, compress, info_file, overrides, input_timeout_s
+            ),
+        )
     finally:
         lease.release()
         shutil.rmtree(work, ignore_errors=True)
 
 
-def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
-              run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
-              localhost_only: bool = True, progress=print, input_timeout_s: float = 10.0,
-              params: dict | None = None) -> dict:
+def run_graph(
+    params_files: dict[str, Path],
+    bag: Path,
+    duration_s: float,
+    *,
+    overrides=None,
+    run_info: dict | None = None,
+    compress: bool = True,
+    stall_timeout_s: float = 30.0,
+    localhost_only: bool = True,
+    progress=print,
+    input_timeout_s: float = 10.0,
+    params: dict | None = None,
+) -> dict:
     """Run the node graph as processes until ``duration_s`` of simulated time is recorded.
 
     ``params_files`` maps node name -> parameter file; ``params``, their validated
@@ -186,13 +213,26 @@ def run_graph(params_files: dict[str, Path], bag: Path, duration_s: float, *, ov
     stalls, and re-raises KeyboardInterrupt after stopping everything.
     """
     if params is not None:
-        warm(params)            # compile the blocks here if their cache is stale, not in every node at once
-    with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (domain, run_file):
-        return _run_processes(params_files, bag, duration_s, domain, run_file, ros_env(domain, localhost_only),
-                              stall_timeout_s, progress)
+        warm(params)  # compile the blocks here if their cache is stale, not in every node at once
+    with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (
+        domain,
+        run_file,
+    ):
+        return _run_processes(
+            params_files,
+            bag,
+            duration_s,
+            domain,
+            run_file,
+            ros_env(domain, localhost_only),
+            stall_timeout_s,
+            progress,
+        )
 
 
-def _run_processes(params_files, bag, duration_s, domain, run_file, env, stall_timeout_s, progress) -> dict:
+def _run_processes(
+    params_files, bag, duration_s, domain, run_file, env, stall_timeout_s, progress
+) -> dict:
     children: list[Child] = []
     t0 = time.monotonic()
     state = {"sim_t": 0.0, "changed": t0, "closed": False}
@@ -217,9 +257,15 @@ def _run_processes(params_files, bag, duration_s, domain, run_file, env, stall_t
             cmd += ["--params-file", str(run_file)]
             log = run_file.parent / f"{node}.log"
             with open(log, "w") as logf:
-                proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL, stderr=logf,
-                                        stdout=subprocess.PIPE if node == c.RECORDER else logf,
-                                        text=True, start_new_session=True)
+                proc = subprocess.Popen(
+                    cmd,
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                    stderr=logf,
+                    stdout=subprocess.PIPE if node == c.RECORDER else logf,
+                    text=True,
+                    start_new_session=True,
+                )
             ch = Child(node, proc, log)
             children.append(ch)
             if node == c.RECORDER:
@@ -237,42 +283,72 @@ def _run_processes(params_files, bag, duration_s, domain, run_file, env, stall_t
                 if ch.name == c.PLANT and rc == 0:
                     continue
                 if ch.name == c.PLANT:
-                    raise RunError(f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}")
+                    raise RunError(
+                        f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}"
+                    )
                 if ch.name == c.RECORDER:
-                    raise RunError(f"node {c.RECORDER} died (exit status {rc}) at t = {state['sim_t']:.3f} s "
-                                   f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
-                                   f"every complete chunk")
+                    raise RunError(
+                        f"node {c.RECORDER} died (exit status {rc}) at t = {state['sim_t']:.3f} s "
+                        f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
+                        f"every complete chunk"
+                    )
                 how = "stopped (exit status 0)" if rc == 0 else f"died (exit status {rc})"
-                raise RunError(f"node {ch.name} {how} at t = {state['sim_t']:.3f} s "
-                               f"simulated; its last output:\n{ch.tail()}")
+                raise RunError(
+                    f"node {ch.name} {how} at t = {state['sim_t']:.3f} s "
+                    f"simulated; its last output:\n{ch.tail()}"
+                )
             rec = children[0]
             if rec.proc.poll() == 0 and state["closed"]:
                 break
             if now - state["changed"] > stall_timeout_s:
-                raise RunError(f"run stalled at t = {state['sim_t']:.3f} s simulated: no progress for "
-                               f"{stall_timeout_s:.0f} s of wall time")
+                raise RunError(
+                    f"run stalled at t = {state['sim_t']:.3f} s simulated: no progress for "
+                    f"{stall_timeout_s:.0f} s of wall time"
+                )
             if progress and now - last_print >= 2.0:
                 wall = now - t0
-                progress(f"  t = {state['sim_t']:7.3f} / {duration_s:g} s simulated, {wall:6.1f} s wall")
+                progress(
+                    f"  t = {state['sim_t']:7.3f} / {duration_s:g} s simulated, {wall:6.1f} s wall"
+                )
                 last_print = now
         wall = time.monotonic() - t0
-        return {"wall_s": wall, "simulated_s": duration_s, "real_time_factor": duration_s / wall,
-                "domain_id": domain, "recorder": "\n".join(children[0].lines)}
+        return {
+            "wall_s": wall,
+            "simulated_s": duration_s,
+            "real_time_factor": duration_s / wall,
+            "domain_id": domain,
+            "recorder": "\n".join(children[0].lines),
+        }
     finally:
         stop_all(children)
 
 
-def run_composed(params_files: dict[str, Path], bag: Path, duration_s: float, *, overrides=None,
-                 run_info: dict | None = None, compress: bool = True, stall_timeout_s: float = 30.0,
-                 localhost_only: bool = True, progress=print, input_timeout_s: float = 10.0) -> dict:
+def run_composed(
+    params_files: dict[str, Path],
+    bag: Path,
+    duration_s: float,
+    *,
+    overrides=None,
+    run_info: dict | None = None,
+    compress: bool = True,
+    stall_timeout_s: float = 30.0,
+    localhost_only: bool = True,
+    progress=print,
+    input_timeout_s: float = 10.0,
+) -> dict:
     """Every node and the recorder in this process under one EventsExecutor, real DDS topics."""
-    with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (domain, run_file):
+    with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (
+        domain,
+        run_file,
+    ):
         keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")
         saved = {k: os.environ.get(k) for k in keys}
         os.environ.pop("ROS_LOCALHOST_ONLY", None)
         os.environ.update({k: v for k, v in ros_env(domain, localhost_only).items() if k in keys})
         try:
-            return _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s, progress)
+            return _run_in_process(
+                params_files, duration_s, domain, run_file, stall_timeout_s, progress
+            )
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -298,42 +374,56 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
     nodes = []
     t0 = time.monotonic()
     try:
-        for cls in (BagRecorderNode, SpeedFilterNode, PositionControllerNode, CurrentControllerNode,
-                    MotorPlantNode):
+        for cls in (
+            BagRecorderNode,
+            SpeedFilterNode,
+            PositionControllerNode,
+            CurrentControllerNode,
+            MotorPlantNode,
+        ):
             nodes.append(cls())
         recorder, plant = nodes[0], nodes[-1]
         closed = []
         last_print = [0.0]
 
-        def on_progress(t_sim):              # called by the recorder as the run goes
+        def on_progress(t_sim):  # called by the recorder as the run goes
             now = time.monotonic()
             if progress and now - last_print[0] >= 2.0:
-                progress(f"  t = {t_sim:7.3f} / {duration_s:g} s simulated, {now - t0:6.1f} s wall")
+                progress(
+                    f"  t = {t_sim:7.3f} / {duration_s:g} s simulated, {now - t0:6.1f} s wall"
+                )
                 last_print[0] = now
 
         recorder.on_progress = on_progress
         recorder.on_closed = closed.append
-        finished = Future()                  # the recorder closed the bag, or the plant stopped
+        finished = Future()  # the recorder closed the bag, or the plant stopped
         recorder.finished = plant.finished = finished
         ex = EventsExecutor()
         for n in nodes:
             ex.add_node(n)
         last_t, changed = -1.0, time.monotonic()
         while not recorder.done:
-            spin_until(ex, finished)         # returns when finished, or every 50 ms while idle
+            spin_until(ex, finished)  # returns when finished, or every 50 ms while idle
             now = time.monotonic()
             if plant.done and plant.exit_status:
                 raise RunError(f"{c.PLANT} stopped the run: {plant.error_text}")
             if recorder.sim_t != last_t:
                 last_t, changed = recorder.sim_t, now
             elif now - changed > stall_timeout_s:
-                raise RunError(f"run stalled at t = {recorder.sim_t:.3f} s simulated: no progress for "
-                               f"{stall_timeout_s:.0f} s of wall time")
+                raise RunError(
+                    f"run stalled at t = {recorder.sim_t:.3f} s simulated: no progress for "
+                    f"{stall_timeout_s:.0f} s of wall time"
+                )
         wall = time.monotonic() - t0
-        return {"wall_s": wall, "simulated_s": duration_s, "real_time_factor": duration_s / wall,
-                "domain_id": domain, "recorder": "\n".join(closed)}
+        return {
+            "wall_s": wall,
+            "simulated_s": duration_s,
+            "real_time_factor": duration_s / wall,
+            "domain_id": domain,
+            "recorder": "\n".join(closed),
+        }
     finally:
-        for n in reversed(nodes):   # the recorder last: it closes the bag
+        for n in reversed(nodes):  # the recorder last: it closes the bag
             n.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

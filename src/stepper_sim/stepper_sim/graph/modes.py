@@ -37,8 +37,19 @@ def run_info_for(config, motor, params) -> dict:
     }
 
 
-def execute(mode, config, motor, params, duration, bag, compress=True, stall_timeout=30.0,
-            progress=None, input_timeout=10.0, localhost_only=True):
+def execute(
+    mode,
+    config,
+    motor,
+    params,
+    duration,
+    bag,
+    compress=True,
+    stall_timeout=30.0,
+    progress=None,
+    input_timeout=10.0,
+    localhost_only=True,
+):
     """Run one configuration in ``mode``; returns (summary, in-memory columns or None).
 
     ``config``, ``motor``: the parameter files; ``params``: their validated values
@@ -46,16 +57,27 @@ def execute(mode, config, motor, params, duration, bag, compress=True, stall_tim
     """
     info = run_info_for(config, motor, params)
     if mode == "engine":
-        warm(params)           # load (or compile) the compiled code first: not the run's cost
+        warm(params)  # load (or compile) the compiled code first: not the run's cost
         t0 = time.monotonic()
         res = run_engine(params, duration, bag=bag, compress=compress, run_info=info)
         wall = time.monotonic() - t0
-        return {"wall_s": wall, "simulated_s": duration, "real_time_factor": duration / wall,
-                "domain_id": None, "recorder": ""}, res
+        return {
+            "wall_s": wall,
+            "simulated_s": duration,
+            "real_time_factor": duration / wall,
+            "domain_id": None,
+            "recorder": "",
+        }, res
     files = {c.PLANT: Path(motor)}
     files.update({n: Path(config) for n in c.CONTROL_NODES})
-    kwargs = dict(run_info=info, compress=compress, stall_timeout_s=stall_timeout,
-                  progress=progress, input_timeout_s=input_timeout, localhost_only=localhost_only)
+    kwargs = dict(
+        run_info=info,
+        compress=compress,
+        stall_timeout_s=stall_timeout,
+        progress=progress,
+        input_timeout_s=input_timeout,
+        localhost_only=localhost_only,
+    )
     if mode == "processes":
         return run_graph(files, bag, duration, params=params, **kwargs), None
     return run_composed(files, bag, duration, **kwargs), None

@@ -1,0 +1,1 @@
+"""The plant model: motor (1), H-bridges, sensors and load."""

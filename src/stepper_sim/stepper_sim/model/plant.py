@@ -45,9 +45,23 @@ from stepper_interfaces.params import ParamSpec
 
 from ..errors import PlantTrip
 
-__all__ = ["G", "PLANT_PARAMS", "PlantParams", "PlantState", "plant_params", "plant_state",
-           "derivative", "plant_measure", "plant_true_state", "plant_advance", "plant_fault",
-           "FAULTS", "trip_of", "SensorNoise", "MotorPlant"]
+__all__ = [
+    "G",
+    "PLANT_PARAMS",
+    "PlantParams",
+    "PlantState",
+    "plant_params",
+    "plant_state",
+    "derivative",
+    "plant_measure",
+    "plant_true_state",
+    "plant_advance",
+    "plant_fault",
+    "FAULTS",
+    "trip_of",
+    "SensorNoise",
+    "MotorPlant",
+]
 
 G = 9.80665
 """Standard gravity [m/s^2]."""
@@ -59,64 +73,154 @@ def _ratios_check(v):
 
 PLANT_PARAMS = (
     # motor (Aerotech 310SMB3 class, NEMA 34; values of ../shared/DESIGN.md)
-    ParamSpec("rotor_teeth", 50, "N_r, number of rotor teeth [-]; 1.8 deg hybrid stepper",
-              1, 1000),
-    ParamSpec("torque_constant_Nm_A", 0.31, "K_m = N_r i_f L_m1 [N m/A]; 2.6 N m stall = "
-              "sqrt(2) K_m 6 A", 1e-6, 100.0),
-    ParamSpec("flux_harmonic_ratios", [1.0, 0.0, 0.03, 0.0, 0.01],
-              "L_mj / L_m1 for j = 1..n [-] (n >= 4; first element 1); assumed non-sinusoidal "
-              "flux", -1.0, 1.0, check=_ratios_check),
-    ParamSpec("cogging_torques_Nm", [0.08, 0.0],
-              "C_j = N_r i_f^2 j L_fj / 2 for j = 4, 5, ... [N m]; detent ~3 % of stall "
-              "(assumed)", -10.0, 10.0),
-    ParamSpec("resistance_ohm", 0.4, "R, phase resistance [ohm]; NEMA 34 5.5 A datasheet class",
-              1e-6, 100.0),
-    ParamSpec("inductance_H", 3.5e-3, "L0, phase self inductance [H]; NEMA 34 5.5 A datasheet "
-              "class", 1e-6, 1.0),
+    ParamSpec(
+        "rotor_teeth", 50, "N_r, number of rotor teeth [-]; 1.8 deg hybrid stepper", 1, 1000
+    ),
+    ParamSpec(
+        "torque_constant_Nm_A",
+        0.31,
+        "K_m = N_r i_f L_m1 [N m/A]; 2.6 N m stall = sqrt(2) K_m 6 A",
+        1e-6,
+        100.0,
+    ),
+    ParamSpec(
+        "flux_harmonic_ratios",
+        [1.0, 0.0, 0.03, 0.0, 0.01],
+        "L_mj / L_m1 for j = 1..n [-] (n >= 4; first element 1); assumed non-sinusoidal flux",
+        -1.0,
+        1.0,
+        check=_ratios_check,
+    ),
+    ParamSpec(
+        "cogging_torques_Nm",
+        [0.08, 0.0],
+        "C_j = N_r i_f^2 j L_fj / 2 for j = 4, 5, ... [N m]; detent ~3 % of stall (assumed)",
+        -10.0,
+        10.0,
+    ),
+    ParamSpec(
+        "resistance_ohm",
+        0.4,
+        "R, phase resistance [ohm]; NEMA 34 5.5 A datasheet class",
+        1e-6,
+        100.0,
+    ),
+    ParamSpec(
+        "inductance_H",
+        3.5e-3,
+        "L0, phase self inductance [H]; NEMA 34 5.5 A datasheet class",
+        1e-6,
+        1.0,
+    ),
     ParamSpec("rotor_inertia_kg_m2", 1.4e-4, "J_rotor [kg m^2]; datasheet class", 1e-9, 10.0),
-    ParamSpec("viscous_friction_Nm_s_rad", 2e-3, "D, viscous friction [N m s/rad] (assumed)",
-              0.0, 10.0),
+    ParamSpec(
+        "viscous_friction_Nm_s_rad", 2e-3, "D, viscous friction [N m s/rad] (assumed)", 0.0, 10.0
+    ),
     # single-link load: 21 cm bar with a brass ball at the end
-    ParamSpec("bar_mass_kg", 0.165, "mass of the 21 cm link bar [kg]: steel 20 x 5 mm "
-              "(assumed, see config/motor.yaml)", 0.0, 100.0),
+    ParamSpec(
+        "bar_mass_kg",
+        0.165,
+        "mass of the 21 cm link bar [kg]: steel 20 x 5 mm (assumed, see config/motor.yaml)",
+        0.0,
+        100.0,
+    ),
     ParamSpec("bar_length_m", 0.21, "length of the link bar [m] (paper section VI)", 0.0, 10.0),
-    ParamSpec("ball_mass_kg", 0.285, "mass of the brass ball [kg]: 40 mm diameter (assumed)",
-              0.0, 100.0),
-    ParamSpec("ball_arm_m", 0.23, "distance of the ball centre from the shaft [m]: bar + ball "
-              "radius", 0.0, 10.0),
+    ParamSpec(
+        "ball_mass_kg", 0.285, "mass of the brass ball [kg]: 40 mm diameter (assumed)", 0.0, 100.0
+    ),
+    ParamSpec(
+        "ball_arm_m",
+        0.23,
+        "distance of the ball centre from the shaft [m]: bar + ball radius",
+        0.0,
+        10.0,
+    ),
     # drive: two H-bridges on the bench supply
-    ParamSpec("bus_voltage_V", 80.0, "DC bus voltage [V] (paper: GEN-300-11 set to 80 V)",
-              0.0, 1000.0),
-    ParamSpec("supply_current_limit_A", 10.0, "bench supply current limit [A] (paper: 10 A)",
-              1e-3, 1000.0),
-    ParamSpec("pwm_mode", "averaged", "H-bridge model: 'averaged' duty cycle or 'switched' "
-              "4 kHz unipolar PWM", choices=("averaged", "switched")),
-    ParamSpec("computation_delay_samples", 0, "0: voltages of step k applied over "
-              "[t_k, t_k+1); 1: over [t_k+1, t_k+2), like a DSP that writes the PWM registers "
-              "one sample late", 0, 1),
+    ParamSpec(
+        "bus_voltage_V", 80.0, "DC bus voltage [V] (paper: GEN-300-11 set to 80 V)", 0.0, 1000.0
+    ),
+    ParamSpec(
+        "supply_current_limit_A",
+        10.0,
+        "bench supply current limit [A] (paper: 10 A)",
+        1e-3,
+        1000.0,
+    ),
+    ParamSpec(
+        "pwm_mode",
+        "averaged",
+        "H-bridge model: 'averaged' duty cycle or 'switched' 4 kHz unipolar PWM",
+        choices=("averaged", "switched"),
+    ),
+    ParamSpec(
+        "computation_delay_samples",
+        0,
+        "0: voltages of step k applied over "
+        "[t_k, t_k+1); 1: over [t_k+1, t_k+2), like a DSP that writes the PWM registers "
+        "one sample late",
+        0,
+        1,
+    ),
     # sensors
-    ParamSpec("encoder_ppr", 1000, "encoder pulses per revolution [-] (paper: 1000 ppr, x4 "
-              "decoding)", 1, 10**7),
-    ParamSpec("current_noise_std_A", 0.005, "Hall sensor white noise, standard deviation [A] "
-              "(0: ideal)", 0.0, 10.0),
-    ParamSpec("current_offset_A", [0.0, 0.0], "Hall sensor offsets of phases a, b [A]",
-              -10.0, 10.0,
-              check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)"),
-    ParamSpec("current_adc_bits", 12, "ADC resolution of the current channels [bit] (0: not "
-              "quantised)", 0, 24),
-    ParamSpec("current_sensor_range_A", 10.0, "full-scale range of the current channels, +/- "
-              "[A]", 1e-3, 1000.0),
+    ParamSpec(
+        "encoder_ppr",
+        1000,
+        "encoder pulses per revolution [-] (paper: 1000 ppr, x4 decoding)",
+        1,
+        10**7,
+    ),
+    ParamSpec(
+        "current_noise_std_A",
+        0.005,
+        "Hall sensor white noise, standard deviation [A] (0: ideal)",
+        0.0,
+        10.0,
+    ),
+    ParamSpec(
+        "current_offset_A",
+        [0.0, 0.0],
+        "Hall sensor offsets of phases a, b [A]",
+        -10.0,
+        10.0,
+        check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)",
+    ),
+    ParamSpec(
+        "current_adc_bits",
+        12,
+        "ADC resolution of the current channels [bit] (0: not quantised)",
+        0,
+        24,
+    ),
+    ParamSpec(
+        "current_sensor_range_A",
+        10.0,
+        "full-scale range of the current channels, +/- [A]",
+        1e-3,
+        1000.0,
+    ),
     ParamSpec("seed", 1, "seed of the sensor noise generator [-]", 0, 2**31 - 1),
     # drive protection (trips like a real drive)
-    ParamSpec("trip_current_A", 12.0, "phase current trip level of the drive [A] (2x rated "
-              "6 A, assumed)", 1e-3, 1e308),
-    ParamSpec("trip_speed_rad_s", 60.0, "overspeed trip level [rad/s] (~570 rpm, assumed)",
-              1e-3, 1e308),
+    ParamSpec(
+        "trip_current_A",
+        12.0,
+        "phase current trip level of the drive [A] (2x rated 6 A, assumed)",
+        1e-3,
+        1e308,
+    ),
+    ParamSpec(
+        "trip_speed_rad_s", 60.0, "overspeed trip level [rad/s] (~570 rpm, assumed)", 1e-3, 1e308
+    ),
     # integration and initial state
-    ParamSpec("substeps", 1, "RK4 steps per sample Ts [-] (justified by "
-              "tests/test_plant.py::test_convergence*)", 1, 1000),
-    ParamSpec("initial_theta_rad", math.pi, "theta(0) [rad] (paper: pi, link vertical)",
-              -1e6, 1e6),
+    ParamSpec(
+        "substeps",
+        1,
+        "RK4 steps per sample Ts [-] (justified by tests/test_plant.py::test_convergence*)",
+        1,
+        1000,
+    ),
+    ParamSpec(
+        "initial_theta_rad", math.pi, "theta(0) [rad] (paper: pi, link vertical)", -1e6, 1e6
+    ),
     ParamSpec("initial_omega_rad_s", 0.0, "omega(0) [rad/s] (paper: at rest)", -1e6, 1e6),
 )
 
@@ -124,68 +228,45 @@ PLANT_PARAMS = (
 class PlantParams(NamedTuple):
     """The plant's record: every constant the equations read, by name, in SI units."""
 
-    N_r: float
-    """Rotor teeth [-]."""
-    eta: np.ndarray
-    """K_m j r_j for j = 1..n, the coefficients of eta_q and eta_d in (1) [N m/A]."""
-    cog: np.ndarray
-    """C_j for j = 4, 5, ... [N m]."""
-    R: float
-    """Phase resistance [ohm]."""
-    L0: float
-    """Phase inductance [H]."""
-    J: float
-    """Rotor plus load inertia [kg m^2]."""
-    mgl: float
-    """m g l of the load torque T_L = m g l sin(theta) [N m]."""
-    D: float
-    """Viscous friction [N m s/rad]."""
-    V_bus: float
-    """DC bus voltage [V]."""
-    I_supply: float
-    """Supply current limit [A]."""
-    switched: bool
-    """Switched 4 kHz PWM (else the averaged bridge)."""
-    delay: int
-    """Computation delay [samples], 0 or 1."""
-    substeps: int
-    """RK4 steps per sample."""
-    counts_per_rad: float
-    """Encoder counts per radian, 4 ppr / (2 pi)."""
-    adc_lsb: float
-    """Current ADC step [A] (0: not quantised)."""
-    sensor_range: float
-    """Current channel full scale, +/- [A]."""
-    offset_a: float
-    """Hall offset of phase a [A]."""
-    offset_b: float
-    """Hall offset of phase b [A]."""
-    trip_current: float
-    """Phase current trip level [A]."""
-    trip_speed: float
-    """Overspeed trip level [rad/s]."""
-    ts: float
-    """Sample time [s]."""
+    N_r: float  # Rotor teeth [-]
+    eta: np.ndarray  # K_m j r_j for j = 1..n, the coefficients of eta_q and eta_d in (1) [N m/A]
+    cog: np.ndarray  # C_j for j = 4, 5, ... [N m]
+    R: float  # Phase resistance [ohm]
+    L0: float  # Phase inductance [H]
+    J: float  # Rotor plus load inertia [kg m^2]
+    mgl: float  # m g l of the load torque T_L = m g l sin(theta) [N m]
+    D: float  # Viscous friction [N m s/rad]
+    V_bus: float  # DC bus voltage [V]
+    I_supply: float  # Supply current limit [A]
+    switched: bool  # Switched 4 kHz PWM (else the averaged bridge)
+    delay: int  # Computation delay [samples], 0 or 1
+    substeps: int  # RK4 steps per sample
+    counts_per_rad: float  # Encoder counts per radian, 4 ppr / (2 pi)
+    adc_lsb: float  # Current ADC step [A] (0: not quantised)
+    sensor_range: float  # Current channel full scale, +/- [A]
+    offset_a: float  # Hall offset of phase a [A]
+    offset_b: float  # Hall offset of phase b [A]
+    trip_current: float  # Phase current trip level [A]
+    trip_speed: float  # Overspeed trip level [rad/s]
+    ts: float  # Sample time [s]
 
 
 class PlantState(NamedTuple):
     """The plant's state, updated in place."""
 
-    x: np.ndarray
-    """(theta [rad], omega [rad/s], i_a [A], i_b [A])."""
-    u: np.ndarray
-    """Phase voltages applied over the last interval (u_a, u_b) [V]."""
+    x: np.ndarray  # (theta [rad], omega [rad/s], i_a [A], i_b [A])
+    u: np.ndarray  # Phase voltages applied over the last interval (u_a, u_b) [V]
     bus: np.ndarray
     """Last interval's (bus current [A], bus voltage [V], saturated, current-limited)."""
-    pending: np.ndarray
-    """The command held back by the computation delay (u_a, u_b) [V]."""
-    work: np.ndarray
-    """Scratch: harmonics, RK4 slopes and stage state."""
+    pending: np.ndarray  # The command held back by the computation delay (u_a, u_b) [V]
+    work: np.ndarray  # Scratch: harmonics, RK4 slopes and stage state
 
 
 def load_inertia(v: dict) -> float:
     """J of the thin bar and the point-mass ball [kg m^2]."""
-    return v["bar_mass_kg"] * v["bar_length_m"] ** 2 / 3.0 + v["ball_mass_kg"] * v["ball_arm_m"] ** 2
+    return (
+        v["bar_mass_kg"] * v["bar_length_m"] ** 2 / 3.0 + v["ball_mass_kg"] * v["ball_arm_m"] ** 2
+    )
 
 
 def plant_params(v: dict, ts: float = SAMPLE_TIME_S) -> PlantParams:
@@ -198,15 +279,25 @@ def plant_params(v: dict, ts: float = SAMPLE_TIME_S) -> PlantParams:
         N_r=float(v["rotor_teeth"]),
         eta=np.array([km * j * r for j, r in enumerate(v["flux_harmonic_ratios"], start=1)]),
         cog=np.array(v["cogging_torques_Nm"], dtype=np.float64),
-        R=v["resistance_ohm"], L0=v["inductance_H"],
-        J=v["rotor_inertia_kg_m2"] + load_inertia(v), mgl=mgl,
+        R=v["resistance_ohm"],
+        L0=v["inductance_H"],
+        J=v["rotor_inertia_kg_m2"] + load_inertia(v),
+        mgl=mgl,
         D=v["viscous_friction_Nm_s_rad"],
-        V_bus=v["bus_voltage_V"], I_supply=v["supply_current_limit_A"],
-        switched=v["pwm_mode"] == "switched", delay=v["computation_delay_samples"],
-        substeps=v["substeps"], counts_per_rad=4 * v["encoder_ppr"] / (2 * math.pi),
-        adc_lsb=2 * rng / 2 ** bits if bits else 0.0, sensor_range=rng,
-        offset_a=v["current_offset_A"][0], offset_b=v["current_offset_A"][1],
-        trip_current=v["trip_current_A"], trip_speed=v["trip_speed_rad_s"], ts=ts)
+        V_bus=v["bus_voltage_V"],
+        I_supply=v["supply_current_limit_A"],
+        switched=v["pwm_mode"] == "switched",
+        delay=v["computation_delay_samples"],
+        substeps=v["substeps"],
+        counts_per_rad=4 * v["encoder_ppr"] / (2 * math.pi),
+        adc_lsb=2 * rng / 2**bits if bits else 0.0,
+        sensor_range=rng,
+        offset_a=v["current_offset_A"][0],
+        offset_b=v["current_offset_A"][1],
+        trip_current=v["trip_current_A"],
+        trip_speed=v["trip_speed_rad_s"],
+        ts=ts,
+    )
 
 
 def _harmonics(p):
@@ -218,8 +309,9 @@ def plant_state(p: PlantParams, v: dict) -> PlantState:
     """The state at t = 0 (``v``: the validated values with the initial conditions)."""
     h = _harmonics(p) + 1
     x = np.array([v["initial_theta_rad"], v["initial_omega_rad_s"], 0.0, 0.0])
-    return PlantState(x, np.zeros(2), np.array([0.0, p.V_bus, 0.0, 0.0]), np.zeros(2),
-                      np.zeros(2 * h + 20))
+    return PlantState(
+        x, np.zeros(2), np.array([0.0, p.V_bus, 0.0, 0.0]), np.zeros(2), np.zeros(2 * h + 20)
+    )
 
 
 @njit(cache=True)
@@ -232,26 +324,26 @@ def derivative(p, x, u_a, u_b, cs, ss, out):
     a = p.N_r * theta
     c1, s1 = math.cos(a), math.sin(a)
     cs[0], ss[0], cs[1], ss[1] = 1.0, 0.0, c1, s1
-    for j in range(2, len(cs)):            # Chebyshev recurrence of the harmonics
+    for j in range(2, len(cs)):  # Chebyshev recurrence of the harmonics
         cs[j] = cs[j - 1] * c1 - ss[j - 1] * s1
         ss[j] = ss[j - 1] * c1 + cs[j - 1] * s1
     eta_q = 0.0
     for j in range(len(p.eta)):
-        eta_q += p.eta[j] * cs[j]          # eta_q (1), cos((j-1) N_r theta)
+        eta_q += p.eta[j] * cs[j]  # eta_q (1), cos((j-1) N_r theta)
     eta_d = 0.0
     for j in range(1, len(p.eta)):
-        eta_d -= p.eta[j] * ss[j]          # eta_d (1), sin((j-1) N_r theta)
+        eta_d -= p.eta[j] * ss[j]  # eta_d (1), sin((j-1) N_r theta)
     t_cog = 0.0
     for j in range(len(p.cog)):
-        t_cog += p.cog[j] * ss[j + 4]      # cogging, sin(j N_r theta), j >= 4
-    i_d = c1 * i_a + s1 * i_b              # Park transform at N_r theta
+        t_cog += p.cog[j] * ss[j + 4]  # cogging, sin(j N_r theta), j >= 4
+    i_d = c1 * i_a + s1 * i_b  # Park transform at N_r theta
     i_q = -s1 * i_a + c1 * i_b
     torque = eta_q * i_q + eta_d * i_d
     out[0] = omega
-    out[1] = (torque - t_cog - p.mgl * math.sin(theta) - p.D * omega) / p.J       # (1)
+    out[1] = (torque - t_cog - p.mgl * math.sin(theta) - p.D * omega) / p.J  # (1)
     e_d, e_q = omega * eta_d, omega * eta_q
     inv_l = 1.0 / p.L0
-    out[2] = (u_a - p.R * i_a - (c1 * e_d - s1 * e_q)) * inv_l    # back-EMF: inverse Park
+    out[2] = (u_a - p.R * i_a - (c1 * e_d - s1 * e_q)) * inv_l  # back-EMF: inverse Park
     out[3] = (u_b - p.R * i_b - (s1 * e_d + c1 * e_q)) * inv_l
     return eta_q, eta_d
 
@@ -260,8 +352,15 @@ def derivative(p, x, u_a, u_b, cs, ss, out):
 def _scratch(p, work):
     """Harmonics (2 of n + 1), four RK4 slopes and a stage state from ``work``."""
     h = (len(work) - 20) // 2
-    return (work[:h], work[h:2 * h], work[2 * h:2 * h + 4], work[2 * h + 4:2 * h + 8],
-            work[2 * h + 8:2 * h + 12], work[2 * h + 12:2 * h + 16], work[2 * h + 16:2 * h + 20])
+    return (
+        work[:h],
+        work[h : 2 * h],
+        work[2 * h : 2 * h + 4],
+        work[2 * h + 4 : 2 * h + 8],
+        work[2 * h + 8 : 2 * h + 12],
+        work[2 * h + 12 : 2 * h + 16],
+        work[2 * h + 16 : 2 * h + 20],
+    )
 
 
 @njit(cache=True)
@@ -314,7 +413,7 @@ def plant_true_state(p, s, out):
     out[0], out[1], out[2], out[3] = theta, x[1], i_a, i_b
     out[4], out[5] = co * i_a + si * i_b, -si * i_a + co * i_b
     out[6], out[7] = s.u[0], s.u[1]
-    out[8] = eta_q * (-si * i_a + co * i_b) + eta_d * (co * i_a + si * i_b)   # torque
+    out[8] = eta_q * (-si * i_a + co * i_b) + eta_d * (co * i_a + si * i_b)  # torque
     out[9], out[10], out[11], out[12] = s.bus[0], s.bus[1], s.bus[2], s.bus[3]
 
 
@@ -325,8 +424,18 @@ def _switched_interval(p, s, d_a, d_b, v):
     outside; the comparison instants are exact and each constant-voltage segment
     is integrated with RK4 (sub-steps in proportion to its length)."""
     ts = p.ts
-    edges = np.sort(np.array([0.0, ts, (1 - abs(d_a)) * ts / 2, (1 + abs(d_a)) * ts / 2,
-                              (1 - abs(d_b)) * ts / 2, (1 + abs(d_b)) * ts / 2]))
+    edges = np.sort(
+        np.array(
+            [
+                0.0,
+                ts,
+                (1 - abs(d_a)) * ts / 2,
+                (1 + abs(d_a)) * ts / 2,
+                (1 - abs(d_b)) * ts / 2,
+                (1 + abs(d_b)) * ts / 2,
+            ]
+        )
+    )
     for i in range(len(edges) - 1):
         t0, t1 = edges[i], edges[i + 1]
         if t1 - t0 <= 0.0:
@@ -348,7 +457,7 @@ def plant_advance(p, s, u_a, u_b):
     and the bus voltage is scaled by I_lim / i_bus for that sample.
     Regenerated current is absorbed by the supply's output RC filter.
     """
-    if p.delay != 0:                       # the command of the previous sample
+    if p.delay != 0:  # the command of the previous sample
         u_a, u_b, s.pending[0], s.pending[1] = s.pending[0], s.pending[1], u_a, u_b
     i_a, i_b = s.x[2], s.x[3]
     v = p.V_bus
@@ -380,8 +489,9 @@ FAULTS = ("", "non-finite state", "overcurrent", "overspeed")
 def plant_fault(p, s):
     """The drive's protection: 0, or the index in :data:`FAULTS` of the fault of this state."""
     x = s.x
-    if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2])
-            and math.isfinite(x[3])):
+    if not (
+        math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])
+    ):
         return 1
     if max(abs(x[2]), abs(x[3])) > p.trip_current:
         return 2
@@ -432,7 +542,7 @@ class SensorNoise:
             if self._i >= len(self._buf):
                 self._refill()
             m = min(n - filled, len(self._buf) - self._i)
-            rows[filled:filled + m] = self._buf[self._i:self._i + m]
+            rows[filled : filled + m] = self._buf[self._i : self._i + m]
             self._i += m
             filled += m
         return rows
@@ -493,7 +603,7 @@ class MotorPlant:
         fault = self._fault(self.p, self.s)
         if fault:
             self.tripped = trip_of(self.p, self.s, fault, self.k)
-            self.s.u[:] = 0.0                  # bridges off
+            self.s.u[:] = 0.0  # bridges off
             self.s.pending[:] = 0.0
             raise self.tripped
 

@@ -5,6 +5,7 @@ the recorded ``/clock`` among them, so that nodes following /clock see the
 run as it happened. ``rate`` R > 0 paces them at R times real time; R = 0
 publishes as fast as the subscribers take them, keeping the order.
 """
+
 from __future__ import annotations
 
 import time
@@ -13,23 +14,36 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import Finishable, STOP, main_for
+from stepper_interfaces.node_utils import STOP, Finishable, main_for
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.reader import open_bag
 
 PLAYER_PARAMS = (
-    ParamSpec("bag_path", "", "bag folder to play", check=lambda v: None if v else "must name a bag"),
-    ParamSpec("rate", 1.0, "playback speed, times real time; 0: as fast as possible, in order", 0.0, 1e6),
+    ParamSpec(
+        "bag_path", "", "bag folder to play", check=lambda v: None if v else "must name a bag"
+    ),
+    ParamSpec(
+        "rate", 1.0, "playback speed, times real time; 0: as fast as possible, in order", 0.0, 1e6
+    ),
     ParamSpec("topics", [""], "topics to play (empty: all the bag's topics)"),
     ParamSpec("start_s", 0.0, "first recorded time to play [s]", 0.0, 1e6),
     ParamSpec("end_s", 0.0, "last recorded time to play [s]; 0: to the end", 0.0, 1e6),
-    ParamSpec("wait_for_subscribers", 0, "before playing, wait until every played topic has this "
-              "many subscribers", 0, 100),
-    ParamSpec("startup_timeout_s", 60.0, "wall time to wait for those subscribers [s]", 0.1, 3600.0),
+    ParamSpec(
+        "wait_for_subscribers",
+        0,
+        "before playing, wait until every played topic has this many subscribers",
+        0,
+        100,
+    ),
+    ParamSpec(
+        "startup_timeout_s", 60.0, "wall time to wait for those subscribers [s]", 0.1, 3600.0
+    ),
 )
 
 
 class BagPlayerNode(Finishable, Node):
+    """Plays a bag's messages on their topics, /clock included."""
+
     def __init__(self):
         super().__init__("bag_player")
         p = declare(self, PLAYER_PARAMS)
@@ -53,15 +67,18 @@ class BagPlayerNode(Finishable, Node):
 
     def start(self):
         p = self.p
-        if any(pub.get_subscription_count() < p["wait_for_subscribers"] for pub in self.pubs.values()):
+        if any(
+            pub.get_subscription_count() < p["wait_for_subscribers"] for pub in self.pubs.values()
+        ):
             return
         self.timer.cancel()
         start_ns = round(p["start_s"] * 1e9)
         end_ns = round(p["end_s"] * 1e9) if p["end_s"] > 0 else None
         rate = p["rate"]
         t_wall0 = first = None
-        for conn, t_ns, raw in self.reader.messages(connections=self.conns, start=start_ns,
-                                                    stop=None if end_ns is None else end_ns + 1):
+        for conn, t_ns, raw in self.reader.messages(
+            connections=self.conns, start=start_ns, stop=None if end_ns is None else end_ns + 1
+        ):
             if rate > 0:
                 if first is None:
                     first, t_wall0 = t_ns, time.monotonic()

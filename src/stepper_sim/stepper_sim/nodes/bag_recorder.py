@@ -6,6 +6,7 @@ message logged at its simulated stamp. With ``stop_after_s`` > 0 it closes
 the bag and exits once every per-step topic has reached that stamp.
 Progress (simulated seconds) is printed on stdout as ``progress <t>`` lines.
 """
+
 from __future__ import annotations
 
 import json
@@ -13,25 +14,41 @@ import json
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import Finishable, main_for
-from stepper_interfaces.params import ParamSpec, ParameterError, declare
 from stepper_interfaces.cdr import stamp_of_raw
+from stepper_interfaces.node_utils import Finishable, main_for
+from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.writer import BagWriter
 
 RECORDER_PARAMS = (
-    ParamSpec("bag_path", "", "folder of the bag to create (must not exist)",
-              check=lambda v: None if v else "must name a folder"),
-    ParamSpec("stop_after_s", 0.0, "close the bag once every per-step topic reached this "
-              "simulated time [s]; 0: record until stopped", 0.0, 1e6),
+    ParamSpec(
+        "bag_path",
+        "",
+        "folder of the bag to create (must not exist)",
+        check=lambda v: None if v else "must name a folder",
+    ),
+    ParamSpec(
+        "stop_after_s",
+        0.0,
+        "close the bag once every per-step topic reached this "
+        "simulated time [s]; 0: record until stopped",
+        0.0,
+        1e6,
+    ),
     ParamSpec("compress", True, "zstd chunk compression of the MCAP file"),
-    ParamSpec("run_info_file", "", "JSON file of strings stored in the bag's metadata "
-              "(custom_data): parameter files and command of the run"),
+    ParamSpec(
+        "run_info_file",
+        "",
+        "JSON file of strings stored in the bag's metadata "
+        "(custom_data): parameter files and command of the run",
+    ),
     ParamSpec("topics", [""], "topics to record (empty: every topic of the graph)"),
     ParamSpec("progress_interval_s", 0.5, "simulated time between progress lines [s]", 1e-3, 1e6),
 )
 
 
 class BagRecorderNode(Finishable, Node):
+    """Records every contract topic into a rosbag2 MCAP bag."""
+
     def __init__(self):
         super().__init__(c.RECORDER)
         p = declare(self, RECORDER_PARAMS)
@@ -48,20 +65,22 @@ class BagRecorderNode(Finishable, Node):
         self.stop_ns = round(p["stop_after_s"] * 1e9) if p["stop_after_s"] > 0 else None
         self.progress_ns = round(p["progress_interval_s"] * 1e9)
         self.next_progress = 0
-        self.last = {t.name: -1 for t in topics if t.per_step}   # stamps at or past stop_after_s
+        self.last = {t.name: -1 for t in topics if t.per_step}  # stamps at or past stop_after_s
         self.sim_t = 0.0
         self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
         self.on_closed = lambda text: print(text, flush=True)
         self.done = False
         self.exit_status = 0
         for topic in topics:
-            self.create_subscription(topic.msg_class, topic.name, self._callback(topic), c.qos(), raw=True)
+            self.create_subscription(
+                topic.msg_class, topic.name, self._callback(topic), c.qos(), raw=True
+            )
 
     def _callback(self, topic):
         name, write = topic.name, self.bag.write
         per_step = name in self.last
 
-        def cb(raw):                          # the hot path: one call per message of the run
+        def cb(raw):  # the hot path: one call per message of the run
             if self.done:
                 return
             t_ns = stamp_of_raw(topic, raw)
@@ -74,6 +93,7 @@ class BagRecorderNode(Finishable, Node):
                 self.last[name] = t_ns
                 if min(self.last.values()) >= self.stop_ns:
                     self.close()
+
         return cb
 
     def close(self):

@@ -4,6 +4,7 @@ At step k it publishes /clock = t_k and the measurements stamped t_k, waits
 for the phase voltages stamped t_k, applies them over [t_k, t_k+1) and
 publishes step k+1. The physics is in :class:`stepper_sim.model.plant.MotorPlant`.
 """
+
 from __future__ import annotations
 
 import time
@@ -13,20 +14,35 @@ from rclpy.node import Node
 
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import (Finishable, main_for, make_publishers, raw_publish,
-                                           recorder_param_specs, subscribe_raw, subscribers_matched)
+from stepper_interfaces.node_utils import (
+    Finishable,
+    main_for,
+    make_publishers,
+    raw_publish,
+    recorder_param_specs,
+    subscribe_raw,
+    subscribers_matched,
+)
 from stepper_interfaces.params import ParamSpec, declare
 from stepper_sim.errors import PlantTrip
 from stepper_sim.model.plant import PLANT_PARAMS, MotorPlant
 
 RUN_PARAMS = (
     ParamSpec("duration_s", 0.0, "simulated time to run [s]; 0: until stopped", 0.0, 1e6),
-    ParamSpec("input_timeout_s", 0.0, "wall time to wait for the voltages of a step before "
-              "stopping the run [s]; 0: wait forever", 0.0, 3600.0),
+    ParamSpec(
+        "input_timeout_s",
+        0.0,
+        "wall time to wait for the voltages of a step before "
+        "stopping the run [s]; 0: wait forever",
+        0.0,
+        3600.0,
+    ),
 ) + recorder_param_specs()
 
 
 class MotorPlantNode(Finishable, Node):
+    """The plant node: owns /clock, publishes the measurements, applies the voltages."""
+
     def __init__(self):
         super().__init__(c.PLANT)
         p = declare(self, PLANT_PARAMS + RUN_PARAMS)
@@ -34,8 +50,9 @@ class MotorPlantNode(Finishable, Node):
         self.last_step = round(p["duration_s"] / c.SAMPLE_TIME_S) if p["duration_s"] > 0 else None
         self.input_timeout = p["input_timeout_s"]
         self.startup_timeout = p["startup_timeout_s"]
-        self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_recorder"],
-                                    p["wait_for_consumers"])
+        self.pubs = make_publishers(
+            self, c.topics_of(c.PLANT), p["wait_for_recorder"], p["wait_for_consumers"]
+        )
         self.publish = {name: raw_publish(pub) for name, (pub, _) in self.pubs.items()}
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
@@ -56,12 +73,19 @@ class MotorPlantNode(Finishable, Node):
             if subscribers_matched(self.pubs):
                 self.publish_step()
             elif now - self.started > self.startup_timeout:
-                self.fail(f"no subscribers after {self.startup_timeout} s: " + ", ".join(
-                    f"{n} {p.get_subscription_count()}/{e}" for n, (p, e) in self.pubs.items()
-                    if p.get_subscription_count() < e))
+                self.fail(
+                    f"no subscribers after {self.startup_timeout} s: "
+                    + ", ".join(
+                        f"{n} {p.get_subscription_count()}/{e}"
+                        for n, (p, e) in self.pubs.items()
+                        if p.get_subscription_count() < e
+                    )
+                )
         elif self.input_timeout and now - self.waiting_since > self.input_timeout:
-            self.fail(f"no {c.CURRENT_OUTPUT.name} for step {self.plant.k} "
-                      f"(t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s) after {self.input_timeout} s")
+            self.fail(
+                f"no {c.CURRENT_OUTPUT.name} for step {self.plant.k} "
+                f"(t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s) after {self.input_timeout} s"
+            )
 
     def fail(self, text):
         self.error_text = text
@@ -97,7 +121,9 @@ class MotorPlantNode(Finishable, Node):
 
     def trip(self, trip):
         """Publish the fault (recorded), then end the run with a non-zero status."""
-        self.fault_pub.publish(c.fault_message(c.step_to_ns(self.plant.k), trip.fault, str(trip), trip.values))
+        self.fault_pub.publish(
+            c.fault_message(c.step_to_ns(self.plant.k), trip.fault, str(trip), trip.values)
+        )
         self.fault_pub.wait_for_all_acked(Duration(seconds=5.0))
         self.fail(str(trip))
         self.exit_status = 3

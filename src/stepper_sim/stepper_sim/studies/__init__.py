@@ -1,0 +1,1 @@
+"""Studies of many runs: the paper's comparison, parameter sweeps, benchmarks."""

@@ -6,7 +6,13 @@ import tempfile
 import time
 from pathlib import Path
 
-from stepper_control.controllers import DLEARNING, I_D_REF, I_Q_REF, CurrentController, PositionController
+from stepper_control.controllers import (
+    DLEARNING,
+    I_D_REF,
+    I_Q_REF,
+    CurrentController,
+    PositionController,
+)
 from stepper_control.kalman import SpeedFilter
 from stepper_interfaces import contract as c
 
@@ -27,15 +33,19 @@ def block_costs(config, motor, steps=4000) -> dict:
     p = load_run(config, motor)
     M, P, C, _, _ = run_steps(p, steps + 10)
     plant, filt = MotorPlant(p[c.PLANT]), SpeedFilter(p[c.SPEED_FILTER])
-    pos, cur = PositionController(p[c.POSITION_CONTROLLER]), CurrentController(p[c.CURRENT_CONTROLLER])
+    pos, cur = (
+        PositionController(p[c.POSITION_CONTROLLER]),
+        CurrentController(p[c.CURRENT_CONTROLLER]),
+    )
     clock = time.perf_counter
     calls = {
         "plant": lambda k: (plant.measure(), plant.step(C[k, 0], C[k, 1])),
         "plant_true_state": lambda k: plant.true_state(),
         "speed_filter": lambda k: filt.step(M[k, 0]),
         "position_controller": lambda k: pos.step(M[k, 0], M[k, 4], M[k, 1], M[k, 2]),
-        "current_controller": lambda k: cur.step(M[k, 0], M[k, 4], M[k, 1], M[k, 2], P[k, I_D_REF],
-                                                 P[k, I_Q_REF], P[k, DLEARNING]),
+        "current_controller": lambda k: cur.step(
+            M[k, 0], M[k, 4], M[k, 1], M[k, 2], P[k, I_D_REF], P[k, I_Q_REF], P[k, DLEARNING]
+        ),
     }
     cost = {}
     for name, call in calls.items():
@@ -56,13 +66,23 @@ def bench(config, motor, duration, modes, echo=print):
     with tempfile.TemporaryDirectory() as d:
         for mode in modes:
             bag = None if mode == "engine-no-bag" else Path(d) / mode
-            summary, _ = execute("engine" if mode.startswith("engine") else mode, config, motor,
-                                 params, duration, bag, progress=None)
-            rows.append((mode, Path(config).stem, duration, summary["wall_s"],
-                         summary["real_time_factor"]))
+            summary, _ = execute(
+                "engine" if mode.startswith("engine") else mode,
+                config,
+                motor,
+                params,
+                duration,
+                bag,
+                progress=None,
+            )
+            rows.append(
+                (mode, Path(config).stem, duration, summary["wall_s"], summary["real_time_factor"])
+            )
             if echo:
-                echo(f"{mode:14s} {Path(config).stem:28s} {duration:8g} s "
-                     f"{summary['wall_s']:8.2f} s wall RTF {summary['real_time_factor']:8.2f}")
+                echo(
+                    f"{mode:14s} {Path(config).stem:28s} {duration:8g} s "
+                    f"{summary['wall_s']:8.2f} s wall RTF {summary['real_time_factor']:8.2f}"
+                )
     if echo:
         echo(f"\n{'mode':14s} {'controller set':28s} {'sim [s]':>8s} {'wall [s]':>9s} {'RTF':>8s}")
         for r in rows:

@@ -27,7 +27,11 @@ def run_one(job):
     summary, res = execute(mode, config, motor, params, duration, bag, progress=None)
     window = (32.0, 36.0) if duration >= 36.0 else (max(0.0, duration - 4.0), duration)
     period = params[c.POSITION_CONTROLLER]["period_s"]
-    r = analyze(bag, window, period) if bag is not None else analyze_arrays(res, window, period, name)
+    r = (
+        analyze(bag, window, period)
+        if bag is not None
+        else analyze_arrays(res, window, period, name)
+    )
     r["wall_s"] = summary["wall_s"]
     r["set"] = name
     return name, r

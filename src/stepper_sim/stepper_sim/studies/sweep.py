@@ -16,7 +16,8 @@ __all__ = ["parse_grid", "sweep"]
 
 
 def parse_grid(sets: list[str]) -> list[dict]:
-    """``["position_controller.mu_q=0.5,1,2", ...]`` -> every combination as {"node.param": value}."""
+    """``["position_controller.mu_q=0.5,1,2", ...]`` -> every combination as
+    ``{"node.param": value}``."""
     axes = []
     for item in sets:
         key, _, values = item.partition("=")
@@ -30,19 +31,37 @@ def sweep(config, motor, sets, duration, out: Path, bags=True, jobs=2, echo=prin
     """Run every point of the grid of ``sets`` in engine mode; table in ``out/sweep.md``."""
     grid = parse_grid(sets)
     base = load_run(config, motor)
-    for point in grid:             # every point refused here, before any run, if it is bad
+    for point in grid:  # every point refused here, before any run, if it is bad
         with_overrides(base, point)
     out.mkdir(parents=True, exist_ok=True)
-    job_list = [(f"point{i:03d}", str(config), str(motor), "engine", duration,
-                 str(out / f"point{i:03d}") if bags else None, point) for i, point in enumerate(grid)]
+    job_list = [
+        (
+            f"point{i:03d}",
+            str(config),
+            str(motor),
+            "engine",
+            duration,
+            str(out / f"point{i:03d}") if bags else None,
+            point,
+        )
+        for i, point in enumerate(grid)
+    ]
     res = run_jobs(job_list, jobs, "engine")
     keys = sorted({k for p in grid for k in p})
     window = next(iter(res.values()))["window_s"]
-    head = "| point | " + " | ".join(keys) + f" | RMS e_theta [{window[0]:g}, {window[1]:g}] s [rad] |"
+    head = (
+        "| point | "
+        + " | ".join(keys)
+        + f" | RMS e_theta [{window[0]:g}, {window[1]:g}] s [rad] |"
+    )
     rows = [head, "|---" * (len(keys) + 2) + "|"]
     for j in job_list:
         name, point = j[0], j[-1]
-        rows.append(f"| {name} | " + " | ".join(str(point[k]) for k in keys) + f" | {res[name]['rms_e_theta_rad']:.4e} |")
+        rows.append(
+            f"| {name} | "
+            + " | ".join(str(point[k]) for k in keys)
+            + f" | {res[name]['rms_e_theta_rad']:.4e} |"
+        )
     (out / "sweep.md").write_text("\n".join(rows) + "\n")
     (out / "sweep.json").write_text(json.dumps({"grid": grid, "results": res}, indent=2))
     if echo:
