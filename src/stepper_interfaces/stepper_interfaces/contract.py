@@ -18,6 +18,10 @@ dimension whose ``label`` lists the element names separated by commas, e.g.
 ``"stamp_sec,stamp_nanosec,i_a_A,i_b_A"`` (``size`` = ``stride`` = number of
 elements). A bag alone therefore says what each number is; the element name
 carries its SI unit as a suffix.
+
+rclpy and the message packages are imported inside the functions that build
+messages: together 0.2-0.3 s of start-up that engine runs and the bag tools
+never need (``python -X importtime``).
 """
 
 from __future__ import annotations

@@ -7,6 +7,9 @@ runs every callback in C++ until the node has finished or a signal came: the
 SIGINT and SIGTERM handlers complete the same future (from a helper thread:
 the handler can interrupt this thread inside the future's own lock), so every
 node stops promptly on either, after the callback that was running.
+
+rclpy is imported in :func:`run` only (0.2 s that the engine, which imports
+these helpers through the launcher, never needs).
 """
 
 from __future__ import annotations

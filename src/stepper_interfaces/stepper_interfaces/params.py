@@ -6,6 +6,9 @@ itself with :func:`declare` (description and range end up in the ROS
 parameter descriptor); a runner without ROS validates a parameter-file
 section with :func:`validate`. Both refuse a bad value with a
 :class:`ParameterError` that names the parameter, the value and the rule.
+
+``rcl_interfaces`` is imported in :func:`declare` only (0.1 s that runs without
+ROS never need).
 """
 
 from __future__ import annotations

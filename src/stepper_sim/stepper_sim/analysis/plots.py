@@ -5,6 +5,8 @@
 * ``phase_currents.png`` -- i_a, i_b (Figs. 7, 13)
 * ``current_errors.png`` -- e_id, e_iq (Figs. 8, 10, 14, 16)
 * ``trial_rms.png``      -- RMS of e_theta per trial (21)
+
+matplotlib is imported when a figure is drawn (0.9 s).
 """
 
 from __future__ import annotations

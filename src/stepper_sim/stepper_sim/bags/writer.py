@@ -5,6 +5,9 @@ with ``ros2msg`` schemas and ``cdr`` payloads), written by ``rosbags``' MCAP
 writer with zstd chunk compression unless turned off. The log time of every
 message is its simulated stamp t_k (not the wall time it arrived), so a bag
 does not depend on how fast the graph ran.
+
+rosbags and rclpy are imported where a bag is written (0.2-0.3 s that a run
+without a bag never needs).
 """
 
 from __future__ import annotations

@@ -4,6 +4,8 @@ Starts the bag recorder, the three control nodes and the plant, each as its
 own OS process with its parameter file, on a ROS domain of its own and with
 DDS discovery kept on this machine; shows progress in simulated seconds;
 stops every process at the end or as soon as one dies or the run stalls.
+
+rclpy and the node modules are imported by composed mode only (0.3 s).
 """
 
 from __future__ import annotations

@@ -261,7 +261,7 @@ def compare(
 
 
 def _convergence_plot(res, sets, path):
-    import matplotlib
+    import matplotlib  # 0.9 s to import: only when the report is drawn
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
