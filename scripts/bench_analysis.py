@@ -14,19 +14,19 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main():
-    from stepper_sim.analysis import analyze
-    from stepper_sim.plots import write_plots
+    from stepper_sim.analysis.metrics import analyze
+    from stepper_sim.analysis.plots import write_plots
 
     with tempfile.TemporaryDirectory() as d:
         if len(sys.argv) > 1:
             bag = Path(sys.argv[1])
         else:
             from stepper_sim.config import load_run
-            from stepper_sim.engine import run_blocks
+            from stepper_sim.graph.engine import run_engine
 
             bag = Path(d) / "bag"
             cfg = ROOT / "config/adaptive_learning_n15.yaml"
-            run_blocks(load_run(cfg, ROOT / "config/motor.yaml"), 36.0, bag=bag)
+            run_engine(load_run(cfg, ROOT / "config/motor.yaml"), 36.0, bag=bag)
         size = sum(f.stat().st_size for f in bag.glob("*.mcap"))
         t0 = time.monotonic()
         analyze(bag)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark (not a test): the 36 s acceptance figures of the paper's sets.
 
-Runs `stepper compare` (engine mode, compiled kernel) into a temporary folder
+Runs `stepper compare` (engine mode) into a temporary folder
 and prints Tables II and III next to the paper's values, the current-error
 RMS of every set and the findings of section VII with their numbers.
 """
@@ -9,7 +9,7 @@ RMS of every set and the findings of section VII with their numbers.
 import tempfile
 from pathlib import Path
 
-from stepper_sim.compare import compare
+from stepper_sim.studies.compare import compare
 
 ROOT = Path(__file__).resolve().parents[1]
 

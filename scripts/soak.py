@@ -22,7 +22,7 @@ NAMES = (
 
 
 def snapshot():
-    from stepper_sim.launcher import processes
+    from stepper_sim.graph.launcher import processes
 
     procs = processes(lambda pid, ppid, cmd: any(n in cmd for n in NAMES))
     shm = sorted(p.name for p in Path("/dev/shm").iterdir()) if Path("/dev/shm").exists() else []

@@ -129,6 +129,19 @@ def _last_error(ch: Child) -> str:
     return errors[-1] if errors else ch.tail()
 
 
+def run_summary(t0: float, duration_s: float, domain=None, recorder: str = "") -> dict:
+    """What a run returns: wall time since ``t0`` (monotonic), real-time factor, domain, the
+    recorder's last words."""
+    wall = time.monotonic() - t0
+    return {
+        "wall_s": wall,
+        "simulated_s": duration_s,
+        "real_time_factor": duration_s / wall,
+        "domain_id": domain,
+        "recorder": recorder,
+    }
+
+
 def stop_all(children, grace_s: float = 5.0):
     """SIGINT every live child (the recorder last), then SIGKILL what is left after ``grace_s``."""
     for ch in sorted(children, key=lambda ch: ch.name == c.RECORDER):
@@ -313,14 +326,7 @@ def _run_processes(
                     f"  t = {state['sim_t']:7.3f} / {duration_s:g} s simulated, {wall:6.1f} s wall"
                 )
                 last_print = now
-        wall = time.monotonic() - t0
-        return {
-            "wall_s": wall,
-            "simulated_s": duration_s,
-            "real_time_factor": duration_s / wall,
-            "domain_id": domain,
-            "recorder": "\n".join(children[0].lines),
-        }
+        return run_summary(t0, duration_s, domain, "\n".join(children[0].lines))
     finally:
         stop_all(children)
 
@@ -416,14 +422,7 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
                     f"run stalled at t = {recorder.sim_t:.3f} s simulated: no progress for "
                     f"{stall_timeout_s:.0f} s of wall time"
                 )
-        wall = time.monotonic() - t0
-        return {
-            "wall_s": wall,
-            "simulated_s": duration_s,
-            "real_time_factor": duration_s / wall,
-            "domain_id": domain,
-            "recorder": "\n".join(closed),
-        }
+        return run_summary(t0, duration_s, domain, "\n".join(closed))
     finally:
         for n in reversed(nodes):  # the recorder last: it closes the bag
             n.destroy_node()

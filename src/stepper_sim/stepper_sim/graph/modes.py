@@ -19,7 +19,7 @@ from pathlib import Path
 from stepper_interfaces import contract as c
 
 from .engine import run_engine, warm
-from .launcher import run_composed, run_graph
+from .launcher import run_composed, run_graph, run_summary
 
 __all__ = ["MODES", "run_info_for", "execute"]
 
@@ -60,14 +60,7 @@ def execute(
         warm(params)  # load (or compile) the compiled code first: not the run's cost
         t0 = time.monotonic()
         res = run_engine(params, duration, bag=bag, compress=compress, run_info=info)
-        wall = time.monotonic() - t0
-        return {
-            "wall_s": wall,
-            "simulated_s": duration,
-            "real_time_factor": duration / wall,
-            "domain_id": None,
-            "recorder": "",
-        }, res
+        return run_summary(t0, duration), res
     files = {c.PLANT: Path(motor)}
     files.update({n: Path(config) for n in c.CONTROL_NODES})
     kwargs = dict(
