@@ -2,8 +2,8 @@
 # Common gains of section VI. ROS 2 parameter-file form: one section per controller node.
 speed_filter:
   ros__parameters:
-    model: constant_velocity           # 2-state steady-state Kalman filter (ref. [21])
-    bandwidth_hz: 20.0                 # paper, section VI-A: 20 Hz cut-off
+    model: constant_acceleration       # 3-state steady-state Kalman filter of ref. [21]
+    bandwidth_hz: 40.0                 # cut-off = Butterworth pole radius [Hz]; paper 20 Hz: unstable here (README)
     encoder_ppr: 1000                  # quantum 2 pi / 4000 rad; R = quantum^2 / 12
 
 position_controller:

@@ -1,14 +1,36 @@
 """Steady-state Kalman speed filter on the encoder angle (paper ref. [21]).
 
 The filter runs at Ts on the quantised encoder angle. Its model is a chain
-of integrators driven by white noise: constant velocity (2 states: angle,
-speed; white acceleration) or constant acceleration (3 states; white jerk).
-The measurement variance is the quantisation variance ``q^2 / 12``
-(q = 2 pi / (4 ppr)); the process-noise intensity is chosen so that the
-speed estimate's -3 dB bandwidth is ``bandwidth_hz`` (20 Hz in the paper).
-For the 2-state filter this is, in continuous time, a 2nd-order Butterworth
-low-pass with that cut-off. The steady-state gain comes from the discrete
+of n integrators driven by white noise on the last state: constant
+acceleration (n = 3: angle, speed, acceleration; white jerk), the filter of
+ref. [21] and the default, or constant velocity (n = 2; white acceleration).
+The measurement variance is the quantisation variance r = q^2 / 12
+(q = 2 pi / (4 ppr)). The steady-state gain comes from the discrete
 algebraic Riccati equation (scipy), once, when the record is built.
+
+The cut-off f_c (``bandwidth_hz``, 20 Hz in the paper) sets the process
+intensity. The steady-state Kalman filter of an n-integrator chain with
+white-noise intensity w on the last state and measurement noise density
+r Ts has its poles on a Butterworth pattern of radius
+
+    omega_c = (w / (r Ts))^(1 / 2n),   so   w = (2 pi f_c)^(2n) r Ts,
+
+which is the cut-off used here: the filter's natural frequency, one
+definition for both models. For n = 2 it is also the -3 dB frequency of the
+speed estimate (a 2nd-order Butterworth low-pass). For n = 3 the speed
+estimate follows a constant acceleration without error: its phase lag at
+the reference's harmonics (0.25-1.75 Hz) is a few tenths of a millisecond
+against the 2-state filter's 11 ms, at the price of a resonance (x1.7 near
+f_c) that lets more quantisation noise through.
+
+Why 40 Hz, where the paper says 20 Hz: the speed loop of (10) crosses over
+near k_omega K_m / J, 13.8 Hz on the default plant and up to 25.7 Hz on the
+robustness study's plants (K_m +30 %, load -30 %). A 3-state filter of
+radius 20 Hz lags too much there: with section VI's gains the Padé m = 7
+set trips at t = 4.6 s on the default plant and every set trips within
+0.8 s at K_m +30 % or load -30 %; at 35 Hz one case of 138 still trips; at
+40 Hz all pass (``stepper robustness``). The 2-state filter keeps the
+paper's 20 Hz as an option (``model: constant_velocity``).
 """
 
 from __future__ import annotations
@@ -18,7 +40,6 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
-from scipy.optimize import brentq
 
 from stepper_interfaces.contract import SAMPLE_TIME_S
 from stepper_interfaces.params import ParamSpec
@@ -33,21 +54,22 @@ __all__ = [
     "speed_filter_step",
     "steady_state_gain",
     "speed_response",
-    "bandwidth_hz",
     "SpeedFilter",
 ]
 
 SPEED_FILTER_PARAMS = (
     ParamSpec(
         "model",
-        "constant_velocity",
-        "process model: 'constant_velocity' (2 states) or 'constant_acceleration' (3 states)",
+        "constant_acceleration",
+        "process model: 'constant_acceleration' (3 states, ref. [21]) or 'constant_velocity' "
+        "(2 states)",
         choices=("constant_velocity", "constant_acceleration"),
     ),
     ParamSpec(
         "bandwidth_hz",
-        20.0,
-        "-3 dB bandwidth of the speed estimate [Hz] (paper: 20 Hz)",
+        40.0,
+        "cut-off f_c [Hz]: radius of the filter's Butterworth pole pattern (paper: 20 Hz; "
+        "40 Hz keeps the loop stable on every plant of the robustness study)",
         0.1,
         1000.0,
     ),
@@ -101,11 +123,6 @@ def speed_response(K: np.ndarray, f_hz, ts: float = SAMPLE_TIME_S) -> np.ndarray
     return np.array(out)
 
 
-def bandwidth_hz(K: np.ndarray, ts: float = SAMPLE_TIME_S) -> float:
-    """-3 dB frequency of the speed estimate [Hz]."""
-    return brentq(lambda f: abs(speed_response(K, f, ts)[0]) - 1 / math.sqrt(2), 1e-3, 0.45 / ts)
-
-
 class SpeedFilterParams(NamedTuple):
     """The filter's record."""
 
@@ -125,21 +142,15 @@ class SpeedFilterState(NamedTuple):
 def speed_filter_params(v: dict, ts: float = SAMPLE_TIME_S) -> SpeedFilterParams:
     """The record from validated :data:`SPEED_FILTER_PARAMS` values ``v``.
 
-    The process intensity q gives the wanted bandwidth (it grows with q); the
-    continuous-time filter has w_c^(2 order) = q / (r Ts), the start of the search.
+    Process intensity w = (2 pi f_c)^(2n) r Ts: the Butterworth radius f_c of the
+    module docstring.
     """
     order = 2 if v["model"] == "constant_velocity" else 3
     quantum = 2 * math.pi / (4 * v["encoder_ppr"])
     r = quantum**2 / 12.0
-    target = v["bandwidth_hz"]
-    lq0 = math.log10((2 * math.pi * target) ** (2 * order) * r * ts)
-
-    def err(lq):
-        return bandwidth_hz(steady_state_gain(order, 10**lq, r, ts), ts) - target
-
-    lq = brentq(err, lq0 - 2, lq0 + 2, xtol=1e-10)
+    w = (2 * math.pi * v["bandwidth_hz"]) ** (2 * order) * r * ts
     K = np.zeros(3)
-    K[:order] = steady_state_gain(order, 10**lq, r, ts)[:, 0]
+    K[:order] = steady_state_gain(order, w, r, ts)[:, 0]
     return SpeedFilterParams(K, order, ts)
 
 

@@ -139,6 +139,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_run_args(cp)
     cp.set_defaults(func=commands.compare_sets)
+    rb = sub.add_parser(
+        "robustness", help="the paper's sets on plants changed by +/-30 %, controllers unchanged"
+    )
+    rb.add_argument("--out", default="out/robustness", help="report folder (default %(default)s)")
+    rb.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    _add_run_args(rb)
+    rb.set_defaults(func=commands.robustness_study)
     sw = sub.add_parser("sweep", help="a grid of parameter values in engine mode on all cores")
     sw.add_argument("--config", required=True)
     sw.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=V1,V2,...")

@@ -25,6 +25,7 @@ from .graph.launcher import node_command, ros_env
 from .graph.modes import execute
 from .studies.bench import bench
 from .studies.compare import compare
+from .studies.robustness import robustness
 from .studies.sweep import sweep
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "bag_repair",
     "compare_sets",
     "sweep_grid",
+    "robustness_study",
     "bench_modes",
 ]
 
@@ -172,6 +174,12 @@ def compare_sets(a) -> int:
     """``stepper compare``: the paper's sets, Tables II and III."""
     compare(Path(a.out), mode=a.mode, duration=a.duration, motor=a.motor, jobs=a.jobs, bags=a.bags)
     return 0
+
+
+def robustness_study(a) -> int:
+    """``stepper robustness``: the paper's sets on plants changed by +/-30 %."""
+    doc = robustness(Path(a.out), motor=a.motor, duration=a.duration, jobs=a.jobs)
+    return 0 if doc["passed"] else 1
 
 
 def sweep_grid(a) -> int:

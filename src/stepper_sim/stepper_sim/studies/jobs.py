@@ -4,27 +4,35 @@ from __future__ import annotations
 
 import shutil
 from concurrent.futures import ProcessPoolExecutor
+from functools import partial
 from pathlib import Path
 
 from stepper_interfaces import contract as c
 
 from ..analysis.metrics import analyze, analyze_arrays
 from ..config import load_run, with_overrides
+from ..errors import RunError
 from ..graph.modes import execute
 
 __all__ = ["run_one", "run_jobs"]
 
 
-def run_one(job):
+def run_one(job, keep_going: bool = False):
     """One set in one mode, bag and figures; runs in a worker process for engine mode.
 
     ``job`` = (name, config file, motor file, mode, duration [s], bag or None, overrides).
+    With ``keep_going`` a run that fails gives ``{"set": name, "error": message}``.
     """
     name, config, motor, mode, duration, bag, overrides = job
     params = with_overrides(load_run(config, motor), overrides)
     if bag is not None and Path(bag).exists():
         shutil.rmtree(bag)
-    summary, res = execute(mode, config, motor, params, duration, bag, progress=None)
+    try:
+        summary, res = execute(mode, config, motor, params, duration, bag, progress=None)
+    except RunError as exc:
+        if not keep_going:
+            raise
+        return name, {"set": name, "error": str(exc)}
     window = (32.0, 36.0) if duration >= 36.0 else (max(0.0, duration - 4.0), duration)
     period = params[c.POSITION_CONTROLLER]["period_s"]
     r = (
@@ -37,9 +45,11 @@ def run_one(job):
     return name, r
 
 
-def run_jobs(jobs, workers, mode):
-    """``{name: figures}`` of every job, on ``workers`` processes in engine mode."""
+def run_jobs(jobs, workers, mode, keep_going: bool = False):
+    """``{name: figures}`` of every job, on ``workers`` processes in engine mode (see
+    :func:`run_one` for ``keep_going``)."""
+    one = partial(run_one, keep_going=keep_going)
     if mode == "engine" and workers > 1:
         with ProcessPoolExecutor(workers) as ex:
-            return dict(ex.map(run_one, jobs))
-    return dict(run_one(j) for j in jobs)
+            return dict(ex.map(one, jobs))
+    return dict(one(j) for j in jobs)
