@@ -205,6 +205,9 @@ def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
         "Learning in the current loops",
         "first trial",
         "similar steady-state",
+        "| adaptive_learning_n15_rig |",
+        "Targets on the default plant",
+        "periodic e_iq",
     ):
         assert words in report, words
     assert (tmp_path / "convergence.png").stat().st_size > 10_000
@@ -222,4 +225,12 @@ def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
     assert (
         res["pi_baseline"]["rms_e_theta_rad"] > 3 * res["adaptive_learning_n15"]["rms_e_theta_rad"]
     )
+    # the targets on the default plant, with the 3-state speed filter of ref. [21]
+    a5, a15 = (
+        res[n]["rms_e_theta_rad"] for n in ("adaptive_learning_n5", "adaptive_learning_n15")
+    )
+    p3, p7 = (res[n]["rms_e_theta_rad"] for n in ("repetitive_pade_m3", "repetitive_pade_m7"))
+    assert a15 <= 1.0e-3 and a15 / a5 <= 0.5 and p7 / p3 <= 0.5
+    per = lambda n: res[n]["periodic"]["e_iq_A"]["rms_harmonics"]
+    assert per("adaptive_learning_n15") < per("adaptive_learning_n15_pi_current")
     assert "Table II" in r.stdout

@@ -90,6 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument(
         "--period", type=float, default=None, help="trial length T* [s] (default: the bag's)"
     )
+    an.add_argument(
+        "--periods",
+        type=int,
+        default=4,
+        help="whole periods, the last ones, of the synchronous average (default %(default)s)",
+    )
     an.add_argument("--plots", metavar="DIR", help="write the paper's figures as PNG into DIR")
     an.add_argument("--json", action="store_true", help="print the figures as JSON")
     an.set_defaults(func=commands.analyze_bag)

@@ -107,7 +107,7 @@ def run(a) -> int:
 
 def analyze_bag(a) -> int:
     """``stepper analyze``: the figures of a bag."""
-    r = analyze(a.bag, tuple(a.window), a.period)
+    r = analyze(a.bag, tuple(a.window), a.period, a.periods)
     files = write_plots(a.bag, a.plots) if a.plots else []
     if a.json:
         r["plots"] = [str(f) for f in files]

@@ -5,6 +5,7 @@
 * ``phase_currents.png`` -- i_a, i_b (Figs. 7, 13)
 * ``current_errors.png`` -- e_id, e_iq (Figs. 8, 10, 14, 16)
 * ``trial_rms.png``      -- RMS of e_theta per trial (21)
+* ``harmonics.png``      -- harmonics k/T* of the periodic part of e_theta, e_id, e_iq
 
 matplotlib is imported when a figure is drawn (0.9 s).
 """
@@ -93,4 +94,20 @@ def write_plots(bag, out_dir, cols=None, result=None) -> list[Path]:
     ax.set_yscale("log")
     ax.grid(True, alpha=0.3, axis="y")
     files.append(_save(fig, out / "trial_rms.png"))
+
+    per = result["periodic"]
+    if not per:
+        return files
+    first = next(iter(per.values()))
+    fig, axes = _figure(
+        len(per), f"{name}: harmonics k/T* of the periodic part (last {first['periods']} periods)"
+    )
+    for ax, (key, p) in zip(axes, per.items()):
+        h = p["harmonics"]
+        ax.bar(range(len(h)), h)
+        ax.set_ylabel(f"|{key}|")
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3, axis="y")
+    axes[-1].set_xlabel("k (harmonic k / T*)")
+    files.append(_save(fig, out / "harmonics.png"))
     return files

@@ -28,6 +28,24 @@ def format_report(r: dict) -> str:
             f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  "
             f"{tr['rms_e_theta_rad']:.4e}"
         )
+    per = r.get("periodic")
+    if per:
+        any_ = next(iter(per.values()))
+        w = any_["window_s"]
+        lines += [
+            "",
+            f"periodic part: synchronous average over the last {any_['periods']} "
+            f"periods, [{w[0]:g}, {w[1]:g}] s",
+            f"{'error':12s} {'RMS total':>11s} {'periodic':>11s} {'rest':>11s}   "
+            "largest harmonics k/T* (amplitude)",
+        ]
+        for name, p in per.items():
+            h = p["harmonics"]
+            top = sorted(range(len(h)), key=lambda k: -h[k])[:3]
+            lines.append(
+                f"{name:12s} {p['rms_total']:11.4e} {p['rms_periodic']:11.4e} "
+                f"{p['rms_rest']:11.4e}   " + ", ".join(f"k={k}: {h[k]:.2e}" for k in top)
+            )
     return "\n".join(lines)
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from .jobs import run_jobs
 
-__all__ = ["PAPER", "SETS", "findings", "compare"]
+__all__ = ["PAPER", "SETS", "RIG", "findings", "targets", "compare"]
 
 CONFIG_DIR = Path("config")
 PAPER = {  # Tables II and III: RMS of e_theta over [32, 36] s [rad]
@@ -40,16 +40,50 @@ SETS = [
 ]
 
 
+RIG = {"motor_plant.pwm_mode": "switched", "motor_plant.computation_delay_samples": 1}
+"""The rig-like variant: switched 4 kHz PWM and a one-sample computation delay (a DSP that
+loads its PWM registers at the next period)."""
+RIG_SETS = [
+    "adaptive_learning_n5",
+    "adaptive_learning_n15",
+    "repetitive_pade_m3",
+    "repetitive_pade_m7",
+]
+PI_CURRENT = {
+    "adaptive_learning_n15": "adaptive_learning_n15_pi_current",
+    "repetitive_pade_m7": "repetitive_pade_m7_pi_current",
+    "repetitive_delay": "repetitive_delay_pi_current",
+}
+"""Each learning set and its twin with PI current loops."""
+
+
 def _fmt(x):
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3e}"
 
 
+def _verdict(ok: bool) -> str:
+    return "**confirmed**" if ok else "**not confirmed**"
+
+
+def _get(res, name, key="rms_e_theta_rad"):
+    return res[name][key] if name in res and key in res[name] else math.nan
+
+
+def _per(res, name, error, key="rms_harmonics"):
+    """A periodic-part figure of ``error`` (e_theta_rad, e_id_A, e_iq_A) of a set."""
+    return res.get(name, {}).get("periodic", {}).get(error, {}).get(key, math.nan)
+
+
 def findings(res: dict) -> list[str]:
-    """Section VII's qualitative findings, each with the measured numbers."""
-    g = lambda name, key="rms_e_theta_rad": res[name][key] if name in res else math.nan
+    """Section VII's findings, each with the total and the periodic-part figures.
+
+    The current-loop findings are about what learning can remove: the periodic
+    part of e_id, e_iq within the harmonics k <= 20 (``rms_harmonics``); the
+    total periodic part and the total RMS are given too.
+    """
     out = []
     a5, a15, p3, p7 = (
-        g(n)
+        _get(res, n)
         for n in (
             "adaptive_learning_n5",
             "adaptive_learning_n15",
@@ -57,20 +91,37 @@ def findings(res: dict) -> list[str]:
             "repetitive_pade_m7",
         )
     )
-    verdict = lambda ok: "**confirmed**" if ok else "**not confirmed**"
-    out.append(
-        f"More Fourier terms give a smaller residual error: N = 15 {a15:.3e} rad vs N = 5 "
-        f"{a5:.3e} rad "
-        f"-- {verdict(a15 < a5)}."
+    pa5, pa15, pp3, pp7 = (
+        _per(res, n, "e_theta_rad", "rms_periodic")
+        for n in (
+            "adaptive_learning_n5",
+            "adaptive_learning_n15",
+            "repetitive_pade_m3",
+            "repetitive_pade_m7",
+        )
     )
     out.append(
-        f"A higher Padé order gives a smaller residual error: m = 7 {p7:.3e} rad vs m = 3 "
-        f"{p3:.3e} rad "
-        f"-- {verdict(p7 < p3)}."
+        f"More Fourier terms give a smaller residual error: N = 15 {a15:.3e} rad "
+        f"(periodic part {pa15:.3e}) vs N = 5 {a5:.3e} rad ({pa5:.3e}), ratio "
+        f"{a15 / a5:.2f} (paper 0.33) -- {_verdict(a15 < a5)}."
     )
-    for key, label in (("rms_e_iq_A", "e_iq"), ("rms_e_id_A", "e_id")):
+    out.append(
+        f"A higher Padé order gives a smaller residual error: m = 7 {p7:.3e} rad "
+        f"(periodic part {pp7:.3e}) vs m = 3 {p3:.3e} rad ({pp3:.3e}), ratio "
+        f"{p7 / p3:.2f} (paper 0.34) -- {_verdict(p7 < p3)}."
+    )
+    for err, label in (("e_iq_A", "e_iq"), ("e_id_A", "e_id")):
         x5, x15, y3, y7 = (
-            g(n, key)
+            _per(res, n, err)
+            for n in (
+                "adaptive_learning_n5",
+                "adaptive_learning_n15",
+                "repetitive_pade_m3",
+                "repetitive_pade_m7",
+            )
+        )
+        t5, t15, u3, u7 = (
+            _get(res, n, "rms_" + err)
             for n in (
                 "adaptive_learning_n5",
                 "adaptive_learning_n15",
@@ -79,64 +130,99 @@ def findings(res: dict) -> list[str]:
             )
         )
         out.append(
-            f"Larger N or m give smaller current tracking errors ({label} RMS): N = 5 {x5:.3e} A, "
-            f"N = 15 {x15:.3e} A; m = 3 {y3:.3e} A, m = 7 {y7:.3e} A -- "
-            f"{verdict(x15 < x5 and y7 < y3)}."
+            f"Larger N or m give smaller current tracking errors ({label}, periodic "
+            f"part k <= 20 [total RMS]): N = 5 {x5:.3e} [{t5:.3e}] A, N = 15 {x15:.3e} "
+            f"[{t15:.3e}] A; m = 3 {y3:.3e} [{u3:.3e}] A, m = 7 {y7:.3e} [{u7:.3e}] A "
+            f"-- {_verdict(x15 < x5 and y7 < y3)}."
         )
-    pairs = [
-        ("adaptive_learning_n15", "adaptive_learning_n15_pi_current"),
-        ("repetitive_pade_m7", "repetitive_pade_m7_pi_current"),
-        ("repetitive_delay", "repetitive_delay_pi_current"),
-    ]
-    parts, ok = [], True
-    for learn, pi in pairs:
-        if learn in res and pi in res:
-            a, b = g(learn, "rms_e_iq_A"), g(pi, "rms_e_iq_A")
-            parts.append(f"{learn} {a:.3e} A vs PI current loops {b:.3e} A")
-            ok = ok and a < b
-    out.append(
-        "Learning in the current loops shrinks the current errors (e_iq RMS): "
-        + "; ".join(parts)
-        + f" -- {verdict(ok)}."
-    )
+    for err, label in (("e_iq_A", "e_iq"), ("e_id_A", "e_id")):
+        parts, ok = [], True
+        for learn, pi in PI_CURRENT.items():
+            if learn in res and pi in res:
+                a, b = _per(res, learn, err), _per(res, pi, err)
+                ta, tb = (_per(res, n, err, "rms_periodic") for n in (learn, pi))
+                parts.append(
+                    f"{learn} {a:.3e} A vs PI current loops {b:.3e} A (whole periodic "
+                    f"part {ta:.3e} vs {tb:.3e})"
+                )
+                ok = ok and a < b
+        out.append(
+            f"Learning in the current loops shrinks the current errors ({label}, "
+            "periodic part k <= 20): " + "; ".join(parts) + f" -- {_verdict(ok)}."
+        )
     if "repetitive_pade_m7" in res:
         tr = [t["rms_e_theta_rad"] for t in res["repetitive_pade_m7"]["trials"]]
-        worst = max(range(len(tr)), key=lambda i: tr[i]) + 1
-        out.append(
-            f"The Padé controller's first trial (t <= 4 s) is not its worst: trial 1 "
-            f"{tr[0]:.3e} rad, "
-            f"worst trial {worst} {max(tr):.3e} rad -- {verdict(worst != 1)}."
-        )
         firsts = {
             n: res[n]["trials"][0]["rms_e_theta_rad"]
-            for n in ("repetitive_delay", "adaptive_learning_n15")
+            for n in ("repetitive_delay", "adaptive_learning_n15", "adaptive_learning_n5")
             if n in res
         }
-        if firsts:
-            out.append(
-                "Its first trial against the other learning controllers' first trials (the "
-                "paper's point: "
-                "no trial without learning): Padé m = 7 "
-                f"{tr[0]:.3e} rad, "
-                + ", ".join(f"{n} {v:.3e} rad" for n, v in firsts.items())
-                + f" -- {verdict(all(tr[0] < v for v in firsts.values()))}."
-            )
+        out.append(
+            "The Padé controller's first trial (t <= 4 s) is no longer the worst of the "
+            f"compared controllers: Padé m = 7 {tr[0]:.3e} rad, "
+            + ", ".join(f"{n} {v:.3e} rad" for n, v in firsts.items())
+            + f" -- {_verdict(all(tr[0] < v for v in firsts.values()))}."
+        )
     if "repetitive_delay" in res:
         tr = [t["rms_e_theta_rad"] for t in res["repetitive_delay"]["trials"]]
         out.append(
-            f"(For contrast, the delay-line scheme learns nothing in its first trial: trial 1 "
-            f"{tr[0]:.3e} rad "
-            f"is its worst: {max(tr) == tr[0]}.)"
+            f"(For contrast, the delay-line scheme learns nothing in its first trial: "
+            f"trial 1 {tr[0]:.3e} rad is its worst: {max(tr) == tr[0]}.)"
         )
     ratio = a15 / p7 if p7 else math.nan
     out.append(
         f"Both learning controllers reach similar steady-state errors for large N and m: "
-        f"adaptive N = 15 "
-        f"{a15:.3e} rad, Padé m = 7 {p7:.3e} rad, ratio {ratio:.2f} -- "
-        f"{verdict(0.5 <= ratio <= 2.0)} "
-        f"(similar taken as within a factor 2)."
+        f"adaptive N = 15 {a15:.3e} rad, Padé m = 7 {p7:.3e} rad, ratio {ratio:.2f} -- "
+        f"{_verdict(0.5 <= ratio <= 2.0)} (similar taken as within a factor 2; the paper's own "
+        "Tables give 0.795e-3 / 5e-3 = 0.16)."
     )
     return out
+
+
+def rising(trials: list[float]) -> float:
+    """How far the per-trial RMS rises after its minimum, relative to it (0: never)."""
+    k = min(range(len(trials)), key=lambda i: trials[i])
+    return max(trials[k:]) / trials[k] - 1.0
+
+
+def targets(res: dict) -> list[tuple[str, str, bool]]:
+    """The targets on the default plant: (target, measured, met)."""
+    a5, a15 = _get(res, "adaptive_learning_n5"), _get(res, "adaptive_learning_n15")
+    p3, p7 = _get(res, "repetitive_pade_m3"), _get(res, "repetitive_pade_m7")
+    rows = [
+        ("adaptive N = 15 at most 1.0e-3 rad", f"{a15:.3e} rad", a15 <= 1.0e-3),
+        ("N = 15 / N = 5 at most 0.5", f"{a15 / a5:.2f}", a15 / a5 <= 0.5),
+        ("m = 7 / m = 3 at most 0.5", f"{p7 / p3:.2f}", p7 / p3 <= 0.5),
+    ]
+    learning = [n for n in res if not n.startswith("pi_baseline") and "trials" in res[n]]
+    rises = {n: rising([t["rms_e_theta_rad"] for t in res[n]["trials"]]) for n in learning}
+    worst = max(rises, key=rises.get)
+    pi = ""
+    if "pi_baseline" in res:
+        pi_rise = rising([t["rms_e_theta_rad"] for t in res["pi_baseline"]["trials"]])
+        pi = (
+            f"; the PI baseline, which does not learn, rises {pi_rise:.1%} after trial 1, "
+            "whose reference starts from rest"
+        )
+    rows.append(
+        (
+            "no learning set's per-trial RMS rises more than 10 % above its minimum after it",
+            f"largest rise {rises[worst]:.1%} ({worst}){pi}",
+            rises[worst] <= 0.10,
+        )
+    )
+    for learn, pi in PI_CURRENT.items():
+        if learn in res and pi in res:
+            a, b = _per(res, learn, "e_iq_A"), _per(res, pi, "e_iq_A")
+            rows.append(
+                (
+                    f"{learn}: learning current loops below PI current loops on the "
+                    "periodic e_iq (k <= 20)",
+                    f"{a:.3e} vs {b:.3e} A",
+                    a < b,
+                )
+            )
+    return rows
 
 
 def compare(
@@ -149,36 +235,43 @@ def compare(
     config_dir: Path = CONFIG_DIR,
     echo=print,
     bags: bool = False,
+    rig: bool = True,
 ) -> dict:
-    """Run ``sets`` for ``duration`` s each; Tables II and III and the findings in
-    ``out/report.md``, the figures in ``out/results.json``."""
+    """Run ``sets`` for ``duration`` s each (and, with ``rig``, the rig-like variant of the
+    paper's sets); Tables II and III, the findings and the targets in ``out/report.md``, the
+    figures in ``out/results.json``."""
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     bags = bags or mode != "engine"  # the node graph always records
+    variants = [(n, n, None) for n in sets]
+    if rig:
+        variants += [(f"{n}_rig", n, RIG) for n in RIG_SETS if n in sets]
     job_list = [
         (
-            n,
+            name,
             str(config_dir / f"{n}.yaml"),
             str(motor),
             mode,
             duration,
-            str(out / "bags" / n) if bags else None,
-            None,
+            str(out / "bags" / name) if bags else None,
+            ov,
         )
-        for n in sets
+        for name, n, ov in variants
     ]
     if bags:
         (out / "bags").mkdir(exist_ok=True)
     res = run_jobs(job_list, jobs, mode)
+    names = [name for name, _, _ in variants]
     wall = time.monotonic() - t0
     lines = [
         f"# Paper reproduction: {duration:g} s per set, mode {mode}",
         "",
-        "RMS of e_theta over [32, 36] s, (21), on the measured position as the paper did.",
+        "RMS of e_theta over [32, 36] s, (21), on the measured position as the paper did. "
+        "Rows ending in `_rig`: switched 4 kHz PWM and a one-sample computation delay.",
         "",
     ]
     tables = []
-    for title, names in (
+    for title, table in (
         (
             "Table II -- adaptive learning control",
             ["adaptive_learning_n5", "adaptive_learning_n15"],
@@ -191,62 +284,68 @@ def compare(
         t = [
             f"## {title}",
             "",
-            "| set | measured [rad] | paper [rad] | measured / paper |",
-            "|---|---|---|---|",
+            "| set | measured [rad] | rig-like [rad] | paper [rad] | measured / paper |",
+            "|---|---|---|---|---|",
         ]
-        for n in names:
+        for n in table:
             if n in res:
                 m, p = res[n]["rms_e_theta_rad"], PAPER[n]
-                t.append(f"| {n} | {m:.3e} | {p:.3e} | {m / p:.2f} |")
+                t.append(
+                    f"| {n} | {m:.3e} | {_fmt(_get(res, n + '_rig'))} | {p:.3e} | {m / p:.2f} |"
+                )
         tables.append("\n".join(t))
     lines += tables
     lines += [
         "",
         "## Every set",
         "",
-        "| set | RMS e_theta [rad] | true position [rad] | trial 1 [rad] | RMS e_id [A] | RMS "
-        "e_iq [A] | "
-        "peak current [A] | wall [s] |",
-        "|---|---|---|---|---|---|---|---|",
+        "Periodic part: the synchronous average over the last periods "
+        "(`stepper analyze`), its harmonics k <= 20 in brackets.",
+        "",
+        "| set | RMS e_theta [rad] | periodic e_theta [rad] | trial 1 [rad] | RMS e_id [A] "
+        "| periodic e_id [A] | RMS e_iq [A] | periodic e_iq [A] | peak current [A] |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for n in sets:
-        if n in res:
-            r = res[n]
-            lines.append(
-                f"| {n} | {_fmt(r['rms_e_theta_rad'])} | {_fmt(r['rms_e_theta_true_rad'])} | "
-                f"{_fmt(r['trials'][0]['rms_e_theta_rad'] if r['trials'] else None)} | "
-                f"{_fmt(r['rms_e_id_A'])} | {_fmt(r['rms_e_iq_A'])} | "
-                f"{r['peak_phase_current_A']:.2f} | "
-                f"{r['wall_s']:.1f} |"
-            )
-    plot = _convergence_plot(res, sets, out / "convergence.png")
+    for n in names:
+        r = res[n]
+        per = lambda e: f"{_fmt(_per(res, n, e, 'rms_periodic'))} ({_fmt(_per(res, n, e))})"
+        lines.append(
+            f"| {n} | {_fmt(r['rms_e_theta_rad'])} | {per('e_theta_rad')} | "
+            f"{_fmt(r['trials'][0]['rms_e_theta_rad'])} | {_fmt(r['rms_e_id_A'])} | "
+            f"{per('e_id_A')} | {_fmt(r['rms_e_iq_A'])} | {per('e_iq_A')} | "
+            f"{r['peak_phase_current_A']:.2f} |"
+        )
+    plot = _convergence_plot(res, names, out / "convergence.png")
+    n_tr = max(len(r["trials"]) for r in res.values())
     lines += [
         "",
         "## Per-trial convergence",
         "",
         f"![per-trial RMS]({plot.name})",
         "",
-        "| set | "
-        + " | ".join(f"trial {i + 1}" for i in range(max(len(r['trials']) for r in res.values())))
-        + " |",
-        "|---|" + "---|" * max(len(r['trials']) for r in res.values()),
+        "| set | " + " | ".join(f"trial {i + 1}" for i in range(n_tr)) + " |",
+        "|---|" + "---|" * n_tr,
     ]
-    for n in sets:
-        if n in res:
-            lines.append(
-                f"| {n} | "
-                + " | ".join(_fmt(t["rms_e_theta_rad"]) for t in res[n]["trials"])
-                + " |"
-            )
-    lines += ["", "## Section VII, finding by finding", ""] + [f"- {f}" for f in findings(res)]
+    for n in names:
+        lines.append(
+            f"| {n} | " + " | ".join(_fmt(t["rms_e_theta_rad"]) for t in res[n]["trials"]) + " |"
+        )
+    found, goals = findings(res), targets(res)
+    lines += ["", "## Section VII, finding by finding", ""] + [f"- {f}" for f in found]
+    lines += [
+        "",
+        "## Targets on the default plant",
+        "",
+        "| target | measured | met |",
+        "|---|---|---|",
+    ] + [f"| {t} | {m} | {'yes' if ok else '**no**'} |" for t, m, ok in goals]
     lines += [
         "",
         f"All runs: {wall:.1f} s of wall time."
         + (
             f" Bags: `{out / 'bags'}`."
             if bags
-            else " No bags (engine mode, compiled kernel); "
-            "`stepper compare --bags` records one per set."
+            else " No bags (engine mode); `stepper compare --bags` records one per set."
         ),
     ]
     (out / "report.md").write_text("\n".join(lines) + "\n")
@@ -254,8 +353,11 @@ def compare(
     if echo:
         echo("\n\n".join(tables))
         echo("")
-        for f in findings(res):
+        for f in found:
             echo("- " + f.replace("**", ""))
+        echo("")
+        for t, m, ok in goals:
+            echo(f"target: {t}: {m} -- {'met' if ok else 'NOT MET'}")
         echo(f"\nreport: {out / 'report.md'}  ({wall:.1f} s wall for {len(res)} runs)")
     return res
 
