@@ -117,9 +117,9 @@ def test_replaying_the_encoder_into_a_fresh_filter_reproduces_it(tmp_path):
     bag = tmp_path / "run"
     execute("engine", cfg, motor, load_run(cfg, motor), 1.0, bag)
     recorded = [cdr.decode_joint_state(raw)[1:] for _, raw in payloads(bag)[c.SPEED_ESTIMATE.name]]
-    same = run_refilter(bag, tmp_path / "same", 20.0)
+    same = run_refilter(bag, tmp_path / "same", 40.0)  # the set's own cut-off
     assert same == recorded  # exactly, every sample
-    other = run_refilter(bag, tmp_path / "other", 40.0)
+    other = run_refilter(bag, tmp_path / "other", 20.0)
     assert len(other) == len(recorded)
     diff = np.array([o[1][0] - r[1][0] for o, r in zip(other, recorded)])
     assert np.sqrt(np.mean(diff**2)) > 1e-3  # rad/s: measurably different
@@ -158,6 +158,7 @@ def test_info_plots_and_json_from_the_bag_alone(tmp_path):
     assert pngs == [
         "current_errors.png",
         "e_theta.png",
+        "harmonics.png",
         "phase_currents.png",
         "speed_learning.png",
         "trial_rms.png",
