@@ -77,8 +77,6 @@ def run_refilter(bag, out, bandwidth_hz):
                     f"bandwidth_hz:={bandwidth_hz}",
                     "-p",
                     "wait_for_consumers:=false",
-                    "-p",
-                    "wait_for_recorder:=true",
                 ],
                 env=env,
             )
@@ -95,6 +93,8 @@ def run_refilter(bag, out, bandwidth_hz):
                 "rate:=0.0",
                 "-p",
                 "wait_for_subscribers:=1",
+                "-p",
+                "wait_for_consumers:=false",
             ],
             env=env,
             timeout=120,

@@ -19,7 +19,7 @@ import sys
 import threading
 import time
 
-from .contract import RECORDER, TOPICS, qos
+from .contract import RECORDER, qos
 from .params import ParameterError, ParamSpec, declare
 
 
@@ -68,72 +68,161 @@ STOP = threading.Event()
 """Set when the process got SIGINT or SIGTERM; long loops inside a callback check it."""
 
 
-def expected_subscribers(topic, with_recorder: bool, with_consumers: bool = True) -> int:
-    return (len(topic.consumers) if with_consumers else 0) + (1 if with_recorder else 0)
-
-
-def make_publishers(node, topics, with_recorder: bool, with_consumers: bool = True):
-    """Publishers for ``topics`` plus the subscriber count each one waits for."""
-    return {
-        t.name: (
-            node.create_publisher(t.msg_class, t.name, qos()),
-            expected_subscribers(t, with_recorder, with_consumers),
-        )
-        for t in topics
-    }
-
-
 def raw_publish(publisher):
     """``publisher.publish`` for CDR bytes, without its per-call type checks (half its
     cost, on the hot path of every node)."""
     return publisher.handle.publish_raw
 
 
-def subscribers_matched(pubs) -> bool:
-    return all(p.get_subscription_count() >= n for p, n in pubs.values())
+def recorder_present(node) -> bool:
+    """Whether a bag recorder node is in the graph."""
+    return RECORDER in node.get_node_names()
 
 
-def wait_matched(pubs, timeout_s: float, node_name: str):
-    """Block until every publisher has its subscribers (discovery is done by DDS
-    threads, so this may run inside a callback). Raises TimeoutError."""
-    end = time.monotonic() + timeout_s
-    while not subscribers_matched(pubs):
-        if time.monotonic() > end:
-            missing = [
-                f"{name} ({p.get_subscription_count()}/{n})"
-                for name, (p, n) in pubs.items()
-                if p.get_subscription_count() < n
-            ]
+def recorded_topics(node) -> set[str] | None:
+    """The topics the bag recorder of the graph subscribes to; None while none is visible
+    yet (it subscribes to all of them at start-up, before it spins)."""
+    try:
+        subs = node.get_subscriber_names_and_types_by_node(RECORDER, "/")
+    except Exception:  # the node left the graph between the two looks
+        return None
+    return {name for name, _ in subs} or None
+
+
+def not_ready(
+    node,
+    pub,
+    topic_name: str,
+    consumers=(),
+    recorder: bool | None = None,
+    recorded: set[str] | None = None,
+) -> str | None:
+    """Why ``pub`` may not publish its first message on ``topic_name`` yet, or None.
+
+    Ready once every node named in ``consumers``, and the bag recorder if one is in the
+    graph (or if ``recorder`` says so) and records this topic (``recorded``: its topics,
+    if the caller looked them up), subscribe to the topic, and ``pub`` has matched every
+    subscription the graph knows. Subscribers are told apart by node name, not counted: a
+    count is reached as well by the recorder alone, and a first message sent before a
+    consumer matched is lost for it (volatile durability), which stalled the lockstep
+    graph at step 0.
+    """
+    infos = node.get_subscriptions_info_by_topic(topic_name)
+    if recorder is None:
+        recorder = recorder_present(node)
+    if recorder and recorded is None:
+        recorded = recorded_topics(node)
+    need = set(consumers)
+    if recorder and (recorded is None or topic_name in recorded):
+        need.add(RECORDER)  # a recorder whose topics are not visible yet: wait for them
+    missing = sorted(need - {i.node_name for i in infos})
+    matched = pub.get_subscription_count()
+    if not missing and matched >= len(infos):
+        return None
+    text = f"{topic_name}: {matched} subscriber(s) matched of {len(infos)} in the graph"
+    if need:
+        text += f", expecting {', '.join(sorted(need))}"
+    return text + (f"; not yet: {', '.join(missing)}" if missing else "")
+
+
+DISCOVERY_SETTLE_S = 3.5
+"""How long from start-up a node gives DDS to discover a bag recorder before its first
+message without one [s]."""
+
+
+class StartupGate:
+    """What a node waits for before its first message: its publishers ready (:func:`not_ready`).
+
+    ``pubs`` maps topic name -> (publisher, consumer node names). :meth:`pending` says what
+    is missing; :meth:`log` reports it every ``every_s`` of wall time; :meth:`wait` blocks
+    until ready (discovery runs in DDS threads, so this may run inside a callback).
+    """
+
+    def __init__(self, node, pubs: dict, timeout_s: float, every_s: float = 3.0):
+        self.node, self.pubs, self.timeout = node, pubs, timeout_s
+        self.every = every_s
+        self.started = self.last_log = time.monotonic()
+        self.open = False
+
+    def pending(self, recorder: bool | None = None) -> list[str]:
+        """What is still missing (empty: ready); ``recorder``: whether a recorder is in the
+        graph, if the caller looked already (one look for every topic)."""
+        if recorder is None:
+            recorder = recorder_present(self.node)
+        recorded = recorded_topics(self.node) if recorder else None
+        reasons = [
+            not_ready(self.node, pub, name, consumers, recorder, recorded)
+            for name, (pub, consumers) in self.pubs.items()
+        ]
+        return [r for r in reasons if r]
+
+    def log(self, reasons, extra: str = ""):
+        """Log the reasons of the wait every few seconds; TimeoutError past the timeout."""
+        now = time.monotonic()
+        if now - self.started > self.timeout:
             raise TimeoutError(
-                f"{node_name}: no subscribers after {timeout_s} s on {', '.join(missing)}"
+                f"{self.node.get_name()}: not ready after {self.timeout} s: " + "; ".join(reasons)
             )
-        time.sleep(0.002)
+        if now - self.last_log >= self.every:
+            self.last_log = now
+            self.node.get_logger().info("waiting at start-up: " + "; ".join(reasons) + extra)
+
+    def wait(self, settle_s: float = DISCOVERY_SETTLE_S):
+        """Block until ready (once; later calls return at once).
+
+        A node younger than ``settle_s`` that sees no bag recorder waits until it is that
+        old: DDS may take that long to discover a recorder that is there (a participant
+        whose first announcements were missed is found at the next one, 3 s later).
+        """
+        while not self.open:
+            present = recorder_present(self.node)
+            reasons = self.pending(present)
+            young = time.monotonic() - self.started < settle_s
+            if not reasons and (present or not young):
+                self.open = True
+                return
+            self.log(
+                reasons
+                or [
+                    f"giving DDS {settle_s:g} s from start-up to discover a "
+                    f"{RECORDER}, if there is one"
+                ]
+            )
+            time.sleep(0.002)
+
+
+def make_publishers(node, topics, with_consumers: bool = True) -> dict:
+    """Publishers for ``topics``: name -> (publisher, consumer node names it waits for)."""
+    return {
+        t.name: (
+            node.create_publisher(t.msg_class, t.name, qos()),
+            t.consumers if with_consumers else (),
+        )
+        for t in topics
+    }
 
 
 class OutputPublisher:
-    """A control node's output: before its first message it waits, once, until the
-    topic's subscribers (its consumers, the recorder) are matched; then it publishes
-    CDR bytes. ``p`` holds the node's :func:`recorder_param_specs` values."""
+    """A control node's output: before its first message it waits, once, until its
+    consumers and the recorder (if there is one) are matched (:class:`StartupGate`);
+    then it publishes CDR bytes. ``p`` holds the node's :func:`startup_param_specs` values."""
 
     def __init__(self, node, topic, p: dict):
-        self.pubs = make_publishers(
-            node, (topic,), p["wait_for_recorder"], p["wait_for_consumers"]
-        )
-        self.pub = self.pubs[topic.name][0]
+        pubs = make_publishers(node, (topic,), p["wait_for_consumers"])
+        self.pub = pubs[topic.name][0]
         self._publish = raw_publish(self.pub)
-        self.timeout, self.node_name = p["startup_timeout_s"], node.get_name()
-        self.matched = False
+        self.gate = StartupGate(node, pubs, p["startup_timeout_s"])
 
     def publish(self, raw: bytes):
-        if not self.matched:
-            wait_matched(self.pubs, self.timeout, self.node_name)
-            self.matched = True
+        """Publish CDR bytes (the first call waits for the subscribers)."""
+        if not self.gate.open:
+            self.gate.wait()
         self._publish(raw)
 
 
 def declare_with_algorithm(node, specs_for):
     """Declare a controller's parameters: ``law_modules`` and ``algorithm`` first (they
-    select the law's own parameters), then those specs and :func:`recorder_param_specs`.
+    select the law's own parameters), then those specs and :func:`startup_param_specs`.
 
     Returns (the law's validated parameters, every validated parameter)."""
     first = {}
@@ -142,7 +231,7 @@ def declare_with_algorithm(node, specs_for):
         first[spec.name] = node.get_parameter(spec.name).value
         node.undeclare_parameter(spec.name)
     specs = specs_for(first, f"{node.get_name()}: ")
-    p = declare(node, specs + recorder_param_specs())
+    p = declare(node, specs + startup_param_specs())
     return {s.name: p[s.name] for s in specs}, p
 
 
@@ -152,19 +241,14 @@ def subscribe_raw(node, topic, callback):
     return node.create_subscription(topic.msg_class, topic.name, callback, qos(), raw=True)
 
 
-def recorder_param_specs():
+def startup_param_specs():
+    """The start-up parameters of every node of the graph."""
     return (
-        ParamSpec(
-            "wait_for_recorder",
-            False,
-            "wait at start-up until the bag recorder subscribes "
-            "to every output (the launcher sets it)",
-        ),
         ParamSpec(
             "wait_for_consumers",
             True,
-            "wait at start-up until the nodes of the contract that "
-            "consume each output subscribe (off: e.g. re-filtering a replayed bag)",
+            "wait at start-up until the nodes of the contract that consume each output "
+            "subscribe (off: e.g. controllers fed by a replayed bag, without the plant)",
         ),
         ParamSpec(
             "startup_timeout_s",
@@ -247,11 +331,15 @@ __all__ = [
     "Finishable",
     "spin_until",
     "StampMatcher",
+    "raw_publish",
+    "recorder_present",
+    "not_ready",
+    "StartupGate",
     "make_publishers",
-    "wait_matched",
+    "OutputPublisher",
+    "declare_with_algorithm",
     "subscribe_raw",
+    "startup_param_specs",
     "run",
     "main_for",
-    "RECORDER",
-    "TOPICS",
 ]

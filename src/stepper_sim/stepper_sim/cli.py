@@ -114,7 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--start", type=float, default=0.0, help="first recorded second to play")
     rp.add_argument("--end", type=float, default=None, help="last recorded second to play")
     rp.add_argument(
-        "--wait-for-subscribers", type=int, default=0, help="subscribers per topic to wait for"
+        "--wait-for-subscribers",
+        type=int,
+        default=0,
+        help="subscribers per topic to wait for (default: the topic's consumers in the "
+        "contract, by name, and the recorder if there is one)",
     )
     rp.add_argument("--domain-id", help="ROS_DOMAIN_ID to play on (default: this shell's)")
     rp.add_argument(

@@ -145,6 +145,8 @@ def replay(a) -> int:
         f"end_s:={float(a.end or 0.0)}",
         "-p",
         f"wait_for_subscribers:={a.wait_for_subscribers}",
+        "-p",
+        f"wait_for_consumers:={str(not a.wait_for_subscribers).lower()}",
     ]
     if a.topics:
         cmd += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in a.topics) + "]"]

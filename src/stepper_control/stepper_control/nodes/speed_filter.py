@@ -15,7 +15,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (
     OutputPublisher,
     main_for,
-    recorder_param_specs,
+    startup_param_specs,
     subscribe_raw,
 )
 from stepper_interfaces.params import declare
@@ -26,7 +26,7 @@ class SpeedFilterNode(Node):
 
     def __init__(self):
         super().__init__(c.SPEED_FILTER)
-        p = declare(self, SPEED_FILTER_PARAMS + recorder_param_specs())
+        p = declare(self, SPEED_FILTER_PARAMS + startup_param_specs())
         self.filter = SpeedFilter({s.name: p[s.name] for s in SPEED_FILTER_PARAMS})
         self.pub = OutputPublisher(self, c.SPEED_ESTIMATE, p)
         subscribe_raw(self, c.ENCODER, self.on_encoder)

@@ -158,7 +158,7 @@ def stop_all(children, grace_s: float = 5.0):
 
 def run_params(bag, duration_s, compress, info_file, overrides=None, input_timeout_s=10.0) -> dict:
     """The parameters a run adds to the parameter files, by node."""
-    out = {n: {"wait_for_recorder": True} for n in c.GRAPH_NODES}
+    out = {n: {} for n in c.GRAPH_NODES}
     out[c.PLANT]["duration_s"] = float(duration_s)
     out[c.PLANT]["input_timeout_s"] = float(input_timeout_s)
     out[c.RECORDER] = {

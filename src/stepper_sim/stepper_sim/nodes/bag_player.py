@@ -14,7 +14,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import STOP, Finishable, main_for
+from stepper_interfaces.node_utils import STOP, Finishable, StartupGate, main_for
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.reader import open_bag
 
@@ -29,9 +29,15 @@ PLAYER_PARAMS = (
     ParamSpec("start_s", 0.0, "first recorded time to play [s]", 0.0, 1e6),
     ParamSpec("end_s", 0.0, "last recorded time to play [s]; 0: to the end", 0.0, 1e6),
     ParamSpec(
+        "wait_for_consumers",
+        True,
+        "before playing, wait until the nodes of the contract that consume each played topic "
+        "subscribe (and the bag recorder, if there is one)",
+    ),
+    ParamSpec(
         "wait_for_subscribers",
         0,
-        "before playing, wait until every played topic has this many subscribers",
+        "before playing, also wait until every played topic has this many subscribers",
         0,
         100,
     ),
@@ -53,11 +59,14 @@ class BagPlayerNode(Finishable, Node):
         unknown = set(topics) - {x.topic for x in conns}
         if unknown:
             raise ParameterError(f"bag_player: topics = {sorted(unknown)}: not in {p['bag_path']}")
-        self.pubs = {}
+        self.pubs, gated = {}, {}
         for x in conns:
             topic = c.TOPIC_BY_NAME.get(x.topic)
             msg_class = topic.msg_class if topic else _msg_class(x.msgtype)
             self.pubs[x.topic] = self.create_publisher(msg_class, x.topic, c.qos())
+            consumers = topic.consumers if topic and p["wait_for_consumers"] else ()
+            gated[x.topic] = (self.pubs[x.topic], consumers)
+        self.gate = StartupGate(self, gated, p["startup_timeout_s"])
         self.conns = conns
         self.p = p
         self.count = 0
@@ -67,9 +76,13 @@ class BagPlayerNode(Finishable, Node):
 
     def start(self):
         p = self.p
-        if any(
-            pub.get_subscription_count() < p["wait_for_subscribers"] for pub in self.pubs.values()
-        ):
+        reasons = self.gate.pending() + [
+            f"{name}: {pub.get_subscription_count()} of {p['wait_for_subscribers']} subscribers"
+            for name, pub in self.pubs.items()
+            if pub.get_subscription_count() < p["wait_for_subscribers"]
+        ]
+        if reasons:
+            self.gate.log(reasons)
             return
         self.timer.cancel()
         start_ns = round(p["start_s"] * 1e9)

@@ -75,6 +75,7 @@ class BagRecorderNode(Finishable, Node):
             self.create_subscription(
                 topic.msg_class, topic.name, self._callback(topic), c.qos(), raw=True
             )
+        self.get_logger().info(f"recording {len(topics)} topics into {p['bag_path']}")
 
     def _callback(self, topic):
         name, write = topic.name, self.bag.write

@@ -16,12 +16,13 @@ from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import (
     Finishable,
+    StartupGate,
     main_for,
     make_publishers,
     raw_publish,
-    recorder_param_specs,
+    recorder_present,
+    startup_param_specs,
     subscribe_raw,
-    subscribers_matched,
 )
 from stepper_interfaces.params import ParamSpec, declare
 from stepper_sim.errors import PlantTrip
@@ -37,7 +38,15 @@ RUN_PARAMS = (
         0.0,
         3600.0,
     ),
-) + recorder_param_specs()
+    ParamSpec(
+        "recorder_grace_s",
+        5.0,
+        "wall time from start-up during which the plant waits for a bag recorder to join "
+        "before it starts without one [s]",
+        0.0,
+        3600.0,
+    ),
+) + startup_param_specs()
 
 
 class MotorPlantNode(Finishable, Node):
@@ -49,10 +58,10 @@ class MotorPlantNode(Finishable, Node):
         self.plant = MotorPlant({k: p[k] for k in (s.name for s in PLANT_PARAMS)})
         self.last_step = round(p["duration_s"] / c.SAMPLE_TIME_S) if p["duration_s"] > 0 else None
         self.input_timeout = p["input_timeout_s"]
-        self.startup_timeout = p["startup_timeout_s"]
-        self.pubs = make_publishers(
-            self, c.topics_of(c.PLANT), p["wait_for_recorder"], p["wait_for_consumers"]
-        )
+        self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_consumers"])
+        self.gate = StartupGate(self, self.pubs, p["startup_timeout_s"])
+        self.recorder_grace = p["recorder_grace_s"]
+        self.checked, self.recorder_late = False, None  # when a recorder joined the wait
         self.publish = {name: raw_publish(pub) for name, (pub, _) in self.pubs.items()}
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
@@ -69,18 +78,28 @@ class MotorPlantNode(Finishable, Node):
 
     def on_timer(self):
         now = time.monotonic()
-        if self.waiting_since is None:  # start-up: publish step 0 once all subscribers are there
-            if subscribers_matched(self.pubs):
-                self.publish_step()
-            elif now - self.started > self.startup_timeout:
-                self.fail(
-                    f"no subscribers after {self.startup_timeout} s: "
-                    + ", ".join(
-                        f"{n} {p.get_subscription_count()}/{e}"
-                        for n, (p, e) in self.pubs.items()
-                        if p.get_subscription_count() < e
-                    )
+        if self.waiting_since is None:  # start-up: step 0 once the graph is there
+            present = recorder_present(self)  # one look, for the check and the grace
+            reasons, extra = self.gate.pending(present), ""
+            if not present and now - self.started < self.recorder_grace:
+                extra = (
+                    f"; no {c.RECORDER} in the graph: starting without one in "
+                    f"{self.recorder_grace - (now - self.started):.1f} s"
                 )
+            if present and self.recorder_late is None:
+                self.recorder_late = now if self.checked else 0.0
+            if not reasons and present and self.recorder_late and now < self.recorder_late + 1.0:
+                extra = f"; {c.RECORDER} joined late: letting every node discover it"
+            self.checked = True
+            if not reasons and not extra:
+                rec = "with" if present else "without"
+                self.get_logger().info(f"every consumer subscribed: step 0, {rec} {c.RECORDER}")
+                self.publish_step()
+                return
+            try:
+                self.gate.log(reasons or ["consumers ready"], extra)
+            except TimeoutError as exc:
+                self.fail(str(exc))
         elif self.input_timeout and now - self.waiting_since > self.input_timeout:
             self.fail(
                 f"no {c.CURRENT_OUTPUT.name} for step {self.plant.k} "
