@@ -117,8 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--wait-for-subscribers",
         type=int,
         default=0,
-        help="subscribers per topic to wait for (default: the topic's consumers in the "
-        "contract, by name, and the recorder if there is one)",
+        help="subscribers per topic to wait for before playing (default 0: play at once, as "
+        "ros2 bag play; a recorder in the graph is always waited for)",
+    )
+    rp.add_argument(
+        "--wait-for-consumers",
+        action="store_true",
+        help="also wait for the nodes of the contract that consume each played topic, by name",
     )
     rp.add_argument("--domain-id", help="ROS_DOMAIN_ID to play on (default: this shell's)")
     rp.add_argument(

@@ -146,7 +146,7 @@ def replay(a) -> int:
         "-p",
         f"wait_for_subscribers:={a.wait_for_subscribers}",
         "-p",
-        f"wait_for_consumers:={str(not a.wait_for_subscribers).lower()}",
+        f"wait_for_consumers:={str(a.wait_for_consumers).lower()}",
     ]
     if a.topics:
         cmd += ["-p", "topics:=[" + ",".join(f"'{t}'" for t in a.topics) + "]"]
