@@ -33,8 +33,8 @@ RUN_PARAMS = (
     ParamSpec(
         "input_timeout_s",
         0.0,
-        "wall time to wait for the voltages of a step before "
-        "stopping the run [s]; 0: wait forever",
+        "wall time to wait for the voltages of a step before stopping the run [s] (step 0: "
+        "startup_timeout_s); 0: wait forever",
         0.0,
         3600.0,
     ),
@@ -100,11 +100,15 @@ class MotorPlantNode(Finishable, Node):
                 self.gate.log(reasons or ["consumers ready"], extra)
             except TimeoutError as exc:
                 self.fail(str(exc))
-        elif self.input_timeout and now - self.waiting_since > self.input_timeout:
-            self.fail(
-                f"no {c.CURRENT_OUTPUT.name} for step {self.plant.k} "
-                f"(t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s) after {self.input_timeout} s"
-            )
+        elif self.input_timeout:
+            # step 0's voltages come after every controller's first messages, which wait
+            # for their own subscribers: that wait has the start-up timeout
+            limit = self.input_timeout if self.plant.k else self.gate.timeout
+            if now - self.waiting_since > limit:
+                self.fail(
+                    f"no {c.CURRENT_OUTPUT.name} for step {self.plant.k} "
+                    f"(t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s) after {limit} s"
+                )
 
     def fail(self, text):
         self.error_text = text
