@@ -1,0 +1,102 @@
+"""Direct tests of single equations against independent formulas: the RMS (21), the
+reference filter (20), the position loop (2), (3), (10) and the current loop (11) with
+its Park transforms, and a bag read back against the engine's own columns."""
+
+import math
+
+import numpy as np
+import pytest
+
+from stepper_control.controllers import CurrentController, PositionController
+from stepper_sim.analysis.metrics import rms
+from stepper_sim.bags.reader import load_columns
+from stepper_sim.config import load_run, validate_section
+from stepper_sim.graph.engine import run_engine
+
+from conftest import CONFIG
+
+TS = 2.5e-4
+
+
+def test_rms_21_is_the_root_mean_square_over_the_window():
+    t = np.arange(200001) * TS  # 0 .. 50 s
+    x = 3e-3 * np.sin(2 * math.pi * 0.25 * t) + 1e-3
+    # over whole periods: sqrt(A^2 / 2 + c^2)
+    assert rms(t, x, 32.0, 36.0) == pytest.approx(math.sqrt(4.5e-6 + 1e-6), rel=1e-9)
+    sel = (t >= 32.0) & (t < 36.0)
+    assert sel.sum() == 16000  # t_k in [32, 36): 16000 samples
+    assert math.isnan(rms(t, x, 60.0, 64.0))  # no sample in the window
+
+
+def reference(**over):
+    v = validate_section("position_controller", {"algorithm": "pi", **over})
+    return PositionController(v)
+
+
+def test_reference_20_reaches_the_analytic_steady_state():
+    """theta* = pi + A |G(jw)| sin(w t + arg G(jw)), G = p^3 / (s + p)^3, once the filter's
+    transient (triple pole at -12 rad/s) has died out; its derivative likewise."""
+    pc = reference()
+    A, p, w = 1.2, 12.0, 2 * math.pi / 4.0
+    G = p**3 / (1j * w + p) ** 3
+    out = np.array([pc.step(math.pi, 0.0, 0.0, 0.0)[:2] for _ in range(16001 * 2)])
+    t = np.arange(len(out)) * TS
+    tail = t >= 4.0
+    th = math.pi + A * abs(G) * np.sin(w * t + np.angle(G))
+    dth = A * abs(G) * w * np.cos(w * t + np.angle(G))
+    np.testing.assert_allclose(out[tail, 0], th[tail], atol=1e-9)
+    np.testing.assert_allclose(out[tail, 1], dth[tail], atol=1e-8)
+    assert out[0, 0] == math.pi and out[0, 1] == 0.0  # theta*(0) = pi, at rest
+
+
+def test_position_loop_2_3_10():
+    """With the PI law at ki = 0 the learning term is zero: i_q* = -k_omega e_omega - k_v
+    e_theta with e_theta = theta - theta*, omega* = -k_theta e_theta + dtheta*, e_omega =
+    w_hat - omega*."""
+    pc = reference(ki_omega=0.0, k_theta=13.0, k_omega=5.0, k_v=-2.0)
+    theta, w_hat = math.pi + 0.01, 0.3
+    th_ref, dth_ref, th_m, e_th, w_ref, w_h, e_w, learn, dlearn, i_d, i_q = pc.step(
+        theta, w_hat, 1.0, -0.5
+    )
+    assert (th_ref, dth_ref, th_m, w_h) == (math.pi, 0.0, theta, w_hat)
+    assert e_th == pytest.approx(0.01, abs=1e-15)
+    assert w_ref == pytest.approx(-13.0 * 0.01)
+    assert e_w == pytest.approx(0.3 + 0.13)
+    assert (learn, dlearn, i_d) == (0.0, 0.0, 0.0)
+    assert i_q == pytest.approx(-5.0 * 0.43 + 2.0 * 0.01)
+
+
+def test_current_loop_11_with_its_park_transforms():
+    """u_d = L0 (-N_r w i_q - k_id/r_d e_id), u_q = L0 (N_r w i_d - k_iq/r_q e_iq + dlearn) with
+    (i_d, i_q) the Park transform of (i_a, i_b) at N_r theta, and (u_a, u_b) the inverse one
+    (PI current loops at step 0: their integrals are still zero)."""
+    v = validate_section("current_controller", {"algorithm": "pi"})
+    cc = CurrentController(v)
+    theta, w, i_a, i_b, i_d_ref, i_q_ref, dlearn = 0.1234, 2.0, 1.5, -0.7, 0.0, 1.1, 3.0
+    x = 50 * theta
+    i_d = math.cos(x) * i_a + math.sin(x) * i_b
+    i_q = -math.sin(x) * i_a + math.cos(x) * i_b
+    L0, g = 3.5e-3, 9.0 / 3.5e-3
+    u_d = L0 * (-50 * w * i_q - g * (i_d - i_d_ref))
+    u_q = L0 * (50 * w * i_d - g * (i_q - i_q_ref) + dlearn)
+    u_a, u_b = math.cos(x) * u_d - math.sin(x) * u_q, math.sin(x) * u_d + math.cos(x) * u_q
+    out = cc.step(theta, w, i_a, i_b, i_d_ref, i_q_ref, dlearn)
+    np.testing.assert_allclose(
+        out,
+        [u_a, u_b, u_d, u_q, i_d, i_q, i_d - i_d_ref, i_q - i_q_ref, 0.0, 0.0],
+        rtol=1e-12,
+        atol=1e-12,
+    )
+    # the inverse Park transform preserves the voltage vector's length
+    assert math.hypot(out[0], out[1]) == pytest.approx(math.hypot(u_d, u_q), rel=1e-12)
+
+
+def test_a_bag_reads_back_as_the_engine_columns(tmp_path):
+    params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
+    mem = run_engine(params, 0.5)
+    run_engine(params, 0.5, bag=tmp_path / "bag")
+    cols = load_columns(tmp_path / "bag")
+    assert set(cols) >= set(mem)
+    np.testing.assert_allclose(cols["t"], mem["t"], rtol=0, atol=1e-12)  # sec + nsec vs k Ts
+    for key in set(mem) - {"t"}:
+        assert np.array_equal(cols[key], mem[key]), key
