@@ -82,24 +82,8 @@ def findings(res: dict) -> list[str]:
     total periodic part and the total RMS are given too.
     """
     out = []
-    a5, a15, p3, p7 = (
-        _get(res, n)
-        for n in (
-            "adaptive_learning_n5",
-            "adaptive_learning_n15",
-            "repetitive_pade_m3",
-            "repetitive_pade_m7",
-        )
-    )
-    pa5, pa15, pp3, pp7 = (
-        _per(res, n, "e_theta_rad", "rms_periodic")
-        for n in (
-            "adaptive_learning_n5",
-            "adaptive_learning_n15",
-            "repetitive_pade_m3",
-            "repetitive_pade_m7",
-        )
-    )
+    a5, a15, p3, p7 = (_get(res, n) for n in PAPER)
+    pa5, pa15, pp3, pp7 = (_per(res, n, "e_theta_rad", "rms_periodic") for n in PAPER)
     out.append(
         f"More Fourier terms give a smaller residual error: N = 15 {a15:.3e} rad "
         f"(periodic part {pa15:.3e}) vs N = 5 {a5:.3e} rad ({pa5:.3e}), ratio "
@@ -111,24 +95,8 @@ def findings(res: dict) -> list[str]:
         f"{p7 / p3:.2f} (paper 0.34) -- {_verdict(p7 < p3)}."
     )
     for err, label in (("e_iq_A", "e_iq"), ("e_id_A", "e_id")):
-        x5, x15, y3, y7 = (
-            _per(res, n, err)
-            for n in (
-                "adaptive_learning_n5",
-                "adaptive_learning_n15",
-                "repetitive_pade_m3",
-                "repetitive_pade_m7",
-            )
-        )
-        t5, t15, u3, u7 = (
-            _get(res, n, "rms_" + err)
-            for n in (
-                "adaptive_learning_n5",
-                "adaptive_learning_n15",
-                "repetitive_pade_m3",
-                "repetitive_pade_m7",
-            )
-        )
+        x5, x15, y3, y7 = (_per(res, n, err) for n in PAPER)
+        t5, t15, u3, u7 = (_get(res, n, "rms_" + err) for n in PAPER)
         out.append(
             f"Larger N or m give smaller current tracking errors ({label}, periodic "
             f"part k <= 20 [total RMS]): N = 5 {x5:.3e} [{t5:.3e}] A, N = 15 {x15:.3e} "

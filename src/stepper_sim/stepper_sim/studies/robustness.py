@@ -20,18 +20,13 @@ from pathlib import Path
 from stepper_interfaces import contract as c
 
 from ..config import load_param_file
+from . import compare
 from .jobs import run_jobs
 
 __all__ = ["SETS", "LIMIT", "cases", "robustness"]
 
-SETS = [
-    "adaptive_learning_n5",
-    "adaptive_learning_n15",
-    "repetitive_pade_m3",
-    "repetitive_pade_m7",
-    "repetitive_delay",
-    "pi_baseline",
-]
+SETS = [s for s in compare.SETS if not s.endswith("_pi_current")]
+"""The paper's four sets, the delay-line set and the PI baseline."""
 LIMIT = 2.0
 """A case passes when its RMS is at most LIMIT x the nominal one."""
 
