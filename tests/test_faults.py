@@ -163,6 +163,27 @@ def test_ctrl_c_stops_everything_and_closes_the_bag(tmp_path):
     assert_bag_consistent(bag)
 
 
+@pytest.mark.parametrize(
+    "mode, sig",
+    [("processes", signal.SIGTERM), ("processes", signal.SIGHUP), ("composed", signal.SIGTERM)],
+    ids=["processes-SIGTERM", "processes-SIGHUP", "composed-SIGTERM"],
+)
+def test_sigterm_and_sighup_stop_every_child_and_close_the_bag(tmp_path, mode, sig):
+    """What systemd, timeout and CI runners send: no node is left orphaned (before, 4 of 5
+    children were still alive 6 s after a SIGTERM), the bag is closed, exit 128 + signal."""
+    bag = tmp_path / "term"
+    run = Run(*BASE, "--duration", "36", "--bag", str(bag), "--mode", mode)
+    run.wait_sim(0.5)
+    children = children_of(run.proc.pid)
+    run.proc.send_signal(sig)
+    rc, out, err = run.wait(timeout=30)
+    assert rc == 128 + sig, err
+    assert "interrupted" in err
+    assert all(not Path(f"/proc/{pid}").exists() for pid in children)
+    assert (bag / "metadata.yaml").exists()
+    assert_bag_consistent(bag)
+
+
 def motor_with(tmp_path, **values):
     import yaml
 

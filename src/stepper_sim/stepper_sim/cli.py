@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
 from . import commands
-from .errors import BagError, ConfigError, ParameterError, RunError
+from .errors import BagError, ConfigError, Interrupted, ParameterError, RunError
 from .graph.modes import MODES
 
 DEFAULT_MOTOR = Path("config/motor.yaml")
@@ -179,15 +180,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _on_signal(signum, _frame):
+    """SIGTERM, SIGHUP: stop like Ctrl-C (children stopped, bag closed), once."""
+    for s in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, signal.SIG_IGN)  # a second one must not cut the clean-up short
+    raise Interrupted(signum)
+
+
 def main(argv=None) -> int:
-    """Parse the arguments and run the subcommand; errors in one line on stderr."""
+    """Parse the arguments and run the subcommand; errors in one line on stderr.
+
+    Exit status: 0 done, 1 the run failed, 2 bad input, 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP.
+    """
     a = build_parser().parse_args(argv)
+    for s in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, _on_signal)
     try:
         return a.func(a)
     except (ConfigError, ParameterError, commands.UsageError) as exc:
         return _fail(str(exc), 2)
     except (RunError, BagError) as exc:
         return _fail(str(exc), 1)
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"stepper: interrupted by {signal.Signals(signum).name}", file=sys.stderr)
+        return 128 + signum
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -77,9 +78,9 @@ def run(a) -> int:
             input_timeout=a.input_timeout,
             localhost_only=not a.network,
         )
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print("stepper run: interrupted; every node stopped, bag closed", file=sys.stderr)
-        return 130
+        return 128 + getattr(exc, "signum", signal.SIGINT)
     print(
         f"done: {a.duration:g} s simulated in {summary['wall_s']:.1f} s wall "
         f"(real-time factor {summary['real_time_factor']:.2f})"
@@ -153,10 +154,10 @@ def replay(a) -> int:
     proc = subprocess.Popen(cmd, env=env)
     try:
         return proc.wait()
-    except KeyboardInterrupt:
-        proc.send_signal(2)
+    except KeyboardInterrupt as exc:
+        proc.send_signal(signal.SIGINT)
         proc.wait(10)
-        return 130
+        return 128 + getattr(exc, "signum", signal.SIGINT)
 
 
 def bag_repair(a) -> int:

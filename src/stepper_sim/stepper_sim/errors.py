@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from stepper_interfaces.params import ParameterError
 
-__all__ = ["ParameterError", "ConfigError", "RunError", "BagError", "PlantTrip"]
+__all__ = ["ParameterError", "ConfigError", "RunError", "BagError", "PlantTrip", "Interrupted"]
 
 
 class ConfigError(ValueError):
@@ -39,3 +39,12 @@ class PlantTrip(RuntimeError):
         self.fault, self.t_s, self.values = fault, t_s, values
         vals = ", ".join(f"{k} = {v:.6g}" for k, v in values.items())
         super().__init__(f"drive trip: {fault} at t = {t_s:.6f} s ({vals})")
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised like Ctrl-C so that every run stops its children and closes
+    its bag on the way out; ``signum`` gives the exit status 128 + signum."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
