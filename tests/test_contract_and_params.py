@@ -121,3 +121,24 @@ def test_stepper_control_never_imports_stepper_sim():
             elif isinstance(node, ast.ImportFrom):
                 mods = [node.module or ""]
             assert not any(m.split(".")[0] == "stepper_sim" for m in mods), f"{f} imports {mods}"
+
+
+@pytest.mark.parametrize("value", ["0", "-5", "nan", "inf", "1e9", "abc"])
+def test_a_bad_duration_is_refused_in_one_line_before_anything_starts(value, capsys):
+    """--duration 0 used to mean "until stopped" to the plant and the recorder."""
+    from stepper_sim.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--config", str(CONFIG / "pi_baseline.yaml"), f"--duration={value}"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2
+    assert err.count("\n") == 1 and "--duration" in err and repr(value) in err
+
+
+def test_a_bad_domain_id_is_refused_in_one_line(capsys):
+    from stepper_sim.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["replay", "bags/none", "--domain-id", "abc"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and "--domain-id" in err

@@ -12,6 +12,7 @@ stepper bench
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -29,18 +30,54 @@ def _fail(text: str, status: int = 1) -> int:
     return status
 
 
+MAX_DURATION_S = 1e6
+"""The longest run [s]: the plant's ``duration_s`` range."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors in one line on stderr (exit status 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _duration(text: str) -> float:
+    """A simulated duration [s]: finite, positive, at most :data:`MAX_DURATION_S`."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and 0.0 < value <= MAX_DURATION_S):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be in (0, {MAX_DURATION_S:g}] s")
+    return value
+
+
+def _domain_id(text: str) -> int:
+    """A ROS_DOMAIN_ID: an integer in 0..232."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= value <= 232:
+        raise argparse.ArgumentTypeError(f"{value}: must be in 0..232")
+    return value
+
+
 def _add_run_args(r):
     r.add_argument(
         "--motor", default=str(DEFAULT_MOTOR), help="plant parameter file (default %(default)s)"
     )
     r.add_argument(
-        "--duration", type=float, default=36.0, help="simulated seconds (default %(default)s)"
+        "--duration",
+        type=_duration,
+        default=36.0,
+        help=f"simulated seconds, in (0, {MAX_DURATION_S:g}] (default %(default)s)",
     )
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand and option."""
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="stepper", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = p.add_subparsers(dest="command", required=True)
@@ -126,7 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also wait for the nodes of the contract that consume each played topic, by name",
     )
-    rp.add_argument("--domain-id", help="ROS_DOMAIN_ID to play on (default: this shell's)")
+    rp.add_argument(
+        "--domain-id", type=_domain_id, help="ROS_DOMAIN_ID to play on (default: this shell's)"
+    )
     rp.add_argument(
         "--network",
         action="store_true",
