@@ -61,7 +61,8 @@ class MotorPlantNode(Finishable, Node):
         self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_consumers"])
         self.gate = StartupGate(self, self.pubs, p["startup_timeout_s"])
         self.recorder_grace = p["recorder_grace_s"]
-        self.checked, self.recorder_late = False, None  # when a recorder joined the wait
+        # whether the consumers were ready before any recorder came, and when one came
+        self.checked, self.recorder_late = False, None
         self.publish = {name: raw_publish(pub) for name, (pub, _) in self.pubs.items()}
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
@@ -87,10 +88,12 @@ class MotorPlantNode(Finishable, Node):
                     f"{self.recorder_grace - (now - self.started):.1f} s"
                 )
             if present and self.recorder_late is None:
+                # late: it came when every consumer was already there, waiting for it
                 self.recorder_late = now if self.checked else 0.0
             if not reasons and present and self.recorder_late and now < self.recorder_late + 1.0:
                 extra = f"; {c.RECORDER} joined late: letting every node discover it"
-            self.checked = True
+            if not reasons and not present:
+                self.checked = True
             if not reasons and not extra:
                 rec = "with" if present else "without"
                 self.get_logger().info(f"every consumer subscribed: step 0, {rec} {c.RECORDER}")
