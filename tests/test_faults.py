@@ -429,6 +429,7 @@ def test_replay_on_another_domain_does_not_cross_over(tmp_path):
         bag,
     )
     a, b = DomainLease(), DomainLease()
+    recorders = []
     try:
         counts = {}
         for name, play_domain in (("other", b.domain_id), ("same", a.domain_id)):
@@ -439,6 +440,7 @@ def test_replay_on_another_domain_does_not_cross_over(tmp_path):
                 env=ros_env(a.domain_id),
                 stdout=subprocess.DEVNULL,
             )
+            recorders.append(rec)
             time.sleep(3.0)
             r = subprocess.run(
                 [
@@ -466,6 +468,10 @@ def test_replay_on_another_domain_does_not_cross_over(tmp_path):
             counts[name] = len(payloads(out).get(c.ENCODER.name, []))
         assert counts == {"other": 0, "same": 2001}
     finally:
+        for rec in recorders:  # stopped by PID, pass or fail
+            if rec.poll() is None:
+                rec.kill()
+                rec.wait()
         a.release()
         b.release()
 
