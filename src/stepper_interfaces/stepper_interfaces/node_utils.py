@@ -333,6 +333,7 @@ __all__ = [
     "StampMatcher",
     "raw_publish",
     "recorder_present",
+    "recorded_topics",
     "not_ready",
     "StartupGate",
     "make_publishers",
