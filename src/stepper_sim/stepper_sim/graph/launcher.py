@@ -211,6 +211,7 @@ def run_graph(
     bag: Path,
     duration_s: float,
     *,
+    composed: bool = False,
     overrides=None,
     run_info: dict | None = None,
     compress: bool = True,
@@ -220,13 +221,27 @@ def run_graph(
     input_timeout_s: float = 10.0,
     params: dict | None = None,
 ) -> dict:
-    """Run the node graph as processes until ``duration_s`` of simulated time is recorded.
+    """Run the node graph until ``duration_s`` of simulated time is recorded: one process
+    per node, or with ``composed`` every node and the recorder in this process.
 
     ``params_files`` maps node name -> parameter file; ``params``, their validated
     values, if known, to compile the blocks here once rather than in every node at
     once. Returns a summary dict; raises :class:`RunError` if a node dies or the run
     stalls, and re-raises KeyboardInterrupt after stopping everything.
     """
+    if composed:
+        return _run_composed(
+            params_files,
+            bag,
+            duration_s,
+            overrides,
+            run_info,
+            compress,
+            stall_timeout_s,
+            localhost_only,
+            progress,
+            input_timeout_s,
+        )
     if params is not None:
         warm(params)  # compile the blocks here if their cache is stale, not in every node at once
     with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (
@@ -331,18 +346,17 @@ def _run_processes(
         stop_all(children)
 
 
-def run_composed(
-    params_files: dict[str, Path],
-    bag: Path,
-    duration_s: float,
-    *,
-    overrides=None,
-    run_info: dict | None = None,
-    compress: bool = True,
-    stall_timeout_s: float = 30.0,
-    localhost_only: bool = True,
-    progress=print,
-    input_timeout_s: float = 10.0,
+def _run_composed(
+    params_files,
+    bag,
+    duration_s,
+    overrides,
+    run_info,
+    compress,
+    stall_timeout_s,
+    localhost_only,
+    progress,
+    input_timeout_s,
 ) -> dict:
     """Every node and the recorder in this process under one EventsExecutor, real DDS topics."""
     with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (

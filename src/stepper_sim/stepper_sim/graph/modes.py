@@ -19,7 +19,7 @@ from pathlib import Path
 from stepper_interfaces import contract as c
 
 from .engine import run_engine, warm
-from .launcher import run_composed, run_graph, run_summary
+from .launcher import run_graph, run_summary
 
 __all__ = ["MODES", "run_info_for", "execute"]
 
@@ -71,6 +71,5 @@ def execute(
         input_timeout_s=input_timeout,
         localhost_only=localhost_only,
     )
-    if mode == "processes":
-        return run_graph(files, bag, duration, params=params, **kwargs), None
-    return run_composed(files, bag, duration, **kwargs), None
+    composed = mode == "composed"
+    return run_graph(files, bag, duration, composed=composed, params=params, **kwargs), None
