@@ -125,6 +125,10 @@ def not_ready(
     return text + (f"; not yet: {', '.join(missing)}" if missing else "")
 
 
+RECORDER_TOPICS_S = 1.0
+"""How long after a recorder appears a node takes its visible subscriptions as the topics it
+records (before that, it is expected on every topic) [s]."""
+
 DISCOVERY_SETTLE_S = 3.5
 """How long from start-up a node gives DDS to discover a bag recorder before its first
 message without one [s]."""
@@ -143,6 +147,7 @@ class StartupGate:
         self.every = every_s
         self.started = self.last_log = time.monotonic()
         self.open = False
+        self.recorder_seen = None  # when this node first saw a recorder
 
     def pending(self, recorder: bool | None = None) -> list[str]:
         """What is still missing (empty: ready); ``recorder``: whether a recorder is in the
@@ -150,6 +155,10 @@ class StartupGate:
         if recorder is None:
             recorder = recorder_present(self.node)
         recorded = recorded_topics(self.node) if recorder else None
+        if recorder and self.recorder_seen is None:
+            self.recorder_seen = time.monotonic()
+        if recorded is not None and time.monotonic() - self.recorder_seen < RECORDER_TOPICS_S:
+            recorded = None  # its subscriptions are discovered one by one: expect all for now
         reasons = [
             not_ready(self.node, pub, name, consumers, recorder, recorded)
             for name, (pub, consumers) in self.pubs.items()
