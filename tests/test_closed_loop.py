@@ -4,7 +4,7 @@ import pytest
 
 from stepper_sim.analysis.metrics import rms
 from stepper_sim.config import load_run
-from stepper_sim.graph.engine import run_engine
+from stepper_sim.graph.engine import run_columns
 
 from conftest import CONFIG
 
@@ -22,7 +22,7 @@ DURATION = 12.0
 
 
 def trials(name):
-    r = run_engine(load_run(CONFIG / f"{name}.yaml", CONFIG / "motor.yaml"), DURATION)
+    r = run_columns(load_run(CONFIG / f"{name}.yaml", CONFIG / "motor.yaml"), DURATION)
     return [rms(r["t"], r["pos.e_theta_rad"], 4 * j, 4 * j + 4) for j in range(3)]
 
 

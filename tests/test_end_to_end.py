@@ -106,6 +106,21 @@ def test_the_loop_tracked(bag):
 
 
 def test_analyze_refuses_a_window_the_bag_does_not_cover(bag):
-    r = stepper("analyze", str(bag))
+    r = stepper("analyze", str(bag), "--window", "32", "36")
     assert r.returncode == 1
     assert "too short for the window [32, 36]" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_analyze_of_a_short_bag_takes_its_last_full_period_and_says_so(bag):
+    """The bag covers [0, DURATION] s with DURATION < T* = 4 s: no full period, the whole
+    run; the same figures as that window given explicitly."""
+    r = stepper("analyze", str(bag), "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    end = (STEPS - 1) * c.SAMPLE_TIME_S
+    assert res["window_s"] == pytest.approx([0.0, end])
+    assert "shorter than the paper's window" in res["note"] and "the whole run" in res["note"]
+    text = stepper("analyze", str(bag)).stdout
+    assert text.splitlines()[1].startswith("note: the run covers")
+    same = json.loads(stepper("analyze", str(bag), "--window", "0", f"{end}", "--json").stdout)
+    assert same["rms_e_theta_rad"] == res["rms_e_theta_rad"]

@@ -11,7 +11,7 @@ from stepper_control.controllers import CurrentController, PositionController
 from stepper_sim.analysis.metrics import rms
 from stepper_sim.bags.reader import load_columns
 from stepper_sim.config import load_run, validate_section
-from stepper_sim.graph.engine import run_engine
+from stepper_sim.graph.engine import run_columns, run_engine
 
 from conftest import CONFIG
 
@@ -93,7 +93,7 @@ def test_current_loop_11_with_its_park_transforms():
 
 def test_a_bag_reads_back_as_the_engine_columns(tmp_path):
     params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
-    mem = run_engine(params, 0.5)
+    mem = run_columns(params, 0.5)
     run_engine(params, 0.5, bag=tmp_path / "bag")
     cols = load_columns(tmp_path / "bag")
     assert set(cols) >= set(mem)

@@ -1,6 +1,7 @@
 """Faults during a run, bad input, determinism and isolation -- each really done."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -18,6 +19,10 @@ STEPPER = str(Path(sys.executable).parent / "stepper")
 BASE = ["run", "--config", str(CONFIG / "pi_baseline.yaml"), "--motor", str(CONFIG / "motor.yaml")]
 
 
+PROGRESS = re.compile(r"([0-9.]+)/[0-9.e+]+ s simulated")
+"""A progress line of ``stepper run`` (stderr): simulated seconds done."""
+
+
 def children_of(pid):
     from stepper_sim.graph.launcher import processes
 
@@ -28,8 +33,14 @@ class Run:
     """``stepper run`` in the background, its output collected line by line."""
 
     def __init__(self, *args):
+        env = dict(os.environ, STEPPER_PROGRESS_INTERVAL_S="0.2")
         self.proc = subprocess.Popen(
-            [STEPPER, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT
+            [STEPPER, *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+            env=env,
         )
         self.out, self.err = [], []
         for stream, sink in ((self.proc.stdout, self.out), (self.proc.stderr, self.err)):
@@ -38,8 +49,9 @@ class Run:
     def wait_sim(self, t_s, timeout=120):
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            for line in list(self.out):
-                if line.strip().startswith("t =") and float(line.split()[2]) >= t_s:
+            for line in list(self.err):
+                m = PROGRESS.search(line)
+                if m and float(m.group(1)) >= t_s:
                     return
             assert self.proc.poll() is None, "".join(self.out + self.err)
             time.sleep(0.1)
@@ -321,7 +333,7 @@ def test_bad_bags_give_one_line_errors(tmp_path):
     }
     for bag, words in cases.items():
         for cmd in (
-            ["analyze", str(bag)],
+            ["analyze", str(bag)] + (["--window", "32", "36"] if bag == good else []),
             ["info", str(bag)],
             ["replay", str(bag), "--rate", "0"],
         ):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stepper_sim.config import load_run
-from stepper_sim.graph.engine import run_engine
+from stepper_sim.graph.engine import run_columns
 
 from conftest import CONFIG, ROOT
 
@@ -26,9 +26,9 @@ SCRIPT = """
 import sys, numpy as np
 from stepper_control import jit
 from stepper_sim.config import load_run
-from stepper_sim.graph.engine import run_engine
+from stepper_sim.graph.engine import run_columns
 assert not jit.enabled
-r = run_engine(load_run(sys.argv[1], sys.argv[2]), float(sys.argv[3]))
+r = run_columns(load_run(sys.argv[1], sys.argv[2]), float(sys.argv[3]))
 np.savez(sys.argv[4], **r)
 """
 
@@ -46,7 +46,7 @@ def test_plain_python_loop_matches_the_compiled_loop(tmp_path, name):
         timeout=300,
     )
     plain = np.load(out)
-    fast = run_engine(load_run(cfg, motor), DURATION)
+    fast = run_columns(load_run(cfg, motor), DURATION)
     assert set(plain.files) == set(fast)
     for key in fast:
         scale = max(np.max(np.abs(fast[key])), 1e-12)

@@ -124,7 +124,15 @@ def build_parser() -> argparse.ArgumentParser:
         "analyze", help="RMS of e_theta (21), per-trial RMS, current errors, from a bag"
     )
     an.add_argument("bag")
-    an.add_argument("--window", type=float, nargs=2, default=[32.0, 36.0], metavar=("T0", "T1"))
+    an.add_argument(
+        "--window",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("T0", "T1"),
+        help="window [T0, T1) s of the RMS (21) (default: [32, 36], or the last full period "
+        "of a shorter bag); the bag must cover it",
+    )
     an.add_argument(
         "--period", type=float, default=None, help="trial length T* [s] (default: the bag's)"
     )

@@ -15,15 +15,18 @@ import subprocess
 import sys
 from pathlib import Path
 
-from .analysis.metrics import analyze, analyze_arrays
-from .analysis.plots import write_plots
+from stepper_interfaces.contract import SAMPLE_TIME_S
+
+from .analysis.metrics import analyze
+from .analysis.plots import Trace, write_plots
 from .analysis.report import format_info, format_report
-from .bags.reader import bag_info, open_bag
+from .bags.reader import bag_end_s, bag_info, open_bag
 from .bags.repair import repair
 from .config import load_run
 from .errors import BagError
 from .graph.launcher import node_command, ros_env
 from .graph.modes import execute
+from .progress import Progress
 from .studies.bench import bench
 from .studies.compare import compare
 from .studies.robustness import robustness
@@ -64,20 +67,23 @@ def run(a) -> int:
         f"stepper run: {Path(a.config).stem}, {a.duration:g} s simulated, mode {a.mode}{where}",
         flush=True,
     )
+    trace = Trace(round(a.duration / SAMPLE_TIME_S) + 1) if a.plots else None
     try:
-        summary, res = execute(
-            a.mode,
-            a.config,
-            a.motor,
-            params,
-            a.duration,
-            bag,
-            not a.no_compress,
-            a.stall_timeout,
-            progress=lambda s: print(s, flush=True),
-            input_timeout=a.input_timeout,
-            localhost_only=not a.network,
-        )
+        with Progress(a.duration, desc="stepper run: ") as bar:
+            summary, r = execute(
+                a.mode,
+                a.config,
+                a.motor,
+                params,
+                a.duration,
+                bag,
+                not a.no_compress,
+                a.stall_timeout,
+                progress=bar.update_to,
+                input_timeout=a.input_timeout,
+                localhost_only=not a.network,
+                trace=trace,
+            )
     except KeyboardInterrupt as exc:
         print("stepper run: interrupted; every node stopped, bag closed", file=sys.stderr)
         return 128 + getattr(exc, "signum", signal.SIGINT)
@@ -88,15 +94,9 @@ def run(a) -> int:
     )
     if summary["recorder"]:
         print(summary["recorder"])
-    window = (32.0, 36.0) if a.duration >= 36.0 else (max(0.0, a.duration - 4.0), a.duration)
-    r = (
-        analyze(bag, window)
-        if bag is not None
-        else analyze_arrays(res, window, label="(in memory)")
-    )
     print(format_report(r))
-    if a.plots and bag is not None:
-        for f in write_plots(bag, a.plots):
+    if trace is not None:
+        for f in write_plots(a.plots, trace, r, Path(a.config).stem):
             print(f"plot: {f}")
     if bag is not None:
         print(
@@ -108,8 +108,10 @@ def run(a) -> int:
 
 def analyze_bag(a) -> int:
     """``stepper analyze``: the figures of a bag."""
-    r = analyze(a.bag, tuple(a.window), a.period, a.periods)
-    files = write_plots(a.bag, a.plots) if a.plots else []
+    trace = Trace(round(bag_end_s(a.bag) / SAMPLE_TIME_S) + 1) if a.plots else None
+    window = tuple(a.window) if a.window else None
+    r = analyze(a.bag, window, a.period, a.periods, sinks=(trace,) if trace else ())
+    files = write_plots(a.plots, trace, r, r["controller_set"]) if a.plots else []
     if a.json:
         r["plots"] = [str(f) for f in files]
         print(json.dumps(r, indent=2))

@@ -15,26 +15,40 @@ e - ē, is non-periodic (encoder-count steps of i_q*, sensor noise, what is
 not yet learnt). Both RMS values and the amplitudes of the harmonics k/T*,
 k = 0..20, of ē are reported for e_theta, e_id and e_iq.
 
-Only the topics an analysis needs are read, and arrays
-are decoded straight from their CDR bytes with numpy
-(:mod:`stepper_sim.bags.reader`).
+Only the topics an analysis needs are read, chunk by chunk, and arrays are
+decoded straight from their CDR bytes with numpy
+(:mod:`stepper_sim.bags.reader`); :class:`Figures` accumulates the figures
+over the chunks, so a run of any length is analysed in flat memory.
 """
 
 from __future__ import annotations
 
+import collections
 import math
 
 import numpy as np
 
 from stepper_interfaces import contract as c
 
-from ..bags.reader import load_columns, run_info
+from ..bags.reader import bag_end_s, iter_columns, run_info
 from ..errors import BagError
 
-__all__ = ["rms", "periodic_part", "analyze", "analyze_arrays", "HARMONICS"]
+__all__ = [
+    "rms",
+    "default_window",
+    "periodic_part",
+    "Figures",
+    "analyze",
+    "analyze_arrays",
+    "HARMONICS",
+    "PAPER_WINDOW_S",
+]
 
 HARMONICS = 20
 """Harmonics k/T* reported, k = 0..HARMONICS."""
+
+PAPER_WINDOW_S = (32.0, 36.0)
+"""The window of (21) in the paper: the ninth trial."""
 
 
 def rms(t, x, t0, t1) -> float:
@@ -43,6 +57,42 @@ def rms(t, x, t0, t1) -> float:
     if not sel.any():
         return math.nan
     return float(np.sqrt(np.mean(x[sel] ** 2)))
+
+
+def default_window(end_s: float, period_s: float) -> tuple[tuple[float, float], str]:
+    """The window of (21) for a run of [0, ``end_s``]: the paper's [32, 36] s when the run
+    covers it, else its last full period, else the whole run; and a note saying which."""
+    if end_s >= PAPER_WINDOW_S[1] - 1e-9:
+        return PAPER_WINDOW_S, ""
+    k = math.floor(end_s / period_s + 1e-9)
+    if k >= 1:
+        w = ((k - 1) * period_s, k * period_s)
+        what = "its last full period"
+    else:
+        w = (0.0, end_s)
+        what = "the whole run (shorter than a period)"
+    return w, (
+        f"the run covers [0, {end_s:g}] s, shorter than the paper's window [32, 36] s: "
+        f"the window is {what}, [{w[0]:g}, {w[1]:g}] s"
+    )
+
+
+def _periodic_figures(rows, t_start: float, period_s: float) -> dict:
+    """The figures of :func:`periodic_part` from ``rows`` (K, n): K whole periods, the first
+    starting at ``t_start``."""
+    k, n = rows.shape
+    avg = rows.mean(axis=0)
+    spec = np.abs(np.fft.rfft(avg)) / n
+    amps = np.concatenate([spec[:1], 2 * spec[1 : HARMONICS + 1]])
+    return {
+        "periods": k,
+        "window_s": [float(t_start), float(t_start) + k * period_s],
+        "rms_total": float(np.sqrt(np.mean(rows**2))),
+        "rms_periodic": float(np.sqrt(np.mean(avg**2))),
+        "rms_rest": float(np.sqrt(np.mean((rows - avg) ** 2))),
+        "rms_harmonics": float(np.sqrt(amps[0] ** 2 + np.sum(amps[1:] ** 2) / 2)),
+        "harmonics": [float(a) for a in amps],
+    }
 
 
 def periodic_part(t, x, period_s: float, periods: int) -> dict:
@@ -55,91 +105,196 @@ def periodic_part(t, x, period_s: float, periods: int) -> dict:
     k / T*, k = 0..:data:`HARMONICS` (k = 0: the mean; else the amplitude of the
     sinusoid at k / T*, in the unit of ``x``); None for a run shorter than a period.
     """
-    ts = float(t[1] - t[0])
-    n = round(period_s / ts)
+    n = round(period_s / float(t[1] - t[0]))
     whole = int((len(t) - 1) // n)  # periods that end at or before the last sample
     k = min(periods, whole)
     if k < 1:
         return None  # shorter than one period: no periodic part
     i1 = whole * n
-    rows = x[i1 - k * n : i1].reshape(k, n)
-    avg = rows.mean(axis=0)
-    spec = np.abs(np.fft.rfft(avg)) / n
-    amps = np.concatenate([spec[:1], 2 * spec[1 : HARMONICS + 1]])
-    return {
-        "periods": k,
-        "window_s": [float(t[i1 - k * n]), float(t[i1 - k * n]) + k * period_s],
-        "rms_total": float(np.sqrt(np.mean(rows**2))),
-        "rms_periodic": float(np.sqrt(np.mean(avg**2))),
-        "rms_rest": float(np.sqrt(np.mean((rows - avg) ** 2))),
-        "rms_harmonics": float(np.sqrt(amps[0] ** 2 + np.sum(amps[1:] ** 2) / 2)),
-        "harmonics": [float(a) for a in amps],
-    }
+    return _periodic_figures(x[i1 - k * n : i1].reshape(k, n), t[i1 - k * n], period_s)
 
 
 PERIODIC = {"e_theta_rad": "pos.e_theta_rad", "e_id_A": "cur.e_id_A", "e_iq_A": "cur.e_iq_A"}
 """The errors whose periodic part is reported, by name, and their columns."""
 
+WINDOWED = {
+    "rms_e_theta_rad": "pos.e_theta_rad",
+    "rms_e_theta_true_rad": None,  # true angle - reference
+    "rms_e_id_A": "cur.e_id_A",
+    "rms_e_iq_A": "cur.e_iq_A",
+}
+"""The RMS values (21) over the window, by name, and their columns."""
 
-def analyze(path, window=(32.0, 36.0), period_s: float | None = None, periods: int = 4) -> dict:
-    """Performance figures of a recorded run. Raises :class:`BagError` for a bag it cannot use."""
+
+class Figures:
+    """The figures of a run, accumulated chunk by chunk of its columns in flat memory.
+
+    Feed :meth:`add` the named columns (:func:`stepper_sim.graph.engine.columns`, or a
+    bag's, :func:`stepper_sim.bags.reader.iter_columns`) of consecutive steps from step 0,
+    then read :meth:`result`. Memory: the last ``periods`` + 1 periods of the three
+    errors of :data:`PERIODIC`, whatever the run's length.
+
+    Parameters
+    ----------
+    window : (float, float)
+        [t0, t1) of the RMS (21) [s].
+    period_s : float
+        T* [s]: the trials and the periodic part.
+    periods : int
+        Whole periods averaged for the periodic part (the last ones).
+    label : str
+        Names the run in errors.
+    sample_time_s : float
+        Ts [s].
+    """
+
+    def __init__(self, window, period_s=4.0, periods=4, label="", sample_time_s=c.SAMPLE_TIME_S):
+        self.window, self.period_s, self.periods, self.label = (
+            tuple(window),
+            period_s,
+            periods,
+            label,
+        )
+        self.n_per = round(period_s / sample_time_s)
+        self.samples, self.end = 0, 0.0
+        self.sq = dict.fromkeys(WINDOWED, 0.0)
+        self.in_window = 0
+        self.trial_sq, self.trial_n = np.zeros(0), np.zeros(0)
+        self.peaks = dict.fromkeys(("e_theta", "phase", "vector", "voltage"), 0.0)
+        self.flags = {"voltage_saturated": False, "supply_current_limited": False}
+        self.done = {name: collections.deque(maxlen=periods + 1) for name in PERIODIC}
+        self.part = {name: [] for name in PERIODIC}
+
+    def add(self, cols):
+        """The columns of the next steps."""
+        t = cols["t"]
+        m = len(t)
+        if m == 0:
+            return
+        e_theta = cols["pos.e_theta_rad"]
+        t0, t1 = self.window
+        sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+        self.in_window += int(sel.sum())
+        for name, col in WINDOWED.items():
+            x = cols[col] if col else cols["true.theta_rad"] - cols["pos.theta_ref_rad"]
+            self.sq[name] += float(np.sum(x[sel] ** 2))
+        trial = np.floor((t + 1e-9) / self.period_s).astype(np.int64)  # [j T*, (j + 1) T*)
+        size = int(trial[-1]) + 1
+        if size > len(self.trial_sq):
+            self.trial_sq = np.concatenate([self.trial_sq, np.zeros(size - len(self.trial_sq))])
+            self.trial_n = np.concatenate([self.trial_n, np.zeros(size - len(self.trial_n))])
+        self.trial_sq += np.bincount(trial, e_theta**2, size)
+        self.trial_n += np.bincount(trial, minlength=size)
+        ia, ib = cols["true.i_a_A"], cols["true.i_b_A"]
+        for key, x in (
+            ("e_theta", np.abs(e_theta)),
+            ("phase", np.maximum(np.abs(ia), np.abs(ib))),
+            ("vector", np.hypot(ia, ib)),
+            ("voltage", np.maximum(np.abs(cols["true.u_a_V"]), np.abs(cols["true.u_b_V"]))),
+        ):
+            self.peaks[key] = max(self.peaks[key], float(np.max(x)))
+        for flag in self.flags:
+            self.flags[flag] |= bool(np.any(cols["true." + flag] > 0.5))
+        for name, col in PERIODIC.items():  # whole periods, by index from step 0
+            part, x, i = self.part[name], cols[col], 0
+            have = sum(len(p) for p in part)
+            while i < m:
+                take = min(m - i, self.n_per - have)
+                part.append(x[i : i + take].copy())
+                have, i = have + take, i + take
+                if have == self.n_per:
+                    self.done[name].append(np.concatenate(part))
+                    part.clear()
+                    have = 0
+        self.samples += m
+        self.end = float(t[-1])
+
+    def result(self) -> dict:
+        """The figures of the columns added: the keys of :func:`analyze`."""
+        end, (t0, t1) = self.end, self.window
+        if self.samples == 0 or t1 > end + 1e-9 or t0 >= t1 or t0 < 0:
+            raise BagError(
+                f"{self.label}: run covers [0, {end:g}] s, too short for the window "
+                f"[{t0:g}, {t1:g}] s"
+            )
+        n_trials = int(math.floor(end / self.period_s + 1e-9))
+        trials = [
+            {
+                "trial": j + 1,
+                "t0_s": j * self.period_s,
+                "t1_s": (j + 1) * self.period_s,
+                "rms_e_theta_rad": float(np.sqrt(self.trial_sq[j] / self.trial_n[j]))
+                if self.trial_n[j]
+                else math.nan,
+            }
+            for j in range(n_trials)
+        ]
+        whole = (self.samples - 1) // self.n_per  # periods that end at or before the last sample
+        k = min(self.periods, whole)
+        periodic = {}
+        for name, done in self.done.items():
+            if k < 1:
+                break
+            last = len(done) - (self.samples // self.n_per - whole)  # one past the last whole
+            rows = np.stack(list(done)[last - k : last])
+            periodic[name] = _periodic_figures(rows, (whole - k) * self.period_s, self.period_s)
+        w = self.in_window
+        out = {
+            "bag": self.label,
+            "simulated_s": end,
+            "samples": self.samples,
+            "window_s": [t0, t1],
+        }
+        out.update({name: float(np.sqrt(s / w)) if w else math.nan for name, s in self.sq.items()})
+        out.update(
+            {
+                "max_abs_e_theta_rad": self.peaks["e_theta"],
+                "peak_phase_current_A": self.peaks["phase"],
+                "peak_current_vector_A": self.peaks["vector"],
+                "peak_phase_voltage_V": self.peaks["voltage"],
+                "bus_voltage_limit_hit": self.flags["voltage_saturated"],
+                "supply_current_limit_hit": self.flags["supply_current_limited"],
+                "period_s": self.period_s,
+                "trials": trials,
+                "periodic": periodic,
+            }
+        )
+        return out
+
+
+def analyze(path, window=None, period_s: float | None = None, periods: int = 4, sinks=()) -> dict:
+    """Performance figures of a recorded run, streamed from its bag in flat memory.
+
+    ``window`` None: :func:`default_window` of the bag's length (the note it gives is in
+    ``"note"``); ``period_s`` None: the run's own T*. ``sinks``: more objects whose
+    ``add(cols)`` is fed the same chunks (the plots' :class:`~.plots.Trace`). Raises
+    :class:`BagError` for a bag it cannot use.
+    """
     info = run_info(path)
     if period_s is None:
         period_s = info.get("params", {}).get(c.POSITION_CONTROLLER, {}).get("period_s", 4.0)
-    r = analyze_arrays(load_columns(path), window, period_s, label=str(path), periods=periods)
+    end = bag_end_s(path)
+    note = ""
+    if window is None:
+        window, note = default_window(end, period_s)
+    elif window[1] > end + 1e-9:  # refused before the bag is read
+        Figures(window, period_s, periods, str(path)).result()
+    fig = Figures(window, period_s, periods, str(path))
+    for cols in iter_columns(path):
+        fig.add(cols)
+        for s in sinks:
+            s.add(cols)
+    r = fig.result()
     r["controller_set"] = info.get("stepper.controller_set", "?")
+    if note:
+        r["note"] = note
     return r
 
 
 def analyze_arrays(
-    cols, window=(32.0, 36.0), period_s: float = 4.0, label: str = "", periods: int = 4
+    cols, window=PAPER_WINDOW_S, period_s: float = 4.0, label: str = "", periods: int = 4
 ) -> dict:
-    """The figures of :func:`analyze` from columns (a bag's or an in-memory run's); the
-    periodic parts over the last ``periods`` whole periods."""
-    t = cols["t"]
-    end = float(t[-1])
-    t0, t1 = window
-    if t1 > end + 1e-9 or t0 >= t1 or t0 < 0:
-        raise BagError(
-            f"{label}: run covers [0, {end:g}] s, too short for the window [{t0:g}, {t1:g}] s"
-        )
-    e_theta = cols["pos.e_theta_rad"]
-    e_theta_true = cols["true.theta_rad"] - cols["pos.theta_ref_rad"]
-    n_trials = int(math.floor(end / period_s + 1e-9))
-    trials = [
-        {
-            "trial": j + 1,
-            "t0_s": j * period_s,
-            "t1_s": (j + 1) * period_s,
-            "rms_e_theta_rad": rms(t, e_theta, j * period_s, (j + 1) * period_s),
-        }
-        for j in range(n_trials)
-    ]
-    ia, ib = cols["true.i_a_A"], cols["true.i_b_A"]
-    return {
-        "bag": label,
-        "simulated_s": end,
-        "samples": int(len(t)),
-        "window_s": [t0, t1],
-        "rms_e_theta_rad": rms(t, e_theta, t0, t1),
-        "rms_e_theta_true_rad": rms(t, e_theta_true, t0, t1),
-        "rms_e_id_A": rms(t, cols["cur.e_id_A"], t0, t1),
-        "rms_e_iq_A": rms(t, cols["cur.e_iq_A"], t0, t1),
-        "max_abs_e_theta_rad": float(np.max(np.abs(e_theta))),
-        "peak_phase_current_A": float(np.max(np.maximum(np.abs(ia), np.abs(ib)))),
-        "peak_current_vector_A": float(np.max(np.hypot(ia, ib))),
-        "peak_phase_voltage_V": float(
-            np.max(np.maximum(np.abs(cols["true.u_a_V"]), np.abs(cols["true.u_b_V"])))
-        ),
-        "bus_voltage_limit_hit": bool(np.any(cols["true.voltage_saturated"] > 0.5)),
-        "supply_current_limit_hit": bool(np.any(cols["true.supply_current_limited"] > 0.5)),
-        "period_s": period_s,
-        "trials": trials,
-        "periodic": {
-            name: p
-            for name, p in (
-                (n, periodic_part(t, cols[col], period_s, periods)) for n, col in PERIODIC.items()
-            )
-            if p is not None
-        },
-    }
+    """The figures of :func:`analyze` from in-memory columns, in one chunk."""
+    fig = Figures(window, period_s, periods, label)
+    fig.add(cols)
+    return fig.result()

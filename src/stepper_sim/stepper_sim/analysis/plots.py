@@ -7,15 +7,90 @@
 * ``trial_rms.png``      -- RMS of e_theta per trial (21)
 * ``harmonics.png``      -- harmonics k/T* of the periodic part of e_theta, e_id, e_iq
 
-matplotlib is imported when a figure is drawn (0.9 s).
+The series are decimated for display as the run streams by (:class:`Trace`):
+the figures of :mod:`.metrics` never are. matplotlib is imported when a figure
+is drawn (0.9 s).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
-from ..bags.reader import load_columns
-from .metrics import analyze
+import numpy as np
+
+__all__ = ["PLOTTED", "Trace", "write_plots"]
+
+PLOTTED = (
+    "pos.e_theta_rad",
+    "true.omega_rad_s",
+    "pos.e_omega_rad_s",
+    "pos.learning_A",
+    "pos.i_q_ref_A",
+    "true.i_a_A",
+    "true.i_b_A",
+    "cur.e_id_A",
+    "cur.e_iq_A",
+)
+"""The columns the figures plot."""
+
+
+class Trace:
+    """The plotted columns of a run decimated for display, chunk by chunk, in flat memory.
+
+    Each bucket of ``every`` consecutive samples keeps its minimum and its maximum, in the
+    order they occur, so the plot shows the envelope a plot of every sample shows, in at
+    most 2 ``points`` points per series.
+
+    Parameters
+    ----------
+    samples : int
+        Samples of the run (an upper bound will do).
+    points : int
+        Buckets per series.
+    """
+
+    def __init__(self, samples: int, points: int = 4000, keys=PLOTTED):
+        self.every = max(1, math.ceil(samples / points))
+        self.keys = keys
+        self._rest = None  # the columns of a bucket not yet full
+        self._t: dict[str, list] = {k: [] for k in keys}
+        self._y: dict[str, list] = {k: [] for k in keys}
+
+    def add(self, cols):
+        """The columns of the next steps."""
+        part = {k: cols[k] for k in ("t", *self.keys)}
+        if self._rest is not None:
+            part = {k: np.concatenate([self._rest[k], v]) for k, v in part.items()}
+        whole = len(part["t"]) // self.every * self.every
+        self._bucket({k: v[:whole] for k, v in part.items()})
+        self._rest = {k: v[whole:].copy() for k, v in part.items()}
+
+    def _bucket(self, part):
+        n, e = len(part["t"]), self.every
+        if n == 0:
+            return
+        if e == 1:
+            for k in self.keys:
+                self._t[k].append(part["t"])
+                self._y[k].append(part[k])
+            return
+        rows = np.arange(n // e)[:, None] * e
+        for k in self.keys:
+            y = part[k].reshape(-1, e)
+            i_lo, i_hi = np.argmin(y, axis=1)[:, None], np.argmax(y, axis=1)[:, None]
+            idx = (rows + np.hstack([np.minimum(i_lo, i_hi), np.maximum(i_lo, i_hi)])).ravel()
+            self._t[k].append(part["t"][idx])
+            self._y[k].append(part[k][idx])
+
+    def series(self, key) -> tuple[np.ndarray, np.ndarray]:
+        """(t [s], values) of ``key`` for display, the partial last bucket included."""
+        if self._rest is not None and len(self._rest["t"]):
+            rest, self._rest, every = self._rest, None, self.every
+            self.every = len(rest["t"])
+            self._bucket(rest)
+            self.every = every
+        return np.concatenate(self._t[key]), np.concatenate(self._y[key])
 
 
 def _figure(rows, title):
@@ -38,18 +113,15 @@ def _save(fig, path):
     return path
 
 
-def write_plots(bag, out_dir, cols=None, result=None) -> list[Path]:
-    """Write the figures of ``bag`` into ``out_dir``; returns the files written."""
+def write_plots(out_dir, trace: Trace, result: dict, name: str) -> list[Path]:
+    """Write the figures of a run (its :class:`Trace` and its figures of
+    :class:`~.metrics.Figures`) into ``out_dir``; returns the files written."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    cols = cols if cols is not None else load_columns(bag)
-    result = result if result is not None else analyze(bag, (0.0, float(cols["t"][-1])))
-    name = result.get("controller_set", Path(bag).name)
-    t = cols["t"]
     files = []
 
     fig, (ax,) = _figure(1, f"{name}: rotor position tracking error")
-    ax.plot(t, cols["pos.e_theta_rad"], lw=0.6)
+    ax.plot(*trace.series("pos.e_theta_rad"), lw=0.6)
     ax.set_ylabel("e_theta [rad]")
     ax.set_xlabel("t [s]")
     ax.grid(True, alpha=0.3)
@@ -80,7 +152,7 @@ def write_plots(bag, out_dir, cols=None, result=None) -> list[Path]:
     for fname, title, series in stacks:
         fig, axes = _figure(len(series), f"{name}: {title}")
         for ax, (key, label) in zip(axes, series):
-            ax.plot(t, cols[key], lw=0.5)
+            ax.plot(*trace.series(key), lw=0.5)
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)
         axes[-1].set_xlabel("t [s]")

@@ -23,6 +23,8 @@ def format_report(r: dict) -> str:
         "",
         "trial  t [s]          RMS e_theta [rad]",
     ]
+    if r.get("note"):
+        lines.insert(1, f"note: {r['note']}")
     for tr in r["trials"]:
         lines.append(
             f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  "

@@ -22,7 +22,11 @@ from ..errors import BagError
 
 __all__ = [
     "open_bag",
+    "CHUNK_MESSAGES",
+    "iter_arrays",
     "read_arrays",
+    "iter_columns",
+    "bag_end_s",
     "column",
     "times",
     "run_info",
@@ -82,8 +86,14 @@ def open_bag(path):
     return reader
 
 
-def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
-    """Float64MultiArray topics of a bag: topic -> (element names, array [n_msgs, n_fields]).
+CHUNK_MESSAGES = 16384
+"""Messages per topic decoded at a time by :func:`iter_arrays` (about 4 s of a run)."""
+
+
+def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
+    """Float64MultiArray topics of a bag, ``chunk`` messages of each at a time, in flat memory:
+    yields {topic: (element names, array [m, n_fields])}, the same m for every topic (the
+    last chunk: what is left). Topics with different message counts raise :class:`BagError`.
 
     The element names come from the recorded layout labels, not from the
     contract, so a bag stays readable when the contract grows.
@@ -91,30 +101,60 @@ def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
+    raw: dict[str, list] = {t: [] for t in topics}
+    layout: dict[str, tuple] = {}
+
+    def decode(m):
+        out = {}
+        for topic, msgs in raw.items():
+            names, off = layout[topic]
+            n = len(names)
+            buf = b"".join(x[off : off + 8 * n] for x in msgs[:m])
+            out[topic] = (names, np.frombuffer(buf, dtype="<f8").reshape(m, n))
+            del msgs[:m]
+        return out
+
     reader = open_bag(path)
     try:
         conns = [x for x in reader.connections if x.topic in topics]
         missing = set(topics) - {x.topic for x in conns}
         if missing:
             raise BagError(f"{path}: not a stepper bag (no topic {sorted(missing)[0]})")
-        raw: dict[str, list] = {t: [] for t in topics}
-        try:
-            for conn, _t, data in reader.messages(connections=conns):
-                raw[conn.topic].append(data)
-        except Exception as exc:
-            raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
+        messages = reader.messages(connections=conns)
+        while True:
+            try:
+                conn, _t, data = next(messages)
+            except StopIteration:
+                break
+            except Exception as exc:
+                raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
+            msgs = raw[conn.topic]
+            if not msgs and conn.topic not in layout:
+                first = store.deserialize_cdr(data, c.ARRAY)
+                layout[conn.topic] = (
+                    tuple(first.layout.dim[0].label.split(",")),
+                    array_data_offset(data),
+                )
+            msgs.append(data)
+            if len(msgs) >= chunk and all(len(x) >= chunk for x in raw.values()):
+                yield decode(chunk)
     finally:
         reader.close()
-    out = {}
-    for topic, msgs in raw.items():
-        if not msgs:
+    for topic in topics:
+        if topic not in layout:
             raise BagError(f"{path}: topic {topic} has no messages")
-        first = store.deserialize_cdr(msgs[0], c.ARRAY)
-        names = tuple(first.layout.dim[0].label.split(","))
-        off, n = array_data_offset(msgs[0]), len(names)
-        buf = b"".join(m[off : off + 8 * n] for m in msgs)
-        out[topic] = (names, np.frombuffer(buf, dtype="<f8").reshape(len(msgs), n))
-    return out
+    left = {len(x) for x in raw.values()}
+    if len(left) != 1:
+        raise BagError(f"{path}: topics hold different message counts")
+    if left != {0}:
+        yield decode(left.pop())
+
+
+def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
+    """Float64MultiArray topics of a bag, whole: topic -> (element names, array [n_msgs,
+    n_fields]); :func:`iter_arrays` in one piece."""
+    parts = list(iter_arrays(path, topics))
+    return {t: (parts[0][t][0], np.concatenate([p[t][1] for p in parts])) for t in topics}
 
 
 def column(table, name) -> np.ndarray:
@@ -152,20 +192,34 @@ PREFIXES = {
 }
 
 
-def load_columns(path, topics=tuple(PREFIXES)) -> dict[str, np.ndarray]:
-    """Columns of a bag keyed like :func:`stepper_sim.graph.engine.run_engine` returns them."""
-    tables = read_arrays(path, list(topics))
+def _columns(tables) -> dict[str, np.ndarray]:
     cols = {}
-    for topic, table in tables.items():
-        names, arr = table
+    for topic, (names, arr) in tables.items():
         for j, name in enumerate(names):
             cols[PREFIXES[topic] + name] = arr[:, j]
-    first = tables[topics[0]]
-    cols["t"] = times(first)
-    lengths = {len(v) for v in cols.values()}
-    if len(lengths) != 1:
-        raise BagError(f"{path}: topics hold different message counts {sorted(lengths)}")
+    cols["t"] = times(next(iter(tables.values())))
     return cols
+
+
+def iter_columns(path, topics=tuple(PREFIXES), chunk: int = CHUNK_MESSAGES):
+    """Columns of a bag, keyed like :func:`stepper_sim.graph.engine.columns`, ``chunk`` steps
+    at a time (:func:`iter_arrays`)."""
+    for tables in iter_arrays(path, list(topics), chunk):
+        yield _columns(tables)
+
+
+def load_columns(path, topics=tuple(PREFIXES)) -> dict[str, np.ndarray]:
+    """Columns of a bag, whole (:func:`iter_columns` in one piece)."""
+    return _columns(read_arrays(path, list(topics)))
+
+
+def bag_end_s(path) -> float:
+    """The last log time of a bag [s] (its simulated length)."""
+    reader = open_bag(path)
+    try:
+        return reader.end_time * 1e-9 if reader.message_count else 0.0
+    finally:
+        reader.close()
 
 
 def bag_info(path) -> dict:

@@ -1,4 +1,4 @@
-"""Writing rosbag2 MCAP bags: CDR bytes as received, or a whole run's rows in bulk.
+"""Writing rosbag2 MCAP bags: CDR bytes as received, or a run's rows in bulk, chunk by chunk.
 
 Bags are standard rosbag2 folders (``metadata.yaml`` + one ``.mcap`` file
 with ``ros2msg`` schemas and ``cdr`` payloads), written by ``rosbags``' MCAP
@@ -21,7 +21,7 @@ import numpy as np
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 
-__all__ = ["BagWriter", "write_run"]
+__all__ = ["BagWriter", "RunBag"]
 
 
 def _qos_profile():
@@ -252,37 +252,46 @@ def _fault_bytes(t_ns, trip) -> bytes:
     return serialize_message(c.fault_message(t_ns, trip.fault, str(trip), trip.values))
 
 
-def write_run(bag, M, P, C, T, trip=None, compress=True, run_info=None):
-    """The bag of a run from its per-step rows, in bulk: the topics, stamps, payloads and
-    per-step order the node graph records.
+class RunBag:
+    """The bag of an engine run, written chunk by chunk of its per-step rows as they come:
+    the topics, stamps, payloads and per-step order the node graph records.
 
-    ``M``: rows of (encoder angle, i_a, i_b measured, theta_hat, omega_hat); ``P``, ``C``,
-    ``T``: the values of the position and current controller layouts and of the true
-    state; ``trip``: the :class:`~stepper_sim.errors.PlantTrip` that ended the run, if any.
+    :meth:`add` takes the rows of steps ``step0 ..``: ``M`` of (encoder angle, i_a, i_b
+    measured, theta_hat, omega_hat); ``P``, ``C``, ``T``: the values of the position and
+    current controller layouts and of the true state. :meth:`close` records the
+    :class:`~stepper_sim.errors.PlantTrip` that ended the run, if any, and closes the bag.
     """
-    codec = cdr.CODECS
-    enc, speed = cdr.JointStateCodec(False), cdr.JointStateCodec(True)
 
-    def t_of(a, b):
-        return np.arange(a, b, dtype=np.int64) * c.SAMPLE_TIME_NS
+    def __init__(self, bag, compress=True, run_info=None):
+        self.writer = BagWriter(bag, c.TOPICS, compress, run_info)
+        self.steps = 0
 
-    def rows(a, b):
-        t = t_of(a, b)
-        return [
-            (c.ENCODER.name, enc.encode_rows(t, M[a:b, 0])),
-            (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t, M[a:b, 1:3])),
-            (c.CLOCK.name, cdr.encode_clock_rows(t)),
-            (c.TRUE_STATE.name, codec[c.TRUE_STATE.name].encode_rows(t, T[a:b])),
-            (c.SPEED_ESTIMATE.name, speed.encode_rows(t, M[a:b, 3], M[a:b, 4])),
-            (c.POSITION_OUTPUT.name, codec[c.POSITION_OUTPUT.name].encode_rows(t, P[a:b])),
-            (c.CURRENT_OUTPUT.name, codec[c.CURRENT_OUTPUT.name].encode_rows(t, C[a:b])),
-        ]
+    def add(self, step0, M, P, C, T):
+        codec = cdr.CODECS
+        enc, speed = cdr.JointStateCodec(False), cdr.JointStateCodec(True)
 
-    writer = BagWriter(bag, c.TOPICS, compress, run_info)
-    try:
-        writer.write_steps(len(P), rows, t_of)
-        if trip is not None:
-            t_ns = c.step_to_ns(len(P))
-            writer.write(c.FAULT.name, t_ns, _fault_bytes(t_ns, trip))
-    finally:
-        writer.close()
+        def t_of(a, b):
+            return np.arange(step0 + a, step0 + b, dtype=np.int64) * c.SAMPLE_TIME_NS
+
+        def rows(a, b):
+            t = t_of(a, b)
+            return [
+                (c.ENCODER.name, enc.encode_rows(t, M[a:b, 0])),
+                (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t, M[a:b, 1:3])),
+                (c.CLOCK.name, cdr.encode_clock_rows(t)),
+                (c.TRUE_STATE.name, codec[c.TRUE_STATE.name].encode_rows(t, T[a:b])),
+                (c.SPEED_ESTIMATE.name, speed.encode_rows(t, M[a:b, 3], M[a:b, 4])),
+                (c.POSITION_OUTPUT.name, codec[c.POSITION_OUTPUT.name].encode_rows(t, P[a:b])),
+                (c.CURRENT_OUTPUT.name, codec[c.CURRENT_OUTPUT.name].encode_rows(t, C[a:b])),
+            ]
+
+        self.writer.write_steps(len(P), rows, t_of)
+        self.steps = step0 + len(P)
+
+    def close(self, trip=None):
+        try:
+            if trip is not None:
+                t_ns = c.step_to_ns(self.steps)
+                self.writer.write(c.FAULT.name, t_ns, _fault_bytes(t_ns, trip))
+        finally:
+            self.writer.close()

@@ -5,9 +5,10 @@ speed filter, the position controller and the current controller step, and
 the plant applies the voltages -- the order of the node graph, with the same
 block functions the nodes call one message at a time, so the numbers are the
 same bit for bit. :func:`loop` is compiled as a whole; :func:`run_steps`
-builds the blocks from validated parameters and runs it; :func:`run_engine`
-adds the bag and the named columns. ``stepper compare``, ``sweep`` and
-``bench`` all run through :func:`run_engine`.
+builds the blocks from validated parameters and runs it one chunk of steps at
+a time; :func:`run_engine` hands each chunk to the bag and to the figures as
+it comes, so a run of any length takes flat memory. ``stepper compare``,
+``sweep``, ``robustness`` and ``bench`` all run through :func:`run_engine`.
 """
 
 from __future__ import annotations
@@ -30,7 +31,6 @@ from stepper_control.kalman import speed_filter_params, speed_filter_state, spee
 from stepper_control.laws import compiled_for
 from stepper_interfaces import contract as c
 
-from ..bags.writer import write_run
 from ..config import validate_section
 from ..errors import RunError
 from ..model.plant import (
@@ -44,7 +44,19 @@ from ..model.plant import (
     trip_of,
 )
 
-__all__ = ["MEASUREMENTS", "Blocks", "build_blocks", "loop", "run_steps", "run_engine", "columns"]
+__all__ = [
+    "MEASUREMENTS",
+    "CHUNK_STEPS",
+    "Blocks",
+    "build_blocks",
+    "loop",
+    "run_steps",
+    "collect_steps",
+    "run_engine",
+    "Columns",
+    "run_columns",
+    "columns",
+]
 
 MEASUREMENTS = ("theta_rad", "i_a_A", "i_b_A", "theta_hat_rad", "omega_hat_rad_s")
 """Columns of the measurement rows: encoder angle, measured currents, the speed filter's output."""
@@ -84,11 +96,12 @@ def build_blocks(params: dict) -> Blocks:
 
 
 @njit(cache=True)
-def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T):
-    """Steps 0..n-1 (n = len(M)) of the graph into the rows of M, P, C, T.
+def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T, last):
+    """The next n = len(M) steps of the graph into the rows of M, P, C, T.
 
     Returns (steps done, fault code of :func:`~stepper_sim.model.plant.plant_fault`, 0 if
-    none). After the last step the voltages are computed but not applied, as in the graph.
+    none). After the run's ``last`` step the voltages are computed but not applied, as in
+    the graph.
     """
     n = len(M)
     for k in range(n):
@@ -101,7 +114,7 @@ def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T
             cur, cur_s, th_m, w_hat, i_a, i_b, po[I_D_REF], po[I_Q_REF], po[DLEARNING], co
         )
         M[k, 0], M[k, 1], M[k, 2], M[k, 3], M[k, 4] = th_m, i_a, i_b, th_hat, w_hat
-        if k == n - 1:
+        if last and k == n - 1:
             break
         plant_advance(plant, plant_s, co[0], co[1])
         fault = plant_fault(plant, plant_s)
@@ -110,18 +123,25 @@ def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T
     return n, 0
 
 
-def run_steps(params: dict, n: int):
-    """Steps 0..n-1 of the loop from validated parameters.
+CHUNK_STEPS = 16000
+"""Steps run between two hand-overs to the bag and the figures (4 s simulated): the memory
+of a run, whatever its length."""
 
-    Returns ``(M, P, C, T, trip)``: per-step rows of the measurements
-    (:data:`MEASUREMENTS`), the position and current controller outputs and the
-    true state, cut at the step the drive tripped, and the
+
+def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS):
+    """Steps 0..n-1 of the loop from validated parameters, ``chunk`` steps at a time.
+
+    After each chunk ``sink(step0, M, P, C, T)`` gets its per-step rows (steps step0..):
+    the measurements (:data:`MEASUREMENTS`), the position and current controller outputs
+    and the true state, cut at the step the drive tripped. The rows are valid during the
+    call only. Returns ``(steps done, trip)``: the
     :class:`~stepper_sim.errors.PlantTrip` or None.
     """
     b = build_blocks(params)
-    M = np.zeros((n, len(MEASUREMENTS)))
+    m = max(1, min(n, chunk))
+    M = np.zeros((m, len(MEASUREMENTS)))
     P, C, T = (
-        np.zeros((n, lay.size - 2))
+        np.zeros((m, lay.size - 2))
         for lay in (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT)
     )
     run = compiled_for(
@@ -131,47 +151,111 @@ def run_steps(params: dict, n: int):
         position_step=compiled_for(position_step, b.position.law, b.current.law),
         current_step=compiled_for(current_step, b.position.law, b.current.law),
     )
-    done, fault = run(
-        b.plant,
-        b.plant_state,
-        b.noise.rows(n),
-        b.speed_filter,
-        b.speed_filter_state,
-        b.position,
-        b.position_state,
-        b.current,
-        b.current_state,
-        M,
-        P,
-        C,
-        T,
-    )
+    done, fault = 0, 0
+    while done < n and not fault:
+        k = min(m, n - done)
+        steps, fault = run(
+            b.plant,
+            b.plant_state,
+            b.noise.rows(k),
+            b.speed_filter,
+            b.speed_filter_state,
+            b.position,
+            b.position_state,
+            b.current,
+            b.current_state,
+            M[:k],
+            P[:k],
+            C[:k],
+            T[:k],
+            done + k == n,
+        )
+        sink(done, M[:steps], P[:steps], C[:steps], T[:steps])
+        done += steps
     trip = trip_of(b.plant, b.plant_state, fault, done) if fault else None
-    return M[:done], P[:done], C[:done], T[:done], trip
+    return done, trip
+
+
+def collect_steps(params: dict, n: int):
+    """:func:`run_steps` into whole arrays, for short runs: ``(M, P, C, T, trip)``."""
+    parts = []
+    _, trip = run_steps(params, n, lambda _k, *rows: parts.append([r.copy() for r in rows]))
+    return (*(np.concatenate(x) for x in zip(*parts)), trip)
 
 
 def run_engine(
-    params: dict, duration_s: float, bag=None, compress: bool = True, run_info: dict | None = None
-) -> dict[str, np.ndarray]:
-    """Run the loop for ``duration_s`` of simulated time (stamps 0 .. duration inclusive).
+    params: dict,
+    duration_s: float,
+    bag=None,
+    compress: bool = True,
+    run_info: dict | None = None,
+    sinks=(),
+    progress=None,
+) -> int:
+    """Run the loop for ``duration_s`` of simulated time (stamps 0 .. duration inclusive)
+    in flat memory, chunk by chunk.
 
-    With ``bag`` (a folder) the run is recorded as the node graph records it.
-    Returns :func:`columns`. A drive trip raises :class:`~stepper_sim.errors.RunError`
+    With ``bag`` (a folder) the run is recorded as the node graph records it. Each of
+    ``sinks`` (:class:`~stepper_sim.analysis.metrics.Figures`,
+    :class:`~stepper_sim.analysis.plots.Trace`, :class:`Columns`) has ``add(cols)`` fed
+    the :func:`columns` of each chunk; ``progress(steps done)`` is called after each.
+    Returns the steps run. A drive trip raises :class:`~stepper_sim.errors.RunError`
     (after the fault is recorded).
     """
-    M, P, C, T, trip = run_steps(params, round(duration_s / c.SAMPLE_TIME_S) + 1)
+    writer = None
     if bag is not None:
-        write_run(bag, M, P, C, T, trip, compress, run_info)
+        from ..bags.writer import RunBag
+
+        writer = RunBag(bag, compress, run_info)
+
+    def sink(step0, M, P, C, T):
+        if writer is not None:
+            writer.add(step0, M, P, C, T)
+        if sinks:
+            cols = columns(P, C, T, step0)
+            for s in sinks:
+                s.add(cols)
+        if progress is not None:
+            progress(step0 + len(P))
+
+    trip = None
+    try:
+        done, trip = run_steps(params, round(duration_s / c.SAMPLE_TIME_S) + 1, sink)
+    finally:
+        if writer is not None:
+            writer.close(trip)
     if trip is not None:
         raise RunError(f"{c.PLANT} stopped the run: {trip}")
-    return columns(P, C, T)
+    return done
 
 
-def columns(P, C, T) -> dict[str, np.ndarray]:
-    """Per-step outputs (rows: steps) of the position controller, the current
+class Columns:
+    """A sink of :func:`run_engine` that keeps every column, for short runs and tests."""
+
+    def __init__(self):
+        self.parts: list[dict] = []
+
+    def add(self, cols):
+        self.parts.append({k: v.copy() for k, v in cols.items()})
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The columns of the whole run."""
+        return {k: np.concatenate([p[k] for p in self.parts]) for k in self.parts[0]}
+
+
+def run_columns(params: dict, duration_s: float, **kwargs) -> dict[str, np.ndarray]:
+    """:func:`run_engine` with every column kept in memory (short runs): :func:`columns`
+    of the whole run."""
+    keep = Columns()
+    run_engine(params, duration_s, sinks=(keep, *kwargs.pop("sinks", ())), **kwargs)
+    return keep.columns()
+
+
+def columns(P, C, T, step0: int = 0) -> dict[str, np.ndarray]:
+    """Per-step outputs (rows: steps step0..) of the position controller, the current
     controller and the true state as named columns, prefixed ``pos.``, ``cur.`` and
     ``true.``, plus ``t`` [s]."""
-    out = {"t": np.arange(len(P)) * c.SAMPLE_TIME_S}
+    out = {"t": np.arange(step0, step0 + len(P)) * c.SAMPLE_TIME_S}
     for prefix, lay, arr in (
         ("pos.", c.POSITION_OUTPUT_LAYOUT, P),
         ("cur.", c.CURRENT_OUTPUT_LAYOUT, C),
@@ -187,11 +271,11 @@ def warm(params: dict | None = None):
     or for every pairing of the built-in laws the paper's sets use. The install step runs it,
     and so does a process run before it starts four nodes, which would compile at once."""
     if params is not None:
-        run_steps(params, 2)
+        collect_steps(params, 2)
         return
     for pos_algo in ("pi", "adaptive_learning", "repetitive_pade", "repetitive_delay"):
         for cur_algo in sorted({"pi", pos_algo}):
-            run_steps(
+            collect_steps(
                 {
                     c.PLANT: validate_section(c.PLANT),
                     c.SPEED_FILTER: validate_section(c.SPEED_FILTER),

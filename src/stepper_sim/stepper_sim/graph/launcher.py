@@ -217,7 +217,7 @@ def run_graph(
     compress: bool = True,
     stall_timeout_s: float = 30.0,
     localhost_only: bool = True,
-    progress=print,
+    progress=None,
     input_timeout_s: float = 10.0,
     params: dict | None = None,
 ) -> dict:
@@ -226,7 +226,8 @@ def run_graph(
 
     ``params_files`` maps node name -> parameter file; ``params``, their validated
     values, if known, to compile the blocks here once rather than in every node at
-    once. Returns a summary dict; raises :class:`RunError` if a node dies or the run
+    once. ``progress(simulated s)`` is called as the run goes. Returns a summary dict;
+    raises :class:`RunError` if a node dies or the run
     stalls, and re-raises KeyboardInterrupt after stopping everything.
     """
     if composed:
@@ -300,7 +301,6 @@ def _run_processes(
             children.append(ch)
             if node == c.RECORDER:
                 threading.Thread(target=read_recorder, args=(ch,), daemon=True).start()
-        last_print = 0.0
         while True:
             time.sleep(0.05)
             now = time.monotonic()
@@ -335,12 +335,8 @@ def _run_processes(
                     f"run stalled at t = {state['sim_t']:.3f} s simulated: no progress for "
                     f"{stall_timeout_s:.0f} s of wall time"
                 )
-            if progress and now - last_print >= 2.0:
-                wall = now - t0
-                progress(
-                    f"  t = {state['sim_t']:7.3f} / {duration_s:g} s simulated, {wall:6.1f} s wall"
-                )
-                last_print = now
+            if progress:
+                progress(state["sim_t"])
         return run_summary(t0, duration_s, domain, "\n".join(children[0].lines))
     finally:
         stop_all(children)
@@ -406,17 +402,7 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
             nodes.append(cls())
         recorder, plant = nodes[0], nodes[-1]
         closed = []
-        last_print = [0.0]
-
-        def on_progress(t_sim):  # called by the recorder as the run goes
-            now = time.monotonic()
-            if progress and now - last_print[0] >= 2.0:
-                progress(
-                    f"  t = {t_sim:7.3f} / {duration_s:g} s simulated, {now - t0:6.1f} s wall"
-                )
-                last_print[0] = now
-
-        recorder.on_progress = on_progress
+        recorder.on_progress = progress or (lambda _t: None)
         recorder.on_closed = closed.append
         finished = Future()  # the recorder closed the bag, or the plant stopped
         recorder.finished = plant.finished = finished

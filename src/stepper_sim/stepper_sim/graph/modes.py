@@ -18,6 +18,7 @@ from pathlib import Path
 
 from stepper_interfaces import contract as c
 
+from ..analysis.metrics import Figures, analyze, default_window
 from .engine import run_engine, warm
 from .launcher import run_graph, run_summary
 
@@ -49,27 +50,57 @@ def execute(
     progress=None,
     input_timeout=10.0,
     localhost_only=True,
+    window=None,
+    trace=None,
 ):
-    """Run one configuration in ``mode``; returns (summary, in-memory columns or None).
+    """Run one configuration in ``mode``; returns (summary, figures).
 
     ``config``, ``motor``: the parameter files; ``params``: their validated values
     (:func:`stepper_sim.config.load_run`), with any overrides applied (engine mode).
+    The figures (:class:`~stepper_sim.analysis.metrics.Figures`) are those of ``window``
+    (None: :func:`~stepper_sim.analysis.metrics.default_window`), streamed as the run goes
+    in engine mode, from the bag after a graph run; ``trace``, a
+    :class:`~stepper_sim.analysis.plots.Trace`, is fed the same columns.
+    ``progress(simulated s)`` is called as the run goes.
     """
     info = run_info_for(config, motor, params)
+    period = params[c.POSITION_CONTROLLER]["period_s"]
+    note = ""
+    if window is None:
+        window, note = default_window(duration, period)
+    extra = (trace,) if trace is not None else ()
     if mode == "engine":
         warm(params)  # load (or compile) the compiled code first: not the run's cost
+        fig = Figures(window, period, label=str(bag) if bag else "(in memory)")
         t0 = time.monotonic()
-        res = run_engine(params, duration, bag=bag, compress=compress, run_info=info)
-        return run_summary(t0, duration), res
-    files = {c.PLANT: Path(motor)}
-    files.update({n: Path(config) for n in c.CONTROL_NODES})
-    kwargs = dict(
-        run_info=info,
-        compress=compress,
-        stall_timeout_s=stall_timeout,
-        progress=progress,
-        input_timeout_s=input_timeout,
-        localhost_only=localhost_only,
-    )
-    composed = mode == "composed"
-    return run_graph(files, bag, duration, composed=composed, params=params, **kwargs), None
+        run_engine(
+            params,
+            duration,
+            bag=bag,
+            compress=compress,
+            run_info=info,
+            sinks=(fig, *extra),
+            progress=(lambda k: progress(k * c.SAMPLE_TIME_S)) if progress else None,
+        )
+        summary, r = run_summary(t0, duration), fig.result()
+        r["controller_set"] = Path(config).stem
+    else:
+        files = {c.PLANT: Path(motor)}
+        files.update({n: Path(config) for n in c.CONTROL_NODES})
+        summary = run_graph(
+            files,
+            bag,
+            duration,
+            composed=mode == "composed",
+            params=params,
+            run_info=info,
+            compress=compress,
+            stall_timeout_s=stall_timeout,
+            progress=progress,
+            input_timeout_s=input_timeout,
+            localhost_only=localhost_only,
+        )
+        r = analyze(bag, window, period, sinks=extra)
+    if note:
+        r["note"] = note
+    return summary, r

@@ -17,7 +17,7 @@ from stepper_control.kalman import SpeedFilter
 from stepper_interfaces import contract as c
 
 from ..config import load_run
-from ..graph.engine import run_steps
+from ..graph.engine import collect_steps
 from ..graph.modes import execute
 from ..model.plant import MotorPlant
 
@@ -31,7 +31,7 @@ def block_costs(config, motor, steps=4000) -> dict:
     fed to each block one step at a time; the first 10 steps are not timed.
     """
     p = load_run(config, motor)
-    M, P, C, _, _ = run_steps(p, steps + 10)
+    M, P, C, _, _ = collect_steps(p, steps + 10)
     plant, filt = MotorPlant(p[c.PLANT]), SpeedFilter(p[c.SPEED_FILTER])
     pos, cur = (
         PositionController(p[c.POSITION_CONTROLLER]),

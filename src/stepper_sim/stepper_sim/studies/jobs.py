@@ -7,9 +7,6 @@ from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 from pathlib import Path
 
-from stepper_interfaces import contract as c
-
-from ..analysis.metrics import analyze, analyze_arrays
 from ..config import load_run, with_overrides
 from ..errors import RunError
 from ..graph.modes import execute
@@ -28,18 +25,11 @@ def run_one(job, keep_going: bool = False):
     if bag is not None and Path(bag).exists():
         shutil.rmtree(bag)
     try:
-        summary, res = execute(mode, config, motor, params, duration, bag, progress=None)
+        summary, r = execute(mode, config, motor, params, duration, bag)
     except RunError as exc:
         if not keep_going:
             raise
         return name, {"set": name, "error": str(exc)}
-    window = (32.0, 36.0) if duration >= 36.0 else (max(0.0, duration - 4.0), duration)
-    period = params[c.POSITION_CONTROLLER]["period_s"]
-    r = (
-        analyze(bag, window, period)
-        if bag is not None
-        else analyze_arrays(res, window, period, name)
-    )
     r["wall_s"] = summary["wall_s"]
     r["set"] = name
     return name, r
