@@ -1,6 +1,10 @@
 """Shared fixtures: every ROS process a test starts stays on this machine and on
 a ROS domain of its own (held by the launcher's lock files)."""
 
+import os
+import signal
+import subprocess
+import time
 from pathlib import Path
 
 import pytest
@@ -38,3 +42,79 @@ def plant_values(**values):
     from stepper_sim.config import validate_section
 
     return validate_section("motor_plant", values)
+
+
+def _parents() -> dict[int, int]:
+    out = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                out[int(d.name)] = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def descendants(pid: int) -> list[int]:
+    """The live processes below ``pid`` (children, their children, ...), from /proc."""
+    tree: dict[int, list[int]] = {}
+    for p, ppid in _parents().items():
+        tree.setdefault(ppid, []).append(p)
+    out, todo = [], [pid]
+    while todo:
+        for child in tree.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return _parents().get(pid) is not None  # a zombie reaped by now is gone
+
+
+def stop_tree(procs, grace_s: float = 10.0):
+    """SIGTERM to every process of ``procs`` (Popen) and to each one's descendants, by PID;
+    SIGKILL to what is left after ``grace_s``."""
+    pids = []
+    for p in procs:
+        if p.poll() is None:
+            pids += [*descendants(p.pid), p.pid]
+    for pid in pids:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    end = time.monotonic() + grace_s
+    for p in procs:
+        try:
+            p.wait(max(0.1, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    while time.monotonic() < end and any(_alive(pid) for pid in pids):
+        time.sleep(0.05)
+    for pid in pids:
+        if _alive(pid):
+            os.kill(pid, signal.SIGKILL)
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)
+
+
+@pytest.fixture
+def procs():
+    """``start(cmd, **popen_kwargs)``: a process this test owns; it and everything below it
+    are stopped by PID when the test ends, pass or fail."""
+    started = []
+
+    def start(cmd, **kwargs):
+        p = subprocess.Popen([str(x) for x in cmd], **kwargs)
+        started.append(p)
+        return p
+
+    yield start
+    stop_tree(started)

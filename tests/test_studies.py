@@ -1,6 +1,11 @@
 """The robustness study's plants, a failing point recorded as such, the periodic analysis."""
 
+import json
 import math
+import socket
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +16,7 @@ from stepper_sim.config import load_param_file
 from stepper_sim.studies.jobs import run_jobs
 from stepper_sim.studies.robustness import cases, robustness
 
-from conftest import CONFIG
+from conftest import CONFIG, ROOT
 
 
 def test_robustness_cases_change_one_quantity_or_a_corner():
@@ -74,3 +79,131 @@ def test_periodic_part_of_a_known_signal():
     assert p["rms_harmonics"] == pytest.approx(math.sqrt(0.04 + 0.125 + 0.045), rel=0.01)
     assert p["rms_rest"] == pytest.approx(0.1 * math.sqrt(3 / 4), rel=0.02)  # K - 1 of K
     assert p["rms_total"] ** 2 == pytest.approx(p["rms_periodic"] ** 2 + p["rms_rest"] ** 2)
+
+
+VARIANTS = """
+samples: 2
+seed: 7
+vary:
+  R: {parameters: [resistance_ohm], uniform: [-0.3, 0.3]}
+  load masses: {parameters: [bar_mass_kg, ball_mass_kg], normal: [0.0, 0.1]}
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def dask_cluster(procs, tmp_path):
+    """``dask scheduler`` and two ``dask worker`` processes on localhost, free port; stopped
+    by PID at the end (the ``procs`` fixture)."""
+    port, bin_dir = _free_port(), Path(sys.executable).parent
+    address = f"tcp://127.0.0.1:{port}"
+    logs = tmp_path / "dask"
+    logs.mkdir()
+    out = lambda name: open(logs / f"{name}.log", "w")  # noqa: E731
+    procs(
+        [bin_dir / "dask", "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard"],
+        stdout=out("scheduler"),
+        stderr=subprocess.STDOUT,
+    )
+    for i in range(2):
+        procs(
+            [bin_dir / "dask", "worker", address, "--nthreads", "1", "--no-nanny"]
+            + ["--no-dashboard", "--host", "127.0.0.1", "--local-directory", logs / f"w{i}"],
+            stdout=out(f"worker{i}"),
+            stderr=subprocess.STDOUT,
+        )
+    from distributed import Client
+
+    with Client(address, timeout="60s") as client:
+        client.wait_for_workers(2, timeout=60)
+    yield address
+
+
+def _rms(doc):
+    return {
+        (s, case): r.get("rms_e_theta_rad", r.get("error"))
+        for s, by_case in doc["results"].items()
+        for case, r in by_case.items()
+    }
+
+
+def test_a_study_on_a_real_cluster_equals_the_local_cluster_and_single_runs(
+    tmp_path, dask_cluster
+):
+    from distributed import Client
+
+    from stepper_sim.studies.jobs import make_job, run_one
+
+    variants = tmp_path / "v.yaml"
+    variants.write_text(VARIANTS)
+    cfg = CONFIG / "pi_baseline.yaml"
+    common = ["robustness", "--variants", variants, "--config", cfg, "--duration", "1"]
+    stepper = Path(sys.executable).parent / "stepper"
+    runs = {}
+    for how, extra in (("remote", ["--scheduler", dask_cluster]), ("local", ["--jobs", "2"])):
+        r = subprocess.run(
+            [str(x) for x in [stepper, *common, "--out", tmp_path / how, *extra]],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            cwd=ROOT,
+        )
+        assert r.returncode == 0, r.stderr
+        runs[how] = json.loads((tmp_path / how / "robustness.json").read_text())
+    with Client(dask_cluster, timeout="20s") as client:
+        ran = client.run(lambda: "stepper_sim.graph.engine" in sys.modules)
+    assert len(ran) == 2 and any(ran.values())  # the cluster's workers ran the jobs
+    remote, local = _rms(runs["remote"]), _rms(runs["local"])
+    assert len(remote) == 3 and all(isinstance(v, float) for v in remote.values())
+    assert remote == local
+    for (s, case), value in remote.items():
+        ov = runs["remote"]["cases"][case]
+        _, single = run_one(make_job(case, cfg, CONFIG / "motor.yaml", "engine", 1.0, None, ov))
+        assert single["rms_e_theta_rad"] == value, case
+    assert runs["remote"]["factors"]["variant000"] != runs["remote"]["factors"]["variant001"]
+
+
+def test_a_sweep_resumes_where_it_stopped_and_records_its_failures(tmp_path):
+    from stepper_sim.studies.sweep import sweep
+
+    sets = ["motor_plant.trip_current_A=0.5,20", "position_controller.k_omega=0.5,1"]
+    first = sweep(
+        CONFIG / "pi_baseline.yaml",
+        CONFIG / "motor.yaml",
+        sets,
+        1.0,
+        tmp_path,
+        bags=False,
+        jobs=2,
+        echo=None,
+    )
+    assert ["error" in first[f"point{i:03d}"] for i in range(4)] == [True, True, False, False]
+    assert "overcurrent" in first["point000"]["error"]
+    lines = (tmp_path / "points.jsonl").read_text().splitlines()
+    assert len(lines) == 4
+    kept = [x for x in lines if json.loads(x)["name"] != "point001"]
+    (tmp_path / "points.jsonl").write_text("\n".join(kept) + "\n")  # as if cut short
+    again = sweep(
+        CONFIG / "pi_baseline.yaml",
+        CONFIG / "motor.yaml",
+        sets,
+        1.0,
+        tmp_path,
+        bags=False,
+        jobs=2,
+        echo=None,
+        resume=True,
+    )
+    after = (tmp_path / "points.jsonl").read_text().splitlines()
+    assert after[:3] == kept and json.loads(after[3])["name"] == "point001"  # ran again
+    for name in ("point002", "point003"):  # taken from the file: the same wall time
+        assert again[name] == first[name]
+    assert again["point001"]["error"] == first["point001"]["error"]
+    csv_rows = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert len(csv_rows) == 5 and csv_rows[1].startswith("point000,0.5,0.5,,")
+    assert (tmp_path / "sweep.png").stat().st_size > 10_000

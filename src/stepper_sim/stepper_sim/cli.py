@@ -63,6 +63,53 @@ def _domain_id(text: str) -> int:
     return value
 
 
+def _count(text: str) -> int:
+    """A positive count, at most 100000."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 1 <= value <= 100000:
+        raise argparse.ArgumentTypeError(f"{value}: must be in 1..100000")
+    return value
+
+
+def _seed(text: str) -> int:
+    """A seed: an integer >= 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value}: must be >= 0")
+    return value
+
+
+def _scheduler(text: str) -> str:
+    """A Dask scheduler address, tcp://HOST:PORT."""
+    host, _, port = text.removeprefix("tcp://").rpartition(":")
+    if not text.startswith("tcp://") or not host or not port.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r}: expected tcp://HOST:PORT")
+    return text
+
+
+def _add_cluster_args(p):
+    p.add_argument(
+        "--jobs",
+        type=_count,
+        default=None,
+        help="worker processes of the local Dask cluster (default: every core, "
+        f"{os.cpu_count()} here)",
+    )
+    p.add_argument(
+        "--scheduler",
+        type=_scheduler,
+        metavar="tcp://HOST:PORT",
+        help="run on this existing Dask cluster instead of a local one (its workers need "
+        "stepper installed and the same paths)",
+    )
+
+
 def _add_run_args(r):
     r.add_argument(
         "--motor", default=str(DEFAULT_MOTOR), help="plant parameter file (default %(default)s)"
@@ -192,8 +239,13 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="the paper's sets for 36 s each: Tables II and III, report.md"
     )
     cp.add_argument("--out", default="out/compare", help="report folder (default %(default)s)")
-    cp.add_argument("--mode", choices=MODES, default="engine")
-    cp.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    cp.add_argument(
+        "--mode",
+        choices=MODES,
+        default="engine",
+        help="mode of every run (default %(default)s; the graph modes run one set at a time)",
+    )
+    _add_cluster_args(cp)
     cp.add_argument(
         "--bags",
         action="store_true",
@@ -206,15 +258,45 @@ def build_parser() -> argparse.ArgumentParser:
         "robustness", help="the paper's sets on plants changed by +/-30 %, controllers unchanged"
     )
     rb.add_argument("--out", default="out/robustness", help="report folder (default %(default)s)")
-    rb.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes")
+    rb.add_argument(
+        "--variants",
+        metavar="FILE.yaml",
+        help="draw the plants from the distributions of FILE (e.g. "
+        "config/robustness/uniform_30.yaml) instead of the 23 default cases",
+    )
+    rb.add_argument("--samples", type=_count, help="plants to draw (default: the variants file's)")
+    rb.add_argument("--seed", type=_seed, help="seed of the draw (default: the variants file's)")
+    rb.add_argument(
+        "--config",
+        action="append",
+        metavar="SET.yaml",
+        help="controller set to study, repeatable (default: the paper's sets and the PI baseline)",
+    )
+    _add_cluster_args(rb)
+    rb.add_argument(
+        "--resume", action="store_true", help="skip the cases already in OUT/points.jsonl"
+    )
     _add_run_args(rb)
     rb.set_defaults(func=commands.robustness_study)
     sw = sub.add_parser("sweep", help="a grid of parameter values in engine mode on all cores")
-    sw.add_argument("--config", required=True)
-    sw.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=V1,V2,...")
-    sw.add_argument("--out", default="out/sweep")
-    sw.add_argument("--no-bag", action="store_true")
-    sw.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    sw.add_argument("--config", required=True, help="the controller set every point starts from")
+    sw.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=V1,V2,...",
+        help="a parameter and its values (YAML), repeatable: the grid is every combination",
+    )
+    sw.add_argument(
+        "--out", default="out/sweep", help="folder of the results and bags (default %(default)s)"
+    )
+    sw.add_argument(
+        "--no-bag", action="store_true", help="record no bag (default: OUT/pointNNN per point)"
+    )
+    _add_cluster_args(sw)
+    sw.add_argument(
+        "--resume", action="store_true", help="skip the points already in OUT/points.jsonl"
+    )
     _add_run_args(sw)
     sw.set_defaults(func=commands.sweep_grid)
     b = sub.add_parser("bench", help="wall time and real-time factor of each mode (a benchmark)")

@@ -177,20 +177,49 @@ def bag_repair(a) -> int:
 
 def compare_sets(a) -> int:
     """``stepper compare``: the paper's sets, Tables II and III."""
-    compare(Path(a.out), mode=a.mode, duration=a.duration, motor=a.motor, jobs=a.jobs, bags=a.bags)
+    compare(
+        Path(a.out),
+        mode=a.mode,
+        duration=a.duration,
+        motor=a.motor,
+        jobs=a.jobs,
+        bags=a.bags,
+        scheduler=a.scheduler,
+    )
     return 0
 
 
 def robustness_study(a) -> int:
-    """``stepper robustness``: the paper's sets on plants changed by +/-30 %."""
-    doc = robustness(Path(a.out), motor=a.motor, duration=a.duration, jobs=a.jobs)
+    """``stepper robustness``: controller sets on perturbed plants; 1 if a case failed."""
+    doc = robustness(
+        Path(a.out),
+        motor=a.motor,
+        duration=a.duration,
+        jobs=a.jobs,
+        variants=a.variants,
+        samples=a.samples,
+        seed=a.seed,
+        configs=a.config,
+        scheduler=a.scheduler,
+        resume=a.resume,
+    )
     return 0 if doc["passed"] else 1
 
 
 def sweep_grid(a) -> int:
-    """``stepper sweep``: a grid of parameter values."""
-    sweep(a.config, a.motor, a.set, a.duration, Path(a.out), bags=not a.no_bag, jobs=a.jobs)
-    return 0
+    """``stepper sweep``: a grid of parameter values; 1 if a point failed."""
+    res = sweep(
+        a.config,
+        a.motor,
+        a.set,
+        a.duration,
+        Path(a.out),
+        bags=not a.no_bag,
+        jobs=a.jobs,
+        scheduler=a.scheduler,
+        resume=a.resume,
+    )
+    return 1 if any("error" in r for r in res.values()) else 0
 
 
 def bench_modes(a) -> int:

@@ -16,7 +16,7 @@ import math
 import time
 from pathlib import Path
 
-from .jobs import run_jobs
+from .jobs import make_job, run_jobs
 
 __all__ = ["PAPER", "SETS", "RIG", "findings", "targets", "compare"]
 
@@ -198,12 +198,13 @@ def compare(
     mode: str = "engine",
     duration: float = 36.0,
     motor="config/motor.yaml",
-    jobs: int = 2,
+    jobs: int | None = None,
     sets=SETS,
     config_dir: Path = CONFIG_DIR,
     echo=print,
     bags: bool = False,
     rig: bool = True,
+    scheduler: str | None = None,
 ) -> dict:
     """Run ``sets`` for ``duration`` s each (and, with ``rig``, the rig-like variant of the
     paper's sets); Tables II and III, the findings and the targets in ``out/report.md``, the
@@ -215,20 +216,20 @@ def compare(
     if rig:
         variants += [(f"{n}_rig", n, RIG) for n in RIG_SETS if n in sets]
     job_list = [
-        (
+        make_job(
             name,
-            str(config_dir / f"{n}.yaml"),
-            str(motor),
+            config_dir / f"{n}.yaml",
+            motor,
             mode,
             duration,
-            str(out / "bags" / name) if bags else None,
+            out / "bags" / name if bags else None,
             ov,
         )
         for name, n, ov in variants
     ]
     if bags:
         (out / "bags").mkdir(exist_ok=True)
-    res = run_jobs(job_list, jobs, mode)
+    res = run_jobs(job_list, jobs, mode, scheduler=scheduler, desc="stepper compare: ")
     names = [name for name, _, _ in variants]
     wall = time.monotonic() - t0
     lines = [

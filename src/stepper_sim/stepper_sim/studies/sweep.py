@@ -1,4 +1,10 @@
-"""``stepper sweep``: a grid of parameter values in engine mode on all cores."""
+"""``stepper sweep``: a grid of parameter values in engine mode, on a Dask cluster.
+
+Every point of the grid runs the base configuration with its values; a point
+that trips or fails is recorded with its error and the rest go on. The results
+go to ``OUT/sweep.md``, ``sweep.csv``, ``sweep.json`` and ``sweep.png`` (the
+RMS (21) against each swept parameter, failures marked).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +16,8 @@ import yaml
 
 from ..config import load_run, with_overrides
 from ..errors import ConfigError
-from .jobs import run_jobs
+from .jobs import make_job, run_jobs
+from .results import plot_against, short_error, write_csv
 
 __all__ = ["parse_grid", "sweep"]
 
@@ -20,51 +27,104 @@ def parse_grid(sets: list[str]) -> list[dict]:
     ``{"node.param": value}``."""
     axes = []
     for item in sets:
-        key, _, values = item.partition("=")
-        if "." not in key or not values:
+        key, eq, values = item.partition("=")
+        node, _, param = key.partition(".")
+        if not eq or not node or not param or not values.strip():
             raise ConfigError(f"--set {item!r}: expected NODE.PARAM=V1,V2,...")
-        axes.append([(key, yaml.safe_load(v)) for v in values.split(",")])
+        parts = [v.strip() for v in values.split(",")]
+        if any(not v for v in parts):
+            raise ConfigError(f"--set {item!r}: an empty value in the list")
+        try:
+            axes.append([(key, yaml.safe_load(v)) for v in parts])
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {item!r}: a value is not YAML") from None
     return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
 
 
-def sweep(config, motor, sets, duration, out: Path, bags=True, jobs=2, echo=print):
-    """Run every point of the grid of ``sets`` in engine mode; table in ``out/sweep.md``."""
+FIGURES = ("rms_e_theta_rad", "rms_e_theta_true_rad", "rms_e_id_A", "rms_e_iq_A")
+"""The figures of each point in the table and the CSV."""
+
+
+def sweep(
+    config,
+    motor,
+    sets,
+    duration,
+    out: Path,
+    bags=True,
+    jobs=None,
+    echo=print,
+    scheduler=None,
+    resume=False,
+) -> dict:
+    """Run every point of the grid of ``sets`` in engine mode; ``out/sweep.*``. Returns
+    ``{point name: figures or {"error": ...}}``."""
     grid = parse_grid(sets)
     base = load_run(config, motor)
     for point in grid:  # every point refused here, before any run, if it is bad
         with_overrides(base, point)
     out.mkdir(parents=True, exist_ok=True)
     job_list = [
-        (
+        make_job(
             f"point{i:03d}",
-            str(config),
-            str(motor),
+            config,
+            motor,
             "engine",
             duration,
-            str(out / f"point{i:03d}") if bags else None,
+            out / f"point{i:03d}" if bags else None,
             point,
         )
         for i, point in enumerate(grid)
     ]
-    res = run_jobs(job_list, jobs, "engine")
-    keys = sorted({k for p in grid for k in p})
-    window = next(iter(res.values()))["window_s"]
-    head = (
-        "| point | "
-        + " | ".join(keys)
-        + f" | RMS e_theta [{window[0]:g}, {window[1]:g}] s [rad] |"
+    res = run_jobs(
+        job_list,
+        jobs,
+        keep_going=True,
+        scheduler=scheduler,
+        out=out,
+        resume=resume,
+        desc="stepper sweep: ",
     )
-    rows = [head, "|---" * (len(keys) + 2) + "|"]
+    keys = sorted({k for p in grid for k in p})
+    rows = []
     for j in job_list:
-        name, point = j[0], j[-1]
-        rows.append(
-            f"| {name} | "
-            + " | ".join(str(point[k]) for k in keys)
-            + f" | {res[name]['rms_e_theta_rad']:.4e} |"
-        )
-    (out / "sweep.md").write_text("\n".join(rows) + "\n")
+        name, point, r = j[0], j[-1], res[j[0]]
+        row = {"point": name, **point}
+        row.update({f: r.get(f) for f in FIGURES})
+        if "error" in r:
+            row["error"] = r["error"]
+        rows.append(row)
+    window = next((r["window_s"] for r in res.values() if "window_s" in r), None)
+    span = f" [{window[0]:g}, {window[1]:g}] s" if window else ""
+    lines = [
+        "| point | " + " | ".join(keys) + f" | RMS e_theta{span} [rad] | RMS e_iq [A] |",
+        "|---" * (len(keys) + 3) + "|",
+    ]
+    for row in rows:
+        vals = " | ".join(str(row[k]) for k in keys)
+        if "error" in row:
+            lines.append(f"| {row['point']} | {vals} | **{short_error(row['error'])}** | |")
+        else:
+            lines.append(
+                f"| {row['point']} | {vals} | {row['rms_e_theta_rad']:.4e} | "
+                f"{row['rms_e_iq_A']:.4e} |"
+            )
+    failed = [r for r in rows if "error" in r]
+    verdict = f"{len(failed)} of {len(rows)} points failed." if failed else "No point failed."
+    (out / "sweep.md").write_text("\n".join(lines + ["", verdict]) + "\n")
+    write_csv(out / "sweep.csv", rows, ["point", *keys, *FIGURES, "error"])
     (out / "sweep.json").write_text(json.dumps({"grid": grid, "results": res}, indent=2))
+    plot = plot_against(
+        out / "sweep.png",
+        f"sweep of {Path(config).stem}: RMS e_theta (21){span}",
+        rows,
+        keys,
+        "rms_e_theta_rad",
+        "RMS e_theta [rad]",
+    )
     if echo:
-        echo("\n".join(rows))
-        echo(f"table: {out / 'sweep.md'}")
+        echo("\n".join(lines + ["", verdict]))
+        echo(
+            f"table: {out / 'sweep.md'}, {out / 'sweep.csv'}" + (f", plot: {plot}" if plot else "")
+        )
     return res
