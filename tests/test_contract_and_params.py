@@ -142,3 +142,97 @@ def test_a_bad_domain_id_is_refused_in_one_line(capsys):
         main(["replay", "bags/none", "--domain-id", "abc"])
     err = capsys.readouterr().err
     assert e.value.code == 2 and err.count("\n") == 1 and "--domain-id" in err
+
+
+SWEEP = ["sweep", "--config", str(CONFIG / "pi_baseline.yaml"), "--duration", "1", "--no-bag"]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--set", "position_controller.k_omega"], "expected NODE.PARAM=V1,V2"),
+        (["--set", "k_omega=1,2"], "expected NODE.PARAM=V1,V2"),
+        (["--set", "position_controller.k_omega="], "expected NODE.PARAM=V1,V2"),
+        (["--set", "position_controller.k_omega=1,,2"], "an empty value"),
+        (["--set", "nowhere.k_omega=1,2"], "NODE one of"),
+        (["--set", "position_controller.no_such_gain=1,2"], "no_such_gain"),
+        (["--set", "position_controller.k_omega=-1,2"], "k_omega"),
+        (["--jobs", "0"], "--jobs"),
+        (["--scheduler", "localhost:8786"], "tcp://HOST:PORT"),
+        (["--duration", "nan"], "--duration"),
+    ],
+)
+def test_a_bad_sweep_is_refused_in_one_line_before_anything_starts(tmp_path, capsys, args, words):
+    from stepper_sim.cli import main
+
+    out = tmp_path / "out"
+    try:
+        code = main([*SWEEP, "--out", str(out), *args])
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and words in err, err
+    assert not out.exists()  # nothing started
+
+
+VARIANT = "samples: 2\nvary:\n  R: {{parameters: [resistance_ohm], {}}}\n"
+
+
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        (VARIANT.format("uniform: [0.3, -0.3]"), "must be below high"),
+        (VARIANT.format("uniform: [-1.2, 0.3]"), "must stay above 0"),
+        (VARIANT.format("normal: [0.0, 0.4]"), "must stay above 0"),
+        (VARIANT.format("normal: [0.0, 0.0]"), "std 0 must be positive"),
+        (VARIANT.format("uniform: [-0.3]"), "expected two finite numbers"),
+        (VARIANT.format("beta: [1, 2]"), "expected exactly one of uniform, normal"),
+        (VARIANT.format("uniform: [-0.1, 0.1], normal: [0, 0.1]"), "exactly one of"),
+        (VARIANT.replace("resistance_ohm", "no_such").format("uniform: [0, 1]"), "no_such"),
+        ("samples: 0\nvary: {}\n", "expected a map with 'vary'"),
+        (VARIANT.replace("samples: 2", "samples: -3").format("uniform: [0, 1]"), "samples"),
+        ("vary: [", "not YAML"),
+    ],
+)
+def test_a_bad_variants_file_is_refused_in_one_line(tmp_path, capsys, text, words):
+    from stepper_sim.cli import main
+
+    f, out = tmp_path / "v.yaml", tmp_path / "out"
+    f.write_text(text)
+    code = main(["robustness", "--variants", str(f), "--duration", "1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and words in err, err
+    assert not out.exists()
+
+
+def test_every_option_of_every_command_has_a_help_text_and_the_exit_codes():
+    import argparse
+
+    from stepper_sim.cli import EXIT_CODES, build_parser
+
+    def parsers(p):
+        yield p
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                for sub in a.choices.values():
+                    yield from parsers(sub)
+
+    seen = 0
+    for p in parsers(build_parser()):
+        for a in p._actions:
+            if isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)):
+                continue
+            assert a.help and a.help != argparse.SUPPRESS, (p.prog, a.option_strings or a.dest)
+            seen += 1
+        assert p.format_help().rstrip().endswith(EXIT_CODES.splitlines()[-1]), p.prog
+    assert seen > 50
+    for code in ("0 ", "1 ", "2 ", "3 ", "130 "):
+        assert f"\n  {code}" in EXIT_CODES
+
+
+def test_version(capsys):
+    from stepper_sim.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.startswith("stepper 0.")

@@ -230,7 +230,9 @@ def test_overcurrent_trips_the_drive(tmp_path, mode):
         timeout=120,
         cwd=ROOT,
     )
-    assert r.returncode == 1
+    assert r.returncode == 3  # the drive tripped
+    err = [x for x in r.stderr.splitlines() if x.startswith("stepper: error:")]
+    assert len(err) == 1 and r.stderr.endswith(err[0] + "\n")  # the error in one line, last
     assert (
         "overcurrent at t = " in r.stderr
         and "i_a_A = " in r.stderr
@@ -284,7 +286,7 @@ def test_numerical_and_speed_faults_trip(tmp_path, values, fault):
         timeout=120,
         cwd=ROOT,
     )
-    assert r.returncode == 1 and fault in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 3 and fault in r.stderr and "Traceback" not in r.stderr
 
 
 def other_projects_bag(path):

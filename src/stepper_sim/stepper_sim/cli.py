@@ -1,12 +1,16 @@
 """``stepper``: run the graph, record, replay, analyse and compare.
 
-stepper run --config config/adaptive_learning_n15.yaml --duration 36 --bag bags/NAME [--mode ...]
-stepper analyze BAG [--window 32 36] [--plots DIR] [--json]
-stepper info BAG
-stepper replay BAG [--rate R] [--topics T ...] [--start S] [--end E]
-stepper compare [--out DIR]
-stepper sweep --config BASE.yaml --set position_controller.mu_q=0.5,1,2
-stepper bench
+  stepper run --config config/adaptive_learning_n15.yaml --duration 36 [--mode engine]
+  stepper analyze BAG [--window 32 36] [--plots DIR] [--json]
+  stepper info BAG
+  stepper replay BAG [--rate R] [--topics T ...] [--start S] [--end E]
+  stepper bag repair BAG
+  stepper compare [--out DIR]
+  stepper robustness [--variants FILE.yaml] [--scheduler tcp://HOST:PORT]
+  stepper sweep --config BASE.yaml --set position_controller.mu_q=0.5,1,2
+  stepper bench
+
+`stepper COMMAND --help` describes each command's options.
 """
 
 from __future__ import annotations
@@ -19,15 +23,41 @@ import sys
 from pathlib import Path
 
 from . import commands
-from .errors import BagError, ConfigError, Interrupted, ParameterError, RunError
+from .errors import (
+    TRIP_EXIT,
+    BagError,
+    ConfigError,
+    Interrupted,
+    ParameterError,
+    RunError,
+    TripError,
+)
 from .graph.modes import MODES
 
 DEFAULT_MOTOR = Path("config/motor.yaml")
 
 
+EXIT_CODES = """exit status:
+  0    done
+  1    the run, or a point of a study, failed (a node died, a stall, a bad bag)
+  2    bad input (an option, a parameter file, a variants file), nothing started
+  3    the drive tripped (overcurrent, overspeed, a non-finite state)
+  130  interrupted by Ctrl-C (143 SIGTERM, 129 SIGHUP): every child stopped, bag closed"""
+
+
 def _fail(text: str, status: int = 1) -> int:
-    print(f"stepper: error: {text}", file=sys.stderr)
+    """The error in one line on stderr; results stay on stdout."""
+    print("stepper: error: " + " ".join(str(text).split()), file=sys.stderr)
     return status
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("stepper_sim")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 MAX_DURATION_S = 1e6
@@ -125,9 +155,13 @@ def _add_run_args(r):
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand and option."""
     p = _Parser(
-        prog="stepper", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="stepper",
+        description=__doc__,
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    sub = p.add_subparsers(dest="command", required=True)
+    p.add_argument("--version", action="version", version=f"stepper {_version()}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     r = sub.add_parser("run", help="run the graph and record a bag")
     r.add_argument("--config", required=True, help="controller set, e.g. config/pi_baseline.yaml")
     _add_run_args(r)
@@ -170,7 +204,7 @@ def build_parser() -> argparse.ArgumentParser:
     an = sub.add_parser(
         "analyze", help="RMS of e_theta (21), per-trial RMS, current errors, from a bag"
     )
-    an.add_argument("bag")
+    an.add_argument("bag", help="the bag folder")
     an.add_argument(
         "--window",
         type=float,
@@ -195,11 +229,11 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser(
         "info", help="topics, types, counts, duration, controller set and parameters of a bag"
     )
-    i.add_argument("bag")
-    i.add_argument("--json", action="store_true")
+    i.add_argument("bag", help="the bag folder")
+    i.add_argument("--json", action="store_true", help="print it as JSON")
     i.set_defaults(func=commands.info)
     rp = sub.add_parser("replay", help="publish a bag's messages on their topics, /clock included")
-    rp.add_argument("bag")
+    rp.add_argument("bag", help="the bag folder")
     rp.add_argument(
         "--rate", type=float, default=1.0, help="times real time; 0: as fast as possible"
     )
@@ -232,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep = bsub.add_parser(
         "repair", help="recover every complete chunk of a bag whose recorder died"
     )
-    rep.add_argument("bag")
+    rep.add_argument("bag", help="the bag folder whose recorder died")
     rep.add_argument("--out", help="repaired bag folder (default BAG_repaired)")
     rep.set_defaults(func=commands.bag_repair)
     cp = sub.add_parser(
@@ -255,7 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(cp)
     cp.set_defaults(func=commands.compare_sets)
     rb = sub.add_parser(
-        "robustness", help="the paper's sets on plants changed by +/-30 %, controllers unchanged"
+        "robustness",
+        help="controller sets on perturbed plants (+/-30 %% cases or drawn variants), "
+        "controllers unchanged",
     )
     rb.add_argument("--out", default="out/robustness", help="report folder (default %(default)s)")
     rb.add_argument(
@@ -278,7 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_run_args(rb)
     rb.set_defaults(func=commands.robustness_study)
-    sw = sub.add_parser("sweep", help="a grid of parameter values in engine mode on all cores")
+    sw = sub.add_parser(
+        "sweep", help="a grid of parameter values in engine mode, on a Dask cluster"
+    )
     sw.add_argument("--config", required=True, help="the controller set every point starts from")
     sw.add_argument(
         "--set",
@@ -300,12 +338,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_args(sw)
     sw.set_defaults(func=commands.sweep_grid)
     b = sub.add_parser("bench", help="wall time and real-time factor of each mode (a benchmark)")
-    b.add_argument("--config", default="config/adaptive_learning_n15.yaml")
     b.add_argument(
-        "--modes", nargs="+", default=["engine-no-bag", "engine", "composed", "processes"]
+        "--config",
+        default="config/adaptive_learning_n15.yaml",
+        help="controller set (default %(default)s)",
+    )
+    b.add_argument(
+        "--modes",
+        nargs="+",
+        default=["engine-no-bag", "engine", "composed", "processes"],
+        help="modes to time (default: %(default)s)",
     )
     _add_run_args(b)
     b.set_defaults(func=commands.bench_modes)
+    for parser in [*sub.choices.values(), *bsub.choices.values()]:
+        parser.epilog = EXIT_CODES
+        parser.formatter_class = argparse.RawDescriptionHelpFormatter
     return p
 
 
@@ -319,7 +367,7 @@ def _on_signal(signum, _frame):
 def main(argv=None) -> int:
     """Parse the arguments and run the subcommand; errors in one line on stderr.
 
-    Exit status: 0 done, 1 the run failed, 2 bad input, 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP.
+    Exit status: :data:`EXIT_CODES`.
     """
     a = build_parser().parse_args(argv)
     for s in (signal.SIGTERM, signal.SIGHUP):
@@ -328,6 +376,8 @@ def main(argv=None) -> int:
         return a.func(a)
     except (ConfigError, ParameterError, commands.UsageError) as exc:
         return _fail(str(exc), 2)
+    except TripError as exc:
+        return _fail(str(exc), TRIP_EXIT)
     except (RunError, BagError) as exc:
         return _fail(str(exc), 1)
     except KeyboardInterrupt as exc:

@@ -7,7 +7,19 @@ from __future__ import annotations
 
 from stepper_interfaces.params import ParameterError
 
-__all__ = ["ParameterError", "ConfigError", "RunError", "BagError", "PlantTrip", "Interrupted"]
+__all__ = [
+    "ParameterError",
+    "ConfigError",
+    "RunError",
+    "TripError",
+    "TRIP_EXIT",
+    "BagError",
+    "PlantTrip",
+    "Interrupted",
+]
+
+TRIP_EXIT = 3
+"""The exit status of a run the drive tripped (the plant node's and ``stepper``'s)."""
 
 
 class ConfigError(ValueError):
@@ -16,6 +28,10 @@ class ConfigError(ValueError):
 
 class RunError(RuntimeError):
     """A run that did not complete; the message says which node and why."""
+
+
+class TripError(RunError):
+    """A run the drive tripped: the message gives the fault, the time and the values."""
 
 
 class BagError(ValueError):

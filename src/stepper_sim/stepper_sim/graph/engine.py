@@ -32,7 +32,7 @@ from stepper_control.laws import compiled_for
 from stepper_interfaces import contract as c
 
 from ..config import validate_section
-from ..errors import RunError
+from ..errors import TripError
 from ..model.plant import (
     SensorNoise,
     plant_advance,
@@ -199,7 +199,7 @@ def run_engine(
     ``sinks`` (:class:`~stepper_sim.analysis.metrics.Figures`,
     :class:`~stepper_sim.analysis.plots.Trace`, :class:`Columns`) has ``add(cols)`` fed
     the :func:`columns` of each chunk; ``progress(steps done)`` is called after each.
-    Returns the steps run. A drive trip raises :class:`~stepper_sim.errors.RunError`
+    Returns the steps run. A drive trip raises :class:`~stepper_sim.errors.TripError`
     (after the fault is recorded).
     """
     writer = None
@@ -225,7 +225,7 @@ def run_engine(
         if writer is not None:
             writer.close(trip)
     if trip is not None:
-        raise RunError(f"{c.PLANT} stopped the run: {trip}")
+        raise TripError(f"{c.PLANT} stopped the run: {trip}")
     return done
 
 

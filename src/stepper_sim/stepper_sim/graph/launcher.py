@@ -30,7 +30,7 @@ import yaml
 from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import spin_until
 
-from ..errors import RunError
+from ..errors import TRIP_EXIT, RunError, TripError
 from .engine import warm
 
 EXECUTABLES = {
@@ -111,12 +111,14 @@ class Child:
     log: Path
     lines: list = field(default_factory=list)
 
-    def tail(self, n=8) -> str:
+    def tail(self) -> str:
+        """The last line of its output."""
         try:
             text = self.log.read_text(errors="replace").strip().splitlines()
         except OSError:
             text = []
-        return "\n".join("    " + line for line in (text + self.lines)[-n:])
+        lines = [x.strip() for x in text + self.lines if x.strip()]
+        return lines[-1] if lines else "(no output)"
 
 
 def _last_error(ch: Child) -> str:
@@ -313,7 +315,7 @@ def _run_processes(
                 if ch.name == c.PLANT and rc == 0:
                     continue
                 if ch.name == c.PLANT:
-                    raise RunError(
+                    raise (TripError if rc == TRIP_EXIT else RunError)(
                         f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}"
                     )
                 if ch.name == c.RECORDER:
@@ -325,7 +327,7 @@ def _run_processes(
                 how = "stopped (exit status 0)" if rc == 0 else f"died (exit status {rc})"
                 raise RunError(
                     f"node {ch.name} {how} at t = {state['sim_t']:.3f} s "
-                    f"simulated; its last output:\n{ch.tail()}"
+                    f"simulated; its last output: {ch.tail()}"
                 )
             rec = children[0]
             if rec.proc.poll() == 0 and state["closed"]:
@@ -338,6 +340,12 @@ def _run_processes(
             if progress:
                 progress(state["sim_t"])
         return run_summary(t0, duration_s, domain, "\n".join(children[0].lines))
+    except RunError as exc:
+        stop_all(children)
+        logs = Path(bag).with_name(Path(bag).name + ".logs")
+        shutil.rmtree(logs, ignore_errors=True)
+        shutil.copytree(run_file.parent, logs, ignore=shutil.ignore_patterns("*.yaml", "*.json"))
+        raise type(exc)(f"{exc}; every node's log: {logs}") from None
     finally:
         stop_all(children)
 
@@ -414,7 +422,8 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
             spin_until(ex, finished)  # returns when finished, or every 50 ms while idle
             now = time.monotonic()
             if plant.done and plant.exit_status:
-                raise RunError(f"{c.PLANT} stopped the run: {plant.error_text}")
+                err = TripError if plant.exit_status == TRIP_EXIT else RunError
+                raise err(f"{c.PLANT} stopped the run: {plant.error_text}")
             if recorder.sim_t != last_t:
                 last_t, changed = recorder.sim_t, now
             elif now - changed > stall_timeout_s:

@@ -25,7 +25,7 @@ from stepper_interfaces.node_utils import (
     subscribe_raw,
 )
 from stepper_interfaces.params import ParamSpec, declare
-from stepper_sim.errors import PlantTrip
+from stepper_sim.errors import TRIP_EXIT, PlantTrip
 from stepper_sim.model.plant import PLANT_PARAMS, MotorPlant
 
 RUN_PARAMS = (
@@ -152,7 +152,7 @@ class MotorPlantNode(Finishable, Node):
         )
         self.fault_pub.wait_for_all_acked(Duration(seconds=5.0))
         self.fail(str(trip))
-        self.exit_status = 3
+        self.exit_status = TRIP_EXIT
 
     def finish(self):
         for pub, _ in self.pubs.values():

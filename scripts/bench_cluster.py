@@ -1,0 +1,64 @@
+#!/usr/bin/env python3
+"""Benchmark (not a test): a 64-point study on a Dask LocalCluster with 1 and 2 workers.
+
+64 plants of config/robustness/uniform_30.yaml (63 drawn and the nominal one) x 36 s of
+the adaptive N = 15 set, with the figures of each point, no bags. Prints the wall time
+of each study (cluster start-up included) against the targets:
+
+* 2 workers at least 1.7x faster than 1 worker;
+* each within 15 % of 64 x the single-run time / workers (the single run: one point
+  in this process, the median of 3, compiled code loaded).
+
+Usage: bench_cluster.py [POINTS]
+"""
+
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main():
+    from stepper_sim.config import load_param_file
+    from stepper_sim.studies.jobs import make_job, run_jobs, run_one
+    from stepper_sim.studies.robustness import SCALED, _overrides, draw, load_variants
+
+    points = int(sys.argv[1]) if len(sys.argv) > 1 else 64
+    cfg, motor = ROOT / "config/adaptive_learning_n15.yaml", ROOT / "config/motor.yaml"
+    spec = load_variants(ROOT / "config/robustness/uniform_30.yaml")
+    spec["samples"] = points - 1
+    nominal = load_param_file(motor)["motor_plant"]
+    vary = {k: v["parameters"] for k, v in spec["vary"].items()} or SCALED
+    jobs = [
+        make_job(name, cfg, motor, "engine", 36.0, None, _overrides(nominal, vary, f))
+        for name, f in draw(spec).items()
+    ]
+    run_one(jobs[0])  # compiled code loaded
+    single = []
+    for job in jobs[:3]:
+        t = time.monotonic()
+        run_one(job)
+        single.append(time.monotonic() - t)
+    one = statistics.median(single)
+    print(f"single run (36 s simulated, figures): {one:.3f} s (median of {single})")
+    wall = {}
+    for workers in (1, 2):
+        with tempfile.TemporaryDirectory() as d:
+            t = time.monotonic()
+            res = run_jobs(jobs, workers, out=Path(d), keep_going=True)
+            wall[workers] = time.monotonic() - t
+        failed = sum("error" in r for r in res.values())
+        ideal = len(jobs) * one / workers
+        print(
+            f"{workers} worker(s): {len(jobs)} points in {wall[workers]:.1f} s, "
+            f"{wall[workers] / ideal:.3f}x of {len(jobs)} x single / workers = {ideal:.1f} s "
+            f"(target <= 1.15), {failed} failed"
+        )
+    print(f"speed-up 2 workers / 1 worker: {wall[1] / wall[2]:.2f}x (target >= 1.7)")
+
+
+if __name__ == "__main__":
+    main()
