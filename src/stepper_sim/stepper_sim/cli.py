@@ -349,6 +349,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=["engine-no-bag", "engine", "composed", "processes"],
         help="modes to time (default: %(default)s)",
     )
+    b.add_argument(
+        "--floor",
+        action="store_true",
+        help="also time the bare ring of the same topology (same topics, sizes, QoS, "
+        "executor; no computation) in each graph mode, and print the ratios",
+    )
     _add_run_args(b)
     b.set_defaults(func=commands.bench_modes)
     for parser in [*sub.choices.values(), *bsub.choices.values()]:

@@ -90,6 +90,11 @@ def run(a) -> int:
     print(
         f"done: {a.duration:g} s simulated in {summary['wall_s']:.1f} s wall "
         f"(real-time factor {summary['real_time_factor']:.2f})"
+        + (
+            f", step 0 at {summary['step0_after_command_s']:.2f} s from the command"
+            if summary["step0_after_command_s"] is not None
+            else ""
+        )
         + (f", ROS_DOMAIN_ID {summary['domain_id']}" if summary["domain_id"] else "")
     )
     if summary["recorder"]:
@@ -224,5 +229,5 @@ def sweep_grid(a) -> int:
 
 def bench_modes(a) -> int:
     """``stepper bench``: wall time of each mode."""
-    bench(a.config, a.motor, a.duration, a.modes)
+    bench(a.config, a.motor, a.duration, a.modes, floor=a.floor)
     return 0

@@ -21,7 +21,7 @@ import numpy as np
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 
-__all__ = ["BagWriter", "RunBag"]
+__all__ = ["BagWriter", "RunBag", "step_payloads"]
 
 
 def _qos_profile():
@@ -252,6 +252,24 @@ def _fault_bytes(t_ns, trip) -> bytes:
     return serialize_message(c.fault_message(t_ns, trip.fault, str(trip), trip.values))
 
 
+def step_payloads(t_ns, M, P, C, T) -> list:
+    """The CDR payloads of the steps stamped ``t_ns`` as the node graph publishes them:
+    (topic name, (steps, length) uint8 rows) in the order of a step. ``M``: rows of
+    (encoder angle, i_a, i_b measured, theta_hat, omega_hat); ``P``, ``C``, ``T``: the
+    values of the position and current controller layouts and of the true state."""
+    codec = cdr.CODECS
+    enc, speed = cdr.JointStateCodec(False), cdr.JointStateCodec(True)
+    return [
+        (c.ENCODER.name, enc.encode_rows(t_ns, M[:, 0])),
+        (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t_ns, M[:, 1:3])),
+        (c.CLOCK.name, cdr.encode_clock_rows(t_ns)),
+        (c.TRUE_STATE.name, codec[c.TRUE_STATE.name].encode_rows(t_ns, T)),
+        (c.SPEED_ESTIMATE.name, speed.encode_rows(t_ns, M[:, 3], M[:, 4])),
+        (c.POSITION_OUTPUT.name, codec[c.POSITION_OUTPUT.name].encode_rows(t_ns, P)),
+        (c.CURRENT_OUTPUT.name, codec[c.CURRENT_OUTPUT.name].encode_rows(t_ns, C)),
+    ]
+
+
 class RunBag:
     """The bag of an engine run, written chunk by chunk of its per-step rows as they come:
     the topics, stamps, payloads and per-step order the node graph records.
@@ -267,23 +285,11 @@ class RunBag:
         self.steps = 0
 
     def add(self, step0, M, P, C, T):
-        codec = cdr.CODECS
-        enc, speed = cdr.JointStateCodec(False), cdr.JointStateCodec(True)
-
         def t_of(a, b):
             return np.arange(step0 + a, step0 + b, dtype=np.int64) * c.SAMPLE_TIME_NS
 
         def rows(a, b):
-            t = t_of(a, b)
-            return [
-                (c.ENCODER.name, enc.encode_rows(t, M[a:b, 0])),
-                (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t, M[a:b, 1:3])),
-                (c.CLOCK.name, cdr.encode_clock_rows(t)),
-                (c.TRUE_STATE.name, codec[c.TRUE_STATE.name].encode_rows(t, T[a:b])),
-                (c.SPEED_ESTIMATE.name, speed.encode_rows(t, M[a:b, 3], M[a:b, 4])),
-                (c.POSITION_OUTPUT.name, codec[c.POSITION_OUTPUT.name].encode_rows(t, P[a:b])),
-                (c.CURRENT_OUTPUT.name, codec[c.CURRENT_OUTPUT.name].encode_rows(t, C[a:b])),
-            ]
+            return step_payloads(t_of(a, b), M[a:b], P[a:b], C[a:b], T[a:b])
 
         self.writer.write_steps(len(P), rows, t_of)
         self.steps = step0 + len(P)

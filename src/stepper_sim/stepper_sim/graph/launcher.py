@@ -131,16 +131,32 @@ def _last_error(ch: Child) -> str:
     return errors[-1] if errors else ch.tail()
 
 
-def run_summary(t0: float, duration_s: float, domain=None, recorder: str = "") -> dict:
+def since_command_s() -> float:
+    """Wall seconds since this process started (the command, interpreter start-up and
+    imports included), from /proc."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    start = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19]) / ticks
+    return float(Path("/proc/uptime").read_text().split()[0]) - start
+
+
+def run_summary(
+    t0: float, duration_s: float, domain=None, recorder: str = "", step0=None, last=None
+) -> dict:
     """What a run returns: wall time since ``t0`` (monotonic), real-time factor, domain, the
-    recorder's last words."""
-    wall = time.monotonic() - t0
+    recorder's last words, and when step 0 was recorded (``step0``, monotonic): in wall
+    seconds since ``t0`` and since the command started (:func:`since_command_s`); and when
+    the recorder reported its last step (``last``, monotonic), since ``t0``."""
+    now = time.monotonic()
+    wall = now - t0
     return {
         "wall_s": wall,
         "simulated_s": duration_s,
         "real_time_factor": duration_s / wall,
         "domain_id": domain,
         "recorder": recorder,
+        "to_step0_s": step0 - t0 if step0 is not None else None,
+        "step0_after_command_s": since_command_s() - (now - step0) if step0 is not None else None,
+        "to_last_step_s": last - t0 if last is not None else None,
     }
 
 
@@ -268,13 +284,16 @@ def _run_processes(
 ) -> dict:
     children: list[Child] = []
     t0 = time.monotonic()
-    state = {"sim_t": 0.0, "changed": t0, "closed": False}
+    state = {"sim_t": 0.0, "changed": t0, "closed": False, "step0": None, "last": None}
 
     def read_recorder(ch: Child):
         for line in ch.proc.stdout:
             line = line.rstrip()
             if line.startswith("progress "):
                 state["sim_t"] = float(line.split()[1])
+                state["last"] = time.monotonic()
+                if state["step0"] is None:
+                    state["step0"] = state["last"]
                 state["changed"] = time.monotonic()
             elif line.startswith("closed "):
                 state["closed"] = True
@@ -339,7 +358,9 @@ def _run_processes(
                 )
             if progress:
                 progress(state["sim_t"])
-        return run_summary(t0, duration_s, domain, "\n".join(children[0].lines))
+        return run_summary(
+            t0, duration_s, domain, "\n".join(children[0].lines), state["step0"], state["last"]
+        )
     except RunError as exc:
         stop_all(children)
         logs = Path(bag).with_name(Path(bag).name + ".logs")
@@ -410,7 +431,14 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
             nodes.append(cls())
         recorder, plant = nodes[0], nodes[-1]
         closed = []
-        recorder.on_progress = progress or (lambda _t: None)
+        step0 = []
+
+        def on_progress(t_sim):  # called by the recorder as the run goes
+            step0.append(time.monotonic())
+            if progress:
+                progress(t_sim)
+
+        recorder.on_progress = on_progress
         recorder.on_closed = closed.append
         finished = Future()  # the recorder closed the bag, or the plant stopped
         recorder.finished = plant.finished = finished
@@ -431,7 +459,14 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
                     f"run stalled at t = {recorder.sim_t:.3f} s simulated: no progress for "
                     f"{stall_timeout_s:.0f} s of wall time"
                 )
-        return run_summary(t0, duration_s, domain, "\n".join(closed))
+        return run_summary(
+            t0,
+            duration_s,
+            domain,
+            "\n".join(closed),
+            step0[0] if step0 else None,
+            step0[-1] if step0 else None,
+        )
     finally:
         for n in reversed(nodes):  # the recorder last: it closes the bag
             n.destroy_node()

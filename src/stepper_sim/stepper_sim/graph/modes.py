@@ -82,7 +82,7 @@ def execute(
             sinks=(fig, *extra),
             progress=(lambda k: progress(k * c.SAMPLE_TIME_S)) if progress else None,
         )
-        summary, r = run_summary(t0, duration), fig.result()
+        summary, r = run_summary(t0, duration, step0=t0), fig.result()
         r["controller_set"] = Path(config).stem
     else:
         files = {c.PLANT: Path(motor)}

@@ -20,6 +20,7 @@ from ..config import load_run
 from ..graph.engine import collect_steps
 from ..graph.modes import execute
 from ..model.plant import MotorPlant
+from .floor import run_ring
 
 __all__ = ["block_costs", "bench"]
 
@@ -58,11 +59,14 @@ def block_costs(config, motor, steps=4000) -> dict:
     return cost
 
 
-def bench(config, motor, duration, modes, echo=print):
+def bench(config, motor, duration, modes, echo=print, floor=False):
     """Time one run of ``config`` in each of ``modes`` (``engine-no-bag``, ``engine``,
-    ``composed``, ``processes``) and print the table and each block's cost."""
+    ``composed``, ``processes``) and print the table and each block's cost; with ``floor``
+    also the bare ring of the same topology (:mod:`.floor`) in each graph mode, and the
+    ratios of the graph to it."""
     params = load_run(config, motor)
     rows = []
+    ring = {}
     with tempfile.TemporaryDirectory() as d:
         for mode in modes:
             bag = None if mode == "engine-no-bag" else Path(d) / mode
@@ -78,6 +82,8 @@ def bench(config, motor, duration, modes, echo=print):
             rows.append(
                 (mode, Path(config).stem, duration, summary["wall_s"], summary["real_time_factor"])
             )
+            if floor and mode in ("composed", "processes"):
+                ring[mode] = (summary, run_ring(mode, round(duration / c.SAMPLE_TIME_S) + 1))
             if echo:
                 echo(
                     f"{mode:14s} {Path(config).stem:28s} {duration:8g} s "
@@ -87,6 +93,23 @@ def bench(config, motor, duration, modes, echo=print):
         echo(f"\n{'mode':14s} {'controller set':28s} {'sim [s]':>8s} {'wall [s]':>9s} {'RTF':>8s}")
         for r in rows:
             echo(f"{r[0]:14s} {r[1]:28s} {r[2]:8g} {r[3]:9.2f} {r[4]:8.2f}")
+        if ring:
+            echo(
+                f"\n{'graph mode':12s} {'graph [s]':>10s} {'ring [s]':>9s} {'ratio':>6s}   "
+                f"{'to step 0: graph [s]':>20s} {'ring [s]':>9s}"
+            )
+        for mode, (summary, r) in ring.items():
+            graph_s = summary["to_last_step_s"] - summary["to_step0_s"]
+            ring_s = r["wall_s"] - r["startup_s"]
+            echo(
+                f"{mode:12s} {graph_s:10.2f} {ring_s:9.2f} {graph_s / ring_s:6.2f}   "
+                f"{summary['to_step0_s']:20.2f} {r['startup_s']:9.2f}"
+            )
+        if ring:
+            echo(
+                "(steps from step 0 to the last message recorded; start-up from the start of "
+                "the node processes, or of the nodes in this process, to step 0)"
+            )
         echo("\nper-step cost of each block as a node calls it [us]:")
         for k, v in block_costs(config, motor).items():
             echo(f"  {k:22s} {v:9.1f}")

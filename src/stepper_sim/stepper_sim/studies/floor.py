@@ -1,0 +1,197 @@
+"""The transport floor of the node graph: a bare ring of the same topology.
+
+Five nodes with the names, topics, types, payload sizes and QoS of the graph
+(:mod:`stepper_interfaces.contract`), the same raw publish and subscribe, the
+same start-up wait (:class:`~stepper_interfaces.node_utils.StartupGate`) and
+the same EventsExecutor spin, and no computation: each node publishes its
+outputs (fixed payloads of the real sizes) once every input of a step has
+come, the plant steps on each current-controller output, and the recorder
+only counts. What the real graph takes beyond this ring is the project's own
+cost; ``stepper bench --floor`` prints both, run in the same command.
+
+Run one ring node: ``python -m stepper_sim.studies.floor NODE STEPS``.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from stepper_interfaces import contract as c
+
+__all__ = ["ring_payloads", "run_ring"]
+
+
+def ring_payloads() -> dict[str, bytes]:
+    """One payload of each per-step topic, of its real size (all values zero)."""
+    from ..bags.writer import step_payloads
+
+    zeros = lambda n: np.zeros((1, n))  # noqa: E731
+    rows = step_payloads(
+        np.zeros(1, dtype=np.int64),
+        zeros(5),
+        zeros(c.POSITION_OUTPUT_LAYOUT.size - 2),
+        zeros(c.CURRENT_OUTPUT_LAYOUT.size - 2),
+        zeros(c.TRUE_STATE_LAYOUT.size - 2),
+    )
+    return {name: pay[0].tobytes() for name, pay in rows}
+
+
+def _ring_node(name: str, steps: int, marks: dict):
+    from rclpy.node import Node
+
+    from stepper_interfaces.node_utils import (
+        Finishable,
+        StartupGate,
+        make_publishers,
+        raw_publish,
+        subscribe_raw,
+    )
+
+    per_step = [t for t in c.TOPICS if t.per_step]
+    payload = ring_payloads()
+
+    class RingNode(Finishable, Node):
+        def __init__(self):
+            super().__init__(name)
+            if name == c.RECORDER:
+                inputs, outputs = per_step, []
+            else:
+                inputs = [t for t in per_step if name in t.consumers]
+                outputs = [t for t in per_step if t.producer == name]
+            pubs = make_publishers(self, outputs)
+            self.gate = StartupGate(self, pubs, 60.0)
+            self.out = [(raw_publish(p), payload[n]) for n, (p, _) in pubs.items()]
+            self.need = {t.name: 0 for t in inputs}
+            self.k = 0  # steps published (the plant: the step it is at)
+            self.subs = [
+                subscribe_raw(self, t, lambda raw, n=t.name: self.on_input(n)) for t in inputs
+            ]
+            if name == c.PLANT:
+                self.timer = self.create_timer(0.001, self.start)
+
+        def start(self):
+            self.timer.cancel()
+            if self.k == 0:
+                self.publish()
+
+        def publish(self):
+            if not self.gate.open:
+                self.gate.wait()
+            if self.k == 0:
+                marks["step0"] = time.time()
+            for pub, raw in self.out:
+                pub(raw)
+            self.k += 1
+            if name != c.PLANT and self.k >= steps:
+                self.done = True
+
+        def on_input(self, topic):
+            need = self.need
+            need[topic] += 1
+            if name == c.PLANT:
+                if self.k < steps:
+                    self.publish()
+                else:
+                    self.done = True
+            elif name == c.RECORDER:
+                if all(v >= steps for v in need.values()):
+                    marks["end"] = time.time()
+                    self.done = True
+            elif all(v > self.k for v in need.values()):
+                self.publish()
+
+    return RingNode()
+
+
+def _spin(nodes):
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
+
+    from stepper_interfaces.node_utils import spin_until
+
+    finished = Future()
+    ex = EventsExecutor()
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        while not all(n.done for n in nodes) and rclpy.ok():
+            spin_until(ex, finished)
+    finally:
+        for n in nodes:
+            n.destroy_node()
+
+
+def run_ring(mode: str, steps: int, localhost_only: bool = True) -> dict:
+    """The bare ring for ``steps`` steps in ``mode`` (``processes`` or ``composed``): wall
+    seconds from the start (of the processes, or of the nodes here) to step 0 and to the
+    recorder's last message."""
+    from ..graph.launcher import DomainLease, ros_env
+
+    lease = DomainLease()
+    env = ros_env(lease.domain_id, localhost_only)
+    t0 = time.time()
+    try:
+        if mode == "processes":
+            procs = [
+                subprocess.Popen(
+                    [sys.executable, "-m", __name__, node, str(steps)],
+                    env=env,
+                    stdout=subprocess.PIPE,
+                    text=True,
+                )
+                for node in (c.RECORDER, *c.CONTROL_NODES, c.PLANT)
+            ]
+            marks = {}
+            try:
+                for p in procs:
+                    out, _ = p.communicate(timeout=3600)
+                    for line in out.split():
+                        key, _, value = line.partition("=")
+                        marks[key] = float(value)
+            finally:
+                for p in procs:
+                    if p.poll() is None:
+                        p.kill()
+                        p.wait()
+        else:
+            import rclpy
+
+            old = dict(os.environ)
+            os.environ.update(env)
+            marks = {}
+            rclpy.init()
+            try:
+                nodes = [
+                    _ring_node(n, steps, marks) for n in (c.RECORDER, *c.CONTROL_NODES, c.PLANT)
+                ]
+                _spin(nodes)
+            finally:
+                rclpy.shutdown()
+                os.environ.clear()
+                os.environ.update(old)
+    finally:
+        lease.release()
+    return {"startup_s": marks["step0"] - t0, "wall_s": marks["end"] - t0, "steps": steps}
+
+
+def _main(argv):
+    import rclpy
+
+    name, steps = argv[0], int(argv[1])
+    marks = {}
+    rclpy.init()
+    try:
+        _spin([_ring_node(name, steps, marks)])
+    finally:
+        rclpy.shutdown()
+    print(" ".join(f"{k}={v!r}" for k, v in marks.items()), flush=True)
+
+
+if __name__ == "__main__":
+    _main(sys.argv[1:])
