@@ -5,7 +5,7 @@ STAMP := $(VENV)/.installed
 PKGS := src/stepper_interfaces src/stepper_control src/stepper_sim
 SETUP := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg)
 
-.PHONY: run paper test bench clean
+.PHONY: run paper test test-fast bench clean
 
 $(STAMP): requirements.txt $(SETUP)
 	test -x $(PY) || python3 -m venv $(VENV)
@@ -25,6 +25,9 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check src tests scripts
 	$(VENV)/bin/ruff format --check -q src tests scripts
 	$(PY) -m pytest -q tests
+
+test-fast: $(STAMP)    # the unit and loop tiers (pytest.ini): a minute, no DDS graph
+	$(PY) -m pytest -q -m "unit or loop" tests
 
 bench: $(STAMP)
 	$(PY) scripts/bench_run.py

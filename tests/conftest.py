@@ -12,6 +12,47 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 
+TIERS = {
+    "test_cdr": "unit",
+    "test_contract_and_params": "unit",
+    "test_equations": "unit",
+    "test_learning": "unit",
+    "test_plant": "unit",
+    "test_speed_filter": "unit",
+    "test_closed_loop": "loop",
+    "test_plain_python": "loop",
+    "test_studies": "loop",
+    "test_end_to_end": "graph",
+    "test_faults": "graph",
+    "test_modes_and_replay": "graph",
+    "test_by_hand": "graph",
+    "test_custom_law": "graph",
+}
+"""The tier of each test module (pytest.ini); a test marked itself keeps its own."""
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if not any(item.get_closest_marker(name) for name in ("unit", "loop", "graph")):
+            item.add_marker(getattr(pytest.mark, TIERS[item.module.__name__]))
+
+
+@pytest.fixture(autouse=True)
+def _stop_what_the_test_started(monkeypatch):
+    """Every process a test starts (subprocess.Popen, directly or through a library), and
+    what each started, is stopped by PID when the test ends, pass or fail."""
+    started = []
+    real_init = subprocess.Popen.__init__
+
+    def init(self, *args, **kwargs):
+        real_init(self, *args, **kwargs)
+        started.append(self)
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", init)
+    yield
+    stop_tree([p for p in started if p.poll() is None])
+
 
 @pytest.fixture
 def ros_env():

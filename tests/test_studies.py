@@ -132,6 +132,7 @@ def _rms(doc):
     }
 
 
+@pytest.mark.graph
 def test_a_study_on_a_real_cluster_equals_the_local_cluster_and_single_runs(
     tmp_path, dask_cluster
 ):
