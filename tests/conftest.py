@@ -109,12 +109,13 @@ def descendants(pid: int) -> list[int]:
     return out
 
 
-def _alive(pid: int) -> bool:
+def running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (not gone, not a zombie waiting to be reaped)."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
         return False
-    return _parents().get(pid) is not None  # a zombie reaped by now is gone
+    return state not in ("Z", "X")
 
 
 def stop_tree(procs, grace_s: float = 10.0):
@@ -135,10 +136,10 @@ def stop_tree(procs, grace_s: float = 10.0):
             p.wait(max(0.1, end - time.monotonic()))
         except subprocess.TimeoutExpired:
             pass
-    while time.monotonic() < end and any(_alive(pid) for pid in pids):
+    while time.monotonic() < end and any(running(pid) for pid in pids):
         time.sleep(0.05)
     for pid in pids:
-        if _alive(pid):
+        if running(pid):
             os.kill(pid, signal.SIGKILL)
     for p in procs:
         if p.poll() is None:

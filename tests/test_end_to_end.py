@@ -1,9 +1,10 @@
 """The real nodes as processes over real DDS: 2 s of simulated time, recorded and checked."""
 
 import json
-import os
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -23,30 +24,35 @@ def stepper(*args, timeout=300):
     )
 
 
-def project_processes(marker: str):
-    """Live processes whose command line mentions ``marker``."""
-    from stepper_sim.graph.launcher import processes
-
-    return processes(lambda pid, ppid, cmd: marker in cmd and pid != os.getpid())
-
-
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
+    """A 2 s run as processes; every node it started was seen while it ran, and none is
+    left when it ends."""
+    from conftest import descendants, running
+
     path = tmp_path_factory.mktemp("e2e") / "pi_2s"
-    r = stepper(
-        "run",
-        "--config",
-        str(CONFIG / "pi_baseline.yaml"),
-        "--motor",
-        str(CONFIG / "motor.yaml"),
-        "--duration",
-        str(DURATION),
-        "--bag",
-        str(path),
+    exe = Path(sys.executable).parent / "stepper"
+    cmd = [exe, "run", "--config", CONFIG / "pi_baseline.yaml", "--motor", CONFIG / "motor.yaml"]
+    proc = subprocess.Popen(
+        [str(x) for x in cmd + ["--duration", str(DURATION), "--bag", path]],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
     )
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "real-time factor" in r.stdout
-    assert not project_processes(str(path))  # every node stopped
+    seen = set()
+    out = []
+    reader = threading.Thread(target=lambda: out.append(proc.communicate(timeout=300)))
+    reader.start()
+    while proc.poll() is None:
+        seen.update(descendants(proc.pid))
+        time.sleep(0.05)
+    reader.join()
+    stdout, stderr = out[0]
+    assert proc.returncode == 0, stdout + stderr
+    assert "real-time factor" in stdout
+    assert len(seen) >= 5  # the four nodes and the recorder
+    assert not [p for p in seen if running(p)]  # every node stopped
     return path
 
 

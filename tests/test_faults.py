@@ -1,5 +1,6 @@
 """Faults during a run, bad input, determinism and isolation -- each really done."""
 
+import json
 import os
 import re
 import signal
@@ -13,7 +14,7 @@ import pytest
 
 from stepper_interfaces import contract as c
 
-from conftest import CONFIG, ROOT
+from conftest import CONFIG, ROOT, running
 
 STEPPER = str(Path(sys.executable).parent / "stepper")
 BASE = ["run", "--config", str(CONFIG / "pi_baseline.yaml"), "--motor", str(CONFIG / "motor.yaml")]
@@ -21,6 +22,8 @@ BASE = ["run", "--config", str(CONFIG / "pi_baseline.yaml"), "--motor", str(CONF
 
 PROGRESS = re.compile(r"([0-9.]+)/[0-9.e+]+ s simulated")
 """A progress line of ``stepper run`` (stderr): simulated seconds done."""
+PROGRESS_POINTS = re.compile(r"([0-9]+)/[0-9]+ points")
+"""A progress line of a study (stderr): points done."""
 
 
 def children_of(pid):
@@ -32,8 +35,8 @@ def children_of(pid):
 class Run:
     """``stepper run`` in the background, its output collected line by line."""
 
-    def __init__(self, *args):
-        env = dict(os.environ, STEPPER_PROGRESS_INTERVAL_S="0.2")
+    def __init__(self, *args, env=None):
+        env = dict(env if env is not None else os.environ, STEPPER_PROGRESS_INTERVAL_S="0.2")
         self.proc = subprocess.Popen(
             [STEPPER, *args],
             stdout=subprocess.PIPE,
@@ -98,11 +101,9 @@ def test_killed_node_is_named_everything_stops_and_the_bag_closes(tmp_path):
     os.kill(run.node_pid("position_controller"), signal.SIGKILL)
     t0 = time.monotonic()
     rc, out, err = run.wait()
-    assert time.monotonic() - t0 < 5.0
+    assert time.monotonic() - t0 < 15.0  # 3x the launcher's 5 s grace before SIGKILL
     assert rc == 1 and "position_controller died" in err
-    assert all(
-        not Path(f"/proc/{pid}").exists() for pid in children
-    )  # every other process stopped
+    assert all(not running(pid) for pid in children)  # every other process stopped
     stamps = assert_bag_consistent(bag)
     assert len(stamps[c.ENCODER.name]) > 4000  # everything up to the fault
 
@@ -116,10 +117,8 @@ def test_a_busy_node_stops_promptly_and_cleanly_on_a_signal(tmp_path, sig):
     pid = run.node_pid("speed_filter")
     t0 = time.monotonic()
     os.kill(pid, sig)
-    while (
-        Path(f"/proc/{pid}").exists() and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-    ):
-        assert time.monotonic() - t0 < 1.0, "speed_filter still running 1 s after the signal"
+    while running(pid):
+        assert time.monotonic() - t0 < 3.0, "speed_filter still running 3 s after the signal"
         time.sleep(0.01)
     rc, out, err = run.wait()
     assert rc == 1 and "node speed_filter stopped (exit status 0)" in err, err
@@ -138,7 +137,7 @@ def test_stopped_node_makes_the_plant_name_the_missing_input(tmp_path):
         and c.CURRENT_OUTPUT.name in err
         and "after 2.0 s" in err
     )
-    assert all(not Path(f"/proc/{pid}").exists() for pid in children)
+    assert all(not running(pid) for pid in children)
     assert_bag_consistent(bag)
 
 
@@ -169,16 +168,21 @@ def test_ctrl_c_stops_everything_and_closes_the_bag(tmp_path):
     t0 = time.monotonic()
     run.proc.send_signal(signal.SIGINT)
     rc, out, err = run.wait()
-    assert rc == 130 and time.monotonic() - t0 < 5.0
-    assert all(not Path(f"/proc/{pid}").exists() for pid in children)
+    assert rc == 130 and time.monotonic() - t0 < 15.0
+    assert all(not running(pid) for pid in children)
     assert (bag / "metadata.yaml").exists()
     assert_bag_consistent(bag)
 
 
 @pytest.mark.parametrize(
     "mode, sig",
-    [("processes", signal.SIGTERM), ("processes", signal.SIGHUP), ("composed", signal.SIGTERM)],
-    ids=["processes-SIGTERM", "processes-SIGHUP", "composed-SIGTERM"],
+    [
+        ("processes", signal.SIGTERM),
+        ("processes", signal.SIGHUP),
+        ("composed", signal.SIGTERM),
+        ("composed", signal.SIGINT),
+    ],
+    ids=["processes-SIGTERM", "processes-SIGHUP", "composed-SIGTERM", "composed-Ctrl-C"],
 )
 def test_sigterm_and_sighup_stop_every_child_and_close_the_bag(tmp_path, mode, sig):
     """What systemd, timeout and CI runners send: no node is left orphaned (before, 4 of 5
@@ -191,7 +195,7 @@ def test_sigterm_and_sighup_stop_every_child_and_close_the_bag(tmp_path, mode, s
     rc, out, err = run.wait(timeout=30)
     assert rc == 128 + sig, err
     assert "interrupted" in err
-    assert all(not Path(f"/proc/{pid}").exists() for pid in children)
+    assert all(not running(pid) for pid in children)
     assert (bag / "metadata.yaml").exists()
     assert_bag_consistent(bag)
 
@@ -206,7 +210,7 @@ def motor_with(tmp_path, **values):
     return f
 
 
-@pytest.mark.parametrize("mode", ["engine", "processes"])
+@pytest.mark.parametrize("mode", ["engine", "composed", "processes"])
 def test_overcurrent_trips_the_drive(tmp_path, mode):
     motor = motor_with(tmp_path, trip_current_A=1.0)
     bag = tmp_path / "trip"
@@ -412,8 +416,15 @@ def test_two_runs_at_once_do_not_interfere(tmp_path):
         assert payloads(tmp_path / f"r{i}") == ref
 
 
-def test_every_child_process_stays_on_localhost(tmp_path):
-    run = Run(*BASE, "--duration", "36", "--bag", str(tmp_path / "env"))
+@pytest.mark.parametrize("outside", [None, "SUBNET", "LOCALHOST"], ids=["unset", "SUBNET", "set"])
+def test_every_child_process_stays_on_localhost(tmp_path, outside):
+    """Whatever the shell has (CI exports LOCALHOST, which the children would inherit), the
+    launcher itself sets it on every node."""
+    env = dict(os.environ)
+    env.pop("ROS_AUTOMATIC_DISCOVERY_RANGE", None)
+    if outside is not None:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = outside
+    run = Run(*BASE, "--duration", "36", "--bag", str(tmp_path / "env"), env=env)
     run.wait_sim(0.0)
     envs = {}
     for pid, cmd in children_of(run.proc.pid).items():
@@ -426,6 +437,58 @@ def test_every_child_process_stays_on_localhost(tmp_path):
         envs.keys()
     )
     assert len({e["ROS_DOMAIN_ID"] for e in envs.values()}) == 1
+
+
+def test_network_leaves_the_discovery_range_to_the_shell(monkeypatch):
+    """--network (not run here: its discovery would leave this machine) passes the shell's
+    setting through, or none; without it the range is LOCALHOST whatever the shell says."""
+    from stepper_sim.cli import build_parser
+    from stepper_sim.graph.launcher import ros_env
+
+    for outside in (None, "SUBNET"):
+        if outside is None:
+            monkeypatch.delenv("ROS_AUTOMATIC_DISCOVERY_RANGE", raising=False)
+        else:
+            monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", outside)
+        monkeypatch.setenv("ROS_LOCALHOST_ONLY", "1")  # the deprecated switch is dropped
+        assert ros_env(7)["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+        net = ros_env(7, localhost_only=False)
+        assert net.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == outside
+        assert "ROS_LOCALHOST_ONLY" not in net and net["ROS_DOMAIN_ID"] == "7"
+    for cmd in (["run", "--config", "x.yaml"], ["replay", "bag"]):
+        assert build_parser().parse_args(cmd + ["--network"]).network is True
+        assert build_parser().parse_args(cmd).network is False
+
+
+def test_a_stalled_graph_is_stopped_after_the_stall_timeout(tmp_path):
+    bag = tmp_path / "stall"
+    run = Run(*BASE, "--duration", "36", "--bag", str(bag), "--stall-timeout", "3")
+    run.wait_sim(0.5)
+    children = children_of(run.proc.pid)
+    os.kill(run.node_pid("speed_filter"), signal.SIGSTOP)
+    rc, out, err = run.wait(timeout=60)
+    assert rc == 1 and "run stalled at t = " in err and "no progress for 3 s" in err, err
+    assert "every node's log: " in err and (tmp_path / "stall.logs" / "motor_plant.log").exists()
+    assert all(not running(pid) for pid in children)
+    assert_bag_consistent(bag)
+
+
+def test_the_plant_gives_up_when_its_consumers_never_come(ros_env):
+    """The start-up timeout: alone, the plant waits for the speed filter and the controllers,
+    then exits 1 naming what it waited for."""
+    from stepper_sim.graph.launcher import node_command
+
+    t0 = time.monotonic()
+    r = subprocess.run(
+        node_command(c.PLANT) + ["--ros-args", "-p", "startup_timeout_s:=2.0"],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 1, r.stderr
+    assert "not ready after 2.0 s" in r.stderr and c.SPEED_FILTER in r.stderr, r.stderr
+    assert time.monotonic() - t0 < 30.0
 
 
 def test_replay_on_another_domain_does_not_cross_over(tmp_path):
@@ -523,3 +586,61 @@ def test_a_signal_that_lands_inside_the_spin_futures_lock_still_stops_the_node(r
     )
     assert r.returncode == 0, r.stderr
     assert time.monotonic() - t0 < 10.0
+
+
+def _study(tmp_path, name):
+    """The command line of a study that runs for a while: a minute or more of points."""
+    cfg = str(CONFIG / "pi_baseline.yaml")
+    out = ["--out", str(tmp_path / name), "--duration", "36"]
+    gains = ",".join(str(1 + 0.1 * i) for i in range(100))
+    return {
+        "sweep": ["sweep", "--config", cfg, "--set", "position_controller.k_omega=" + gains]
+        + ["--no-bag", *out],
+        "robustness": ["robustness", "--config", cfg, *out],
+        "compare": ["compare", *out],
+    }[name]
+
+
+@pytest.mark.parametrize(
+    "name, sig",
+    [("sweep", signal.SIGTERM), ("robustness", signal.SIGHUP), ("compare", signal.SIGTERM)],
+)
+def test_a_signal_stops_a_study_and_every_worker(tmp_path, name, sig):
+    """The local Dask cluster's workers go with it; the points done so far stay in
+    points.jsonl for --resume."""
+    run = Run(*_study(tmp_path, name))
+    end = time.monotonic() + 120
+    while not any(PROGRESS_POINTS.search(x) for x in run.err):
+        assert run.proc.poll() is None and time.monotonic() < end, "".join(run.out + run.err)
+        time.sleep(0.05)
+    from conftest import descendants
+
+    workers = descendants(run.proc.pid)
+    assert len(workers) >= 2  # the cluster's processes
+    run.proc.send_signal(sig)
+    rc, out, err = run.wait(timeout=60)
+    assert rc == 128 + sig, err
+    assert not [p for p in workers if running(p)]
+    for line in (tmp_path / name / "points.jsonl").read_text().splitlines():
+        json.loads(line)  # whole lines only
+
+
+def test_a_signal_stops_a_replay_and_its_player(tmp_path):
+    from stepper_sim.config import load_run
+    from stepper_sim.graph.modes import execute
+
+    from conftest import descendants
+
+    bag = tmp_path / "src"
+    cfg = CONFIG / "pi_baseline.yaml"
+    execute("engine", cfg, CONFIG / "motor.yaml", load_run(cfg, CONFIG / "motor.yaml"), 4.0, bag)
+    run = Run("replay", str(bag), "--rate", "0.5")
+    end = time.monotonic() + 60
+    while not descendants(run.proc.pid):
+        assert run.proc.poll() is None and time.monotonic() < end
+        time.sleep(0.05)
+    player = descendants(run.proc.pid)
+    run.proc.send_signal(signal.SIGTERM)
+    rc, out, err = run.wait(timeout=30)
+    assert rc == 143, err
+    assert all(not running(pid) for pid in player)

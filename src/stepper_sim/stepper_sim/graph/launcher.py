@@ -279,6 +279,24 @@ def run_graph(
         )
 
 
+STARTUP_LIMIT_S = 90.0
+"""Wall seconds a graph may take to reach step 0 before the launcher calls it stalled (the
+nodes' own ``startup_timeout_s``, 60 s, names what they wait for first)."""
+
+
+def _stall_limit(stall_timeout_s: float, step0) -> float:
+    """The stall timeout counts from step 0; before it, start-up has :data:`STARTUP_LIMIT_S`."""
+    return stall_timeout_s if step0 else max(stall_timeout_s, STARTUP_LIMIT_S)
+
+
+def _stalled(sim_t: float, stall_timeout_s: float, step0) -> RunError:
+    limit = _stall_limit(stall_timeout_s, step0)
+    what = "no progress for" if step0 else "no step 0 after"
+    return RunError(
+        f"run stalled at t = {sim_t:.3f} s simulated: {what} {limit:.0f} s of wall time"
+    )
+
+
 def _run_processes(
     params_files, bag, duration_s, domain, run_file, env, stall_timeout_s, progress
 ) -> dict:
@@ -351,11 +369,8 @@ def _run_processes(
             rec = children[0]
             if rec.proc.poll() == 0 and state["closed"]:
                 break
-            if now - state["changed"] > stall_timeout_s:
-                raise RunError(
-                    f"run stalled at t = {state['sim_t']:.3f} s simulated: no progress for "
-                    f"{stall_timeout_s:.0f} s of wall time"
-                )
+            if now - state["changed"] > _stall_limit(stall_timeout_s, state["step0"]):
+                raise _stalled(state["sim_t"], stall_timeout_s, state["step0"])
             if progress:
                 progress(state["sim_t"])
         return run_summary(
@@ -451,14 +466,15 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
             now = time.monotonic()
             if plant.done and plant.exit_status:
                 err = TripError if plant.exit_status == TRIP_EXIT else RunError
+                if err is TripError:  # let the recorder take the fault message first
+                    end = time.monotonic() + 2.0
+                    while not recorder.bag.counts.get(c.FAULT.name) and time.monotonic() < end:
+                        spin_until(ex, Future(), 0.01)
                 raise err(f"{c.PLANT} stopped the run: {plant.error_text}")
             if recorder.sim_t != last_t:
                 last_t, changed = recorder.sim_t, now
-            elif now - changed > stall_timeout_s:
-                raise RunError(
-                    f"run stalled at t = {recorder.sim_t:.3f} s simulated: no progress for "
-                    f"{stall_timeout_s:.0f} s of wall time"
-                )
+            elif now - changed > _stall_limit(stall_timeout_s, step0):
+                raise _stalled(recorder.sim_t, stall_timeout_s, step0)
         return run_summary(
             t0,
             duration_s,

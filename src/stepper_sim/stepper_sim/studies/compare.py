@@ -229,7 +229,7 @@ def compare(
     ]
     if bags:
         (out / "bags").mkdir(exist_ok=True)
-    res = run_jobs(job_list, jobs, mode, scheduler=scheduler, desc="stepper compare: ")
+    res = run_jobs(job_list, jobs, mode, scheduler=scheduler, out=out, desc="stepper compare: ")
     names = [name for name, _, _ in variants]
     wall = time.monotonic() - t0
     lines = [
