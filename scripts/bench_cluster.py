@@ -52,10 +52,12 @@ def main():
             wall[workers] = time.monotonic() - t
         failed = sum("error" in r for r in res.values())
         ideal = len(jobs) * one / workers
+        inside = statistics.mean(r["wall_s"] for r in res.values() if "wall_s" in r)
         print(
             f"{workers} worker(s): {len(jobs)} points in {wall[workers]:.1f} s, "
             f"{wall[workers] / ideal:.3f}x of {len(jobs)} x single / workers = {ideal:.1f} s "
-            f"(target <= 1.15), {failed} failed"
+            f"(target <= 1.15), {failed} failed; the loop's own wall time: {inside:.3f} s "
+            f"of its run_one ({inside / one:.2f}x the single run_one)"
         )
     print(f"speed-up 2 workers / 1 worker: {wall[1] / wall[2]:.2f}x (target >= 1.7)")
 
