@@ -130,3 +130,22 @@ def test_analyze_of_a_short_bag_takes_its_last_full_period_and_says_so(bag):
     assert text.splitlines()[1].startswith("note: the run covers")
     same = json.loads(stepper("analyze", str(bag), "--window", "0", f"{end}", "--json").stdout)
     assert same["rms_e_theta_rad"] == res["rms_e_theta_rad"]
+
+
+def test_the_chunk_reader_gives_what_rosbags_gives(bag, monkeypatch):
+    """The recorder's bag (messages in arrival order) read by the numpy chunk walker and by
+    rosbags' reader, message by message: the same arrays, in chunks of any size."""
+    import numpy as np
+
+    from stepper_sim.bags import reader
+
+    topics = list(reader.PREFIXES)
+    fast = reader.read_arrays(bag, topics)
+    small = list(reader.iter_arrays(bag, topics, chunk=1000))
+    monkeypatch.setattr(reader, "_chunks_fast", lambda path, topics: None)
+    slow = reader.read_arrays(bag, topics)
+    assert len(small) == -(-STEPS // 1000)
+    for t in topics:
+        assert fast[t][0] == slow[t][0] and fast[t][1].shape == (STEPS, len(fast[t][0]))
+        assert np.array_equal(fast[t][1], slow[t][1]), t
+        assert np.array_equal(np.concatenate([x[t][1] for x in small]), slow[t][1]), t

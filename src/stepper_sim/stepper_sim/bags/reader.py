@@ -90,28 +90,92 @@ CHUNK_MESSAGES = 16384
 """Messages per topic decoded at a time by :func:`iter_arrays` (about 4 s of a run)."""
 
 
+def _chunks_fast(path: Path, topics):
+    """Per MCAP chunk of a one-file bag in zstd or no compression: {topic: [CDR payload
+    rows]}; None when the bag is not such a bag (then rosbags reads it)."""
+    from mcap.reader import make_reader
+
+    files = sorted(path.glob("*.mcap"))
+    if len(files) != 1:
+        return None
+    f = open(files[0], "rb")
+    try:
+        summary = make_reader(f).get_summary()
+    except Exception:
+        summary = None
+    index = sorted(summary.chunk_indexes, key=lambda x: x.chunk_start_offset) if summary else []
+    if summary is None or any(x.compression not in ("", "zstd") for x in index):
+        f.close()
+        return None
+    chans = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
+
+    def chunks():
+        import zstandard
+
+        from .records import message_records
+
+        dctx = zstandard.ZstdDecompressor()
+        try:
+            for x in index:
+                # Chunk record: opcode, length, start, end, uncompressed size, crc, compression
+                # (u32 length + text), records (u64 length + bytes)
+                f.seek(x.chunk_start_offset + 9 + 8 * 3 + 4)
+                clen = int.from_bytes(f.read(4), "little")
+                size = int.from_bytes(f.read(clen + 8)[-8:], "little")
+                data = f.read(size)
+                try:
+                    if x.compression == "zstd":
+                        data = dctx.decompress(data, max_output_size=x.uncompressed_size)
+                except zstandard.ZstdError as exc:
+                    raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
+                buf = np.frombuffer(data, np.uint8)
+                recs = message_records(buf)
+                out = {}
+                for cid, topic in chans.items():
+                    sel = recs[recs[:, 0] == cid]
+                    out[topic] = (buf, sel[:, 1], sel[:, 2])
+                yield out
+        finally:
+            f.close()
+
+    return chunks()
+
+
+def _gather(buf, offsets, lengths, off, n) -> np.ndarray:
+    """The n doubles at ``off`` of each payload (rows of ``offsets``) as (m, n) floats."""
+    idx = (offsets + off)[:, None] + np.arange(8 * n)
+    return buf[idx].view("<f8").reshape(len(offsets), n)
+
+
 def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
     """Float64MultiArray topics of a bag, ``chunk`` messages of each at a time, in flat memory:
     yields {topic: (element names, array [m, n_fields])}, the same m for every topic (the
     last chunk: what is left). Topics with different message counts raise :class:`BagError`.
 
     The element names come from the recorded layout labels, not from the
-    contract, so a bag stays readable when the contract grows.
+    contract, so a bag stays readable when the contract grows. A one-file bag in zstd or
+    no compression is read chunk by chunk with numpy (:func:`message_records`), any other
+    through rosbags; both give the same arrays.
     """
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS2_JAZZY)
-    raw: dict[str, list] = {t: [] for t in topics}
+    path = Path(path)
+    rows: dict[str, list] = {t: [] for t in topics}  # decoded (m, n) arrays
+    have = dict.fromkeys(topics, 0)
     layout: dict[str, tuple] = {}
 
-    def decode(m):
+    def learn(topic, raw: bytes):
+        first = store.deserialize_cdr(raw, c.ARRAY)
+        layout[topic] = (tuple(first.layout.dim[0].label.split(",")), array_data_offset(raw))
+
+    def take(m):
         out = {}
-        for topic, msgs in raw.items():
-            names, off = layout[topic]
-            n = len(names)
-            buf = b"".join(x[off : off + 8 * n] for x in msgs[:m])
-            out[topic] = (names, np.frombuffer(buf, dtype="<f8").reshape(m, n))
-            del msgs[:m]
+        for topic, parts in rows.items():
+            whole = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            out[topic] = (layout[topic][0], whole[:m])
+            rows[topic] = [whole[m:]]
+            have[topic] -= m
         return out
 
     reader = open_bag(path)
@@ -120,34 +184,59 @@ def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
         missing = set(topics) - {x.topic for x in conns}
         if missing:
             raise BagError(f"{path}: not a stepper bag (no topic {sorted(missing)[0]})")
-        messages = reader.messages(connections=conns)
-        while True:
-            try:
-                conn, _t, data = next(messages)
-            except StopIteration:
-                break
-            except Exception as exc:
-                raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
-            msgs = raw[conn.topic]
-            if not msgs and conn.topic not in layout:
-                first = store.deserialize_cdr(data, c.ARRAY)
-                layout[conn.topic] = (
-                    tuple(first.layout.dim[0].label.split(",")),
-                    array_data_offset(data),
-                )
-            msgs.append(data)
-            if len(msgs) >= chunk and all(len(x) >= chunk for x in raw.values()):
-                yield decode(chunk)
+        fast = _chunks_fast(path, topics)
+        if fast is not None:
+            for per_topic in fast:
+                for topic, (buf, offs, lens) in per_topic.items():
+                    if not len(offs):
+                        continue
+                    if topic not in layout:
+                        learn(topic, buf[offs[0] : offs[0] + lens[0]].tobytes())
+                    names, off = layout[topic]
+                    if np.any(lens < off + 8 * len(names)):
+                        raise BagError(f"{path}: a message of {topic} is too short")
+                    rows[topic].append(_gather(buf, offs, lens, off, len(names)))
+                    have[topic] += len(offs)
+                while min(have.values()) >= chunk:
+                    yield take(chunk)
+        else:
+            raw: dict[str, list] = {t: [] for t in topics}
+            messages = reader.messages(connections=conns)
+            while True:
+                try:
+                    conn, _t, data = next(messages)
+                except StopIteration:
+                    break
+                except Exception as exc:
+                    raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
+                if conn.topic not in layout:
+                    learn(conn.topic, data)
+                raw[conn.topic].append(data)
+                if len(raw[conn.topic]) >= chunk:
+                    names, off = layout[conn.topic]
+                    buf = b"".join(x[off : off + 8 * len(names)] for x in raw[conn.topic])
+                    arr = np.frombuffer(buf, "<f8").reshape(-1, len(names))
+                    rows[conn.topic].append(arr)
+                    have[conn.topic] += len(arr)
+                    raw[conn.topic] = []
+                    while min(have.values()) >= chunk:
+                        yield take(chunk)
+            for topic, msgs in raw.items():
+                if msgs:
+                    names, off = layout[topic]
+                    buf = b"".join(x[off : off + 8 * len(names)] for x in msgs)
+                    rows[topic].append(np.frombuffer(buf, "<f8").reshape(-1, len(names)))
+                    have[topic] += len(msgs)
     finally:
         reader.close()
     for topic in topics:
         if topic not in layout:
             raise BagError(f"{path}: topic {topic} has no messages")
-    left = {len(x) for x in raw.values()}
+    left = set(have.values())
     if len(left) != 1:
-        raise BagError(f"{path}: topics hold different message counts")
-    if left != {0}:
-        yield decode(left.pop())
+        raise BagError(f"{path}: topics hold different message counts {sorted(left)}")
+    while min(have.values()) > 0:
+        yield take(min(chunk, min(have.values())))
 
 
 def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:
