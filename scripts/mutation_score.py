@@ -1,0 +1,131 @@
+#!/usr/bin/env python3
+"""Benchmark (not part of CI): the mutation score of the physics, the filter, the reference,
+the laws and the analysis, with cosmic-ray over the fast tests, in plain Python.
+
+Each module is mutated in a copy of the tree (never in this one), and each mutant runs the
+tests that cover the module with NUMBA_DISABLE_JIT=1 (one implementation of each block: the
+plain-Python run is the compiled code's source). Prints, per module, the mutants killed and
+survived and the score killed / (killed + survived), and writes each survivor's diff to
+OUT/survivors-MODULE.txt.
+
+Needs cosmic-ray (`.venv/bin/pip install -r requirements-mutation.txt`). Usage:
+mutation_score.py [MODULE ...] [--out DIR] [--jobs N]   (default: every module below, 2 jobs)
+"""
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = Path(sys.executable)
+TARGETS = {
+    "plant": (
+        "src/stepper_sim/stepper_sim/model/plant.py",
+        "tests/test_plant.py tests/test_equations.py",
+    ),
+    "kalman": ("src/stepper_control/stepper_control/kalman.py", "tests/test_speed_filter.py"),
+    "reference": (
+        "src/stepper_control/stepper_control/reference.py",
+        "tests/test_equations.py -k reference",
+    ),
+    "learning": ("src/stepper_control/stepper_control/learning.py", "tests/test_learning.py"),
+    "controllers": (
+        "src/stepper_control/stepper_control/controllers.py",
+        "tests/test_equations.py tests/test_learning.py",
+    ),
+    "laws.pi": ("src/stepper_control/stepper_control/laws/pi.py", "tests/test_equations.py"),
+    "laws.adaptive": (
+        "src/stepper_control/stepper_control/laws/adaptive.py",
+        "tests/test_learning.py tests/test_equations.py",
+    ),
+    "laws.pade": ("src/stepper_control/stepper_control/laws/pade.py", "tests/test_learning.py"),
+    "laws.delay_line": (
+        "src/stepper_control/stepper_control/laws/delay_line.py",
+        "tests/test_learning.py",
+    ),
+    "metrics": (
+        "src/stepper_sim/stepper_sim/analysis/metrics.py",
+        "tests/test_equations.py tests/test_studies.py -k 'rms or periodic'",
+    ),
+}
+"""Module name -> (its file, the tests that cover it)."""
+
+
+def score(name: str, out: Path) -> dict:
+    path, tests = TARGETS[name]
+    with tempfile.TemporaryDirectory(prefix=f"mutation-{name}-") as d:
+        tree = Path(d)
+        for part in ("src", "tests", "config", "pytest.ini"):
+            src = ROOT / part
+            (shutil.copytree if src.is_dir() else shutil.copy)(src, tree / part)
+        pkgs = ":".join(
+            str(tree / "src" / p) for p in ("stepper_interfaces", "stepper_control", "stepper_sim")
+        )
+        cmd = (
+            f"env NUMBA_DISABLE_JIT=1 PYTHONPATH={pkgs} {PY} -m pytest -x -q "
+            f"-p no:cacheprovider {tests}"
+        )
+        (tree / "cr.toml").write_text(
+            "[cosmic-ray]\n"
+            f'module-path = "{path}"\n'
+            "timeout = 120.0\n"
+            "excluded-modules = []\n"
+            f"test-command = {json.dumps(cmd)}\n"
+            '[cosmic-ray.distributor]\nname = "local"\n'
+        )
+        cr = PY.parent / "cosmic-ray"
+        run = lambda *a: subprocess.run(  # noqa: E731
+            [str(cr), *a], cwd=tree, capture_output=True, text=True, check=True
+        )
+        run("init", "cr.toml", "session.sqlite")
+        run("exec", "cr.toml", "session.sqlite")
+        dump = run("dump", "session.sqlite").stdout
+    killed, survived, diffs = 0, 0, []
+    for line in dump.splitlines():
+        item, result = json.loads(line)
+        outcome = (result or {}).get("test_outcome")
+        if outcome == "killed":
+            killed += 1
+        elif outcome == "survived":
+            survived += 1
+            diffs.append(result.get("diff") or json.dumps(item))
+    (out / f"survivors-{name}.txt").write_text("\n\n".join(diffs) + "\n")
+    total = killed + survived
+    return {
+        "module": name,
+        "killed": killed,
+        "survived": survived,
+        "score": killed / total if total else float("nan"),
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("modules", nargs="*", default=list(TARGETS), choices=list(TARGETS))
+    ap.add_argument("--out", default="out/mutation", help="folder of the survivors' diffs")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="modules at once")
+    a = ap.parse_args()
+    if not (PY.parent / "cosmic-ray").exists():
+        sys.exit("cosmic-ray is not installed: .venv/bin/pip install -r requirements-mutation.txt")
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with ThreadPoolExecutor(a.jobs) as ex:
+        rows = list(ex.map(lambda m: score(m, out), a.modules))
+    print(f"{'module':18s} {'killed':>7s} {'survived':>9s} {'score':>7s}")
+    for r in rows:
+        print(f"{r['module']:18s} {r['killed']:7d} {r['survived']:9d} {r['score']:7.1%}")
+    k, s = sum(r["killed"] for r in rows), sum(r["survived"] for r in rows)
+    print(
+        f"{'all':18s} {k:7d} {s:9d} {k / (k + s) if k + s else float('nan'):7.1%}  "
+        f"(target 85 %; survivors' diffs in {out})"
+    )
+
+
+if __name__ == "__main__":
+    main()
