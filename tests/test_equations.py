@@ -47,6 +47,10 @@ def test_reference_20_reaches_the_analytic_steady_state():
     np.testing.assert_allclose(out[tail, 0], th[tail], atol=1e-9)
     np.testing.assert_allclose(out[tail, 1], dth[tail], atol=1e-8)
     assert out[0, 0] == math.pi and out[0, 1] == 0.0  # theta*(0) = pi, at rest
+    # from rest the filter's output starts as the input's third integral: (A w) t^4 p^3 / 24
+    k = np.arange(1, 5)  # t <= 1 ms: the next term is 3 p t / 5 < 1 % of this one
+    early = A * w * (k * TS) ** 4 * p**3 / 24
+    np.testing.assert_allclose(out[1:5, 0] - math.pi, early, rtol=0.01)
 
 
 def test_position_loop_2_3_10():

@@ -173,33 +173,18 @@ def test_a_sweep_resumes_where_it_stopped_and_records_its_failures(tmp_path):
     from stepper_sim.studies.sweep import sweep
 
     sets = ["motor_plant.trip_current_A=0.5,20", "position_controller.k_omega=0.5,1"]
-    first = sweep(
-        CONFIG / "pi_baseline.yaml",
-        CONFIG / "motor.yaml",
-        sets,
-        1.0,
-        tmp_path,
-        bags=False,
-        jobs=2,
-        echo=None,
-    )
+    cfg, motor = CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"
+    study = lambda **kw: sweep(
+        cfg, motor, sets, 1.0, tmp_path, bags=False, jobs=2, echo=None, **kw
+    )  # noqa: E731
+    first = study()
     assert ["error" in first[f"point{i:03d}"] for i in range(4)] == [True, True, False, False]
     assert "overcurrent" in first["point000"]["error"]
     lines = (tmp_path / "points.jsonl").read_text().splitlines()
     assert len(lines) == 4
     kept = [x for x in lines if json.loads(x)["name"] != "point001"]
     (tmp_path / "points.jsonl").write_text("\n".join(kept) + "\n")  # as if cut short
-    again = sweep(
-        CONFIG / "pi_baseline.yaml",
-        CONFIG / "motor.yaml",
-        sets,
-        1.0,
-        tmp_path,
-        bags=False,
-        jobs=2,
-        echo=None,
-        resume=True,
-    )
+    again = study(resume=True)
     after = (tmp_path / "points.jsonl").read_text().splitlines()
     assert after[:3] == kept and json.loads(after[3])["name"] == "point001"  # ran again
     for name in ("point002", "point003"):  # taken from the file: the same wall time

@@ -198,7 +198,7 @@ def position_step(p, s, theta_meas, omega_hat, i_a, i_b, out):
     k = s.k[0]
     s.k[0] = k + 1
     t = k * p.ts
-    th_ref, dth_ref, _ = reference_step(p.reference, s.reference, s.tmp)
+    th_ref, dth_ref = reference_step(p.reference, s.reference, s.tmp)
     e_theta = theta_meas - th_ref  # (3)
     omega_ref = -p.k_theta * e_theta + dth_ref  # (2)
     e_omega = omega_hat - omega_ref  # (3)

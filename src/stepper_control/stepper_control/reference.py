@@ -36,9 +36,14 @@ class ReferenceParams(NamedTuple):
 
 
 def reference_params(
-    amplitude_rad=1.2, period_s=4.0, pole_rad_s=12.0, offset_rad=math.pi, ts: float = SAMPLE_TIME_S
+    amplitude_rad: float,
+    period_s: float,
+    pole_rad_s: float,
+    offset_rad: float,
+    ts: float = SAMPLE_TIME_S,
 ) -> ReferenceParams:
-    """The record of (20): input amplitude A [rad], period T* [s], triple pole p [rad/s]."""
+    """The record of (20): input amplitude A [rad], period T* [s], triple pole p [rad/s],
+    offset [rad] (the values come from the position controller's parameters)."""
     p, w0 = pole_rad_s, 2 * math.pi / period_s
     A = np.zeros((5, 5))
     A[0, 1] = A[1, 2] = 1.0
@@ -48,18 +53,18 @@ def reference_params(
     return ReferenceParams(np.ascontiguousarray(expm(A * ts)), p**3, offset_rad)
 
 
-def reference_state(amplitude_rad=1.2, period_s=4.0) -> np.ndarray:
+def reference_state(amplitude_rad: float, period_s: float) -> np.ndarray:
     """Filter at rest, w(0) = 0 and w'(0) = A w0: (zeta1, zeta2, zeta3, w, dw/dt)."""
     return np.array([0.0, 0.0, 0.0, 0.0, amplitude_rad * 2 * math.pi / period_s])
 
 
 @njit(cache=True)
 def reference_step(p, x, tmp):
-    """(theta* [rad], dtheta*/dt [rad/s], d2theta*/dt2 [rad/s^2]) at t_k; ``x`` advances to t_k+1.
+    """(theta* [rad], dtheta*/dt [rad/s]) at t_k; ``x`` advances to t_k+1.
 
     ``tmp``: scratch of len(x).
     """
-    out = (p.offset + p.gain * x[0], p.gain * x[1], p.gain * x[2])
+    out = (p.offset + p.gain * x[0], p.gain * x[1])
     for i in range(len(x)):  # exact discretisation of (20)
         acc = 0.0
         for j in range(len(x)):

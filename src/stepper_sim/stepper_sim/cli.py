@@ -82,37 +82,28 @@ def _duration(text: str) -> float:
     return value
 
 
-def _domain_id(text: str) -> int:
-    """A ROS_DOMAIN_ID: an integer in 0..232."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= value <= 232:
-        raise argparse.ArgumentTypeError(f"{value}: must be in 0..232")
-    return value
+def _int_in(lo: int, hi: int | None = None):
+    """An argparse type: an integer in lo..hi (no upper bound if ``hi`` is None)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < lo or (hi is not None and value > hi):
+            rule = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
+            raise argparse.ArgumentTypeError(f"{value}: must be {rule}")
+        return value
+
+    return parse
 
 
-def _count(text: str) -> int:
-    """A positive count, at most 100000."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 1 <= value <= 100000:
-        raise argparse.ArgumentTypeError(f"{value}: must be in 1..100000")
-    return value
-
-
-def _seed(text: str) -> int:
-    """A seed: an integer >= 0."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value}: must be >= 0")
-    return value
+_domain_id = _int_in(0, 232)
+"""A ROS_DOMAIN_ID."""
+_count = _int_in(1, 100000)
+"""A count of workers or of plants."""
+_seed = _int_in(0)
+"""A seed of numpy's generator."""
 
 
 def _scheduler(text: str) -> str:
