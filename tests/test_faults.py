@@ -26,6 +26,14 @@ PROGRESS_POINTS = re.compile(r"([0-9]+)/[0-9]+ points")
 """A progress line of a study (stderr): points done."""
 
 
+def wait_for(condition, timeout_s: float):
+    """Poll ``condition()`` until it holds; AssertionError after ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < end, "timed out"
+        time.sleep(0.02)
+
+
 def children_of(pid):
     from stepper_sim.graph.launcher import processes
 
@@ -515,10 +523,14 @@ def test_replay_on_another_domain_does_not_cross_over(tmp_path):
                 node_command(c.RECORDER)
                 + ["--ros-args", "-p", f"bag_path:={out}", "-p", "topics:=['/motor/encoder']"],
                 env=ros_env(a.domain_id),
-                stdout=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
             )
             recorders.append(rec)
-            time.sleep(3.0)
+            lines = []
+            threading.Thread(target=lambda r=rec, k=lines: k.extend(r.stdout), daemon=True).start()
+            wait_for(lambda: any("recording 1 topics" in x for x in lines), 30)
             r = subprocess.run(
                 [
                     STEPPER,
@@ -537,7 +549,10 @@ def test_replay_on_another_domain_does_not_cross_over(tmp_path):
                 timeout=60,
             )
             assert r.returncode == 0, r.stderr
-            time.sleep(1.0)
+            if name == "same":  # the last message (t = 0.5 s) came
+                wait_for(lambda: any(x.startswith("progress 0.500") for x in lines), 30)
+            else:  # nothing can come: give a crossing message time to show up
+                time.sleep(1.0)
             rec.send_signal(signal.SIGINT)
             assert rec.wait(10) == 0
             from test_modes_and_replay import payloads
@@ -644,3 +659,39 @@ def test_a_signal_stops_a_replay_and_its_player(tmp_path):
     rc, out, err = run.wait(timeout=30)
     assert rc == 143, err
     assert all(not running(pid) for pid in player)
+
+
+def test_a_stalled_composed_graph_is_stopped_after_the_stall_timeout(tmp_path, monkeypatch):
+    """In one process: the current controller stops answering at t = 0.1 s (its callback
+    drops the step); the launcher stops the run after the stall timeout, and the bag is
+    closed with everything up to then."""
+    from stepper_control.nodes.current_controller import CurrentControllerNode
+    from stepper_sim.config import load_run
+    from stepper_sim.errors import RunError
+    from stepper_sim.graph.modes import execute
+
+    real = CurrentControllerNode.on_inputs
+
+    def on_inputs(self, t_ns, x):
+        if t_ns < 100_000_000:
+            real(self, t_ns, x)
+
+    monkeypatch.setattr(CurrentControllerNode, "on_inputs", on_inputs)
+    cfg, motor, bag = CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml", tmp_path / "stall"
+    t0 = time.monotonic()
+    with pytest.raises(
+        RunError, match=r"run stalled at t = 0\.\d+ s simulated: no progress for 2 s"
+    ):
+        execute(
+            "composed",
+            cfg,
+            motor,
+            load_run(cfg, motor),
+            36.0,
+            bag,
+            stall_timeout=2.0,
+            input_timeout=60.0,
+        )
+    assert time.monotonic() - t0 < 60.0
+    stamps = assert_bag_consistent(bag)
+    assert 0 < len(stamps[c.CURRENT_OUTPUT.name]) <= 401  # steps up to t = 0.1 s
