@@ -51,7 +51,8 @@ TARGETS = {
     ),
     "metrics": (
         "src/stepper_sim/stepper_sim/analysis/metrics.py",
-        "tests/test_equations.py tests/test_studies.py -k 'rms or periodic'",
+        "tests/test_equations.py tests/test_studies.py -k 'rms or periodic or figures or period "
+        "or window'",
     ),
 }
 """Module name -> (its file, the tests that cover it)."""

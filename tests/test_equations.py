@@ -104,3 +104,102 @@ def test_a_bag_reads_back_as_the_engine_columns(tmp_path):
     np.testing.assert_allclose(cols["t"], mem["t"], rtol=0, atol=1e-12)  # sec + nsec vs k Ts
     for key in set(mem) - {"t"}:
         assert np.array_equal(cols[key], mem[key]), key
+
+
+def _synthetic_columns(n=None, seed=3):
+    """Columns of a made-up run (10.5 s, or n samples): random errors, currents, voltages
+    and flags."""
+    n = n if n is not None else round(10.5 / TS) + 1
+    rng = np.random.default_rng(seed)
+    cols = {"t": np.arange(n) * TS}
+    for key in (
+        "pos.e_theta_rad",
+        "true.theta_rad",
+        "pos.theta_ref_rad",
+        "cur.e_id_A",
+        "cur.e_iq_A",
+        "true.i_a_A",
+        "true.i_b_A",
+        "true.u_a_V",
+        "true.u_b_V",
+    ):
+        cols[key] = rng.standard_normal(n) * rng.uniform(0.1, 3.0)
+    cols["true.voltage_saturated"] = np.zeros(n)
+    cols["true.supply_current_limited"] = (np.arange(n) == n - 7).astype(float)
+    return cols
+
+
+@pytest.mark.parametrize("chunk", [None, 97, 999, 16000], ids=["whole", "97", "999", "16000"])
+def test_the_figures_of_a_run_by_independent_formulas_in_any_chunks(chunk):
+    """Figures accumulated chunk by chunk against numpy on the whole arrays: the window RMS
+    (21) of each error, each trial's RMS, the peaks, the limit flags and the periodic part."""
+    from stepper_sim.analysis.metrics import Figures, periodic_part
+
+    cols = _synthetic_columns()
+    n, t = len(cols["t"]), cols["t"]
+    fig = Figures((4.0, 8.0), 4.0, periods=2, label="synthetic")
+    step = chunk or n
+    for a in range(0, n, step):
+        fig.add({k: v[a : a + step] for k, v in cols.items()})
+    r = fig.result()
+    win = slice(round(4.0 / TS), round(8.0 / TS))  # samples 4 s <= t < 8 s
+    q = lambda x: math.sqrt(float(np.mean(x[win] ** 2)))  # noqa: E731
+    assert r["rms_e_theta_rad"] == pytest.approx(q(cols["pos.e_theta_rad"]), rel=1e-12)
+    assert r["rms_e_theta_true_rad"] == pytest.approx(
+        q(cols["true.theta_rad"] - cols["pos.theta_ref_rad"]), rel=1e-12
+    )
+    assert r["rms_e_id_A"] == pytest.approx(q(cols["cur.e_id_A"]), rel=1e-12)
+    assert r["rms_e_iq_A"] == pytest.approx(q(cols["cur.e_iq_A"]), rel=1e-12)
+    assert r["samples"] == n and r["simulated_s"] == pytest.approx(10.5)
+    assert [tr["trial"] for tr in r["trials"]] == [1, 2]  # whole periods of [0, 10.5] s
+    for tr in r["trials"]:
+        j = tr["trial"] - 1
+        sl = slice(round(j * 4.0 / TS), round((j + 1) * 4.0 / TS))
+        assert (tr["t0_s"], tr["t1_s"]) == (4.0 * j, 4.0 * (j + 1))
+        expect = math.sqrt(float(np.mean(cols["pos.e_theta_rad"][sl] ** 2)))
+        assert tr["rms_e_theta_rad"] == pytest.approx(expect, rel=1e-12)
+    ia, ib = cols["true.i_a_A"], cols["true.i_b_A"]
+    assert r["max_abs_e_theta_rad"] == np.max(np.abs(cols["pos.e_theta_rad"]))
+    assert r["peak_phase_current_A"] == max(np.max(np.abs(ia)), np.max(np.abs(ib)))
+    assert r["peak_current_vector_A"] == np.max(np.sqrt(ia**2 + ib**2))
+    assert r["peak_phase_voltage_V"] == max(
+        np.max(np.abs(cols["true.u_a_V"])), np.max(np.abs(cols["true.u_b_V"]))
+    )
+    assert r["bus_voltage_limit_hit"] is False and r["supply_current_limit_hit"] is True
+    for name, col in (("e_theta_rad", "pos.e_theta_rad"), ("e_iq_A", "cur.e_iq_A")):
+        whole = periodic_part(t, cols[col], 4.0, 2)
+        assert whole["window_s"] == [0.0, 8.0] and whole["periods"] == 2
+        got = r["periodic"][name]
+        assert got["window_s"] == whole["window_s"]
+        for key in ("rms_total", "rms_periodic", "rms_rest", "rms_harmonics"):
+            assert got[key] == pytest.approx(whole[key], rel=1e-12), (name, key)
+        np.testing.assert_allclose(got["harmonics"], whole["harmonics"], rtol=1e-9, atol=1e-15)
+
+
+def test_the_last_whole_period_needs_a_sample_after_it():
+    """A run of exactly 2 periods' samples (no sample at t = 8 s): one whole period, the
+    first, as periodic_part counts them."""
+    from stepper_sim.analysis.metrics import Figures, periodic_part
+
+    n = round(8.0 / TS)
+    cols = {k: v[:n] for k, v in _synthetic_columns().items()}
+    fig = Figures((0.0, 4.0), 4.0, periods=4)
+    fig.add(cols)
+    r = fig.result()["periodic"]["e_theta_rad"]
+    ref = periodic_part(cols["t"], cols["pos.e_theta_rad"], 4.0, 4)
+    assert r["periods"] == ref["periods"] == 1 and r["window_s"] == ref["window_s"] == [0.0, 4.0]
+    assert r["rms_total"] == pytest.approx(ref["rms_total"], rel=1e-12)
+
+
+def test_a_window_the_run_does_not_cover_is_refused():
+    from stepper_sim.analysis.metrics import Figures, default_window
+    from stepper_sim.errors import BagError
+
+    cols = _synthetic_columns(n=round(2.0 / TS) + 1)
+    fig = Figures((32.0, 36.0), 4.0, label="short")
+    fig.add(cols)
+    with pytest.raises(BagError, match=r"short: run covers \[0, 2\] s, too short"):
+        fig.result()
+    assert default_window(36.0, 4.0) == ((32.0, 36.0), "")
+    assert default_window(10.0, 4.0)[0] == (4.0, 8.0)
+    assert default_window(2.0, 4.0)[0] == (0.0, 2.0) and "whole run" in default_window(2.0, 4.0)[1]
