@@ -156,3 +156,12 @@ def test_constant_speed_through_the_quantiser_is_estimated_without_bias():
     q = 2 * math.pi / 4000
     w = [f.step(math.floor((math.pi + 2.0 * k * TS) / q) * q)[1] for k in range(8000)]
     assert np.mean(w[-4000:]) == pytest.approx(2.0, rel=1e-3)
+
+
+@pytest.mark.parametrize("model", sorted(MODELS))
+def test_a_motor_at_rest_is_estimated_at_rest_from_the_first_sample(model):
+    """The filter starts where the encoder says, at zero speed and acceleration: a constant
+    angle gives exactly that angle and zero speed at every step, the first included."""
+    f = SpeedFilter(model=model)
+    out = np.array([f.step(1.2345) for _ in range(2000)])
+    assert np.all(out[:, 0] == 1.2345) and np.all(out[:, 1] == 0.0)
