@@ -2,6 +2,7 @@
 reference filter (20), the position loop (2), (3), (10) and the current loop (11) with
 its Park transforms, and a bag read back against the engine's own columns."""
 
+import json
 import math
 
 import numpy as np
@@ -129,15 +130,19 @@ def _synthetic_columns(n=None, seed=3):
     return cols
 
 
-@pytest.mark.parametrize("chunk", [None, 97, 999, 16000], ids=["whole", "97", "999", "16000"])
-def test_the_figures_of_a_run_by_independent_formulas_in_any_chunks(chunk):
+@pytest.mark.parametrize(
+    "chunk, periods",
+    [(None, 2), (97, 2), (999, 3), (16000, 2)],
+    ids=["whole", "97", "999", "16000"],
+)
+def test_the_figures_of_a_run_by_independent_formulas_in_any_chunks(chunk, periods):
     """Figures accumulated chunk by chunk against numpy on the whole arrays: the window RMS
     (21) of each error, each trial's RMS, the peaks, the limit flags and the periodic part."""
     from stepper_sim.analysis.metrics import Figures, periodic_part
 
     cols = _synthetic_columns()
     n, t = len(cols["t"]), cols["t"]
-    fig = Figures((4.0, 8.0), 4.0, periods=2, label="synthetic")
+    fig = Figures((4.0, 8.0), 4.0, periods=periods, label="synthetic")
     step = chunk or n
     for a in range(0, n, step):
         fig.add({k: v[a : a + step] for k, v in cols.items()})
@@ -167,8 +172,8 @@ def test_the_figures_of_a_run_by_independent_formulas_in_any_chunks(chunk):
     )
     assert r["bus_voltage_limit_hit"] is False and r["supply_current_limit_hit"] is True
     for name, col in (("e_theta_rad", "pos.e_theta_rad"), ("e_iq_A", "cur.e_iq_A")):
-        whole = periodic_part(t, cols[col], 4.0, 2)
-        assert whole["window_s"] == [0.0, 8.0] and whole["periods"] == 2
+        whole = periodic_part(t, cols[col], 4.0, periods)
+        assert whole["window_s"] == [0.0, 8.0] and whole["periods"] == 2  # 2 whole periods
         got = r["periodic"][name]
         assert got["window_s"] == whole["window_s"]
         for key in ("rms_total", "rms_periodic", "rms_rest", "rms_harmonics"):
@@ -203,3 +208,31 @@ def test_a_window_the_run_does_not_cover_is_refused():
     assert default_window(36.0, 4.0) == ((32.0, 36.0), "")
     assert default_window(10.0, 4.0)[0] == (4.0, 8.0)
     assert default_window(2.0, 4.0)[0] == (0.0, 2.0) and "whole run" in default_window(2.0, 4.0)[1]
+
+
+def test_an_empty_run_has_no_figures():
+    from stepper_sim.analysis.metrics import Figures
+    from stepper_sim.errors import BagError
+
+    with pytest.raises(BagError, match="run covers"):
+        Figures((0.0, 1.0), 4.0).result()
+
+
+def test_analyze_of_a_bag_is_the_analysis_of_its_columns(tmp_path):
+    """analyze() streams the bag: the figures of its columns in one piece, the set's T* read
+    from the bag; a window past its end is refused before the bag is read."""
+    from stepper_sim.analysis.metrics import analyze, analyze_arrays
+    from stepper_sim.errors import BagError
+
+    params = load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml")
+    params["position_controller"]["period_s"] = 0.25  # the bag's own T*, not the default
+    run_engine(params, 1.0, bag=tmp_path / "bag", run_info={"stepper.params": json.dumps(params)})
+    r = analyze(tmp_path / "bag", (0.25, 0.75), periods=2)
+    ref = analyze_arrays(load_columns(tmp_path / "bag"), (0.25, 0.75), 0.25, periods=2)
+    assert r["period_s"] == 0.25 and len(r["trials"]) == 4 and "note" not in r
+    for key in ("rms_e_theta_rad", "rms_e_iq_A", "peak_phase_current_A", "samples"):
+        assert r[key] == ref[key], key
+    assert r["periodic"]["e_theta_rad"] == ref["periodic"]["e_theta_rad"]
+    assert analyze(tmp_path / "bag")["note"].startswith("the run covers [0, 1] s")
+    with pytest.raises(BagError, match=r"too short for the window \[0.5, 2\] s"):
+        analyze(tmp_path / "bag", (0.5, 2.0))
