@@ -1,6 +1,7 @@
 """Topic contract helpers, parameter validation, parameter files."""
 
 import math
+import os
 import subprocess
 
 import pytest
@@ -236,3 +237,36 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as e:
         main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.startswith("stepper 0.")
+
+
+def test_progress_is_one_line_in_place_on_a_terminal_and_plain_lines_otherwise(monkeypatch):
+    import io
+    import shutil
+
+    from stepper_sim.progress import Progress
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    # a pty that reports 0 x 0 (tqdm would hide the bar): the fallback size is used
+    monkeypatch.setattr(shutil, "get_terminal_size", lambda fallback: os.terminal_size(fallback))
+    term = Terminal()
+    with Progress(36.0, desc="stepper run: ", stream=term) as bar:
+        for k in range(0, 144002, 16000):
+            bar.update_to(k * 2.5e-4)
+        bar.update_to(36.00025)  # the last stamp: clamped to the total
+    text = term.getvalue()
+    assert text.count("\n") == 1 and text.count("\r") >= 2  # one line, redrawn in place
+    last = text.rstrip("\n").rsplit("\r", 1)[-1]
+    assert last.startswith("stepper run: 100%|") and "36/36 s simulated" in last
+    assert "real-time factor" in last
+    log = io.StringIO()
+    plain = Progress(4, unit="points", rate="points/s", stream=log, every_s=0.0)
+    for k in range(1, 5):
+        plain.update_to(k, "1 failed" if k > 2 else "")
+    plain.close()
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 4 and "\r" not in log.getvalue()
+    assert lines[-1].startswith("4/4 points,") and "points/s" in lines[-1]
+    assert "ETA 0 s, 1 failed" in lines[-1]

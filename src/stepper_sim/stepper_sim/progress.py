@@ -10,6 +10,7 @@ the results alone.
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import time
 
@@ -57,24 +58,27 @@ class Progress:
         if getattr(self.stream, "isatty", lambda: False)():
             from tqdm import tqdm
 
+            size = shutil.get_terminal_size((100, 24))  # a pty may report 0 x 0: tqdm then hides
             whole = float(total).is_integer()
             n = "{n:.0f}" if whole else "{n:.1f}"
             self.bar = tqdm(
                 total=total,
                 file=self.stream,
                 mininterval=0.25,
-                dynamic_ncols=True,
+                ncols=size.columns,
+                nrows=size.lines,
                 bar_format=f"{desc}{{percentage:3.0f}}%|{{bar}}| {n}/{{total:g}} {unit} "
-                f"[{{elapsed}}<{{remaining}}, {rate} {{rate:.2f}}]",
+                "[{elapsed}<{remaining}{postfix}]",
             )
 
     def update_to(self, done: float, note: str = ""):
         """``done`` of ``total`` so far; ``note`` is added to the line (failures, say)."""
-        self.done = done
+        self.done = done = min(done, self.total)  # the last sample's stamp is the total
         if self.bar is not None:
+            wall = time.monotonic() - self.t0
+            rate = f"{self.rate} {done / wall:.2f}" if wall > 0 else ""
+            self.bar.set_postfix_str(rate + (f", {note}" if note else ""), refresh=False)
             self.bar.update(done - self.bar.n)
-            if note:
-                self.bar.set_postfix_str(note, refresh=False)
             return
         now = time.monotonic()
         if now - self.last >= self.every_s:
