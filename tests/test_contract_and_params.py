@@ -270,3 +270,13 @@ def test_progress_is_one_line_in_place_on_a_terminal_and_plain_lines_otherwise(m
     assert len(lines) == 4 and "\r" not in log.getvalue()
     assert lines[-1].startswith("4/4 points,") and "points/s" in lines[-1]
     assert "ETA 0 s, 1 failed" in lines[-1]
+
+
+def test_samples_without_a_variants_file_is_refused(tmp_path, capsys):
+    from stepper_sim.cli import main
+
+    out = tmp_path / "out"
+    assert main(["robustness", "--samples", "3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--samples and --seed need --variants" in err
+    assert not out.exists()

@@ -196,6 +196,8 @@ def compare_sets(a) -> int:
 
 def robustness_study(a) -> int:
     """``stepper robustness``: controller sets on perturbed plants; 1 if a case failed."""
+    if a.variants is None and (a.samples is not None or a.seed is not None):
+        raise UsageError("--samples and --seed need --variants (the default cases are fixed)")
     doc = robustness(
         Path(a.out),
         motor=a.motor,
