@@ -32,7 +32,7 @@ from .errors import (
     RunError,
     TripError,
 )
-from .graph.modes import MODES
+from .graph import MODES
 
 DEFAULT_MOTOR = Path("config/motor.yaml")
 

@@ -2,7 +2,9 @@
 
 Each function returns the exit status; the errors of :mod:`stepper_sim.errors`
 propagate to :mod:`stepper_sim.cli`, which prints them in one line and maps
-them to exit codes.
+them to exit codes. The runners (the blocks, numba and scipy: 0.5 s) are
+imported by the commands that run something, so that the bag commands start
+without them.
 """
 
 from __future__ import annotations
@@ -22,15 +24,9 @@ from .analysis.plots import Trace, write_plots
 from .analysis.report import format_info, format_report
 from .bags.reader import bag_end_s, bag_info, open_bag
 from .bags.repair import repair
-from .config import load_run
 from .errors import BagError
 from .graph.launcher import node_command, ros_env
-from .graph.modes import execute
 from .progress import Progress
-from .studies.bench import bench
-from .studies.compare import compare
-from .studies.robustness import robustness
-from .studies.sweep import sweep
 
 __all__ = [
     "UsageError",
@@ -52,6 +48,9 @@ class UsageError(ValueError):
 
 def run(a) -> int:
     """``stepper run``: one run in any mode, its figures and plots."""
+    from .config import load_run
+    from .graph.modes import execute
+
     params = load_run(a.config, a.motor)
     if a.no_bag and a.mode != "engine":
         raise UsageError("--no-bag needs --mode engine (the node graph is always recorded)")
@@ -182,6 +181,8 @@ def bag_repair(a) -> int:
 
 def compare_sets(a) -> int:
     """``stepper compare``: the paper's sets, Tables II and III."""
+    from .studies.compare import compare
+
     compare(
         Path(a.out),
         mode=a.mode,
@@ -198,6 +199,8 @@ def robustness_study(a) -> int:
     """``stepper robustness``: controller sets on perturbed plants; 1 if a case failed."""
     if a.variants is None and (a.samples is not None or a.seed is not None):
         raise UsageError("--samples and --seed need --variants (the default cases are fixed)")
+    from .studies.robustness import robustness
+
     doc = robustness(
         Path(a.out),
         motor=a.motor,
@@ -215,6 +218,8 @@ def robustness_study(a) -> int:
 
 def sweep_grid(a) -> int:
     """``stepper sweep``: a grid of parameter values; 1 if a point failed."""
+    from .studies.sweep import sweep
+
     res = sweep(
         a.config,
         a.motor,
@@ -231,5 +236,7 @@ def sweep_grid(a) -> int:
 
 def bench_modes(a) -> int:
     """``stepper bench``: wall time of each mode."""
+    from .studies.bench import bench
+
     bench(a.config, a.motor, a.duration, a.modes, floor=a.floor)
     return 0

@@ -31,7 +31,6 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import spin_until
 
 from ..errors import TRIP_EXIT, RunError, TripError
-from .engine import warm
 
 EXECUTABLES = {
     c.RECORDER: ("bag_recorder", "stepper_sim.nodes.bag_recorder"),
@@ -262,6 +261,8 @@ def run_graph(
             input_timeout_s,
         )
     if params is not None:
+        from .engine import warm  # the blocks (numba, scipy): not for replay or the bag tools
+
         warm(params)  # compile the blocks here if their cache is stale, not in every node at once
     with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (
         domain,

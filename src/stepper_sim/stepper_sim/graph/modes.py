@@ -19,12 +19,11 @@ from pathlib import Path
 from stepper_interfaces import contract as c
 
 from ..analysis.metrics import Figures, analyze, default_window
+from . import MODES
 from .engine import run_engine, warm
 from .launcher import run_graph, run_summary
 
 __all__ = ["MODES", "run_info_for", "execute"]
-
-MODES = ("processes", "composed", "engine")
 
 
 def run_info_for(config, motor, params) -> dict:
