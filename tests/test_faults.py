@@ -470,12 +470,13 @@ def test_network_leaves_the_discovery_range_to_the_shell(monkeypatch):
 
 def test_a_stalled_graph_is_stopped_after_the_stall_timeout(tmp_path):
     bag = tmp_path / "stall"
-    run = Run(*BASE, "--duration", "36", "--bag", str(bag), "--stall-timeout", "3")
-    run.wait_sim(0.5)
+    # 10 s: start-up can leave several seconds between step 0 and the next progress line
+    run = Run(*BASE, "--duration", "36", "--bag", str(bag), "--stall-timeout", "10")
+    run.wait_sim(1.0)
     children = children_of(run.proc.pid)
     os.kill(run.node_pid("speed_filter"), signal.SIGSTOP)
-    rc, out, err = run.wait(timeout=60)
-    assert rc == 1 and "run stalled at t = " in err and "no progress for 3 s" in err, err
+    rc, out, err = run.wait(timeout=90)
+    assert rc == 1 and "run stalled at t = " in err and "no progress for 10 s" in err, err
     assert "every node's log: " in err and (tmp_path / "stall.logs" / "motor_plant.log").exists()
     assert all(not running(pid) for pid in children)
     assert_bag_consistent(bag)
