@@ -169,6 +169,15 @@ def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
         first = store.deserialize_cdr(raw, c.ARRAY)
         layout[topic] = (tuple(first.layout.dim[0].label.split(",")), array_data_offset(raw))
 
+    def put(topic, arr):
+        rows[topic].append(arr)
+        have[topic] += len(arr)
+
+    def decode(topic, msgs) -> np.ndarray:
+        names, off = layout[topic]
+        buf = b"".join(x[off : off + 8 * len(names)] for x in msgs)
+        return np.frombuffer(buf, "<f8").reshape(-1, len(names))
+
     def take(m):
         out = {}
         for topic, parts in rows.items():
@@ -195,8 +204,7 @@ def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
                     names, off = layout[topic]
                     if np.any(lens < off + 8 * len(names)):
                         raise BagError(f"{path}: a message of {topic} is too short")
-                    rows[topic].append(_gather(buf, offs, lens, off, len(names)))
-                    have[topic] += len(offs)
+                    put(topic, _gather(buf, offs, lens, off, len(names)))
                 while min(have.values()) >= chunk:
                     yield take(chunk)
         else:
@@ -213,20 +221,13 @@ def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
                     learn(conn.topic, data)
                 raw[conn.topic].append(data)
                 if len(raw[conn.topic]) >= chunk:
-                    names, off = layout[conn.topic]
-                    buf = b"".join(x[off : off + 8 * len(names)] for x in raw[conn.topic])
-                    arr = np.frombuffer(buf, "<f8").reshape(-1, len(names))
-                    rows[conn.topic].append(arr)
-                    have[conn.topic] += len(arr)
+                    put(conn.topic, decode(conn.topic, raw[conn.topic]))
                     raw[conn.topic] = []
                     while min(have.values()) >= chunk:
                         yield take(chunk)
             for topic, msgs in raw.items():
                 if msgs:
-                    names, off = layout[topic]
-                    buf = b"".join(x[off : off + 8 * len(names)] for x in msgs)
-                    rows[topic].append(np.frombuffer(buf, "<f8").reshape(-1, len(names)))
-                    have[topic] += len(msgs)
+                    put(topic, decode(topic, msgs))
     finally:
         reader.close()
     for topic in topics:

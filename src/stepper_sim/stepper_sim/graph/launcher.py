@@ -447,10 +447,10 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
             nodes.append(cls())
         recorder, plant = nodes[0], nodes[-1]
         closed = []
-        step0 = []
+        step0 = []  # wall times of the first and of the latest progress report
 
         def on_progress(t_sim):  # called by the recorder as the run goes
-            step0.append(time.monotonic())
+            step0[1:] = [time.monotonic()]
             if progress:
                 progress(t_sim)
 
