@@ -8,13 +8,22 @@ plain-Python run is the compiled code's source). Prints, per module, the mutants
 survived and the score killed / (killed + survived), and writes each survivor's diff to
 OUT/survivors-MODULE.txt.
 
+With ``--sample N`` each module runs N of its mutants drawn at random (seeded), the
+others marked skipped: the score is then an estimate, printed with its 95 % interval
+(Wilson). The plant alone has about 2900 mutants, and its tests take 3 to 13 s each in plain
+Python. The session of each module is kept in OUT/session-MODULE.sqlite; ``--resume`` runs only
+its mutants not yet run (the tree must not have changed in between).
+
 Needs cosmic-ray (`.venv/bin/pip install -r requirements-mutation.txt`). Usage:
-mutation_score.py [MODULE ...] [--out DIR] [--jobs N]   (default: every module below, 2 jobs)
+mutation_score.py [MODULE ...] [--out DIR] [--jobs N] [--sample N [--seed S]] [--resume]
+(default: every module below, every mutant, 2 jobs)
 """
 
 import argparse
 import json
+import math
 import os
+import random
 import shutil
 import subprocess
 import sys
@@ -27,7 +36,7 @@ PY = Path(sys.executable)
 TARGETS = {
     "plant": (
         "src/stepper_sim/stepper_sim/model/plant.py",
-        "tests/test_plant.py tests/test_equations.py",
+        "tests/test_plant.py tests/test_contract_and_params.py",
     ),
     "kalman": ("src/stepper_control/stepper_control/kalman.py", "tests/test_speed_filter.py"),
     "reference": (
@@ -37,12 +46,15 @@ TARGETS = {
     "learning": ("src/stepper_control/stepper_control/learning.py", "tests/test_learning.py"),
     "controllers": (
         "src/stepper_control/stepper_control/controllers.py",
-        "tests/test_equations.py tests/test_learning.py",
+        "tests/test_equations.py tests/test_learning.py -k 'not bag'",
     ),
-    "laws.pi": ("src/stepper_control/stepper_control/laws/pi.py", "tests/test_equations.py"),
+    "laws.pi": (
+        "src/stepper_control/stepper_control/laws/pi.py",
+        "tests/test_equations.py -k 'not bag'",
+    ),
     "laws.adaptive": (
         "src/stepper_control/stepper_control/laws/adaptive.py",
-        "tests/test_learning.py tests/test_equations.py",
+        "tests/test_learning.py tests/test_equations.py -k 'not bag'",
     ),
     "laws.pade": ("src/stepper_control/stepper_control/laws/pade.py", "tests/test_learning.py"),
     "laws.delay_line": (
@@ -58,7 +70,29 @@ TARGETS = {
 """Module name -> (its file, the tests that cover it)."""
 
 
-def score(name: str, out: Path) -> dict:
+def sample(session: Path, n: int, seed: int):
+    """Mark all but ``n`` mutants of ``session`` (drawn with ``seed``) skipped."""
+    from cosmic_ray.work_db import use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    with use_db(str(session)) as db:
+        ids = sorted(w.job_id for w in db.work_items)
+        keep = set(random.Random(seed).sample(ids, min(n, len(ids))))
+        skip = WorkResult(worker_outcome=WorkerOutcome.SKIPPED, output="not in the sample")
+        db.set_multiple_results([i for i in ids if i not in keep], skip)
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % interval of a proportion k / n (Wilson score interval)."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    mid = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return mid - half, mid + half
+
+
+def score(name: str, out: Path, n_sample=None, seed=0, resume=False) -> dict:
     path, tests = TARGETS[name]
     with tempfile.TemporaryDirectory(prefix=f"mutation-{name}-") as d:
         tree = Path(d)
@@ -75,7 +109,7 @@ def score(name: str, out: Path) -> dict:
         (tree / "cr.toml").write_text(
             "[cosmic-ray]\n"
             f'module-path = "{path}"\n'
-            "timeout = 120.0\n"
+            "timeout = 1800.0\n"
             "excluded-modules = []\n"
             f"test-command = {json.dumps(cmd)}\n"
             '[cosmic-ray.distributor]\nname = "local"\n'
@@ -84,9 +118,14 @@ def score(name: str, out: Path) -> dict:
         run = lambda *a: subprocess.run(  # noqa: E731
             [str(cr), *a], cwd=tree, capture_output=True, text=True, check=True
         )
-        run("init", "cr.toml", "session.sqlite")
-        run("exec", "cr.toml", "session.sqlite")
-        dump = run("dump", "session.sqlite").stdout
+        session = (out / f"session-{name}.sqlite").resolve()
+        if not (resume and session.exists()):
+            session.unlink(missing_ok=True)
+            run("init", "cr.toml", str(session))
+            if n_sample:
+                sample(session, n_sample, seed)
+        run("exec", "cr.toml", str(session))
+        dump = run("dump", str(session)).stdout
     killed, survived, diffs = 0, 0, []
     for line in dump.splitlines():
         item, result = json.loads(line)
@@ -103,6 +142,7 @@ def score(name: str, out: Path) -> dict:
         "killed": killed,
         "survived": survived,
         "score": killed / total if total else float("nan"),
+        "interval": wilson(killed, total) if n_sample else None,
     }
 
 
@@ -111,16 +151,21 @@ def main():
     ap.add_argument("modules", nargs="*", default=list(TARGETS), choices=list(TARGETS))
     ap.add_argument("--out", default="out/mutation", help="folder of the survivors' diffs")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="modules at once")
+    ap.add_argument("--sample", type=int, help="mutants per module, drawn at random")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the sample")
+    ap.add_argument("--resume", action="store_true", help="keep the mutants already run")
     a = ap.parse_args()
     if not (PY.parent / "cosmic-ray").exists():
         sys.exit("cosmic-ray is not installed: .venv/bin/pip install -r requirements-mutation.txt")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor(a.jobs) as ex:
-        rows = list(ex.map(lambda m: score(m, out), a.modules))
+        rows = list(ex.map(lambda m: score(m, out, a.sample, a.seed, a.resume), a.modules))
     print(f"{'module':18s} {'killed':>7s} {'survived':>9s} {'score':>7s}")
     for r in rows:
-        print(f"{r['module']:18s} {r['killed']:7d} {r['survived']:9d} {r['score']:7.1%}")
+        ci = r["interval"]
+        ci = f"  (95 %: {ci[0]:.1%} .. {ci[1]:.1%})" if ci else ""
+        print(f"{r['module']:18s} {r['killed']:7d} {r['survived']:9d} {r['score']:7.1%}{ci}")
     k, s = sum(r["killed"] for r in rows), sum(r["survived"] for r in rows)
     print(
         f"{'all':18s} {k:7d} {s:9d} {k / (k + s) if k + s else float('nan'):7.1%}  "

@@ -96,6 +96,46 @@ def test_current_loop_11_with_its_park_transforms():
     assert math.hypot(out[0], out[1]) == pytest.approx(math.hypot(u_d, u_q), rel=1e-12)
 
 
+def test_the_controllers_give_their_laws_step_k_and_t_k():
+    """Over 40 samples the adaptive learning laws of both loops, stepped by hand with k and
+    t_k = k Ts and the loop's own errors, give what the controllers output."""
+    from stepper_control.laws import CURRENT_LAWS, POSITION_LAWS
+
+    vp = validate_section("position_controller", {"algorithm": "adaptive_learning"})
+    vc = validate_section("current_controller", {"algorithm": "adaptive_learning"})
+    pc, cc = PositionController(vp), CurrentController(vc)
+    pl, cl = POSITION_LAWS["adaptive_learning"], CURRENT_LAWS["adaptive_learning"]
+    (lp, lps), (lc, lcs) = pl.build(vp, TS), cl.build(vc, TS)
+    for k in range(40):
+        theta, w, i_a, i_b = math.pi + 1e-3 * k, 0.05 * k, 0.3 - 0.01 * k, 0.02 * k
+        out = pc.step(theta, w, i_a, i_b)
+        x = 50 * theta
+        i_d = math.cos(x) * i_a + math.sin(x) * i_b
+        i_q = -math.sin(x) * i_a + math.cos(x) * i_b
+        e_th, e_w, learn, dlearn, i_q_ref = out[3], out[6], out[7], out[8], out[10]
+        base = i_q_ref - learn
+        assert pl.step(lp, lps, k, k * TS, e_th, e_w, i_q, base) == (learn, dlearn)
+        cur = cc.step(theta, w, i_a, i_b, 0.0, i_q_ref, dlearn)
+        L0, g = 3.5e-3, 9.0 / 3.5e-3
+        v_d = L0 * (-50 * w * i_q - g * i_d)
+        v_q = L0 * (50 * w * i_d - g * (i_q - i_q_ref) + dlearn)
+        q = cl.step(lc, lcs, k, k * TS, i_d, i_q - i_q_ref, w, i_d, i_q, v_d, v_q)
+        assert q == pytest.approx((cur[8], cur[9]), rel=1e-12, abs=1e-15)
+    assert learn != 0.0 and cur[9] != 0.0  # the laws did act
+
+
+def test_the_current_loop_reads_its_inputs_where_the_position_loop_writes_them():
+    from stepper_control.controllers import DLEARNING, I_D_REF, I_Q_REF
+    from stepper_interfaces.contract import POSITION_OUTPUT_LAYOUT
+
+    values = POSITION_OUTPUT_LAYOUT.fields[2:]  # after the stamp fields
+    assert (values[I_D_REF], values[I_Q_REF], values[DLEARNING]) == (
+        "i_d_ref_A",
+        "i_q_ref_A",
+        "dlearning_A_s",
+    )
+
+
 def test_a_bag_reads_back_as_the_engine_columns(tmp_path):
     params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
     mem = run_columns(params, 0.5)

@@ -199,6 +199,15 @@ def test_noise_rows_are_the_samples_next_gives():
     assert np.array_equal(SensorNoise(0.0, 1).rows(3), np.zeros((3, 2)))
 
 
+def test_two_sensor_offsets_no_more_no_fewer():
+    from stepper_interfaces.params import ParameterError
+
+    assert ideal_plant(current_offset_A=[0.1, -0.2])["current_offset_A"] == [0.1, -0.2]
+    for bad in ([0.1], [0.1, 0.2, 0.3]):
+        with pytest.raises(ParameterError, match="current_offset_A.*needs 2 values"):
+            ideal_plant(current_offset_A=bad)
+
+
 def test_bus_saturation_and_supply_current_limit():
     p = MotorPlant(ideal_plant())
     p.step(200.0, 0.0)  # beyond the 80 V bus
@@ -222,6 +231,19 @@ def test_switched_pwm_averages_to_the_averaged_model():
     assert sw.x[2] != avg.x[2]
 
 
+def test_switched_pwm_segments_converge_with_their_substeps():
+    """Each constant-voltage segment of a switched period gets RK4 sub-steps in proportion to
+    its length: 8 per sample agree with 256 to 1e-10 A, where one per segment is 3e-9 A off."""
+    runs = {}
+    for sub in (1, 8, 256):
+        sw = MotorPlant(ideal_plant(pwm_mode="switched", substeps=sub))
+        for _ in range(400):
+            sw.step(6.0, -3.0)
+        runs[sub] = np.array(sw.x)
+    assert np.max(abs(runs[8] - runs[256])[2:]) < 1e-10
+    assert np.max(abs(runs[1] - runs[256])[2:]) > 1e-9
+
+
 def test_computation_delay_holds_the_command_one_sample():
     p = MotorPlant(ideal_plant(computation_delay_samples=1))
     p.step(5.0, 0.0)
@@ -231,11 +253,20 @@ def test_computation_delay_holds_the_command_one_sample():
 
 
 def test_drive_trips_on_overcurrent_and_stays_off():
+    """40 V on R = 0.4 ohm, L0 = 3.5 mH: i_a = V/R (1 - exp(-t R/L0)) crosses 5 A at
+    t = -(L0/R) ln(1 - 5 R/V) = 0.449 ms, so the trip is at the end of sample 2 (0.5 ms)."""
     p = MotorPlant(ideal_plant(trip_current_A=5.0))
+    steps, before = 0, []
     with pytest.raises(PlantTrip) as e:
         for _ in range(4000):
+            before.append(p.x[2])
+            steps += 1
             p.step(40.0, 0.0)  # 40 V on 0.4 ohm: far beyond 5 A
     assert e.value.fault == "overcurrent" and e.value.values["i_a_A"] > 5.0
+    assert max(before) <= 5.0  # the first sample past the trip level
+    assert e.value.t_s == pytest.approx(steps * 2.5e-4, abs=1e-15)
+    t_cross = -(3.5e-3 / 0.4) * math.log(1 - 5.0 * 0.4 / 40.0)
+    assert steps == math.ceil(t_cross / 2.5e-4) == 2
     assert tuple(p.s.u) == (0.0, 0.0)
     with pytest.raises(PlantTrip):
         p.step(0.0, 0.0)  # a tripped drive stays tripped

@@ -82,4 +82,5 @@ def uncached(fn, **callees):
     scope = dict(py.__globals__)
     scope.update(callees)
     twin = types.FunctionType(py.__code__, scope, py.__name__, py.__defaults__, py.__closure__)
-    return numba.njit(cache=False)(twin)
+    options = {k: v for k, v in fn.targetoptions.items() if k in ("nogil", "fastmath")}
+    return numba.njit(cache=False, **options)(twin)

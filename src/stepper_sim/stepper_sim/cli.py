@@ -337,7 +337,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument(
         "--modes",
         nargs="+",
-        default=["engine-no-bag", "engine", "composed", "processes"],
+        default=["engine-no-bag", "engine", "processes", "composed"],
         help="modes to time (default: %(default)s)",
     )
     b.add_argument(

@@ -58,6 +58,7 @@ class Progress:
         if getattr(self.stream, "isatty", lambda: False)():
             from tqdm import tqdm
 
+            tqdm.monitor_interval = 0  # no monitor thread: a run forks its nodes (one thread)
             size = shutil.get_terminal_size((100, 24))  # a pty may report 0 x 0: tqdm then hides
             whole = float(total).is_integer()
             n = "{n:.0f}" if whole else "{n:.1f}"

@@ -13,6 +13,7 @@ without a bag never needs).
 from __future__ import annotations
 
 import struct
+from collections import deque
 from io import BytesIO
 from pathlib import Path
 
@@ -93,6 +94,7 @@ class BagWriter:
         }
         self.counts = dict.fromkeys(self.connections, 0)
         self.closed = False
+        self._pool, self._pending = None, deque()
         st = self.writer.storage
         self._fast = fast and (
             type(st).__name__ == "McapWriter"
@@ -196,17 +198,40 @@ class BagWriter:
             self._new_chunk()
             a = b
 
+    PENDING = 4
+    """Chunks that may wait for their compression (1 MiB each) before the writer waits."""
+
     def _put_chunk(self, data: bytes, t0: int, t1: int, index: dict):
         """rosbags' McapWriter.close_chunk for a chunk given whole: its bytes, time range and
         {channel: (m, 2) uint64 rows of (log time, offset)} message indexes, with the
-        statistics rosbags keeps."""
+        statistics rosbags keeps.
+
+        zstd releases the GIL: a chunk is compressed in a thread of its own while this one
+        goes on (runs the loop, encodes the next chunk), and its records are written, in
+        order, once it is compressed."""
+        st = self.writer.storage
+        if not st.compression:
+            self._write_chunk(data, len(data), t0, t1, index)
+            return
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(2, thread_name_prefix="bag-zstd")
+        self._pending.append((self._pool.submit(st.compressor, data), len(data), t0, t1, index))
+        while self._pending and (len(self._pending) > self.PENDING or self._pending[0][0].done()):
+            self._write_pending()
+
+    def _write_pending(self):
+        packed, size, t0, t1, index = self._pending.popleft()
+        self._write_chunk(packed.result(), size, t0, t1, index)
+
+    def _write_chunk(self, packed: bytes, size: int, t0: int, t1: int, index: dict):
         from rosbags.rosbag2.storage_mcap import write_record
 
         w, st = self.writer, self.writer.storage
         comp = st.compression.encode()
-        packed = st.compressor(data)
         rec = BytesIO()
-        rec.write(struct.pack("<QQQI", t0, t1, len(data), 0))
+        rec.write(struct.pack("<QQQI", t0, t1, size, 0))
         rec.write(struct.pack("<I", len(comp)) + comp + struct.pack("<Q", len(packed)))
         rec.write(packed)
         chunk_start = st.bio.tell()
@@ -228,7 +253,7 @@ class BagWriter:
         for cid, off in offsets:
             ci.write(struct.pack("<HQ", cid, off))
         ci.write(struct.pack("<Q", st.bio.tell() - chunk_end))
-        ci.write(struct.pack("<I", len(comp)) + comp + struct.pack("<QQ", len(packed), len(data)))
+        ci.write(struct.pack("<I", len(comp)) + comp + struct.pack("<QQ", len(packed), size))
         st.chunks.append(ci)
         st.message_start_time, st.message_end_time = (
             min(st.message_start_time, t0),
@@ -240,6 +265,10 @@ class BagWriter:
         if not self.closed:
             if self._fast:
                 self._flush()
+                while self._pending:
+                    self._write_pending()
+                if self._pool is not None:
+                    self._pool.shutdown()
                 if self._size:  # no message at all: rosbags writes the schemas
                     self.writer.storage.chunk.bio.write(b"".join(self._parts))
             self.writer.close()

@@ -13,6 +13,7 @@ it comes, so a run of any length takes flat memory. ``stepper compare``,
 
 from __future__ import annotations
 
+from collections import deque
 from typing import NamedTuple
 
 import numpy as np
@@ -95,13 +96,14 @@ def build_blocks(params: dict) -> Blocks:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T, last):
     """The next n = len(M) steps of the graph into the rows of M, P, C, T.
 
     Returns (steps done, fault code of :func:`~stepper_sim.model.plant.plant_fault`, 0 if
     none). After the run's ``last`` step the voltages are computed but not applied, as in
-    the graph.
+    the graph. It runs without the GIL, so that the bag of the chunk before is written
+    meanwhile.
     """
     n = len(M)
     for k in range(n):
@@ -202,15 +204,22 @@ def run_engine(
     Returns the steps run. A drive trip raises :class:`~stepper_sim.errors.TripError`
     (after the fault is recorded).
     """
-    writer = None
+    writer = pool = None
+    pending = deque()
     if bag is not None:
+        from concurrent.futures import ThreadPoolExecutor
+
         from ..bags.writer import RunBag
 
         writer = RunBag(bag, compress, run_info)
+        pool = ThreadPoolExecutor(1, thread_name_prefix="bag-writer")
 
     def sink(step0, M, P, C, T):
-        if writer is not None:
-            writer.add(step0, M, P, C, T)
+        if writer is not None:  # written in a thread while the loop runs the next chunk
+            while pending and (len(pending) > 1 or pending[0].done()):
+                pending.popleft().result()
+            rows = [x.copy() for x in (M, P, C, T)]
+            pending.append(pool.submit(writer.add, step0, *rows))
         if sinks:
             cols = columns(P, C, T, step0)
             for s in sinks:
@@ -223,7 +232,12 @@ def run_engine(
         done, trip = run_steps(params, round(duration_s / c.SAMPLE_TIME_S) + 1, sink)
     finally:
         if writer is not None:
-            writer.close(trip)
+            try:
+                while pending:
+                    pending.popleft().result()
+            finally:
+                pool.shutdown()
+                writer.close(trip)
     if trip is not None:
         raise TripError(f"{c.PLANT} stopped the run: {trip}")
     return done

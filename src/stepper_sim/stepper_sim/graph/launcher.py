@@ -31,6 +31,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import spin_until
 
 from ..errors import TRIP_EXIT, RunError, TripError
+from .forked import ForkedNode, can_fork, preload
 
 EXECUTABLES = {
     c.RECORDER: ("bag_recorder", "stepper_sim.nodes.bag_recorder"),
@@ -299,7 +300,7 @@ def _stalled(sim_t: float, stall_timeout_s: float, step0) -> RunError:
 
 
 def _run_processes(
-    params_files, bag, duration_s, domain, run_file, env, stall_timeout_s, progress
+    params_files, bag, duration_s, domain, run_file, env, stall_timeout_s, progress, fork=True
 ) -> dict:
     children: list[Child] = []
     t0 = time.monotonic()
@@ -320,27 +321,34 @@ def _run_processes(
             else:
                 ch.lines.append(line)
 
+    nodes = (c.RECORDER,) + c.CONTROL_NODES + (c.PLANT,)
+    fork = fork and can_fork()
+    mains = preload(EXECUTABLES[n][1] for n in nodes) if fork else {}
     try:
-        for node in (c.RECORDER,) + c.CONTROL_NODES + (c.PLANT,):
-            cmd = node_command(node) + ["--ros-args"]
+        for node in nodes:
+            exe, module = EXECUTABLES[node]
+            args = ["--ros-args"]
             if node in params_files:
-                cmd += ["--params-file", str(params_files[node])]
-            cmd += ["--params-file", str(run_file)]
+                args += ["--params-file", str(params_files[node])]
+            args += ["--params-file", str(run_file)]
             log = run_file.parent / f"{node}.log"
-            with open(log, "w") as logf:
-                proc = subprocess.Popen(
-                    cmd,
-                    env=env,
-                    stdin=subprocess.DEVNULL,
-                    stderr=logf,
-                    stdout=subprocess.PIPE if node == c.RECORDER else logf,
-                    text=True,
-                    start_new_session=True,
+            if fork:
+                proc = ForkedNode(
+                    node, mains[module].main, [exe, *args], env, log, pipe=node == c.RECORDER
                 )
-            ch = Child(node, proc, log)
-            children.append(ch)
-            if node == c.RECORDER:
-                threading.Thread(target=read_recorder, args=(ch,), daemon=True).start()
+            else:
+                with open(log, "w") as logf:
+                    proc = subprocess.Popen(
+                        node_command(node) + args,
+                        env=env,
+                        stdin=subprocess.DEVNULL,
+                        stderr=logf,
+                        stdout=subprocess.PIPE if node == c.RECORDER else logf,
+                        text=True,
+                        start_new_session=True,
+                    )
+            children.append(Child(node, proc, log))
+        threading.Thread(target=read_recorder, args=(children[0],), daemon=True).start()
         while True:
             time.sleep(0.05)
             now = time.monotonic()

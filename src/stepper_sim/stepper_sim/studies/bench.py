@@ -61,12 +61,15 @@ def block_costs(config, motor, steps=4000) -> dict:
 
 def bench(config, motor, duration, modes, echo=print, floor=False):
     """Time one run of ``config`` in each of ``modes`` (``engine-no-bag``, ``engine``,
-    ``composed``, ``processes``) and print the table and each block's cost; with ``floor``
-    also the bare ring of the same topology (:mod:`.floor`) in each graph mode, and the
-    ratios of the graph to it."""
+    ``processes``, ``composed``; composed last) and print the table and each block's cost;
+    with ``floor`` also the bare ring of the same topology (:mod:`.floor`) in each graph
+    mode, and the ratios of the graph to it."""
     params = load_run(config, motor)
     rows = []
     ring = {}
+    # processes mode forks its nodes from this process only while DDS has never run in it
+    # (graph/forked.py): before composed mode and the composed ring
+    modes = sorted(modes, key=lambda m: m == "composed")
     with tempfile.TemporaryDirectory() as d:
         for mode in modes:
             bag = None if mode == "engine-no-bag" else Path(d) / mode

@@ -1,0 +1,157 @@
+"""Node processes forked from the launcher, which has loaded what they share once.
+
+A node started as its console script spends about a second of CPU before it
+does anything: rclpy (0.4 s), numba (0.3 s), scipy (0.2 s) and the compiled
+blocks (0.4 s). Five of them on two cores take about 3 s to reach step 0.
+In processes mode the launcher therefore imports rclpy, the node modules and
+the compiled blocks once, and then forks each node: the child is an OS process
+of its own (its own PID, session, log, DDS participant) that runs the node's
+``main`` exactly as its console script would, with everything already loaded.
+
+Nothing of DDS exists before the fork: rclpy is imported, never initialised,
+in the launcher. A process forks only while it has a single thread
+(:func:`can_fork`): no lock can then be held by a thread the child lacks, and
+DDS was never started in it (Fast DDS keeps threads, such as its shared-memory
+watchdog, after rclpy shuts down; a child forked from such a process hangs in
+``rclpy.init``). Otherwise, e.g. after a composed run in the same process, the
+launcher starts the console scripts as before.
+
+The child closes every inherited file descriptor but its standard streams (as
+:mod:`subprocess` does), restores the default signal dispositions and leaves
+through ``os._exit``, never back into the launcher's code. :class:`ForkedNode`
+has the part of :class:`subprocess.Popen` the launcher uses.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import io
+import os
+import signal
+import subprocess
+import sys
+import time
+import traceback
+
+__all__ = ["can_fork", "preload", "ForkedNode"]
+
+
+def can_fork() -> bool:
+    """Whether this process has one thread (Linux: /proc/self/task), so that it may fork."""
+    try:
+        return len(os.listdir("/proc/self/task")) == 1
+    except OSError:  # pragma: no cover - not Linux
+        return False
+
+
+def preload(modules):
+    """Import rclpy and the node ``modules`` here, once, before any fork."""
+    import importlib
+
+    import rclpy  # noqa: F401  (imported, not initialised: no DDS before the fork)
+    from rclpy.experimental import EventsExecutor  # noqa: F401
+
+    return {m: importlib.import_module(m) for m in modules}
+
+
+def _set_name(name: str):
+    """The process name ``ps`` and ``top`` show (15 bytes at most, PR_SET_NAME)."""
+    try:
+        ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+
+
+def _child(name, main, argv, env, log_fd, out_fd) -> int:
+    os.setsid()
+    _set_name(name)
+    null = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(null, 0)
+    os.dup2(out_fd, 1)
+    os.dup2(log_fd, 2)
+    os.closerange(3, os.sysconf("SC_OPEN_MAX"))
+    for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGPIPE):
+        signal.signal(s, signal.SIG_DFL if s != signal.SIGINT else signal.default_int_handler)
+    os.environ.clear()
+    os.environ.update(env)
+    sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), line_buffering=True)
+    sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), line_buffering=True)
+    sys.argv = argv
+    try:
+        main(argv[1:])
+        return 0
+    except SystemExit as exc:
+        code = exc.code
+        if code is None or isinstance(code, int):
+            return code or 0
+        print(code, file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    except BaseException:
+        traceback.print_exc()
+        return 1
+
+
+class ForkedNode:
+    """A node's ``main(argv[1:])`` in a process forked from this one.
+
+    ``env`` is its whole environment; its stderr, and its stdout unless ``pipe``, go to
+    ``log`` (a path); with ``pipe``, :attr:`stdout` reads its standard output as text.
+    """
+
+    def __init__(self, name: str, main, argv: list[str], env: dict, log, pipe: bool = False):
+        log_fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        r, w = os.pipe() if pipe else (None, log_fd)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the node: never returns into the launcher
+            status = 1
+            try:
+                status = _child(name, main, argv, env, log_fd, w)
+            finally:
+                for f in (sys.stdout, sys.stderr):
+                    try:
+                        f.flush()
+                    except Exception:  # noqa: BLE001 - a closed pipe: nothing more to say
+                        pass
+                os._exit(status)
+        self.pid, self.args, self.returncode = pid, argv, None
+        os.close(log_fd)
+        self.stdout = None
+        if pipe:
+            os.close(w)
+            self.stdout = open(r, encoding="utf-8", errors="replace")
+
+    def poll(self):
+        """Its exit status (negative: killed by that signal), None while it runs."""
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:  # reaped elsewhere
+                self.returncode = -1
+                return self.returncode
+            if pid:
+                self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None):
+        """Wait for it to end; :class:`subprocess.TimeoutExpired` after ``timeout`` s."""
+        end = None if timeout is None else time.monotonic() + timeout
+        while self.poll() is None:
+            if end is not None and time.monotonic() >= end:
+                raise subprocess.TimeoutExpired(self.args, timeout)
+            time.sleep(0.01)
+        return self.returncode
+
+    def send_signal(self, sig):
+        """Signal it, if it still runs."""
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+    def terminate(self):
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self):
+        self.send_signal(signal.SIGKILL)
