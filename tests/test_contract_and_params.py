@@ -80,6 +80,42 @@ def test_missing_file_is_refused(tmp_path):
         load_param_file(tmp_path / "none.yaml")
 
 
+PAPER_GAINS = {
+    "position_controller": {
+        "k_theta": 13.0,
+        "k_omega": 5.0,
+        "k_v": -2.0,
+        "rotor_teeth": 50,
+        "inductance_H": 3.5e-3,
+        "period_s": 4.0,
+    },
+    "current_controller": {
+        "k_id": 9.0,
+        "k_iq": 9.0,
+        "r_d": 3.5e-3,
+        "r_q": 3.5e-3,
+        "rotor_teeth": 50,
+        "inductance_H": 3.5e-3,
+    },
+}
+"""The gains of (2), (10), (11) in the paper (section V) and the motor's N_r and L0."""
+
+
+@pytest.mark.parametrize("node", sorted(PAPER_GAINS))
+def test_controller_defaults_are_the_papers_and_positive_gains_stay_positive(node):
+    """Defaults as in the paper; a gain that must be positive for (2), (10), (11) to be
+    stable, and every physical constant, refuses 0 and a negative value (k_v may be either)."""
+    v = validate_section(node, {"algorithm": "pi"})
+    assert {k: v[k] for k in PAPER_GAINS[node]} == PAPER_GAINS[node]
+    for name in PAPER_GAINS[node]:
+        if name == "k_v":
+            validate_section(node, {"algorithm": "pi", "k_v": 2.0})
+            continue
+        for bad in (0, -1) if name == "rotor_teeth" else (0.0, -1.0):
+            with pytest.raises(ParameterError, match=name):
+                validate_section(node, {"algorithm": "pi", name: bad})
+
+
 def test_plant_rule_for_harmonics():
     with pytest.raises(ParameterError, match="n >= 4"):
         validate_section("motor_plant", {"flux_harmonic_ratios": [1.0, 0.0]})

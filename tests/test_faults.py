@@ -199,6 +199,19 @@ def test_sigterm_and_sighup_stop_every_child_and_close_the_bag(tmp_path, mode, s
     run = Run(*BASE, "--duration", "36", "--bag", str(bag), "--mode", mode)
     run.wait_sim(0.5)
     children = children_of(run.proc.pid)
+    if mode == "processes":  # the nodes, forked from the launcher, named after themselves
+        names = {Path(f"/proc/{pid}/comm").read_text().strip() for pid in children}
+        assert names == {"bag_recorder", "speed_filter", "position_contro"} | {
+            "current_control",
+            "motor_plant",
+        }
+        assert {cmd.split()[0] for cmd in children.values()} == {
+            "bag_recorder",
+            "speed_filter",
+            "position_controller",
+            "current_controller",
+            "motor_plant",
+        }  # the command line of each as its console script (ps, pgrep -f)
     run.proc.send_signal(sig)
     rc, out, err = run.wait(timeout=30)
     assert rc == 128 + sig, err
@@ -206,6 +219,38 @@ def test_sigterm_and_sighup_stop_every_child_and_close_the_bag(tmp_path, mode, s
     assert all(not running(pid) for pid in children)
     assert (bag / "metadata.yaml").exists()
     assert_bag_consistent(bag)
+
+
+def _exits(argv):
+    print("out:", *argv)
+    if argv[0] == "raise":
+        raise RuntimeError("boom")
+    if argv[0] == "wait":
+        time.sleep(60)
+    sys.exit(int(argv[0]))
+
+
+def test_a_forked_node_reports_its_exit_status_output_and_signals(tmp_path):
+    """ForkedNode as the launcher uses it: exit status, traceback in the log, standard output
+    through a pipe, SIGINT as Ctrl-C (130); forking needs a single-threaded process."""
+    from stepper_sim.graph.forked import ForkedNode, can_fork
+
+    env = dict(os.environ)
+    for argv, status in ((["x", "0"], 0), (["x", "3"], 3), (["x", "raise"], 1)):
+        n = ForkedNode("t", _exits, argv, env, tmp_path / "log", pipe=True)
+        assert n.stdout.read() == f"out: {argv[1]}\n"
+        assert n.wait(10) == status
+    assert "RuntimeError: boom" in (tmp_path / "log").read_text()
+    n = ForkedNode("t", _exits, ["x", "wait"], env, tmp_path / "log")
+    with pytest.raises(subprocess.TimeoutExpired):
+        n.wait(0.2)
+    n.send_signal(signal.SIGINT)
+    assert n.wait(10) == 130
+    assert Path(f"/proc/{os.getpid()}/task").exists()
+    t = threading.Thread(target=time.sleep, args=(1.0,))
+    t.start()
+    assert not can_fork()  # and the launcher starts the console scripts instead
+    t.join()
 
 
 def motor_with(tmp_path, **values):

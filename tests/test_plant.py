@@ -252,6 +252,23 @@ def test_computation_delay_holds_the_command_one_sample():
     assert p.s.u[0] == pytest.approx(5.0)
 
 
+def test_the_protection_flags_any_non_finite_state_overcurrent_and_overspeed():
+    from stepper_sim.model.plant import FAULTS, plant_fault
+
+    p = MotorPlant(ideal_plant(trip_current_A=5.0, trip_speed_rad_s=100.0))
+    fault = lambda *x: FAULTS[plant_fault(p.p, p.s._replace(x=np.array(x, float)))]  # noqa: E731
+    assert plant_fault(p.p, p.s._replace(x=np.array([1.0, 99.9, 4.99, -4.99]))) == 0
+    for i in range(4):
+        x = [1.0, 0.0, 0.0, 0.0]
+        x[i] = math.nan
+        assert fault(*x) == "non-finite state", i
+        x[i] = math.inf
+        assert fault(*x) == "non-finite state", i
+    assert fault(0.0, 0.0, 5.01, 0.0) == fault(0.0, 0.0, 0.0, -5.01) == "overcurrent"
+    assert fault(0.0, 100.1, 0.0, 0.0) == fault(0.0, -100.1, 0.0, 0.0) == "overspeed"
+    assert plant_fault(p.p, p.s._replace(x=np.array([0.0, 100.0, 5.0, 5.0]))) == 0  # at the level
+
+
 def test_drive_trips_on_overcurrent_and_stays_off():
     """40 V on R = 0.4 ohm, L0 = 3.5 mH: i_a = V/R (1 - exp(-t R/L0)) crosses 5 A at
     t = -(L0/R) ln(1 - 5 R/V) = 0.449 ms, so the trip is at the end of sample 2 (0.5 ms)."""

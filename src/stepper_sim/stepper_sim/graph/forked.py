@@ -9,12 +9,13 @@ of its own (its own PID, session, log, DDS participant) that runs the node's
 ``main`` exactly as its console script would, with everything already loaded.
 
 Nothing of DDS exists before the fork: rclpy is imported, never initialised,
-in the launcher. A process forks only while it has a single thread
-(:func:`can_fork`): no lock can then be held by a thread the child lacks, and
-DDS was never started in it (Fast DDS keeps threads, such as its shared-memory
-watchdog, after rclpy shuts down; a child forked from such a process hangs in
-``rclpy.init``). Otherwise, e.g. after a composed run in the same process, the
-launcher starts the console scripts as before.
+in the launcher. A process forks only while no Python thread but its main one
+runs and no DDS thread exists (:func:`can_fork`). Fast DDS keeps threads, such
+as its shared-memory watchdog (``dds.shm.wdog``), after rclpy shuts down, and a
+child forked from such a process hangs in ``rclpy.init``; after a composed run
+in the same process, for instance, the launcher starts the console scripts as
+before. The only other threads of a launcher are the idle workers of numpy's
+and scipy's OpenBLAS, which register fork handlers of their own.
 
 The child closes every inherited file descriptor but its standard streams (as
 :mod:`subprocess` does), restores the default signal dispositions and leaves
@@ -30,18 +31,25 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 import traceback
+from pathlib import Path
 
 __all__ = ["can_fork", "preload", "ForkedNode"]
 
 
 def can_fork() -> bool:
-    """Whether this process has one thread (Linux: /proc/self/task), so that it may fork."""
+    """Whether this process may fork its nodes: no Python thread but the main one, and no
+    thread of DDS (Fast DDS names them ``dds.*``; Linux: /proc/self/task)."""
+    if threading.active_count() != 1:
+        return False
     try:
-        return len(os.listdir("/proc/self/task")) == 1
+        tasks = Path("/proc/self/task")
+        names = [(t / "comm").read_text().strip() for t in tasks.iterdir()]
     except OSError:  # pragma: no cover - not Linux
         return False
+    return not any(n.startswith("dds.") for n in names)
 
 
 def preload(modules):
@@ -54,8 +62,15 @@ def preload(modules):
     return {m: importlib.import_module(m) for m in modules}
 
 
-def _set_name(name: str):
-    """The process name ``ps`` and ``top`` show (15 bytes at most, PR_SET_NAME)."""
+def _set_name(name: str, argv: list[str]):
+    """What ``ps``, ``top`` and ``pgrep`` show: the node's command line as its console script
+    would have it (setproctitle), and its name (15 bytes at most, PR_SET_NAME)."""
+    try:
+        import setproctitle
+
+        setproctitle.setproctitle(" ".join(argv))
+    except ImportError:  # pragma: no cover - pinned in requirements.txt
+        pass
     try:
         ctypes.CDLL(None).prctl(15, name.encode()[:15], 0, 0, 0)
     except (OSError, AttributeError):  # pragma: no cover - not Linux
@@ -64,7 +79,7 @@ def _set_name(name: str):
 
 def _child(name, main, argv, env, log_fd, out_fd) -> int:
     os.setsid()
-    _set_name(name)
+    _set_name(name, argv)
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)
     os.dup2(out_fd, 1)
