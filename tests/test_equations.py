@@ -276,3 +276,34 @@ def test_analyze_of_a_bag_is_the_analysis_of_its_columns(tmp_path):
     assert analyze(tmp_path / "bag")["note"].startswith("the run covers [0, 1] s")
     with pytest.raises(BagError, match=r"too short for the window \[0.5, 2\] s"):
         analyze(tmp_path / "bag", (0.5, 2.0))
+
+
+def test_the_pi_laws_are_forward_euler_integrals_of_the_errors():
+    """q_k = -k_i Ts sum_{j<k} e_j (the value at t_k uses data up to t_k-1), dq_k/dt = -k_i e_k,
+    for the position loop's integral on e_omega and both current loops'; the defaults are
+    those of config/pi_baseline.yaml, and a negative gain is refused."""
+    from stepper_control.laws import CURRENT_LAWS, POSITION_LAWS
+    from stepper_interfaces.params import ParameterError
+
+    rng = np.random.default_rng(3)
+    e = rng.normal(size=(50, 3))
+    vp = validate_section("position_controller", {"algorithm": "pi", "ki_omega": 7.0})
+    vc = validate_section("current_controller", {"algorithm": "pi", "ki_d": 300.0, "ki_q": 500.0})
+    pl, cl = POSITION_LAWS["pi"], CURRENT_LAWS["pi"]
+    (lp, lps), (lc, lcs) = pl.build(vp, TS), cl.build(vc, TS)
+    for k in range(50):
+        before = e[:k].sum(axis=0)
+        q, dq = pl.step(lp, lps, k, k * TS, 0.1, e[k, 0], 0.0, 0.0)
+        assert q == pytest.approx(-7.0 * TS * before[0], rel=1e-12, abs=1e-15)
+        assert dq == pytest.approx(-7.0 * e[k, 0], rel=1e-15)
+        qd, qq = cl.step(lc, lcs, k, k * TS, e[k, 1], e[k, 2], 0.0, 0.0, 0.0, 0.0, 0.0)
+        assert qd == pytest.approx(-300.0 * TS * before[1], rel=1e-12, abs=1e-15)
+        assert qq == pytest.approx(-500.0 * TS * before[2], rel=1e-12, abs=1e-15)
+    assert len(lps.q) == 1 and len(lcs.q) == 2
+    assert validate_section("position_controller", {"algorithm": "pi"})["ki_omega"] == 20.0
+    v = validate_section("current_controller", {"algorithm": "pi"})
+    assert (v["ki_d"], v["ki_q"]) == (1000.0, 1000.0)
+    for node, name in (("position_controller", "ki_omega"), ("current_controller", "ki_q")):
+        assert validate_section(node, {"algorithm": "pi", name: 0.0})[name] == 0.0
+        with pytest.raises(ParameterError, match=name):
+            validate_section(node, {"algorithm": "pi", name: -1e-3})

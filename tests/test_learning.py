@@ -135,7 +135,25 @@ def test_projection_keeps_the_ball_and_is_plain_inside():
     assert np.linalg.norm(z) > B  # it did reach the border
 
 
+def test_projection_removes_the_outward_part_in_proportion_up_to_the_outer_sphere():
+    """Between |z| = B and B + nu the outward component of xi is scaled by 1 - c with
+    c = (|z|^2 - B^2) / ((B + nu)^2 - B^2): none of it is left on the outer sphere."""
+    B, nu = 1.0, 0.5
+    xi = np.array([2.0, -1.0, 0.5])
+    for r in (1.1, 1.25, 1.5):
+        z = r * np.array([0.6, -0.8, 0.0])  # xi . z > 0: outward
+        out = np.zeros(3)
+        project(xi, z, nu, B, out)
+        c = (r * r - B * B) / ((B + nu) ** 2 - B * B)
+        radial = xi @ z / (z @ z) * z
+        np.testing.assert_allclose(out, xi - c * radial, rtol=1e-12, atol=1e-15)
+    assert abs(out @ z) < 1e-12  # on the outer sphere: tangent
+
+
 def test_sat_and_phi():
+    x = 0.25  # phi_T*(t) = x^2 (3 - 2x), x = t / T*, on (0, T*)
+    assert phi_ramp(1.0, 4.0) == pytest.approx(x * x * (3 - 2 * x), rel=1e-15)
+    assert phi_ramp(-1.0, 4.0) == 0.0 and phi_ramp(5.0, 4.0) == 1.0
     assert sat(0.5, 1.0, 0.2) == 0.5 and sat(-0.5, 1.0, 0.2) == -0.5
     assert sat(100.0, 1.0, 0.2) == pytest.approx(1.2) and sat(-100.0, 1.0, 0.2) == pytest.approx(
         -1.2
