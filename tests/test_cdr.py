@@ -44,6 +44,15 @@ def test_arrays_round_trip_with_rclpy(topic):
     assert codec.decode(theirs) == tuple(topic.layout.pack(T_NS, values))
     assert cdr.stamp_of_raw(topic, raw) == T_NS
     assert cdr.array_data_offset(raw) == codec.offset
+    assert cdr.array_layout(theirs) == (msg.layout.dim[0].label, codec.offset)
+    two = Float64MultiArray()  # a second dimension and a label of another length
+    two.layout.dim = [type(msg.layout.dim[0])(label="ab", size=2, stride=4)] * 2
+    two.data = [1.5, 2.5]
+    raw2 = serialize_message(two)
+    label, off = cdr.array_layout(raw2)
+    assert label == "ab" and raw2[off : off + 16] == b"".join(
+        x.to_bytes(8, "little") for x in (0x3FF8000000000000, 0x4004000000000000)
+    )
 
 
 def test_rosbags_deserializes_our_bytes():
@@ -142,3 +151,22 @@ def test_bulk_bag_write_gives_the_messages_of_single_writes(tmp_path):
             assert r.message_count == 2 * n
     assert len(bags["bulk"]) == 2 * n
     assert bags["bulk"] == bags["single"]
+
+
+def test_the_cached_schemas_are_the_typestores(tmp_path, monkeypatch):
+    """The message definitions and hashes a bag stores come from rosbags' Jazzy typestore the
+    first time, and from the cache after; both are the typestore's own."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from stepper_sim.bags.writer import schemas
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    types = sorted({t.type for t in c.TOPICS})
+    first = schemas(types)
+    cache = list((tmp_path / "stepper").glob("schemas-rosbags-*.json"))
+    assert len(cache) == 1
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for t in types:
+        assert first[t] == (store.generate_msgdef(t, ros_version=2)[0], store.hash_rihs01(t))
+    monkeypatch.setattr("rosbags.typesys.get_typestore", None)  # the cache alone, now
+    assert schemas(types) == first

@@ -230,21 +230,30 @@ class ArrayCodec:
         return self._data.unpack_from(raw, off)
 
 
-def array_data_offset(raw) -> int:
-    """Byte offset of the first double of any serialized Float64MultiArray."""
+def array_layout(raw) -> tuple[str, int]:
+    """(label of the first dimension, byte offset of the first double) of any serialized
+    Float64MultiArray."""
     pos = 4
     (ndim,) = _U32.unpack_from(raw, pos)
     pos += 4
-    for _ in range(ndim):
+    label = ""
+    for i in range(ndim):
         pos += (-(pos - 4)) % 4
-        (n,) = _U32.unpack_from(raw, pos)  # label
+        (n,) = _U32.unpack_from(raw, pos)  # label: length with its NUL, then the bytes
+        if i == 0:
+            label = bytes(raw[pos + 4 : pos + 3 + n]).decode()
         pos += 4 + n
         pos += (-(pos - 4)) % 4
         pos += 8  # size, stride
     pos += (-(pos - 4)) % 4
     pos += 8  # data_offset, sequence length
     pos += (-(pos - 4)) % 8
-    return pos
+    return label, pos
+
+
+def array_data_offset(raw) -> int:
+    """Byte offset of the first double of any serialized Float64MultiArray."""
+    return array_layout(raw)[1]
 
 
 def array_stamp_ns(raw, offset: int) -> int:

@@ -270,10 +270,10 @@ def analyze(path, window=None, period_s: float | None = None, periods: int = 4, 
     ``add(cols)`` is fed the same chunks (the plots' :class:`~.plots.Trace`). Raises
     :class:`BagError` for a bag it cannot use.
     """
-    info = run_info(path)
+    end = bag_end_s(path)
+    info = run_info(path, checked=True)
     if period_s is None:
         period_s = info.get("params", {}).get(c.POSITION_CONTROLLER, {}).get("period_s", 4.0)
-    end = bag_end_s(path)
     note = ""
     if window is None:
         window, note = default_window(end, period_s)

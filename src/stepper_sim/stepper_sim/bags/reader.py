@@ -16,7 +16,7 @@ import numpy as np
 import yaml
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.cdr import array_data_offset
+from stepper_interfaces.cdr import array_layout
 
 from ..errors import BagError
 
@@ -157,17 +157,14 @@ def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
     no compression is read chunk by chunk with numpy (:func:`message_records`), any other
     through rosbags; both give the same arrays.
     """
-    from rosbags.typesys import Stores, get_typestore
-
-    store = get_typestore(Stores.ROS2_JAZZY)
     path = Path(path)
     rows: dict[str, list] = {t: [] for t in topics}  # decoded (m, n) arrays
     have = dict.fromkeys(topics, 0)
     layout: dict[str, tuple] = {}
 
     def learn(topic, raw: bytes):
-        first = store.deserialize_cdr(raw, c.ARRAY)
-        layout[topic] = (tuple(first.layout.dim[0].label.split(",")), array_data_offset(raw))
+        label, offset = array_layout(raw)
+        layout[topic] = (tuple(label.split(",")), offset)
 
     def put(topic, arr):
         rows[topic].append(arr)
@@ -258,11 +255,14 @@ def times(table) -> np.ndarray:
     return column(table, "stamp_sec") + column(table, "stamp_nanosec") * 1e-9
 
 
-def run_info(path) -> dict:
-    """The run's own description stored in the bag's metadata (custom_data)."""
-    open_bag(path).close()  # a clear error for what is not a bag
+def run_info(path, checked: bool = False) -> dict:
+    """The run's own description stored in the bag's metadata (custom_data); ``checked``:
+    the caller opened the bag already (:func:`open_bag`: a clear error for what is not one)."""
+    if not checked:
+        open_bag(path).close()
     try:
-        doc = yaml.safe_load((Path(path) / "metadata.yaml").read_text())
+        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml: 10x faster
+        doc = yaml.load((Path(path) / "metadata.yaml").read_text(), Loader=loader)
         meta = doc["rosbag2_bagfile_information"].get("custom_data") or {}
     except (OSError, KeyError, TypeError, yaml.YAMLError):
         meta = {}

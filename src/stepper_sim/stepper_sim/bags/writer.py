@@ -22,7 +22,7 @@ import numpy as np
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 
-__all__ = ["BagWriter", "RunBag", "step_payloads"]
+__all__ = ["schemas", "BagWriter", "RunBag", "step_payloads"]
 
 
 def _qos_profile():
@@ -47,6 +47,36 @@ def _qos_profile():
         zero,
         False,
     )
+
+
+def schemas(types) -> dict[str, tuple[str, str]]:
+    """(message definition, RIHS01 hash) of each message type as rosbags' Jazzy typestore
+    gives them to its writer, kept in ``$XDG_CACHE_HOME/stepper/schemas-rosbags-<version>.json``
+    (building the typestore takes 0.15-0.25 s of every start of a recorder)."""
+    import json
+    import os
+    from importlib.metadata import version
+
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    path = base / "stepper" / f"schemas-rosbags-{version('rosbags')}.json"
+    try:
+        known = json.loads(path.read_text())
+    except (OSError, ValueError):
+        known = {}
+    if not all(t in known for t in types):
+        from rosbags.typesys import Stores, get_typestore
+
+        store = get_typestore(Stores.ROS2_JAZZY)
+        for t in types:
+            known[t] = [store.generate_msgdef(t, ros_version=2)[0], store.hash_rihs01(t)]
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(known))
+            os.replace(tmp, path)
+        except OSError:  # a read-only home: build the typestore each time
+            pass
+    return {t: tuple(known[t]) for t in types}
 
 
 class BagWriter:
@@ -75,7 +105,6 @@ class BagWriter:
         fast: bool = True,
     ):
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-        from rosbags.typesys import Stores, get_typestore
 
         self.path = Path(path)
         self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -84,11 +113,15 @@ class BagWriter:
         for k, v in (custom_data or {}).items():
             self.writer.set_custom_data(k, v)
         self.writer.open()
-        store = get_typestore(Stores.ROS2_JAZZY)
+        known = schemas(sorted({t.type for t in topics}))
         qos = [_qos_profile()]
         self.connections = {
             t.name: self.writer.add_connection(
-                t.name, t.type, typestore=store, offered_qos_profiles=qos
+                t.name,
+                t.type,
+                msgdef=known[t.type][0],
+                rihs01=known[t.type][1],
+                offered_qos_profiles=qos,
             )
             for t in topics
         }
