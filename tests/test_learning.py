@@ -282,3 +282,68 @@ def test_delay_line_q_filter_is_a_centred_average_of_past_samples():
     assert delayed(st.line, -3, 2, 100.0, 1.0) == 0.0  # nothing before t = 0
     with pytest.raises(ParameterError, match="q_filter_half_width = 99"):
         position_law("repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=99)
+
+
+def _basis(t, m, w=2 * math.pi / 4.0):
+    """Phi_M(t), dPhi_M/dt of footnote 2: [1, sqrt2 sin(j w t), sqrt2 cos(j w t), ...]."""
+    j = np.repeat(np.arange(1, (m - 1) // 2 + 1), 2)
+    sin = np.arange(m - 1) % 2 == 0
+    r2 = math.sqrt(2.0)
+    phi = np.where(sin, r2 * np.sin(j * w * t), r2 * np.cos(j * w * t))
+    dphi = np.where(sin, r2 * j * w * np.cos(j * w * t), -r2 * j * w * np.sin(j * w * t))
+    return np.r_[1.0, phi], np.r_[0.0, dphi]
+
+
+def test_the_adaptive_laws_step_14_and_15_inside_their_balls():
+    """Three steps of each law from an estimate inside its ball (no projection), against
+    (14): d rho/dt = -mu_q Phi e_omega, output rho^T Phi and d/dt (rho^T Phi); and (15) with
+    the observer: di_hat/dt = [N w i_q + (u_d - q_d)/L0 + k_ed e_ed, -N w i_d + (u_q - q_q)/L0
+    + k_eq e_eq], d alpha/dt = -mu_alpha Phi e_ed / L0, d delta/dt = -mu_delta Phi e_eq / L0."""
+    rng = np.random.default_rng(5)
+    vp = validate_section(
+        "position_controller", {"algorithm": "adaptive_learning", "n_fourier": 5, "mu_q": 3.0}
+    )
+    pl = POSITION_LAWS["adaptive_learning"]
+    p, s = pl.build(vp, TS)
+    rho = rng.uniform(-0.5, 0.5, 5)  # |rho| < B_q = 5
+    s.rho[:] = rho
+    for k in range(3):
+        t, e_w = 0.37 + k * TS, 0.2 - 0.05 * k
+        phi, dphi = _basis(t, 5)
+        rdot = -3.0 * phi * e_w
+        out = pl.step(p, s, k, t, 0.0, e_w, 0.0, 0.0)
+        assert out == pytest.approx((rho @ phi, rdot @ phi + rho @ dphi), rel=1e-12)
+        rho = rho + TS * rdot
+        np.testing.assert_allclose(s.rho, rho, rtol=1e-13)
+
+    vc = validate_section(
+        "current_controller",
+        {"algorithm": "adaptive_learning", "m_d": 5, "m_q": 3, "mu_alpha": 0.4, "mu_delta": 0.7}
+        | {"k_ed": 800.0, "k_eq": 1200.0},
+    )
+    cl = CURRENT_LAWS["adaptive_learning"]
+    p, s = cl.build(vc, TS)
+    alpha, delta, i_hat = rng.uniform(-1, 1, 5), rng.uniform(-1, 1, 3), np.array([0.3, -0.2])
+    s.alpha[:], s.delta[:], s.i_hat[:] = alpha, delta, i_hat
+    L0, N = 3.5e-3, 50
+    for k in range(3):
+        t, w, i_d, i_q, v_d, v_q = 1.1 + k * TS, 0.8, 0.25 + 0.1 * k, -0.4, 1.5, -2.0
+        pd, pq = _basis(t, 5)[0], _basis(t, 3)[0]
+        q_d, q_q = alpha @ pd, delta @ pq
+        out = cl.step(p, s, k, t, 0.0, 0.0, w, i_d, i_q, v_d, v_q)
+        assert out == pytest.approx((q_d, q_q), rel=1e-12)
+        e_ed, e_eq = i_d - i_hat[0], i_q - i_hat[1]
+        di = [
+            N * w * i_q + (v_d + q_d - q_d) / L0 + 800.0 * e_ed,
+            -N * w * i_d + (v_q + q_q - q_q) / L0 + 1200.0 * e_eq,
+        ]
+        alpha = alpha - TS * 0.4 * pd * e_ed / L0
+        delta = delta - TS * 0.7 * pq * e_eq / L0
+        i_hat = i_hat + TS * np.array(di)
+        np.testing.assert_allclose(s.alpha, alpha, rtol=1e-12)
+        np.testing.assert_allclose(s.delta, delta, rtol=1e-12)
+        np.testing.assert_allclose(s.i_hat, i_hat, rtol=1e-12)
+        assert np.linalg.norm(alpha) < 10.0 and np.linalg.norm(delta) < 10.0  # inside B_q*
+    phi, dphi = np.zeros(7), np.zeros(7)
+    fourier_basis(0.9, 2 * math.pi / 4.0, phi, dphi)
+    np.testing.assert_allclose((phi, dphi), _basis(0.9, 7), rtol=1e-14, atol=1e-14)
