@@ -212,6 +212,11 @@ def test_sigterm_and_sighup_stop_every_child_and_close_the_bag(tmp_path, mode, s
             "current_controller",
             "motor_plant",
         }  # the command line of each as its console script (ps, pgrep -f)
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) >= 2:  # --cpu-placement split: the loop on one CPU, the recorder apart
+            for pid, cmd in children.items():
+                want = cpus[1] if cmd.startswith("bag_recorder") else cpus[0]
+                assert os.sched_getaffinity(pid) == {want}, cmd
     run.proc.send_signal(sig)
     rc, out, err = run.wait(timeout=30)
     assert rc == 128 + sig, err

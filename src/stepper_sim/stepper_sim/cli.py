@@ -191,6 +191,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="let DDS discovery leave this machine (default: "
         "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)",
     )
+    r.add_argument(
+        "--cpu-placement",
+        choices=("split", "none"),
+        default="split",
+        help="processes mode: 'split' runs the four nodes of the loop on one CPU and the "
+        "recorder on another (about 25 %% faster on a 2-core VM), 'none' leaves it to the OS "
+        "(default %(default)s)",
+    )
     r.set_defaults(func=commands.run)
     an = sub.add_parser(
         "analyze", help="RMS of e_theta (21), per-trial RMS, current errors, from a bag"
@@ -345,6 +353,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="also time the bare ring of the same topology (same topics, sizes, QoS, "
         "executor; no computation) in each graph mode, and print the ratios",
+    )
+    b.add_argument(
+        "--cpu-placement",
+        choices=("split", "none"),
+        default="split",
+        help="CPU placement of processes mode and its ring, as for stepper run "
+        "(default %(default)s)",
     )
     _add_run_args(b)
     b.set_defaults(func=commands.bench_modes)

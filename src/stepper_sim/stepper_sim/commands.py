@@ -82,6 +82,7 @@ def run(a) -> int:
                 input_timeout=a.input_timeout,
                 localhost_only=not a.network,
                 trace=trace,
+                cpu_placement=a.cpu_placement,
             )
     except KeyboardInterrupt as exc:
         print("stepper run: interrupted; every node stopped, bag closed", file=sys.stderr)
@@ -238,5 +239,5 @@ def bench_modes(a) -> int:
     """``stepper bench``: wall time of each mode."""
     from .studies.bench import bench
 
-    bench(a.config, a.motor, a.duration, a.modes, floor=a.floor)
+    bench(a.config, a.motor, a.duration, a.modes, floor=a.floor, cpu_placement=a.cpu_placement)
     return 0

@@ -91,6 +91,35 @@ class DomainLease:
         self._file.close()
 
 
+PLACEMENTS = ("split", "none")
+"""CPU placement of processes mode: ``split`` puts the four nodes of the loop on one CPU and
+the recorder on another (when this process may use two or more); ``none`` leaves it to
+the OS."""
+
+
+def placement(node: str, how: str = "split") -> set[int] | None:
+    """The CPUs ``node`` is pinned to under placement ``how``, or None (the OS decides).
+
+    The loop is a chain of four serial hand-overs per step: a wake-up across CPUs costs more
+    than the work it hands over on this kind of VM, so the chain shares one CPU; the
+    recorder takes every message off that critical path, on the next CPU.
+    """
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if how == "none" or len(cpus) < 2:
+        return None
+    return {cpus[1]} if node == c.RECORDER else {cpus[0]}
+
+
+def place(pid: int, node: str, how: str = "split"):
+    """Pin process ``pid`` of ``node`` by :func:`placement` (nothing if it is gone)."""
+    cpus = placement(node, how)
+    if cpus is not None:
+        try:
+            os.sched_setaffinity(pid, cpus)
+        except (OSError, AttributeError):
+            pass
+
+
 def ros_env(domain_id: int, localhost_only: bool = True) -> dict:
     """The environment of every ROS process of a run: its domain, discovery on this machine."""
     env = dict(os.environ)
@@ -238,9 +267,11 @@ def run_graph(
     progress=None,
     input_timeout_s: float = 10.0,
     params: dict | None = None,
+    cpu_placement: str = "split",
 ) -> dict:
     """Run the node graph until ``duration_s`` of simulated time is recorded: one process
-    per node, or with ``composed`` every node and the recorder in this process.
+    per node (pinned to CPUs by :func:`placement` ``cpu_placement``), or with ``composed``
+    every node and the recorder in this process.
 
     ``params_files`` maps node name -> parameter file; ``params``, their validated
     values, if known, to compile the blocks here once rather than in every node at
@@ -278,6 +309,7 @@ def run_graph(
             ros_env(domain, localhost_only),
             stall_timeout_s,
             progress,
+            cpu_placement=cpu_placement,
         )
 
 
@@ -300,7 +332,16 @@ def _stalled(sim_t: float, stall_timeout_s: float, step0) -> RunError:
 
 
 def _run_processes(
-    params_files, bag, duration_s, domain, run_file, env, stall_timeout_s, progress, fork=True
+    params_files,
+    bag,
+    duration_s,
+    domain,
+    run_file,
+    env,
+    stall_timeout_s,
+    progress,
+    fork=True,
+    cpu_placement="split",
 ) -> dict:
     children: list[Child] = []
     t0 = time.monotonic()
@@ -347,6 +388,7 @@ def _run_processes(
                         text=True,
                         start_new_session=True,
                     )
+            place(proc.pid, node, cpu_placement)
             children.append(Child(node, proc, log))
         threading.Thread(target=read_recorder, args=(children[0],), daemon=True).start()
         while True:

@@ -51,6 +51,7 @@ def execute(
     localhost_only=True,
     window=None,
     trace=None,
+    cpu_placement="split",
 ):
     """Run one configuration in ``mode``; returns (summary, figures).
 
@@ -60,7 +61,8 @@ def execute(
     (None: :func:`~stepper_sim.analysis.metrics.default_window`), streamed as the run goes
     in engine mode, from the bag after a graph run; ``trace``, a
     :class:`~stepper_sim.analysis.plots.Trace`, is fed the same columns.
-    ``progress(simulated s)`` is called as the run goes.
+    ``progress(simulated s)`` is called as the run goes. ``cpu_placement``: of processes
+    mode (:func:`~stepper_sim.graph.launcher.placement`).
     """
     info = run_info_for(config, motor, params)
     period = params[c.POSITION_CONTROLLER]["period_s"]
@@ -98,6 +100,7 @@ def execute(
             progress=progress,
             input_timeout_s=input_timeout,
             localhost_only=localhost_only,
+            cpu_placement=cpu_placement,
         )
         r = analyze(bag, window, period, sinks=extra)
     if note:

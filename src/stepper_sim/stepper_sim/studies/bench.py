@@ -59,7 +59,7 @@ def block_costs(config, motor, steps=4000) -> dict:
     return cost
 
 
-def bench(config, motor, duration, modes, echo=print, floor=False):
+def bench(config, motor, duration, modes, echo=print, floor=False, cpu_placement="split"):
     """Time one run of ``config`` in each of ``modes`` (``engine-no-bag``, ``engine``,
     ``processes``, ``composed``; composed last) and print the table and each block's cost;
     with ``floor`` also the bare ring of the same topology (:mod:`.floor`) in each graph
@@ -81,12 +81,14 @@ def bench(config, motor, duration, modes, echo=print, floor=False):
                 duration,
                 bag,
                 progress=None,
+                cpu_placement=cpu_placement,
             )
             rows.append(
                 (mode, Path(config).stem, duration, summary["wall_s"], summary["real_time_factor"])
             )
             if floor and mode in ("composed", "processes"):
-                ring[mode] = (summary, run_ring(mode, round(duration / c.SAMPLE_TIME_S) + 1))
+                steps = round(duration / c.SAMPLE_TIME_S) + 1
+                ring[mode] = (summary, run_ring(mode, steps, cpu_placement=cpu_placement))
             if echo:
                 echo(
                     f"{mode:14s} {Path(config).stem:28s} {duration:8g} s "

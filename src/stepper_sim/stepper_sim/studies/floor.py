@@ -127,11 +127,14 @@ def _spin(nodes):
             n.destroy_node()
 
 
-def run_ring(mode: str, steps: int, localhost_only: bool = True) -> dict:
+def run_ring(
+    mode: str, steps: int, localhost_only: bool = True, cpu_placement: str = "split"
+) -> dict:
     """The bare ring for ``steps`` steps in ``mode`` (``processes`` or ``composed``): wall
     seconds from the start (of the processes, or of the nodes here) to step 0 and to the
-    recorder's last message."""
-    from ..graph.launcher import DomainLease, ros_env
+    recorder's last message. Its processes are placed on CPUs as the graph's are
+    (:func:`~stepper_sim.graph.launcher.placement`)."""
+    from ..graph.launcher import DomainLease, place, ros_env
 
     lease = DomainLease()
     env = ros_env(lease.domain_id, localhost_only)
@@ -147,6 +150,8 @@ def run_ring(mode: str, steps: int, localhost_only: bool = True) -> dict:
                 )
                 for node in (c.RECORDER, *c.CONTROL_NODES, c.PLANT)
             ]
+            for node, proc in zip((c.RECORDER, *c.CONTROL_NODES, c.PLANT), procs):
+                place(proc.pid, node, cpu_placement)
             marks = {}
             try:
                 for p in procs:
