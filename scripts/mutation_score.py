@@ -12,7 +12,8 @@ With ``--sample N`` each module runs N of its mutants drawn at random (seeded), 
 others marked skipped: the score is then an estimate, printed with its 95 % interval
 (Wilson). The plant alone has about 2900 mutants, and its tests take 3 to 13 s each in plain
 Python. The session of each module is kept in OUT/session-MODULE.sqlite; ``--resume`` runs only
-its mutants not yet run (the tree must not have changed in between).
+its mutants not yet run (the tree must not have changed in between), and with
+``--rerun-survivors`` its survivors again, after tests were added.
 
 Needs cosmic-ray (`.venv/bin/pip install -r requirements-mutation.txt`). Usage:
 mutation_score.py [MODULE ...] [--out DIR] [--jobs N] [--sample N [--seed S]] [--resume]
@@ -92,7 +93,9 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return mid - half, mid + half
 
 
-def score(name: str, out: Path, n_sample=None, seed=0, resume=False) -> dict:
+def score(
+    name: str, out: Path, n_sample=None, seed=0, resume=False, rerun_survivors=False
+) -> dict:
     path, tests = TARGETS[name]
     with tempfile.TemporaryDirectory(prefix=f"mutation-{name}-") as d:
         tree = Path(d)
@@ -119,6 +122,11 @@ def score(name: str, out: Path, n_sample=None, seed=0, resume=False) -> dict:
             [str(cr), *a], cwd=tree, capture_output=True, text=True, check=True
         )
         session = (out / f"session-{name}.sqlite").resolve()
+        if resume and session.exists() and rerun_survivors:
+            import sqlite3
+
+            with sqlite3.connect(session) as db:  # their results go: cosmic-ray runs them again
+                db.execute("DELETE FROM work_results WHERE test_outcome = 'SURVIVED'")
         if not (resume and session.exists()):
             session.unlink(missing_ok=True)
             run("init", "cr.toml", str(session))
@@ -154,13 +162,23 @@ def main():
     ap.add_argument("--sample", type=int, help="mutants per module, drawn at random")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sample")
     ap.add_argument("--resume", action="store_true", help="keep the mutants already run")
+    ap.add_argument(
+        "--rerun-survivors",
+        action="store_true",
+        help="with --resume: run the survivors again (after tests were added; a killed "
+        "mutant stays killed)",
+    )
     a = ap.parse_args()
     if not (PY.parent / "cosmic-ray").exists():
         sys.exit("cosmic-ray is not installed: .venv/bin/pip install -r requirements-mutation.txt")
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor(a.jobs) as ex:
-        rows = list(ex.map(lambda m: score(m, out, a.sample, a.seed, a.resume), a.modules))
+        rows = list(
+            ex.map(
+                lambda m: score(m, out, a.sample, a.seed, a.resume, a.rerun_survivors), a.modules
+            )
+        )
     print(f"{'module':18s} {'killed':>7s} {'survived':>9s} {'score':>7s}")
     for r in rows:
         ci = r["interval"]
