@@ -270,6 +270,29 @@ def test_bad_adaptive_parameters_are_refused():
         current_law("pi", mu_q=1.0)
 
 
+LAW_DEFAULTS = {
+    ("position_controller", "adaptive_learning"): {"mu_q": 1.0, "n_fourier": 15},
+    ("current_controller", "adaptive_learning"): {"mu_alpha": 0.6, "mu_delta": 0.6}
+    | {"k_ed": 1000.0, "k_eq": 1000.0, "bound_qd": 10.0, "bound_qq": 10.0},
+    ("position_controller", "repetitive_pade"): {"mu_q": 14.0, "r_q": 3.5e-3, "sign_b_c": -1},
+    ("current_controller", "repetitive_pade"): {"mu_alpha": 6.0, "mu_delta": 6.0},
+}
+"""The paper's gains (section VI), r_q = L0, and the observer gains and bounds chosen here."""
+
+
+@pytest.mark.parametrize("node, algo", sorted(LAW_DEFAULTS))
+def test_the_learning_laws_defaults_and_their_positive_gains(node, algo):
+    v = validate_section(node, {"algorithm": algo})
+    want = LAW_DEFAULTS[node, algo]
+    assert {k: v[k] for k in want} == want
+    for name in want:
+        if name in ("sign_b_c", "n_fourier", "r_q"):
+            continue
+        for bad in (0.0, -1.0):
+            with pytest.raises(ParameterError, match=name):
+                validate_section(node, {"algorithm": algo, name: bad})
+
+
 def test_delay_line_q_filter_is_a_centred_average_of_past_samples():
     rec, st, _ = position_law(
         "repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=2, bound_q=100.0
@@ -347,3 +370,40 @@ def test_the_adaptive_laws_step_14_and_15_inside_their_balls():
     phi, dphi = np.zeros(7), np.zeros(7)
     fourier_basis(0.9, 2 * math.pi / 4.0, phi, dphi)
     np.testing.assert_allclose((phi, dphi), _basis(0.9, 7), rtol=1e-14, atol=1e-14)
+
+
+@pytest.mark.parametrize("sign", [1, -1])
+def test_the_pade_laws_solve_their_algebraic_loop_and_step_their_state(sign):
+    """Position law (16): Lambda(k) = C0 x + D0 F_q with F_q = e_omega + r_q sgn(b_c) (i_q -
+    base - Lambda(k)) -- the loop through e_iq of footnote 12 holds exactly -- M(k) = C1 x +
+    D1 F_q, x <- A x + B F_q. Current laws (17): q = C x + D e, each axis its own state."""
+    rng = np.random.default_rng(11)
+    vp = validate_section(
+        "position_controller",
+        {"algorithm": "repetitive_pade", "pade_order": 3, "r_q": 0.02, "sign_b_c": sign},
+    )
+    pl = POSITION_LAWS["repetitive_pade"]
+    p, s = pl.build(vp, TS)
+    assert p.r_s == 0.02 * sign
+    ss = p.ss
+    s.x[:] = x = rng.normal(size=len(s.x))
+    e_w, i_q, base = 0.3, -0.7, 0.2
+    lam, m = pl.step(p, s, 0, 0.0, 0.0, e_w, i_q, base)
+    f_q = e_w + 0.02 * sign * (i_q - base - lam)
+    assert ss.D[0] != 0.0  # the loop is there to solve
+    assert lam == pytest.approx(ss.C[0] @ x + ss.D[0] * f_q, rel=1e-12)
+    assert m == pytest.approx(ss.C[1] @ x + ss.D[1] * f_q, rel=1e-12)
+    np.testing.assert_allclose(s.x, ss.A @ x + ss.B * f_q, rtol=1e-12)
+
+    vc = validate_section("current_controller", {"algorithm": "repetitive_pade", "pade_order": 3})
+    cl = CURRENT_LAWS["repetitive_pade"]
+    p, s = cl.build(vc, TS)
+    s.x_d[:] = xd = rng.normal(size=len(s.x_d))
+    s.x_q[:] = xq = rng.normal(size=len(s.x_q))
+    e_id, e_iq = 0.4, -0.9
+    qd, qq = cl.step(p, s, 0, 0.0, e_id, e_iq, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert p.ss_q.D[0] != 0.0
+    assert qd == pytest.approx(p.ss_d.C[0] @ xd + p.ss_d.D[0] * e_id, rel=1e-12)
+    assert qq == pytest.approx(p.ss_q.C[0] @ xq + p.ss_q.D[0] * e_iq, rel=1e-12)
+    np.testing.assert_allclose(s.x_d, p.ss_d.A @ xd + p.ss_d.B * e_id, rtol=1e-12)
+    np.testing.assert_allclose(s.x_q, p.ss_q.A @ xq + p.ss_q.B * e_iq, rtol=1e-12)
