@@ -407,3 +407,40 @@ def test_the_pade_laws_solve_their_algebraic_loop_and_step_their_state(sign):
     assert qq == pytest.approx(p.ss_q.C[0] @ xq + p.ss_q.D[0] * e_iq, rel=1e-12)
     np.testing.assert_allclose(s.x_d, p.ss_d.A @ xd + p.ss_d.B * e_id, rtol=1e-12)
     np.testing.assert_allclose(s.x_q, p.ss_q.A @ xq + p.ss_q.B * e_iq, rtol=1e-12)
+
+
+def test_the_delay_line_laws_12_and_13_over_three_periods():
+    """With T* = 10 Ts: q_c(k) = sat(q_c(k - n)) - mu_q phi_T*(t_k) F_q(k), F_q = e_omega +
+    r_q sgn(b_c) (i_q - base - sat(q_c(k - n))), output sat(q_c(k - n)) and the central
+    difference of the stored samples; (13) likewise per current axis. Zero before t = 0."""
+    vp = validate_section(
+        "position_controller",
+        {"algorithm": "repetitive_delay", "period_s": 10 * TS, "mu_q": 2.0, "r_q": 0.05}
+        | {"bound_q": 0.3, "delta_s": 0.1},
+    )
+    vc = validate_section(
+        "current_controller",
+        {"algorithm": "repetitive_delay", "period_s": 10 * TS, "mu_alpha": 1.5, "mu_delta": 2.5}
+        | {"bound_qd": 0.4, "bound_qq": 0.2, "delta_s": 0.05},
+    )
+    pl, cl = POSITION_LAWS["repetitive_delay"], CURRENT_LAWS["repetitive_delay"]
+    (p, s), (pc, sc) = pl.build(vp, TS), cl.build(vc, TS)
+    n, rs, T = 10, -0.05, 10 * TS
+    qc, qd, qq = {}, {}, {}
+    old = lambda q, j, b, d: sat(q[j], b, d) if j >= 0 else 0.0  # noqa: E731
+    for k in range(3 * n):
+        t = k * TS
+        e_w, i_q, base = math.sin(0.7 * k), 0.1 * math.cos(k), 0.05
+        learn = old(qc, k - n, 0.3, 0.1)
+        dlearn = (old(qc, k - n + 1, 0.3, 0.1) - old(qc, k - n - 1, 0.3, 0.1)) / (2 * TS)
+        qc[k] = learn - 2.0 * phi_ramp(t, T) * (e_w + rs * (i_q - base - learn))
+        assert pl.step(p, s, k, t, 0.0, e_w, i_q, base) == pytest.approx(
+            (learn, dlearn), rel=1e-12, abs=1e-15
+        )
+        e_id, e_iq = 0.3 * math.cos(0.9 * k), -0.2 * math.sin(1.3 * k)
+        qd[k] = old(qd, k - n, 0.4, 0.05) - 1.5 * phi_ramp(t, T) * e_id
+        qq[k] = old(qq, k - n, 0.2, 0.05) - 2.5 * phi_ramp(t, T) * e_iq
+        assert cl.step(pc, sc, k, t, e_id, e_iq, 0.0, 0.0, 0.0, 0.0, 0.0) == pytest.approx(
+            (qd[k], qq[k]), rel=1e-12, abs=1e-15
+        )
+    assert max(abs(v) for v in qc.values()) > 0.3  # the saturation did act
