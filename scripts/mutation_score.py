@@ -34,6 +34,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = Path(sys.executable)
+L = "tests/test_learning.py"
 TARGETS = {
     "plant": (
         "src/stepper_sim/stepper_sim/model/plant.py",
@@ -44,10 +45,10 @@ TARGETS = {
         "src/stepper_control/stepper_control/reference.py",
         "tests/test_equations.py -k reference",
     ),
-    "learning": ("src/stepper_control/stepper_control/learning.py", "tests/test_learning.py"),
+    "learning": ("src/stepper_control/stepper_control/learning.py", L),
     "controllers": (
         "src/stepper_control/stepper_control/controllers.py",
-        "tests/test_equations.py tests/test_learning.py -k 'not bag'",
+        f"tests/test_equations.py tests/test_contract_and_params.py {L} -k 'not bag'",
     ),
     "laws.pi": (
         "src/stepper_control/stepper_control/laws/pi.py",
@@ -55,12 +56,16 @@ TARGETS = {
     ),
     "laws.adaptive": (
         "src/stepper_control/stepper_control/laws/adaptive.py",
-        "tests/test_learning.py tests/test_equations.py -k 'not bag'",
+        f"{L}::test_the_adaptive_laws_step_14_and_15_inside_their_balls "
+        f"{L}::test_the_learning_laws_defaults_and_their_positive_gains {L}",
     ),
-    "laws.pade": ("src/stepper_control/stepper_control/laws/pade.py", "tests/test_learning.py"),
+    "laws.pade": (
+        "src/stepper_control/stepper_control/laws/pade.py",
+        f"{L}::test_the_pade_laws_solve_their_algebraic_loop_and_step_their_state {L}",
+    ),
     "laws.delay_line": (
         "src/stepper_control/stepper_control/laws/delay_line.py",
-        "tests/test_learning.py",
+        f"{L}::test_the_delay_line_laws_12_and_13_over_three_periods {L}",
     ),
     "metrics": (
         "src/stepper_sim/stepper_sim/analysis/metrics.py",
