@@ -138,9 +138,9 @@ def test_projection_keeps_the_ball_and_is_plain_inside():
 def test_projection_removes_the_outward_part_in_proportion_up_to_the_outer_sphere():
     """Between |z| = B and B + nu the outward component of xi is scaled by 1 - c with
     c = (|z|^2 - B^2) / ((B + nu)^2 - B^2): none of it is left on the outer sphere."""
-    B, nu = 1.0, 0.5
+    B, nu = 2.0, 0.5
     xi = np.array([2.0, -1.0, 0.5])
-    for r in (1.1, 1.25, 1.5):
+    for r in (2.1, 2.25, 2.5):
         z = r * np.array([0.6, -0.8, 0.0])  # xi . z > 0: outward
         out = np.zeros(3)
         project(xi, z, nu, B, out)
