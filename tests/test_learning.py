@@ -291,6 +291,7 @@ def test_the_learning_laws_defaults_and_their_positive_gains(node, algo):
         for bad in (0.0, -1.0):
             with pytest.raises(ParameterError, match=name):
                 validate_section(node, {"algorithm": algo, name: bad})
+        assert validate_section(node, {"algorithm": algo, name: 1e-3})[name] == 1e-3  # small
 
 
 def test_delay_line_q_filter_is_a_centred_average_of_past_samples():
