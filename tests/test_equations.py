@@ -307,3 +307,23 @@ def test_the_pi_laws_are_forward_euler_integrals_of_the_errors():
         assert validate_section(node, {"algorithm": "pi", name: 0.0})[name] == 0.0
         with pytest.raises(ParameterError, match=name):
             validate_section(node, {"algorithm": "pi", name: -1e-3})
+
+
+def test_the_figures_by_default_and_at_the_edges_of_the_window(tmp_path):
+    """analyze_arrays takes the paper's window [32, 36] s and T* = 4 s unless told, and
+    reports the harmonics k = 0..20; a window is covered when the run reaches its end (a
+    run whose last sample is one step short is refused, in memory and from a bag)."""
+    from stepper_sim.analysis.metrics import HARMONICS, analyze, analyze_arrays
+    from stepper_sim.errors import BagError
+
+    cols = _synthetic_columns(n=144001)  # 0 .. 36 s inclusive
+    r = analyze_arrays(cols)
+    assert r["window_s"] == [32.0, 36.0] and r["period_s"] == 4.0 and len(r["trials"]) == 9
+    assert len(r["periodic"]["e_theta_rad"]["harmonics"]) == HARMONICS + 1 == 21
+    with pytest.raises(BagError, match="too short for the window"):
+        analyze_arrays({k: v[:-1] for k, v in cols.items()})  # last sample at 35.99975 s
+    params = load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml")
+    run_engine(params, 1.0, bag=tmp_path / "bag")
+    assert analyze(tmp_path / "bag", (0.5, 1.0))["window_s"] == [0.5, 1.0]
+    with pytest.raises(BagError, match="too short for the window"):
+        analyze(tmp_path / "bag", (0.5, 1.5))

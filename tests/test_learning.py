@@ -276,8 +276,11 @@ LAW_DEFAULTS = {
     | {"k_ed": 1000.0, "k_eq": 1000.0, "bound_qd": 10.0, "bound_qq": 10.0},
     ("position_controller", "repetitive_pade"): {"mu_q": 14.0, "r_q": 3.5e-3, "sign_b_c": -1},
     ("current_controller", "repetitive_pade"): {"mu_alpha": 6.0, "mu_delta": 6.0},
+    ("position_controller", "repetitive_delay"): {"mu_q": 3.0, "bound_q": 5.0, "delta_s": 0.5},
+    ("current_controller", "repetitive_delay"): {"mu_alpha": 3.0, "mu_delta": 3.0},
 }
-"""The paper's gains (section VI), r_q = L0, and the observer gains and bounds chosen here."""
+"""The defaults: the paper's gains where section VI gives them, r_q = L0, and the observer
+gains, bounds and delay-line gains chosen here."""
 
 
 @pytest.mark.parametrize("node, algo", sorted(LAW_DEFAULTS))
