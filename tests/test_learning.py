@@ -307,8 +307,9 @@ def test_delay_line_q_filter_is_a_centred_average_of_past_samples():
     # at step 150 the delayed sample is step 50: mean of steps 48..52
     assert delayed(st.line, 150 - rec.n, rec.half_width, 100.0, 1.0) == pytest.approx(50.0)
     assert delayed(st.line, -3, 2, 100.0, 1.0) == 0.0  # nothing before t = 0
-    with pytest.raises(ParameterError, match="q_filter_half_width = 99"):
+    with pytest.raises(ParameterError, match=r"= 99: must be shorter than one period \(98 "):
         position_law("repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=99)
+    assert position_law("repetitive_delay", 0.01, period_s=1.0, q_filter_half_width=98)[0].n == 100
 
 
 def _basis(t, m, w=2 * math.pi / 4.0):
