@@ -139,10 +139,11 @@ def score(
                 sample(session, n_sample, seed)
         run("exec", "cr.toml", str(session))
         dump = run("dump", str(session)).stdout
-    killed, survived, diffs = 0, 0, []
+    killed, survived, skipped, diffs = 0, 0, 0, []
     for line in dump.splitlines():
         item, result = json.loads(line)
         outcome = (result or {}).get("test_outcome")
+        skipped += (result or {}).get("worker_outcome") == "skipped"
         if outcome == "killed":
             killed += 1
         elif outcome == "survived":
@@ -155,7 +156,7 @@ def score(
         "killed": killed,
         "survived": survived,
         "score": killed / total if total else float("nan"),
-        "interval": wilson(killed, total) if n_sample else None,
+        "interval": wilson(killed, total) if skipped else None,  # a sample: an estimate
     }
 
 
