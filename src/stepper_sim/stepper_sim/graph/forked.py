@@ -92,6 +92,9 @@ def _child(name, main, argv, env, log_fd, out_fd) -> int:
     sys.stdout = io.TextIOWrapper(io.FileIO(1, "w", closefd=False), line_buffering=True)
     sys.stderr = io.TextIOWrapper(io.FileIO(2, "w", closefd=False), line_buffering=True)
     sys.argv = argv
+    # /proc/PID/environ shows the launcher's environment at its exec, not this one: say it
+    ros = {k: v for k, v in sorted(env.items()) if k.startswith(("ROS_", "RMW_"))}
+    print(f"forked node {name}: pid {os.getpid()}, environment {ros}", file=sys.stderr)
     try:
         main(argv[1:])
         return 0
