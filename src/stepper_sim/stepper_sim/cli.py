@@ -106,6 +106,18 @@ _seed = _int_in(0)
 """A seed of numpy's generator."""
 
 
+def _add_placement(parser, text: str):
+    """``--cpu-placement`` (:data:`~stepper_sim.graph.launcher.PLACEMENTS`) with help ``text``."""
+    from .graph.launcher import PLACEMENTS
+
+    parser.add_argument(
+        "--cpu-placement",
+        choices=PLACEMENTS,
+        default=PLACEMENTS[0],
+        help=text + " (default %(default)s)",
+    )
+
+
 def _scheduler(text: str) -> str:
     """A Dask scheduler address, tcp://HOST:PORT."""
     host, _, port = text.removeprefix("tcp://").rpartition(":")
@@ -191,13 +203,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="let DDS discovery leave this machine (default: "
         "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)",
     )
-    r.add_argument(
-        "--cpu-placement",
-        choices=("split", "none"),
-        default="split",
-        help="processes mode: 'split' runs the four nodes of the loop on one CPU and the "
-        "recorder on another (about 25 %% faster on a 2-core VM), 'none' leaves it to the OS "
-        "(default %(default)s)",
+    _add_placement(
+        r,
+        "processes mode: 'split' runs the four nodes of the loop on one CPU and the recorder "
+        "on another (about 25 %% less wall time on a 2-core VM), 'none' leaves it to the OS",
     )
     r.set_defaults(func=commands.run)
     an = sub.add_parser(
@@ -354,13 +363,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="also time the bare ring of the same topology (same topics, sizes, QoS, "
         "executor; no computation) in each graph mode, and print the ratios",
     )
-    b.add_argument(
-        "--cpu-placement",
-        choices=("split", "none"),
-        default="split",
-        help="CPU placement of processes mode and its ring, as for stepper run "
-        "(default %(default)s)",
-    )
+    _add_placement(b, "CPU placement of processes mode and its ring, as for stepper run")
     _add_run_args(b)
     b.set_defaults(func=commands.bench_modes)
     for parser in [*sub.choices.values(), *bsub.choices.values()]:

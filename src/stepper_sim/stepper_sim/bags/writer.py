@@ -22,7 +22,7 @@ import numpy as np
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 
-__all__ = ["schemas", "BagWriter", "RunBag", "step_payloads"]
+__all__ = ["schemas", "OrderedWork", "BagWriter", "RunBag", "step_payloads"]
 
 
 def _qos_profile():
@@ -79,6 +79,44 @@ def schemas(types) -> dict[str, tuple[str, str]]:
     return {t: tuple(known[t]) for t in types}
 
 
+class OrderedWork:
+    """Work done in ``workers`` threads and finished in the order it was given.
+
+    ``submit(then, fn, *args)`` runs ``fn(*args)`` in a thread; ``then(result)`` (if not
+    None) is called here, in submission order, once it and everything before it are done.
+    At most ``depth`` results wait: past that, ``submit`` waits for the oldest. ``close()``
+    finishes the rest and stops the threads; an error of ``fn`` is raised where its
+    ``then`` would run. For work that releases the GIL (zstd, the compiled loop).
+    """
+
+    def __init__(self, workers: int, depth: int, name: str):
+        self.workers, self.depth, self.name = workers, depth, name
+        self.pool, self.pending = None, deque()
+
+    def submit(self, then, fn, *args):
+        if self.pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self.pool = ThreadPoolExecutor(self.workers, thread_name_prefix=self.name)
+        self.pending.append((self.pool.submit(fn, *args), then))
+        while self.pending and (len(self.pending) > self.depth or self.pending[0][0].done()):
+            self._finish_oldest()
+
+    def _finish_oldest(self):
+        done, then = self.pending.popleft()
+        result = done.result()
+        if then is not None:
+            then(result)
+
+    def close(self):
+        try:
+            while self.pending:
+                self._finish_oldest()
+        finally:
+            if self.pool is not None:
+                self.pool.shutdown()
+
+
 class BagWriter:
     """Write contract topics to a new rosbag2 MCAP bag at ``path``.
 
@@ -127,7 +165,7 @@ class BagWriter:
         }
         self.counts = dict.fromkeys(self.connections, 0)
         self.closed = False
-        self._pool, self._pending = None, deque()
+        self._compress = OrderedWork(2, self.PENDING, "bag-zstd")
         st = self.writer.storage
         self._fast = fast and (
             type(st).__name__ == "McapWriter"
@@ -242,21 +280,13 @@ class BagWriter:
         zstd releases the GIL: a chunk is compressed in a thread of its own while this one
         goes on (runs the loop, encodes the next chunk), and its records are written, in
         order, once it is compressed."""
-        st = self.writer.storage
+        st, size = self.writer.storage, len(data)
         if not st.compression:
-            self._write_chunk(data, len(data), t0, t1, index)
+            self._write_chunk(data, size, t0, t1, index)
             return
-        if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool = ThreadPoolExecutor(2, thread_name_prefix="bag-zstd")
-        self._pending.append((self._pool.submit(st.compressor, data), len(data), t0, t1, index))
-        while self._pending and (len(self._pending) > self.PENDING or self._pending[0][0].done()):
-            self._write_pending()
-
-    def _write_pending(self):
-        packed, size, t0, t1, index = self._pending.popleft()
-        self._write_chunk(packed.result(), size, t0, t1, index)
+        self._compress.submit(
+            lambda packed: self._write_chunk(packed, size, t0, t1, index), st.compressor, data
+        )
 
     def _write_chunk(self, packed: bytes, size: int, t0: int, t1: int, index: dict):
         from rosbags.rosbag2.storage_mcap import write_record
@@ -298,10 +328,7 @@ class BagWriter:
         if not self.closed:
             if self._fast:
                 self._flush()
-                while self._pending:
-                    self._write_pending()
-                if self._pool is not None:
-                    self._pool.shutdown()
+                self._compress.close()
                 if self._size:  # no message at all: rosbags writes the schemas
                     self.writer.storage.chunk.bio.write(b"".join(self._parts))
             self.writer.close()

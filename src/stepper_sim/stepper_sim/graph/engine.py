@@ -13,7 +13,6 @@ it comes, so a run of any length takes flat memory. ``stepper compare``,
 
 from __future__ import annotations
 
-from collections import deque
 from typing import NamedTuple
 
 import numpy as np
@@ -204,22 +203,16 @@ def run_engine(
     Returns the steps run. A drive trip raises :class:`~stepper_sim.errors.TripError`
     (after the fault is recorded).
     """
-    writer = pool = None
-    pending = deque()
+    writer = queue = None
     if bag is not None:
-        from concurrent.futures import ThreadPoolExecutor
-
-        from ..bags.writer import RunBag
+        from ..bags.writer import OrderedWork, RunBag
 
         writer = RunBag(bag, compress, run_info)
-        pool = ThreadPoolExecutor(1, thread_name_prefix="bag-writer")
+        queue = OrderedWork(1, 2, "bag-writer")
 
     def sink(step0, M, P, C, T):
         if writer is not None:  # written in a thread while the loop runs the next chunk
-            while pending and (len(pending) > 1 or pending[0].done()):
-                pending.popleft().result()
-            rows = [x.copy() for x in (M, P, C, T)]
-            pending.append(pool.submit(writer.add, step0, *rows))
+            queue.submit(None, writer.add, step0, *(x.copy() for x in (M, P, C, T)))
         if sinks:
             cols = columns(P, C, T, step0)
             for s in sinks:
@@ -233,10 +226,8 @@ def run_engine(
     finally:
         if writer is not None:
             try:
-                while pending:
-                    pending.popleft().result()
+                queue.close()
             finally:
-                pool.shutdown()
                 writer.close(trip)
     if trip is not None:
         raise TripError(f"{c.PLANT} stopped the run: {trip}")
