@@ -117,6 +117,24 @@ def test_fourier_basis_is_orthonormal_over_a_period():
     np.testing.assert_allclose(basis(0.3)[1], num, rtol=1e-6, atol=1e-6)
 
 
+def test_fourier_basis_keeps_double_precision_at_high_harmonics_and_late_times():
+    """The angle-addition recurrence against sin(j w t), cos(j w t) in extended precision
+    (of the same double w and t), M = 999 over 36 s: the error stays at the level of the
+    rounding of w t itself."""
+    w, size = 2 * math.pi / 4.0, 999
+    j = np.arange(1, (size - 1) // 2 + 1, dtype=np.longdouble)
+    worst = 0.0
+    for t in np.linspace(0.0, 36.0, 97):
+        phi, dphi = basis(t, size)
+        arg = j * (np.longdouble(w) * np.longdouble(t))
+        r2 = np.sqrt(np.longdouble(2))
+        worst = max(worst, float(np.abs(phi[1::2] - r2 * np.sin(arg)).max()))
+        worst = max(worst, float(np.abs(phi[2::2] - r2 * np.cos(arg)).max()))
+        np.testing.assert_allclose(dphi[1::2], (j * w * r2 * np.cos(arg)).astype(float), atol=1e-7)
+    assert phi[0] == 1.0 and dphi[0] == 0.0
+    assert worst < 1e-11
+
+
 def test_projection_keeps_the_ball_and_is_plain_inside():
     rng = np.random.default_rng(0)
     z = np.array([0.3, -0.2, 0.1])

@@ -6,22 +6,44 @@ records (:class:`typing.NamedTuple` of floats and arrays) and state records
 compiled and cached on disk; without numba, or with ``NUMBA_DISABLE_JIT=1``,
 the very same source runs as plain Python.
 
+numba itself (0.3 s to import, 0.3 s more for its compiler's target context) is
+imported on the first call of a compiled function, not when a block module is
+imported: a process that runs an ahead-of-time compiled loop (:func:`aot_load`)
+never imports it.
+
 numba's disk cache does not notice when a function that a cached function
 calls changes in another file. The cache therefore lives in a folder named
 after a digest of the source files of this workspace's compiled functions
 (``$XDG_CACHE_HOME/stepper/numba/<digest>``, unless ``NUMBA_CACHE_DIR`` is
-set): an edit of any block starts a fresh cache.
+set): an edit of any block starts a fresh cache. The ahead-of-time modules
+live in its ``aot`` folder, for the same reason.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import importlib.machinery
 import importlib.util
+import json
 import os
+import sys
 import types
 from pathlib import Path
 
-__all__ = ["njit", "bind", "enabled", "uncached"]
+import numpy as np
+
+__all__ = [
+    "njit",
+    "bind",
+    "enabled",
+    "uncached",
+    "on_numba",
+    "type_key",
+    "aot_build",
+    "aot_load",
+    "stored",
+]
 
 
 def _cache_dir() -> str:
@@ -41,20 +63,77 @@ def _cache_dir() -> str:
 
 os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
 
-try:
-    import numba
-    from numba import njit
+enabled = (
+    importlib.util.find_spec("numba") is not None
+    and int(os.environ.get("NUMBA_DISABLE_JIT", "0") or 0) == 0
+)
+"""Whether the blocks are compiled (numba installed, ``NUMBA_DISABLE_JIT`` unset or 0)."""
 
-    enabled = not numba.config.DISABLE_JIT
-except ImportError:  # pragma: no cover - numba is pinned; this keeps the source runnable
-    numba = None
-    enabled = False
+_numba = None
+_hooks: list = []
 
-    def njit(*args, **kwargs):
-        """Plain Python stand-in for ``numba.njit``."""
-        if args and callable(args[0]):
-            return args[0]
+
+def on_numba(hook) -> None:
+    """Call ``hook(numba)`` when numba is imported (at once if it is already): the place for
+    numba extensions (overloads), which must exist before anything compiles."""
+    if _numba is not None:
+        hook(_numba)
+    else:
+        _hooks.append(hook)
+
+
+def _load():
+    """numba, imported once; the hooks of :func:`on_numba` run first."""
+    global _numba
+    if _numba is None:
+        import numba
+        from numba.extending import typeof_impl
+
+        @typeof_impl.register(Lazy)
+        def _typeof_lazy(val, c):  # a compiled function seen by numba: its dispatcher
+            return typeof_impl(val.dispatcher, c)
+
+        _numba = numba
+        for hook in _hooks:
+            hook(numba)
+        _hooks.clear()
+    return _numba
+
+
+class Lazy:
+    """A function of :func:`njit`: numba is imported, and the function compiled (or loaded
+    from the cache), on first use. Attributes other than ``py_func`` are the dispatcher's."""
+
+    def __init__(self, fn, options: dict):
+        functools.update_wrapper(self, fn)
+        self.py_func = fn
+        self.options = options
+        self._dispatcher = None
+
+    @property
+    def dispatcher(self):
+        """numba's dispatcher of the function."""
+        if self._dispatcher is None:
+            self._dispatcher = _load().njit(**self.options)(self.py_func)
+        return self._dispatcher
+
+    def __call__(self, *args):
+        return self.dispatcher(*args)
+
+    def __getattr__(self, name):  # compile, overloads, targetoptions, ...
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.dispatcher, name)
+
+
+def njit(*args, **kwargs):
+    """``numba.njit``, imported and applied on first use (:class:`Lazy`); the function itself
+    without numba."""
+    if args and callable(args[0]):
+        return njit(**kwargs)(args[0])
+    if not enabled:
         return lambda f: f
+    return lambda f: Lazy(f, kwargs)
 
 
 def bind(fn, *args):
@@ -63,7 +142,8 @@ def bind(fn, *args):
     """
     if not enabled:
         return fn
-    return fn.compile(tuple(numba.typeof(a) for a in args))
+    numba = _load()
+    return fn.dispatcher.compile(tuple(numba.typeof(a) for a in args))
 
 
 def uncached(fn, **callees):
@@ -82,5 +162,135 @@ def uncached(fn, **callees):
     scope = dict(py.__globals__)
     scope.update(callees)
     twin = types.FunctionType(py.__code__, scope, py.__name__, py.__defaults__, py.__closure__)
-    options = {k: v for k, v in fn.targetoptions.items() if k in ("nogil", "fastmath")}
-    return numba.njit(cache=False, **options)(twin)
+    options = {k: v for k, v in fn.options.items() if k in ("nogil", "fastmath")}
+    return Lazy(twin, dict(cache=False, **options))
+
+
+def type_key(x):
+    """The numba type of ``x`` as plain data, computed without numba: NamedTuples by class,
+    arrays by dtype, dimensions, layout and writeability, scalars by kind. Two values with the
+    same key take the same machine code; an ahead-of-time function is called only with
+    arguments of the key it was compiled for."""
+    if isinstance(x, np.ndarray):
+        f = x.flags
+        layout = "C" if f.c_contiguous else "F" if f.f_contiguous else "A"
+        return ["array", x.dtype.str, x.ndim, layout, bool(f.writeable), bool(f.aligned)]
+    if isinstance(x, tuple) and hasattr(type(x), "_fields"):
+        cls = type(x)
+        return [f"{cls.__module__}.{cls.__qualname__}", [type_key(v) for v in x]]
+    if isinstance(x, (bool, np.bool_)):
+        return "bool"
+    if isinstance(x, (int, float, np.number)):
+        return np.asarray(x).dtype.str if isinstance(x, np.number) else type(x).__name__
+    raise TypeError(f"no ahead-of-time type for {type(x).__name__}")
+
+
+def _aot_dir() -> Path:
+    return Path(os.environ["NUMBA_CACHE_DIR"]) / "aot"
+
+
+def aot_build(module: str, entries: dict) -> Path:
+    """Compile ``entries`` (export name -> (compiled function, example arguments)) ahead of
+    time into the extension module ``module`` of the cache, with the GIL released as in the
+    functions' own ``nogil``; returns its path. The same source and the same machine code
+    as the just-in-time functions; needs a C compiler (build time only)."""
+    numba = _load()
+    import numba.pycc.compiler as pycc_compiler
+    from numba.pycc import CC
+
+    out = _aot_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    cc = CC(module)
+    cc.output_dir = str(out)
+    cc.verbose = False
+    manifest = {}
+    for name, (fn, args) in entries.items():
+        argtys = tuple(numba.typeof(a) for a in args)
+        fn.dispatcher.compile(argtys)
+        cc.export(name, fn.dispatcher.overloads[argtys].signature)(fn.py_func)
+        manifest[name] = [type_key(a) for a in args]
+    flags = pycc_compiler.Flags
+
+    class _Flags(flags):  # pycc's wrapper holds the GIL unless told otherwise
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            self.release_gil = True
+
+    pycc_compiler.Flags = _Flags
+    try:
+        cc.compile()
+    finally:
+        pycc_compiler.Flags = flags
+    (out / f"{module}.json").write_text(json.dumps(manifest))
+    return out / f"{module}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+
+
+@functools.cache
+def _aot_module(module: str):
+    out = _aot_dir()
+    path = out / f"{module}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+    if not enabled or not path.exists() or not (out / f"{module}.json").exists():
+        return None, {}
+    spec = importlib.util.spec_from_file_location(module, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    sys.modules.setdefault(module, mod)
+    return mod, json.loads((out / f"{module}.json").read_text())
+
+
+def aot_load(module: str, name: str, args):
+    """The ahead-of-time function ``name`` of ``module`` (:func:`aot_build`) if it was built
+    for the :func:`type_key` of ``args``, else None (then the just-in-time function runs)."""
+    mod, manifest = _aot_module(module)
+    if mod is None or name not in manifest:
+        return None
+    try:
+        key = [type_key(a) for a in args]
+    except TypeError:
+        return None
+    return getattr(mod, name) if key == manifest[name] else None
+
+
+def _scipy_version() -> str:
+    spec = importlib.util.find_spec("scipy")  # found, not imported (0.2 s)
+    if spec is None or not spec.submodule_search_locations:
+        return ""
+    try:
+        return (Path(spec.submodule_search_locations[0]) / "version.py").read_text()
+    except OSError:
+        return ""
+
+
+def stored(fn):
+    """``fn(*scalars) -> ndarray`` kept on disk, in the compiled code's cache, by its
+    arguments, its code and scipy's version: for the builders of parameter records that call
+    scipy (a Riccati equation, a matrix exponential), so that a run whose records were built
+    before does not import scipy (0.2 s). The array is the one ``fn`` returned, bit for bit.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args):
+        if any(not isinstance(a, (int, float)) for a in args):
+            raise TypeError(f"{fn.__qualname__}: stored() takes scalar arguments only")
+        code = fn.__code__
+        key = repr(
+            (fn.__module__, fn.__qualname__, code.co_code, code.co_consts, fn.__defaults__, args)
+        )
+        digest = hashlib.sha256((key + _scipy_version()).encode()).hexdigest()[:32]
+        path = Path(os.environ["NUMBA_CACHE_DIR"]) / "records" / f"{digest}.npy"
+        try:
+            return np.load(path)
+        except (OSError, ValueError):
+            pass
+        out = np.asarray(fn(*args))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            with open(tmp, "wb") as f:
+                np.save(f, out)
+            os.replace(tmp, path)  # whole or not at all, whoever writes it at the same time
+        except OSError:
+            pass
+        return out
+
+    return wrapper

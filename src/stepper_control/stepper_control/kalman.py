@@ -39,12 +39,11 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import solve_discrete_are
 
 from stepper_interfaces.contract import SAMPLE_TIME_S
 from stepper_interfaces.params import ParamSpec
 
-from .jit import bind, njit
+from .jit import bind, njit, stored
 
 __all__ = [
     "SPEED_FILTER_PARAMS",
@@ -100,8 +99,12 @@ def _model(order: int, ts: float):
     return F, H, Q
 
 
+@stored
 def steady_state_gain(order: int, q: float, r: float, ts: float = SAMPLE_TIME_S) -> np.ndarray:
-    """Steady-state Kalman gain K (order x 1) for process intensity q, measurement variance r."""
+    """Steady-state Kalman gain K (order x 1) for process intensity q, measurement variance r
+    (kept on disk by :func:`~stepper_control.jit.stored`)."""
+    from scipy.linalg import solve_discrete_are
+
     F, H, Q = _model(order, ts)
     P = solve_discrete_are(F.T, H.T, q * Q, np.array([[r]]))  # prior covariance
     return P @ H.T / (H @ P @ H.T + r)

@@ -18,11 +18,10 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import expm
 
 from stepper_interfaces.contract import SAMPLE_TIME_S
 
-from .jit import njit
+from .jit import njit, stored
 
 __all__ = ["ReferenceParams", "reference_params", "reference_state", "reference_step"]
 
@@ -44,13 +43,24 @@ def reference_params(
 ) -> ReferenceParams:
     """The record of (20): input amplitude A [rad], period T* [s], triple pole p [rad/s],
     offset [rad] (the values come from the position controller's parameters)."""
+    p = pole_rad_s
+    Phi = np.ascontiguousarray(transition(float(p), float(period_s), float(ts)))
+    return ReferenceParams(Phi, p**3, offset_rad)
+
+
+@stored
+def transition(pole_rad_s: float, period_s: float, ts: float) -> np.ndarray:
+    """expm(A Ts) of (zeta1, zeta2, zeta3, w, dw/dt): the filter (20) and the oscillator of
+    its input, triple pole p [rad/s], period T* [s], sample time Ts [s]."""
+    from scipy.linalg import expm
+
     p, w0 = pole_rad_s, 2 * math.pi / period_s
     A = np.zeros((5, 5))
     A[0, 1] = A[1, 2] = 1.0
     A[2, :] = [-(p**3), -3 * p**2, -3 * p, 1.0, 0.0]  # (20)
     A[3, 4] = 1.0  # w'' = -w0^2 w
     A[4, 3] = -(w0**2)
-    return ReferenceParams(np.ascontiguousarray(expm(A * ts)), p**3, offset_rad)
+    return expm(A * ts)
 
 
 def reference_state(amplitude_rad: float, period_s: float) -> np.ndarray:

@@ -60,6 +60,17 @@ def _version() -> str:
         return "unknown"
 
 
+class _Version(argparse.Action):
+    """``--version``, looked up only when asked for (importlib.metadata: 50 ms)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"stepper {_version()}")  # on stdout, as argparse's own version action
+        parser.exit()
+
+
 MAX_DURATION_S = 1e6
 """The longest run [s]: the plant's ``duration_s`` range."""
 
@@ -163,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--version", action="version", version=f"stepper {_version()}")
+    p.add_argument("--version", action=_Version, help="show the version and exit")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     r = sub.add_parser("run", help="run the graph and record a bag")
     r.add_argument("--config", required=True, help="controller set, e.g. config/pi_baseline.yaml")

@@ -36,7 +36,7 @@ from typing import Callable
 
 from stepper_interfaces.params import ParameterError, ParamSpec
 
-from ..jit import enabled, uncached
+from ..jit import on_numba, uncached
 
 __all__ = [
     "Law",
@@ -151,7 +151,8 @@ def current_law_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
     return _BY_RECORD[type(p)].step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q)
 
 
-if enabled:
+def _overloads(numba):
+    """The law dispatch inside compiled code: the step of the record's class, called directly."""
     from numba.extending import overload
 
     @overload(position_law_step)
@@ -172,5 +173,7 @@ if enabled:
 
         return impl
 
+
+on_numba(_overloads)
 
 from . import adaptive, delay_line, pade, pi  # noqa: E402,F401  (the built-in laws register)

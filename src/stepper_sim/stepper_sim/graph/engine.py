@@ -13,6 +13,7 @@ it comes, so a run of any length takes flat memory. ``stepper compare``,
 
 from __future__ import annotations
 
+import sys
 from typing import NamedTuple
 
 import numpy as np
@@ -26,9 +27,9 @@ from stepper_control.controllers import (
     position_params,
     position_step,
 )
-from stepper_control.jit import njit
+from stepper_control.jit import aot_build, aot_load, njit
 from stepper_control.kalman import speed_filter_params, speed_filter_state, speed_filter_step
-from stepper_control.laws import compiled_for
+from stepper_control.laws import compiled_for, is_builtin
 from stepper_interfaces import contract as c
 
 from ..config import validate_section
@@ -141,40 +142,75 @@ def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS):
     b = build_blocks(params)
     m = max(1, min(n, chunk))
     M = np.zeros((m, len(MEASUREMENTS)))
-    P, C, T = (
-        np.zeros((m, lay.size - 2))
-        for lay in (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT)
-    )
-    run = compiled_for(
-        loop,
-        b.position.law,
-        b.current.law,
-        position_step=compiled_for(position_step, b.position.law, b.current.law),
-        current_step=compiled_for(current_step, b.position.law, b.current.law),
-    )
+    P, C, T = (np.zeros((m, w)) for w in _row_widths())
     done, fault = 0, 0
     while done < n and not fault:
         k = min(m, n - done)
-        steps, fault = run(
-            b.plant,
-            b.plant_state,
-            b.noise.rows(k),
-            b.speed_filter,
-            b.speed_filter_state,
-            b.position,
-            b.position_state,
-            b.current,
-            b.current_state,
-            M[:k],
-            P[:k],
-            C[:k],
-            T[:k],
-            done + k == n,
-        )
+        args = _loop_args(b, b.noise.rows(k), M[:k], P[:k], C[:k], T[:k], done + k == n)
+        if done == 0:
+            run = loop_for(b, args)
+        steps, fault = run(*args)
         sink(done, M[:steps], P[:steps], C[:steps], T[:steps])
         done += steps
     trip = trip_of(b.plant, b.plant_state, fault, done) if fault else None
     return done, trip
+
+
+def _loop_args(b: Blocks, noise, M, P, C, T, last: bool) -> tuple:
+    """The arguments of :func:`loop` for the blocks ``b``."""
+    return (
+        b.plant,
+        b.plant_state,
+        noise,
+        b.speed_filter,
+        b.speed_filter_state,
+        b.position,
+        b.position_state,
+        b.current,
+        b.current_state,
+        M,
+        P,
+        C,
+        T,
+        last,
+    )
+
+
+AOT_MODULE = "stepper_engine_loops"
+"""The extension module of the loop compiled ahead of time for the built-in laws
+(:func:`build_ahead`), in the compiled code's cache."""
+
+
+def _aot_name(position_law, current_law) -> str:
+    from stepper_control.laws import CURRENT_LAWS, POSITION_LAWS
+
+    names = (
+        next(n for n, law in table.items() if law.record is type(rec))
+        for table, rec in ((POSITION_LAWS, position_law), (CURRENT_LAWS, current_law))
+    )
+    return "loop__" + "__".join(names)
+
+
+def loop_for(b: Blocks, args):
+    """The compiled :func:`loop` for the blocks ``b`` and the arguments ``args`` of a call.
+
+    For built-in laws it is the same source compiled ahead of time (:func:`build_ahead`):
+    that process never imports numba (0.6 s with its compiler's target context). It is
+    used only when it was built for exactly the types of ``args``
+    (:func:`stepper_control.jit.type_key`); otherwise numba's just-in-time loop runs.
+    """
+    pos, cur = b.position.law, b.current.law
+    if is_builtin(pos) and is_builtin(cur):
+        ahead = aot_load(AOT_MODULE, _aot_name(pos, cur), args)
+        if ahead is not None:
+            return ahead
+    return compiled_for(
+        loop,
+        pos,
+        cur,
+        position_step=compiled_for(position_step, pos, cur),
+        current_step=compiled_for(current_step, pos, cur),
+    )
 
 
 def collect_steps(params: dict, n: int):
@@ -271,29 +307,55 @@ def columns(P, C, T, step0: int = 0) -> dict[str, np.ndarray]:
     return out
 
 
+def _builtin_pairings():
+    """Validated parameters (defaults) of every pairing of the built-in laws the paper's
+    sets use."""
+    for pos_algo in ("pi", "adaptive_learning", "repetitive_pade", "repetitive_delay"):
+        for cur_algo in sorted({"pi", pos_algo}):
+            yield {
+                c.PLANT: validate_section(c.PLANT),
+                c.SPEED_FILTER: validate_section(c.SPEED_FILTER),
+                c.POSITION_CONTROLLER: validate_section(
+                    c.POSITION_CONTROLLER, {"algorithm": pos_algo}
+                ),
+                c.CURRENT_CONTROLLER: validate_section(
+                    c.CURRENT_CONTROLLER, {"algorithm": cur_algo}
+                ),
+            }
+
+
 def warm(params: dict | None = None):
     """Compile the loop and every block function (or load them from the cache) for ``params``,
     or for every pairing of the built-in laws the paper's sets use. The install step runs it,
     and so does a process run before it starts four nodes, which would compile at once."""
-    if params is not None:
-        collect_steps(params, 2)
-        return
-    for pos_algo in ("pi", "adaptive_learning", "repetitive_pade", "repetitive_delay"):
-        for cur_algo in sorted({"pi", pos_algo}):
-            collect_steps(
-                {
-                    c.PLANT: validate_section(c.PLANT),
-                    c.SPEED_FILTER: validate_section(c.SPEED_FILTER),
-                    c.POSITION_CONTROLLER: validate_section(
-                        c.POSITION_CONTROLLER, {"algorithm": pos_algo}
-                    ),
-                    c.CURRENT_CONTROLLER: validate_section(
-                        c.CURRENT_CONTROLLER, {"algorithm": cur_algo}
-                    ),
-                },
-                2,
-            )
+    for p in [params] if params is not None else _builtin_pairings():
+        collect_steps(p, 2)
+
+
+def build_ahead():
+    """Compile :func:`loop` ahead of time for every pairing of :func:`warm` (the install
+    step; about 25 s a pairing). Returns the module's path."""
+    entries = {}
+    for p in _builtin_pairings():
+        b = build_blocks(p)
+        rows = (np.zeros((2, w)) for w in (len(MEASUREMENTS), *_row_widths()))
+        args = _loop_args(b, b.noise.rows(2), *rows, True)
+        entries[_aot_name(b.position.law, b.current.law)] = (loop, args)
+    return aot_build(AOT_MODULE, entries)
+
+
+def _row_widths():
+    return tuple(
+        lay.size - 2
+        for lay in (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT)
+    )
 
 
 if __name__ == "__main__":
     warm()
+    try:
+        print(f"ahead of time: {build_ahead()}")
+    except Exception as exc:  # no C compiler: the just-in-time loop runs instead
+        print(
+            f"the loop is not compiled ahead of time ({exc}); numba's loop runs", file=sys.stderr
+        )
