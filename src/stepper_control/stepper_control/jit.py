@@ -8,7 +8,7 @@ the very same source runs as plain Python.
 
 numba itself (0.3 s to import, 0.3 s more for its compiler's target context) is
 imported on the first call of a compiled function, not when a block module is
-imported: a process that runs an ahead-of-time compiled loop (:func:`aot_load`)
+imported: a process that runs only functions compiled ahead of time (:func:`aot_find`)
 never imports it.
 
 numba's disk cache does not notice when a function that a cached function
@@ -21,6 +21,7 @@ live in its ``aot`` folder, for the same reason.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.machinery
@@ -40,8 +41,9 @@ __all__ = [
     "uncached",
     "on_numba",
     "type_key",
+    "recording",
     "aot_build",
-    "aot_load",
+    "aot_find",
     "stored",
 ]
 
@@ -139,11 +141,34 @@ def njit(*args, **kwargs):
 def bind(fn, *args):
     """``fn`` compiled (or loaded) for the types of ``args``, callable without numba's
     per-call type dispatch (about 2.5 us per NamedTuple argument); ``fn`` itself without numba.
+
+    Where the install step compiled ``fn`` ahead of time for exactly these types
+    (:func:`aot_find`), that function is returned and numba is not imported.
     """
     if not enabled:
         return fn
+    if _recorded is not None:
+        _recorded.append((fn, args))
+    ahead = aot_find(fn, args)
+    if ahead is not None:
+        return ahead
     numba = _load()
     return fn.dispatcher.compile(tuple(numba.typeof(a) for a in args))
+
+
+_recorded: list | None = None
+
+
+@contextlib.contextmanager
+def recording():
+    """Collect the ``(fn, args)`` of every :func:`bind` call made inside the block: the
+    entry points that the install step compiles ahead of time (:func:`aot_build`)."""
+    global _recorded
+    outer, _recorded = _recorded, []
+    try:
+        yield _recorded
+    finally:
+        _recorded = outer
 
 
 def uncached(fn, **callees):
@@ -185,15 +210,28 @@ def type_key(x):
     raise TypeError(f"no ahead-of-time type for {type(x).__name__}")
 
 
+AOT_MODULE = "stepper_blocks"
+"""The extension module of the functions compiled ahead of time, in the cache's ``aot``."""
+
+
 def _aot_dir() -> Path:
     return Path(os.environ["NUMBA_CACHE_DIR"]) / "aot"
 
 
-def aot_build(module: str, entries: dict) -> Path:
-    """Compile ``entries`` (export name -> (compiled function, example arguments)) ahead of
-    time into the extension module ``module`` of the cache, with the GIL released as in the
-    functions' own ``nogil``; returns its path. The same source and the same machine code
-    as the just-in-time functions; needs a C compiler (build time only)."""
+def _aot_path(module: str) -> Path:
+    return _aot_dir() / f"{module}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+
+
+def _fn_name(fn) -> str:
+    py = fn.py_func
+    return f"{py.__module__}:{py.__qualname__}"
+
+
+def aot_build(entries, module: str = AOT_MODULE) -> Path:
+    """Compile ``entries`` (pairs of a compiled function and example arguments) ahead of time
+    into the extension module ``module`` of the cache, with the GIL released; returns its
+    path. The same source and the same machine code as the just-in-time functions; needs a C
+    compiler (build time only). :func:`aot_find` then finds each by function and types."""
     numba = _load()
     import numba.pycc.compiler as pycc_compiler
     from numba.pycc import CC
@@ -204,11 +242,15 @@ def aot_build(module: str, entries: dict) -> Path:
     cc.output_dir = str(out)
     cc.verbose = False
     manifest = {}
-    for name, (fn, args) in entries.items():
+    for fn, args in entries:
+        key = json.dumps([_fn_name(fn), [type_key(a) for a in args]])
+        if key in manifest.values():
+            continue
+        export = f"f{len(manifest)}"
         argtys = tuple(numba.typeof(a) for a in args)
         fn.dispatcher.compile(argtys)
-        cc.export(name, fn.dispatcher.overloads[argtys].signature)(fn.py_func)
-        manifest[name] = [type_key(a) for a in args]
+        cc.export(export, fn.dispatcher.overloads[argtys].signature)(fn.py_func)
+        manifest[export] = key
     flags = pycc_compiler.Flags
 
     class _Flags(flags):  # pycc's wrapper holds the GIL unless told otherwise
@@ -221,34 +263,36 @@ def aot_build(module: str, entries: dict) -> Path:
         cc.compile()
     finally:
         pycc_compiler.Flags = flags
-    (out / f"{module}.json").write_text(json.dumps(manifest))
-    return out / f"{module}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
+    (out / f"{module}.json").write_text(json.dumps(manifest, indent=0))
+    _aot_module.cache_clear()
+    return _aot_path(module)
 
 
 @functools.cache
 def _aot_module(module: str):
-    out = _aot_dir()
-    path = out / f"{module}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
-    if not enabled or not path.exists() or not (out / f"{module}.json").exists():
+    """(the extension module, {key: export name}), or (None, {}) when it was not built."""
+    path, listing = _aot_path(module), _aot_dir() / f"{module}.json"
+    if not enabled or not path.exists() or not listing.exists():
         return None, {}
     spec = importlib.util.spec_from_file_location(module, path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     sys.modules.setdefault(module, mod)
-    return mod, json.loads((out / f"{module}.json").read_text())
+    return mod, {key: export for export, key in json.loads(listing.read_text()).items()}
 
 
-def aot_load(module: str, name: str, args):
-    """The ahead-of-time function ``name`` of ``module`` (:func:`aot_build`) if it was built
-    for the :func:`type_key` of ``args``, else None (then the just-in-time function runs)."""
-    mod, manifest = _aot_module(module)
-    if mod is None or name not in manifest:
+def aot_find(fn, args, module: str = AOT_MODULE):
+    """``fn`` compiled ahead of time (:func:`aot_build`) for the :func:`type_key` of ``args``,
+    or None (then numba's just-in-time function must run)."""
+    mod, table = _aot_module(module)
+    if mod is None:
         return None
     try:
-        key = [type_key(a) for a in args]
-    except TypeError:
+        key = json.dumps([_fn_name(fn), [type_key(a) for a in args]])
+    except (TypeError, AttributeError):
         return None
-    return getattr(mod, name) if key == manifest[name] else None
+    export = table.get(key)
+    return None if export is None else getattr(mod, export)
 
 
 def _scipy_version() -> str:

@@ -112,8 +112,11 @@ def _chunks_fast(path: Path, topics):
     def chunks():
         import zstandard
 
+        from stepper_control.jit import bind
+
         from .records import message_records
 
+        walk = None
         dctx = zstandard.ZstdDecompressor()
         try:
             for x in index:
@@ -129,7 +132,8 @@ def _chunks_fast(path: Path, topics):
                 except zstandard.ZstdError as exc:
                     raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
                 buf = np.frombuffer(data, np.uint8)
-                recs = message_records(buf)
+                walk = walk or bind(message_records, buf)  # ahead of time where built
+                recs = walk(buf)
                 out = {}
                 for cid, topic in chans.items():
                     sel = recs[recs[:, 0] == cid]

@@ -1,4 +1,4 @@
-"""The records of an MCAP chunk, walked in compiled code (numba is imported here only)."""
+"""The records of an MCAP chunk, walked in compiled code."""
 
 from __future__ import annotations
 

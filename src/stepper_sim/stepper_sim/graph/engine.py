@@ -27,7 +27,7 @@ from stepper_control.controllers import (
     position_params,
     position_step,
 )
-from stepper_control.jit import aot_build, aot_load, njit
+from stepper_control.jit import aot_build, aot_find, njit, recording
 from stepper_control.kalman import speed_filter_params, speed_filter_state, speed_filter_step
 from stepper_control.laws import compiled_for, is_builtin
 from stepper_interfaces import contract as c
@@ -176,21 +176,6 @@ def _loop_args(b: Blocks, noise, M, P, C, T, last: bool) -> tuple:
     )
 
 
-AOT_MODULE = "stepper_engine_loops"
-"""The extension module of the loop compiled ahead of time for the built-in laws
-(:func:`build_ahead`), in the compiled code's cache."""
-
-
-def _aot_name(position_law, current_law) -> str:
-    from stepper_control.laws import CURRENT_LAWS, POSITION_LAWS
-
-    names = (
-        next(n for n, law in table.items() if law.record is type(rec))
-        for table, rec in ((POSITION_LAWS, position_law), (CURRENT_LAWS, current_law))
-    )
-    return "loop__" + "__".join(names)
-
-
 def loop_for(b: Blocks, args):
     """The compiled :func:`loop` for the blocks ``b`` and the arguments ``args`` of a call.
 
@@ -200,10 +185,9 @@ def loop_for(b: Blocks, args):
     (:func:`stepper_control.jit.type_key`); otherwise numba's just-in-time loop runs.
     """
     pos, cur = b.position.law, b.current.law
-    if is_builtin(pos) and is_builtin(cur):
-        ahead = aot_load(AOT_MODULE, _aot_name(pos, cur), args)
-        if ahead is not None:
-            return ahead
+    ahead = aot_find(loop, args) if is_builtin(pos) and is_builtin(cur) else None
+    if ahead is not None:
+        return ahead
     return compiled_for(
         loop,
         pos,
@@ -333,15 +317,29 @@ def warm(params: dict | None = None):
 
 
 def build_ahead():
-    """Compile :func:`loop` ahead of time for every pairing of :func:`warm` (the install
-    step; about 25 s a pairing). Returns the module's path."""
-    entries = {}
+    """Compile ahead of time, for every pairing of :func:`warm`, :func:`loop` and every block
+    function a node binds (:func:`stepper_control.jit.bind`), and the bag reader's walk of
+    a chunk: the install step, about a minute. Returns the module's path."""
+    from stepper_control.controllers import CurrentController, PositionController
+    from stepper_control.kalman import SpeedFilter
+
+    from ..model.plant import MotorPlant
+
+    entries = []
     for p in _builtin_pairings():
         b = build_blocks(p)
         rows = (np.zeros((2, w)) for w in (len(MEASUREMENTS), *_row_widths()))
-        args = _loop_args(b, b.noise.rows(2), *rows, True)
-        entries[_aot_name(b.position.law, b.current.law)] = (loop, args)
-    return aot_build(AOT_MODULE, entries)
+        entries.append((loop, _loop_args(b, b.noise.rows(2), *rows, True)))
+        with recording() as bound:
+            MotorPlant(p[c.PLANT])
+            SpeedFilter(p[c.SPEED_FILTER])
+            PositionController(p[c.POSITION_CONTROLLER])
+            CurrentController(p[c.CURRENT_CONTROLLER])
+        entries += bound
+    from ..bags.records import message_records  # the bag reader's walk of a chunk
+
+    entries.append((message_records, (np.frombuffer(bytes(16), np.uint8),)))
+    return aot_build(entries)
 
 
 def _row_widths():
@@ -351,11 +349,16 @@ def _row_widths():
     )
 
 
-if __name__ == "__main__":
+def main():
+    """The install step: :func:`warm`, then :func:`build_ahead` where a C compiler is found."""
     warm()
     try:
         print(f"ahead of time: {build_ahead()}")
-    except Exception as exc:  # no C compiler: the just-in-time loop runs instead
-        print(
-            f"the loop is not compiled ahead of time ({exc}); numba's loop runs", file=sys.stderr
-        )
+    except Exception as exc:  # no C compiler: the just-in-time functions run instead
+        print(f"not compiled ahead of time ({exc}); numba's functions run", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    from stepper_sim.graph.engine import main as installed_main  # the module by its own name
+
+    installed_main()
