@@ -48,7 +48,7 @@ def test_the_ahead_of_time_loop_is_numbas_loop_bit_for_bit(params):
         b = engine.build_blocks(params)
         args, rows = chunk(b, 800, b.noise.rows(800))
         fn = ahead_of_time(b, args)
-        assert fn is not None, "the install step builds the loop ahead of time"
+        assert fn is not None, "built by the install step (python -m stepper_sim.graph.engine)"
         steps, fault = (fn if kind == "ahead" else engine.loop.dispatcher)(*args)
         assert (steps, fault) == (800, 0)
         runs.append((rows, [a for a in b.plant_state] + list(b.position_state)))

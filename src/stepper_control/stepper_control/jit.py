@@ -44,6 +44,7 @@ __all__ = [
     "recording",
     "aot_build",
     "aot_find",
+    "aot_path",
     "stored",
 ]
 
@@ -218,7 +219,8 @@ def _aot_dir() -> Path:
     return Path(os.environ["NUMBA_CACHE_DIR"]) / "aot"
 
 
-def _aot_path(module: str) -> Path:
+def aot_path(module: str = AOT_MODULE) -> Path:
+    """Where the ahead-of-time module of this source is (built or not)."""
     return _aot_dir() / f"{module}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
 
 
@@ -265,13 +267,13 @@ def aot_build(entries, module: str = AOT_MODULE) -> Path:
         pycc_compiler.Flags = flags
     (out / f"{module}.json").write_text(json.dumps(manifest, indent=0))
     _aot_module.cache_clear()
-    return _aot_path(module)
+    return aot_path(module)
 
 
 @functools.cache
 def _aot_module(module: str):
     """(the extension module, {key: export name}), or (None, {}) when it was not built."""
-    path, listing = _aot_path(module), _aot_dir() / f"{module}.json"
+    path, listing = aot_path(module), _aot_dir() / f"{module}.json"
     if not enabled or not path.exists() or not listing.exists():
         return None, {}
     spec = importlib.util.spec_from_file_location(module, path)

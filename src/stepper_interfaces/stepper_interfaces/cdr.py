@@ -86,8 +86,12 @@ class JointStateCodec:
 
     def __init__(self, velocity: bool, name: str = JOINT_NAME):
         self.template, self.offsets = _joint_state(0, 0.0, 0.0 if velocity else None, name)
-        o = self.offsets
+        o, tpl = self.offsets, self.template
         self._fixed = [(12, o[0])] + ([(o[0] + 8, o[1])] if velocity else [])
+        self._bytes = [(a, e, tpl[a:e]) for a, e in self._fixed]
+        # stamp (int32 sec, uint32 nanosec) at 4, the doubles at their offsets: one unpack
+        fmt = "<4xiI" + "".join(f"{b - a}xd" for a, b in zip((12, *(x + 8 for x in o)), o))
+        self._unpack = struct.Struct(fmt).unpack_from
 
     def encode(self, t_ns: int, position: float, velocity: float | None = None) -> bytes:
         b = bytearray(self.template)
@@ -99,16 +103,16 @@ class JointStateCodec:
 
     def matches(self, raw) -> bool:
         """Whether ``raw`` has this template's fixed bytes (then :meth:`values` reads it)."""
-        tpl = self.template
-        return len(raw) == len(tpl) and all(raw[a:e] == tpl[a:e] for a, e in self._fixed)
+        if len(raw) != len(self.template):
+            return False
+        for a, e, fixed in self._bytes:
+            if raw[a:e] != fixed:
+                return False
+        return True
 
     def values(self, raw) -> tuple[int, list[float], list[float]]:
-        sec, nsec = _STAMP.unpack_from(raw, 4)
-        return (
-            sec * 1_000_000_000 + nsec,
-            [_D.unpack_from(raw, self.offsets[0])[0]],
-            [_D.unpack_from(raw, o)[0] for o in self.offsets[1:]],
-        )
+        sec, nsec, *x = self._unpack(raw)
+        return sec * 1_000_000_000 + nsec, x[:1], x[1:]
 
     def encode_rows(self, t_ns, *columns):
         """Stamps ``t_ns`` (n,) and the position (and velocity) columns -> (n, length) uint8."""

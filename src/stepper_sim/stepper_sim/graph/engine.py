@@ -349,8 +349,15 @@ def _row_widths():
     )
 
 
-def main():
-    """The install step: :func:`warm`, then :func:`build_ahead` where a C compiler is found."""
+def main(argv=None):
+    """The install step: :func:`warm`, then :func:`build_ahead` where a C compiler is found.
+    With ``--missing``: only if this source's ahead-of-time module was not built yet (after
+    an edit of a block, whose digest names a new cache)."""
+    from stepper_control.jit import aot_path
+
+    argv = sys.argv[1:] if argv is None else argv
+    if "--missing" in argv and aot_path().exists():
+        return
     warm()
     try:
         print(f"ahead of time: {build_ahead()}")
