@@ -2,9 +2,9 @@
 
 Each function returns the exit status; the errors of :mod:`stepper_sim.errors`
 propagate to :mod:`stepper_sim.cli`, which prints them in one line and maps
-them to exit codes. The runners (the blocks, numba and scipy: 0.5 s) are
-imported by the commands that run something, so that the bag commands start
-without them.
+them to exit codes. The runners (the blocks; numba and scipy where the
+ahead-of-time module does not serve them) are imported by the commands that
+run something, so that the bag commands start without them.
 """
 
 from __future__ import annotations

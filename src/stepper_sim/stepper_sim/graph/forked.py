@@ -1,8 +1,9 @@
 """Node processes forked from the launcher, which has loaded what they share once.
 
-A node started as its console script spends about a second of CPU before it
-does anything: rclpy (0.4 s), numba (0.3 s), scipy (0.2 s) and the compiled
-blocks (0.4 s). Five of them on two cores take about 3 s to reach step 0.
+A node started as its console script spends CPU on imports before it does
+anything: rclpy (0.4 s), and, where its blocks are not compiled ahead of time
+(:func:`stepper_control.jit.aot_find`), numba (0.3 s), scipy (0.2 s) and the
+compiled blocks (0.4 s). Five of them on two cores took about 3 s to reach step 0.
 In processes mode the launcher therefore imports rclpy, the node modules and
 the compiled blocks once, and then forks each node: the child is an OS process
 of its own (its own PID, session, log, DDS participant) that runs the node's

@@ -293,7 +293,7 @@ def run_graph(
             input_timeout_s,
         )
     if params is not None:
-        from .engine import warm  # the blocks (numba, scipy): not for replay or the bag tools
+        from .engine import warm  # the blocks: not for replay or the bag tools
 
         warm(params)  # compile the blocks here if their cache is stale, not in every node at once
     with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (
