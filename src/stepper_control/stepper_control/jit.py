@@ -45,6 +45,7 @@ __all__ = [
     "aot_build",
     "aot_find",
     "aot_path",
+    "aot_built",
     "stored",
 ]
 
@@ -240,6 +241,7 @@ def aot_build(entries, module: str = AOT_MODULE) -> Path:
 
     out = _aot_dir()
     out.mkdir(parents=True, exist_ok=True)
+    _listing(module).unlink(missing_ok=True)  # no listing of another build beside this one
     cc = CC(module)
     cc.output_dir = str(out)
     cc.verbose = False
@@ -265,16 +267,26 @@ def aot_build(entries, module: str = AOT_MODULE) -> Path:
         cc.compile()
     finally:
         pycc_compiler.Flags = flags
-    (out / f"{module}.json").write_text(json.dumps(manifest, indent=0))
+    _listing(module).write_text(json.dumps(manifest, indent=0))
     _aot_module.cache_clear()
     return aot_path(module)
+
+
+def aot_built(module: str = AOT_MODULE) -> bool:
+    """Whether the ahead-of-time module of this source was built (its listing is written
+    last)."""
+    return aot_path(module).exists() and _listing(module).exists()
+
+
+def _listing(module: str) -> Path:
+    return _aot_dir() / f"{module}.json"
 
 
 @functools.cache
 def _aot_module(module: str):
     """(the extension module, {key: export name}), or (None, {}) when it was not built."""
-    path, listing = aot_path(module), _aot_dir() / f"{module}.json"
-    if not enabled or not path.exists() or not listing.exists():
+    path, listing = aot_path(module), _listing(module)
+    if not enabled or not aot_built(module):
         return None, {}
     spec = importlib.util.spec_from_file_location(module, path)
     mod = importlib.util.module_from_spec(spec)

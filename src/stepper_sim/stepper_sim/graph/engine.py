@@ -353,10 +353,10 @@ def main(argv=None):
     """The install step: :func:`warm`, then :func:`build_ahead` where a C compiler is found.
     With ``--missing``: only if this source's ahead-of-time module was not built yet (after
     an edit of a block, whose digest names a new cache)."""
-    from stepper_control.jit import aot_path
+    from stepper_control.jit import aot_built
 
     argv = sys.argv[1:] if argv is None else argv
-    if "--missing" in argv and aot_path().exists():
+    if "--missing" in argv and aot_built():
         return
     warm()
     try:
