@@ -125,7 +125,7 @@ class Lazy:
         return self.dispatcher(*args)
 
     def __getattr__(self, name):  # compile, overloads, targetoptions, ...
-        if name.startswith("__"):
+        if name.startswith("_"):  # not the dispatcher's (and no recursion before __init__)
             raise AttributeError(name)
         return getattr(self.dispatcher, name)
 

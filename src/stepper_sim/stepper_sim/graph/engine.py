@@ -27,7 +27,7 @@ from stepper_control.controllers import (
     position_params,
     position_step,
 )
-from stepper_control.jit import aot_build, aot_find, njit, recording
+from stepper_control.jit import aot_build, aot_built, aot_find, njit, recording
 from stepper_control.kalman import speed_filter_params, speed_filter_state, speed_filter_step
 from stepper_control.laws import compiled_for, is_builtin
 from stepper_interfaces import contract as c
@@ -323,6 +323,7 @@ def build_ahead():
     from stepper_control.controllers import CurrentController, PositionController
     from stepper_control.kalman import SpeedFilter
 
+    from ..bags.records import message_records
     from ..model.plant import MotorPlant
 
     entries = []
@@ -336,9 +337,7 @@ def build_ahead():
             PositionController(p[c.POSITION_CONTROLLER])
             CurrentController(p[c.CURRENT_CONTROLLER])
         entries += bound
-    from ..bags.records import message_records  # the bag reader's walk of a chunk
-
-    entries.append((message_records, (np.frombuffer(bytes(16), np.uint8),)))
+    entries.append((message_records, (np.frombuffer(bytes(16), np.uint8),)))  # read-only
     return aot_build(entries)
 
 
@@ -353,8 +352,6 @@ def main(argv=None):
     """The install step: :func:`warm`, then :func:`build_ahead` where a C compiler is found.
     With ``--missing``: only if this source's ahead-of-time module was not built yet (after
     an edit of a block, whose digest names a new cache)."""
-    from stepper_control.jit import aot_built
-
     argv = sys.argv[1:] if argv is None else argv
     if "--missing" in argv and aot_built():
         return
