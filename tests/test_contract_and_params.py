@@ -3,6 +3,7 @@
 import math
 import os
 import subprocess
+import time
 
 import pytest
 
@@ -316,3 +317,54 @@ def test_samples_without_a_variants_file_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--samples and --seed need --variants" in err
     assert not out.exists()
+
+
+class _Graph:
+    """A node's view of a graph without a bag recorder: its one consumer subscribed and
+    matched (what :func:`stepper_interfaces.node_utils.not_ready` asks)."""
+
+    class _Pub:
+        def get_subscription_count(self):
+            return 1
+
+    class _Sub:
+        node_name = "consumer"
+
+    class _Logger:
+        def info(self, text):
+            pass
+
+    def get_node_names(self):
+        return ["consumer", "me"]
+
+    def get_subscriptions_info_by_topic(self, topic):
+        return [self._Sub()]
+
+    def get_name(self):
+        return "me"
+
+    def get_logger(self):
+        return self._Logger()
+
+
+def _gate_wait(first_input_ago_s, started_ago_s=10.0, settle_s=0.4):
+    from stepper_interfaces.node_utils import StartupGate
+
+    g = _Graph()
+    gate = StartupGate(g, {"/out": (g._Pub(), ("consumer",))}, timeout_s=30.0)
+    now = time.monotonic()
+    gate.started = now - started_ago_s
+    gate.first_input = None if first_input_ago_s is None else now - first_input_ago_s
+    gate.wait(settle_s)
+    assert gate.open
+    return time.monotonic() - now
+
+
+def test_without_a_recorder_the_first_message_waits_the_settle_time_from_the_first_input():
+    """A node started long ago whose first input just came (a recorder may have joined since
+    its start, as the plant found for step 0) gives DDS the settle time from that input; one
+    whose input came longer ago, or without inputs and old, sends at once."""
+    assert 0.35 < _gate_wait(first_input_ago_s=0.0) < 2.0
+    assert _gate_wait(first_input_ago_s=1.0) < 0.2
+    assert _gate_wait(first_input_ago_s=None) < 0.2
+    assert 0.35 < _gate_wait(first_input_ago_s=None, started_ago_s=0.0) < 2.0

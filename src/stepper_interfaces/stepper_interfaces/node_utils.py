@@ -130,8 +130,8 @@ RECORDER_TOPICS_S = 1.0
 records (before that, it is expected on every topic) [s]."""
 
 DISCOVERY_SETTLE_S = 3.5
-"""How long from start-up a node gives DDS to discover a bag recorder before its first
-message without one [s]."""
+"""How long from its first input message a node gives DDS to discover a bag recorder before
+its first message without one [s]."""
 
 
 class StartupGate:
@@ -148,6 +148,7 @@ class StartupGate:
         self.started = self.last_log = time.monotonic()
         self.open = False
         self.recorder_seen = None  # when this node first saw a recorder
+        self.first_input = None  # when this node got its first message (subscribe_raw)
 
     def pending(self, recorder: bool | None = None) -> list[str]:
         """What is still missing (empty: ready); ``recorder``: whether a recorder is in the
@@ -179,14 +180,19 @@ class StartupGate:
     def wait(self, settle_s: float = DISCOVERY_SETTLE_S):
         """Block until ready (once; later calls return at once).
 
-        A node younger than ``settle_s`` that sees no bag recorder waits until it is that
-        old: DDS may take that long to discover a recorder that is there (a participant
-        whose first announcements were missed is found at the next one, 3 s later).
+        A node that sees no bag recorder waits until ``settle_s`` after its first input
+        message (or its start, without one): DDS may take that long to discover a recorder
+        that is there (a participant whose first announcements were missed is found at the
+        next one, 3 s later). Counted from the node's start instead, a recorder started
+        after the node, which the plant had found for step 0, was missed by a controller
+        whose start was long enough before: it lost its first messages. The first inputs of
+        every node come with step 0, so their waits overlap.
         """
+        since = self.first_input if self.first_input is not None else self.started
         while not self.open:
             present = recorder_present(self.node)
             reasons = self.pending(present)
-            young = time.monotonic() - self.started < settle_s
+            young = time.monotonic() - since < settle_s
             if not reasons and (present or not young):
                 self.open = True
                 return
@@ -244,9 +250,18 @@ def declare_with_algorithm(node, specs_for):
     return {s.name: p[s.name] for s in specs}, p
 
 
-def subscribe_raw(node, topic, callback):
+def subscribe_raw(node, topic, callback, gate: StartupGate | None = None):
     """Subscribe to a contract topic; ``callback(raw)`` gets the CDR bytes
-    (decoded with :mod:`stepper_interfaces.cdr`, no Python message is built)."""
+    (decoded with :mod:`stepper_interfaces.cdr`, no Python message is built). With ``gate``,
+    the time of the first message is kept in ``gate.first_input`` (:meth:`StartupGate.wait`)."""
+    if gate is not None:
+        inner = callback
+
+        def callback(raw):
+            if gate.first_input is None:
+                gate.first_input = time.monotonic()
+            inner(raw)
+
     return node.create_subscription(topic.msg_class, topic.name, callback, qos(), raw=True)
 
 

@@ -52,8 +52,8 @@ class CurrentControllerNode(Node):
             d = refs.decode(raw)
             put("refs", c.Layout.stamp_ns(d), [d[i] for i in _INPUTS])
 
-        subscribe_raw(self, c.PHASE_CURRENTS, on_currents)
-        subscribe_raw(self, c.POSITION_OUTPUT, on_refs)
+        subscribe_raw(self, c.PHASE_CURRENTS, on_currents, self.pub.gate)
+        subscribe_raw(self, c.POSITION_OUTPUT, on_refs, self.pub.gate)
 
     def on_inputs(self, t_ns, x):
         i_a, i_b = x["currents"]

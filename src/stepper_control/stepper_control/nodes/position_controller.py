@@ -46,9 +46,9 @@ class PositionControllerNode(Node):
             d = currents.decode(raw)
             put("currents", c.Layout.stamp_ns(d), d[2:4])
 
-        subscribe_raw(self, c.ENCODER, joint("theta", 0))
-        subscribe_raw(self, c.SPEED_ESTIMATE, joint("omega", 1))
-        subscribe_raw(self, c.PHASE_CURRENTS, on_currents)
+        subscribe_raw(self, c.ENCODER, joint("theta", 0), self.pub.gate)
+        subscribe_raw(self, c.SPEED_ESTIMATE, joint("omega", 1), self.pub.gate)
+        subscribe_raw(self, c.PHASE_CURRENTS, on_currents, self.pub.gate)
 
     def on_inputs(self, t_ns, x):
         i_a, i_b = x["currents"]

@@ -29,7 +29,7 @@ class SpeedFilterNode(Node):
         p = declare(self, SPEED_FILTER_PARAMS + startup_param_specs())
         self.filter = SpeedFilter({s.name: p[s.name] for s in SPEED_FILTER_PARAMS})
         self.pub = OutputPublisher(self, c.SPEED_ESTIMATE, p)
-        subscribe_raw(self, c.ENCODER, self.on_encoder)
+        subscribe_raw(self, c.ENCODER, self.on_encoder, self.pub.gate)
 
     def on_encoder(self, raw):
         t_ns, position, _ = cdr.decode_joint_state(raw)

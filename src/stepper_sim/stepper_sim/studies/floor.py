@@ -69,7 +69,8 @@ def _ring_node(name: str, steps: int, marks: dict):
             self.need = {t.name: 0 for t in inputs}
             self.k = 0  # steps published (the plant: the step it is at)
             self.subs = [
-                subscribe_raw(self, t, lambda raw, n=t.name: self.on_input(n)) for t in inputs
+                subscribe_raw(self, t, lambda raw, n=t.name: self.on_input(n), self.gate)
+                for t in inputs
             ]
             if name == c.PLANT:
                 self.timer = self.create_timer(0.001, self.start)
