@@ -168,3 +168,17 @@ def test_the_stored_scipy_builders_equal_scipy():
     A[2, :] = [-(12.0**3), -3 * 12.0**2, -3 * 12.0, 1.0, 0.0]
     A[3, 4], A[4, 3] = 1.0, -((2 * np.pi / 4.0) ** 2)
     np.testing.assert_allclose(Phi, expm(A * 2.5e-4), rtol=0, atol=0)
+
+
+def test_a_module_that_does_not_load_leaves_numbas_functions_running(tmp_path, monkeypatch):
+    """A damaged module (or one built against another numpy) warns once and is not used."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    jit.aot_path("broken").parent.mkdir(parents=True)
+    jit.aot_path("broken").write_bytes(b"not a shared object")
+    (tmp_path / "aot" / "broken.json").write_text("{}")
+    assert jit.aot_built("broken")
+    b = engine.build_blocks(PAIRINGS[0])
+    args, _ = chunk(b, 4, b.noise.rows(4))
+    with pytest.warns(RuntimeWarning, match="does not load"):
+        assert jit.aot_find(engine.loop, args, "broken") is None
+    assert jit.aot_find(engine.loop, args, "broken") is None  # told once

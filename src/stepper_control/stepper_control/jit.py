@@ -30,6 +30,7 @@ import json
 import os
 import sys
 import types
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -284,15 +285,21 @@ def _listing(module: str) -> Path:
 
 @functools.cache
 def _aot_module(module: str):
-    """(the extension module, {key: export name}), or (None, {}) when it was not built."""
+    """(the extension module, {key: export name}), or (None, {}) when it was not built or
+    does not load here (another numpy ABI, say: then numba's functions run, with a warning)."""
     path, listing = aot_path(module), _listing(module)
     if not enabled or not aot_built(module):
         return None, {}
-    spec = importlib.util.spec_from_file_location(module, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    try:
+        spec = importlib.util.spec_from_file_location(module, path)
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        table = {key: export for export, key in json.loads(listing.read_text()).items()}
+    except (ImportError, OSError, ValueError, AttributeError) as exc:
+        warnings.warn(f"{path} does not load ({exc}); numba's functions run", RuntimeWarning)
+        return None, {}
     sys.modules.setdefault(module, mod)
-    return mod, {key: export for export, key in json.loads(listing.read_text()).items()}
+    return mod, table
 
 
 def aot_find(fn, args, module: str = AOT_MODULE):
