@@ -208,8 +208,10 @@ def type_key(x):
         return [f"{cls.__module__}.{cls.__qualname__}", [type_key(v) for v in x]]
     if isinstance(x, (bool, np.bool_)):
         return "bool"
-    if isinstance(x, (int, float, np.number)):
-        return np.asarray(x).dtype.str if isinstance(x, np.number) else type(x).__name__
+    if isinstance(x, np.number):
+        return x.dtype.str
+    if isinstance(x, (int, float)):
+        return type(x).__name__
     raise TypeError(f"no ahead-of-time type for {type(x).__name__}")
 
 
@@ -217,8 +219,13 @@ AOT_MODULE = "stepper_blocks"
 """The extension module of the functions compiled ahead of time, in the cache's ``aot``."""
 
 
+def _cache(folder: str) -> Path:
+    """A folder of the compiled code's digest-named cache (``NUMBA_CACHE_DIR``)."""
+    return Path(os.environ["NUMBA_CACHE_DIR"]) / folder
+
+
 def _aot_dir() -> Path:
-    return Path(os.environ["NUMBA_CACHE_DIR"]) / "aot"
+    return _cache("aot")
 
 
 def aot_path(module: str = AOT_MODULE) -> Path:
@@ -226,9 +233,11 @@ def aot_path(module: str = AOT_MODULE) -> Path:
     return _aot_dir() / f"{module}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
 
 
-def _fn_name(fn) -> str:
+def _entry_key(fn, args) -> str:
+    """What an ahead-of-time function is found by: the compiled function and the
+    :func:`type_key` of its arguments."""
     py = fn.py_func
-    return f"{py.__module__}:{py.__qualname__}"
+    return json.dumps([f"{py.__module__}:{py.__qualname__}", [type_key(a) for a in args]])
 
 
 def aot_build(entries, module: str = AOT_MODULE) -> Path:
@@ -248,7 +257,7 @@ def aot_build(entries, module: str = AOT_MODULE) -> Path:
     cc.verbose = False
     manifest = {}
     for fn, args in entries:
-        key = json.dumps([_fn_name(fn), [type_key(a) for a in args]])
+        key = _entry_key(fn, args)
         if key in manifest.values():
             continue
         export = f"f{len(manifest)}"
@@ -309,7 +318,7 @@ def aot_find(fn, args, module: str = AOT_MODULE):
     if mod is None:
         return None
     try:
-        key = json.dumps([_fn_name(fn), [type_key(a) for a in args]])
+        key = _entry_key(fn, args)
     except (TypeError, AttributeError):
         return None
     export = table.get(key)
@@ -342,7 +351,7 @@ def stored(fn):
             (fn.__module__, fn.__qualname__, code.co_code, code.co_consts, fn.__defaults__, args)
         )
         digest = hashlib.sha256((key + _scipy_version()).encode()).hexdigest()[:32]
-        path = Path(os.environ["NUMBA_CACHE_DIR"]) / "records" / f"{digest}.npy"
+        path = _cache("records") / f"{digest}.npy"
         try:
             return np.load(path)
         except (OSError, ValueError):

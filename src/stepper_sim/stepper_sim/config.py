@@ -18,6 +18,7 @@ from stepper_control.kalman import SPEED_FILTER_PARAMS
 from stepper_interfaces import contract as c
 from stepper_interfaces.params import ParameterError, validate
 
+from . import yamlfile
 from .errors import ConfigError
 from .model.plant import PLANT_PARAMS
 
@@ -40,17 +41,13 @@ def validate_section(node: str, values: dict | None = None, where: str | None = 
     return validate(NODE_SPECS[node](values, where), values, where)
 
 
-_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-"""libyaml's safe loader where PyYAML was built with it (10x faster)."""
-
-
 def load_param_file(path, allowed_nodes=None) -> dict[str, dict]:
     """Sections of a ROS 2 parameter file: node name -> validated parameters."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: no such parameter file")
     try:
-        doc = yaml.load(path.read_text(), Loader=_LOADER)
+        doc = yamlfile.load(path.read_text())
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""

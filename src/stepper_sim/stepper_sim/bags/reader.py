@@ -18,6 +18,7 @@ import yaml
 from stepper_interfaces import contract as c
 from stepper_interfaces.cdr import array_layout
 
+from .. import yamlfile
 from ..errors import BagError
 
 __all__ = [
@@ -265,8 +266,7 @@ def run_info(path, checked: bool = False) -> dict:
     if not checked:
         open_bag(path).close()
     try:
-        loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml: 10x faster
-        doc = yaml.load((Path(path) / "metadata.yaml").read_text(), Loader=loader)
+        doc = yamlfile.load((Path(path) / "metadata.yaml").read_text())
         meta = doc["rosbag2_bagfile_information"].get("custom_data") or {}
     except (OSError, KeyError, TypeError, yaml.YAMLError):
         meta = {}
