@@ -23,6 +23,20 @@ def test_joint_state_round_trips_with_rclpy():
         assert cdr.decode_joint_state(theirs) == (T_NS, [1.5], [] if vel is None else [vel])
 
 
+def test_rotor_decoder_reads_rclpys_bytes_and_any_other_joint_state():
+    """decode_rotor: the graph's fixed-offset fast path and, for a JointState of another
+    layout (joint name, frame_id), the field-by-field walk; both give rclpy's values."""
+    for vel in (2.5, None):
+        theirs = serialize_message(c.joint_state(T_NS, 1.5, vel))
+        assert cdr.decode_rotor(theirs) == (T_NS, 1.5, vel)
+        other = c.joint_state(T_NS, -0.25, vel)
+        other.name, other.header.frame_id = ["a_much_longer_joint_name"], "base"
+        raw = serialize_message(other)
+        assert len(raw) != len(theirs)
+        assert cdr.decode_rotor(raw) == (T_NS, -0.25, vel)
+        assert cdr.stamp_of_raw(c.ENCODER, raw) == T_NS
+
+
 def test_clock_and_stamps():
     msg = deserialize_message(cdr.encode_clock(T_NS), Clock)
     assert msg.clock.sec * 10**9 + msg.clock.nanosec == T_NS
@@ -50,6 +64,9 @@ def test_arrays_round_trip_with_rclpy(topic):
     two.data = [1.5, 2.5]
     raw2 = serialize_message(two)
     label, off = cdr.array_layout(raw2)
+    longer = topic.layout.fill(topic.layout.message(), T_NS, values)
+    longer.layout.dim[0].label += ",spare"  # the stamp found past a label of another length
+    assert cdr.stamp_of_raw(topic, serialize_message(longer)) == T_NS
     assert label == "ab" and raw2[off : off + 16] == b"".join(
         x.to_bytes(8, "little") for x in (0x3FF8000000000000, 0x4004000000000000)
     )

@@ -269,16 +269,18 @@ def test_the_protection_flags_any_non_finite_state_overcurrent_and_overspeed():
     assert plant_fault(p.p, p.s._replace(x=np.array([0.0, 100.0, 5.0, 5.0]))) == 0  # at the level
 
 
-def test_drive_trips_on_overcurrent_and_stays_off():
+@pytest.mark.parametrize("how", ["step", "step_measured"])
+def test_drive_trips_on_overcurrent_and_stays_off(how):
     """40 V on R = 0.4 ohm, L0 = 3.5 mH: i_a = V/R (1 - exp(-t R/L0)) crosses 5 A at
-    t = -(L0/R) ln(1 - 5 R/V) = 0.449 ms, so the trip is at the end of sample 2 (0.5 ms)."""
+    t = -(L0/R) ln(1 - 5 R/V) = 0.449 ms, so the trip is at the end of sample 2 (0.5 ms).
+    The same with the node's one-call sample."""
     p = MotorPlant(ideal_plant(trip_current_A=5.0))
     steps, before = 0, []
     with pytest.raises(PlantTrip) as e:
         for _ in range(4000):
             before.append(p.x[2])
             steps += 1
-            p.step(40.0, 0.0)  # 40 V on 0.4 ohm: far beyond 5 A
+            getattr(p, how)(40.0, 0.0)  # 40 V on 0.4 ohm: far beyond 5 A
     assert e.value.fault == "overcurrent" and e.value.values["i_a_A"] > 5.0
     assert max(before) <= 5.0  # the first sample past the trip level
     assert e.value.t_s == pytest.approx(steps * 2.5e-4, abs=1e-15)
@@ -286,4 +288,19 @@ def test_drive_trips_on_overcurrent_and_stays_off():
     assert steps == math.ceil(t_cross / 2.5e-4) == 2
     assert tuple(p.s.u) == (0.0, 0.0)
     with pytest.raises(PlantTrip):
-        p.step(0.0, 0.0)  # a tripped drive stays tripped
+        getattr(p, how)(0.0, 0.0)  # a tripped drive stays tripped
+
+
+def test_the_nodes_one_call_sample_is_step_then_measure_and_true_state():
+    """MotorPlant.step_measured (one compiled call per sample, the plant node's) gives bit for
+    bit what step, measure and true_state give one after another, noise and all."""
+    values = plant_values(current_noise_std_A=0.02, pwm_mode="switched")
+    one, three = MotorPlant(values), MotorPlant(values)
+    assert one.measure() == three.measure()
+    rng = np.random.default_rng(3)
+    for k in range(600):
+        u_a, u_b = rng.uniform(-3.0, 3.0, 2)
+        sample = one.step_measured(u_a, u_b)
+        three.step(u_a, u_b)
+        assert sample == three.measure() + three.true_state(), k
+    assert one.k == three.k == 600 and one.x == three.x

@@ -20,6 +20,7 @@ from .contract import JOINT_NAME, TOPICS, Layout, split_ns
 HEADER = b"\x00\x01\x00\x00"  # CDR little endian, no options
 _U32 = struct.Struct("<I")
 _STAMP = struct.Struct("<iI")
+_CLOCK = struct.Struct("<4siI").pack
 
 
 class _Buf:
@@ -55,7 +56,7 @@ class _Buf:
 # ---- rosgraph_msgs/Clock ------------------------------------------------------
 def encode_clock(t_ns: int) -> bytes:
     """CDR bytes of a rosgraph_msgs/Clock at ``t_ns``."""
-    return HEADER + _STAMP.pack(*split_ns(t_ns))
+    return _CLOCK(HEADER, *divmod(t_ns, 1_000_000_000))
 
 
 # ---- sensor_msgs/JointState ---------------------------------------------------
@@ -87,32 +88,37 @@ class JointStateCodec:
     def __init__(self, velocity: bool, name: str = JOINT_NAME):
         self.template, self.offsets = _joint_state(0, 0.0, 0.0 if velocity else None, name)
         o, tpl = self.offsets, self.template
-        self._fixed = [(12, o[0])] + ([(o[0] + 8, o[1])] if velocity else [])
-        self._bytes = [(a, e, tpl[a:e]) for a, e in self._fixed]
-        # stamp (int32 sec, uint32 nanosec) at 4, the doubles at their offsets: one unpack
-        fmt = "<4xiI" + "".join(f"{b - a}xd" for a, b in zip((12, *(x + 8 for x in o)), o))
+        self.velocity = velocity
+        # header, stamp (int32 sec, uint32 nanosec) at 4, then fixed bytes and doubles in
+        # turn: one pack or unpack of the whole message
+        ends = [(12, o[0])] + ([(o[0] + 8, o[1])] if velocity else [])
+        self._fixed = tuple(tpl[a:e] for a, e in ends)
+        tail = tpl[o[-1] + 8 :]
+        fmt = "<4siI" + "".join(f"{e - a}sd" for a, e in ends)
+        self._pack = struct.Struct(fmt + f"{len(tail)}s").pack
+        self._tail = tail
         self._unpack = struct.Struct(fmt).unpack_from
 
     def encode(self, t_ns: int, position: float, velocity: float | None = None) -> bytes:
-        b = bytearray(self.template)
-        _STAMP.pack_into(b, 4, *split_ns(t_ns))
-        _D.pack_into(b, self.offsets[0], position)
-        if velocity is not None:
-            _D.pack_into(b, self.offsets[1], velocity)
-        return bytes(b)
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        if self.velocity:
+            f0, f1 = self._fixed
+            return self._pack(HEADER, sec, nsec, f0, position, f1, velocity, self._tail)
+        return self._pack(HEADER, sec, nsec, self._fixed[0], position, self._tail)
 
-    def matches(self, raw) -> bool:
-        """Whether ``raw`` has this template's fixed bytes (then :meth:`values` reads it)."""
+    def read(self, raw):
+        """(stamp [ns], position, velocity or None) of a message with this template's fixed
+        bytes; None for any other message."""
         if len(raw) != len(self.template):
-            return False
-        for a, e, fixed in self._bytes:
-            if raw[a:e] != fixed:
-                return False
-        return True
-
-    def values(self, raw) -> tuple[int, list[float], list[float]]:
-        sec, nsec, *x = self._unpack(raw)
-        return sec * 1_000_000_000 + nsec, x[:1], x[1:]
+            return None
+        x = self._unpack(raw)
+        if self.velocity:
+            if x[3] != self._fixed[0] or x[5] != self._fixed[1]:
+                return None
+            return x[1] * 1_000_000_000 + x[2], x[4], x[6]
+        if x[3] != self._fixed[0]:
+            return None
+        return x[1] * 1_000_000_000 + x[2], x[4], None
 
     def encode_rows(self, t_ns, *columns):
         """Stamps ``t_ns`` (n,) and the position (and velocity) columns -> (n, length) uint8."""
@@ -158,11 +164,22 @@ def _rows(template: bytes, n: int, fields):
     return out
 
 
+def decode_rotor(raw) -> tuple[int, float, float | None]:
+    """(stamp [ns], position[0], velocity[0] or None) of a serialized rotor JointState."""
+    for codec in _ROTOR.values():  # the graph's own: fixed offsets
+        x = codec.read(raw)
+        if x is not None:
+            return x
+    t_ns, pos, vel = decode_joint_state(raw)
+    return t_ns, pos[0], vel[0] if vel else None
+
+
 def decode_joint_state(raw) -> tuple[int, list[float], list[float]]:
     """(stamp ns, position, velocity) of a serialized JointState."""
     for codec in _ROTOR.values():  # the graph's own: fixed offsets
-        if codec.matches(raw):
-            return codec.values(raw)
+        x = codec.read(raw)
+        if x is not None:
+            return x[0], [x[1]], [] if x[2] is None else [x[2]]
     sec, nsec = _STAMP.unpack_from(raw, 4)
     pos = 12
     (n,) = _U32.unpack_from(raw, pos)  # frame_id
@@ -206,10 +223,11 @@ class ArrayCodec:
         self.prefix = bytes(b.b)
         self.offset = len(self.prefix)
         self._data = struct.Struct(f"<{layout.size}d")
+        self._pack = struct.Struct(f"<{self.offset}s{layout.size}d").pack  # prefix and data
 
     def encode(self, t_ns: int, values) -> bytes:
         try:
-            return self.prefix + self._data.pack(*split_ns(t_ns), *values)
+            return self._pack(self.prefix, *divmod(t_ns, 1_000_000_000), *values)
         except struct.error:
             self.layout.pack(t_ns, values)  # names the layout and the counts
             raise
@@ -272,17 +290,33 @@ def header_stamp_ns(raw) -> int:
     return sec * 1_000_000_000 + nsec
 
 
-_OFFSETS: dict = {}
-
-
-def stamp_of_raw(topic, raw, _offsets=_OFFSETS) -> int:
-    """Sim-time stamp [ns] of a serialized contract message."""
+def stamp_reader(topic):
+    """A function of the CDR bytes of a ``topic`` message -> its stamp [ns]: the header stamp,
+    or the stamp elements of a contract array (with its layout's offsets when the message
+    has them, else found by walking the layout)."""
     if topic.layout is None:
-        return header_stamp_ns(raw)
-    off = _offsets.get(topic.name)
-    if off is None:
-        off = _offsets[topic.name] = array_data_offset(raw)
-    return array_stamp_ns(raw, off)
+        return header_stamp_ns
+    codec = ArrayCodec(topic.layout)
+    length, at, size = codec.offset + codec._data.size, codec.count_pos, topic.layout.size
+    # the data sequence length, then (past the alignment) the stamp elements: one unpack
+    unpack = struct.Struct(f"<I{codec.offset - at - 4}xdd").unpack_from
+
+    def stamp(raw) -> int:
+        if len(raw) == length:
+            n, sec, nsec = unpack(raw, at)
+            if n == size:
+                return int(sec) * 1_000_000_000 + int(nsec)
+        return array_stamp_ns(raw, array_data_offset(raw))
+
+    return stamp
+
+
+_STAMP_READERS = {t.name: stamp_reader(t) for t in TOPICS}
+
+
+def stamp_of_raw(topic, raw) -> int:
+    """Sim-time stamp [ns] of a serialized contract message."""
+    return _STAMP_READERS[topic.name](raw)
 
 
 def _codecs():

@@ -37,8 +37,8 @@ class PositionControllerNode(Node):
 
         def joint(name, field):
             def cb(raw):
-                t_ns, pos, vel = cdr.decode_joint_state(raw)
-                put(name, t_ns, (pos, vel)[field][0])
+                x = cdr.decode_rotor(raw)  # (stamp, position, velocity)
+                put(name, x[0], x[field])
 
             return cb
 
@@ -46,8 +46,8 @@ class PositionControllerNode(Node):
             d = currents.decode(raw)
             put("currents", c.Layout.stamp_ns(d), d[2:4])
 
-        subscribe_raw(self, c.ENCODER, joint("theta", 0), self.pub.gate)
-        subscribe_raw(self, c.SPEED_ESTIMATE, joint("omega", 1), self.pub.gate)
+        subscribe_raw(self, c.ENCODER, joint("theta", 1), self.pub.gate)
+        subscribe_raw(self, c.SPEED_ESTIMATE, joint("omega", 2), self.pub.gate)
         subscribe_raw(self, c.PHASE_CURRENTS, on_currents, self.pub.gate)
 
     def on_inputs(self, t_ns, x):

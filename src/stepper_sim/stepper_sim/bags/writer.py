@@ -163,7 +163,7 @@ class BagWriter:
             )
             for t in topics
         }
-        self.counts = dict.fromkeys(self.connections, 0)
+        self._counts = dict.fromkeys(self.connections, 0)  # of the messages in closed chunks
         self.closed = False
         self._compress = OrderedWork(2, self.PENDING, "bag-zstd")
         st = self.writer.storage
@@ -173,14 +173,15 @@ class BagWriter:
             and hasattr(st, "channel_stats")
             and hasattr(self.writer, "min_timestamp")
         )
+        self._pending, self._size = [], 0  # messages of the open chunk: (channel, t_ns, raw)
+        self._puts = {}  # topic name -> appender
         if self._fast:
             self._cid = {name: conn.id for name, conn in self.connections.items()}
-            self._new_chunk(st.chunk.bio.getvalue())  # rosbags put the schemas and channels there
+            self._name = {cid: name for name, cid in self._cid.items()}
+            self._prefix = st.chunk.bio.getvalue()  # rosbags put the schemas and channels there
+            self._size = len(self._prefix)
             st.chunk.bio = type(st.chunk.bio)()
 
-    _HDR = struct.Struct(
-        "<BQHIQQ"
-    )  # MCAP Message record: opcode, length, channel, sequence, log/publish time
     _MSG = [
         ("op", "u1"),
         ("length", "<u8"),
@@ -188,44 +189,76 @@ class BagWriter:
         ("sequence", "<u4"),
         ("log_time", "<u8"),
         ("publish_time", "<u8"),
-    ]  # the same header as a packed numpy record
+    ]  # MCAP Message record header as a packed numpy record (31 bytes)
+    _HDR_SIZE = 31
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written so far, by topic."""
+        counts = dict(self._counts)
+        for cid, _, _ in self._pending:
+            counts[self._name[cid]] += 1
+        return counts
 
     def write(self, topic_name: str, t_ns: int, raw: bytes):
-        """One message (CDR bytes) logged at ``t_ns``. The fast path (pinned rosbags 0.11.9)
-        writes the bytes rosbags' McapWriter.write writes, chunk for chunk, at a fraction of
-        its cost per message: the recorder's hot path."""
-        self.counts[topic_name] += 1
-        if not self._fast:
-            self.writer.write(self.connections[topic_name], t_ns, raw)
-            return
-        cid = self._cid[topic_name]
-        idx = self._index.get(cid)
-        if idx is None:
-            idx = self._index[cid] = []
-        idx.append((t_ns, self._size))
-        self._parts += (self._HDR.pack(0x05, 22 + len(raw), cid, 0, t_ns, t_ns), raw)
-        self._size += 31 + len(raw)
-        if t_ns < self._t0:
-            self._t0 = t_ns
-        if t_ns > self._t1:
-            self._t1 = t_ns
-        if self._size > 2**20:
-            self._flush()
+        """One message (CDR bytes) logged at ``t_ns``."""
+        put = self._puts.get(topic_name)
+        if put is None:
+            put = self._puts[topic_name] = self.appender(topic_name)
+        put(t_ns, raw)
 
-    def _new_chunk(self, prefix: bytes = b""):
-        self._parts, self._size, self._index = [prefix], len(prefix), {}
-        self._t0, self._t1 = 2**63 - 1, 0
+    def appender(self, topic_name: str):
+        """:meth:`write` for one topic: a function ``put(t_ns, raw)``. The fast path (pinned
+        rosbags 0.11.9) writes the bytes rosbags' McapWriter.write writes, chunk for chunk:
+        it keeps each message and builds the records of a chunk at once when the chunk
+        closes (the recorder's hot path: one call per message of the run)."""
+        if not self._fast:
+            conn, counts, write = self.connections[topic_name], self._counts, self.writer.write
+
+            def put(t_ns: int, raw: bytes):
+                counts[topic_name] += 1
+                write(conn, t_ns, raw)
+
+            return put
+        cid, pending = self._cid[topic_name], self._pending
+
+        def put(t_ns: int, raw: bytes):
+            pending.append((cid, t_ns, raw))
+            self._size += 31 + len(raw)
+            if self._size > 2**20:
+                self._flush()
+
+        return put
 
     def _flush(self):
-        """Close the pending chunk of :meth:`write`: rosbags' close_chunk, numpy indexes."""
-        if self._index:
-            self._put_chunk(
-                b"".join(self._parts),
-                self._t0,
-                self._t1,
-                {cid: np.array(m, dtype=np.uint64) for cid, m in self._index.items()},
-            )
-            self._new_chunk()
+        """Close the open chunk of :meth:`write`: its message records in the order written,
+        its message indexes by channel in the order of their first message (rosbags'
+        close_chunk)."""
+        msgs = self._pending
+        if not msgs:
+            return
+        n = len(msgs)
+        cids, stamps, raws = zip(*msgs)
+        msgs.clear()
+        lengths = np.fromiter(map(len, raws), np.uint64, n)
+        t = np.array(stamps, dtype=np.uint64)
+        channel = np.array(cids, dtype=np.uint16)
+        hdr = np.zeros(n, dtype=np.dtype(self._MSG))
+        hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + lengths, channel
+        hdr["log_time"] = hdr["publish_time"] = t
+        head = hdr.tobytes()
+        parts = [b""] * (2 * n)
+        parts[0::2] = [head[i : i + 31] for i in range(0, 31 * n, 31)]
+        parts[1::2] = raws
+        offsets = len(self._prefix) + np.cumsum(31 + lengths) - (31 + lengths)
+        uniq, first = np.unique(channel, return_index=True)
+        index = {}
+        for cid in uniq[np.argsort(first)]:
+            sel = channel == cid
+            index[int(cid)] = np.stack([t[sel], offsets[sel]], axis=1)
+            self._counts[self._name[int(cid)]] += int(sel.sum())
+        self._put_chunk(self._prefix + b"".join(parts), int(t.min()), int(t.max()), index)
+        self._prefix, self._size = b"", 0
 
     def write_steps(self, n: int, rows, t_of_step):
         """Write ``n`` steps of one message per topic per step, in bulk: the same records,
@@ -246,11 +279,11 @@ class BagWriter:
             return
         self._flush()
         row_len = (
-            sum(self._HDR.size + p.shape[1] for _, p in rows(0, 1)) if n else 0
+            sum(self._HDR_SIZE + p.shape[1] for _, p in rows(0, 1)) if n else 0
         )  # the same every step
         a = 0
         while a < n:
-            prefix = b"".join(self._parts)  # schema and channel records not yet in a chunk
+            prefix = self._prefix  # schema and channel records not yet in a chunk
             b = min(n, a + max(1, (2**20 - len(prefix)) // row_len + 1))
             t = np.asarray(t_of_step(a, b), dtype=np.uint64)
             cols, index, col = [], {}, len(prefix)
@@ -263,10 +296,10 @@ class BagWriter:
                 index[cid] = np.stack(
                     [t, col + row_len * np.arange(b - a, dtype=np.uint64)], axis=1
                 )
-                col += self._HDR.size + pay.shape[1]
-                self.counts[name] += b - a
+                col += self._HDR_SIZE + pay.shape[1]
+                self._counts[name] += b - a
             self._put_chunk(prefix + np.hstack(cols).tobytes(), int(t[0]), int(t[-1]), index)
-            self._new_chunk()
+            self._prefix, self._size = b"", 0
             a = b
 
     PENDING = 4
@@ -330,7 +363,7 @@ class BagWriter:
                 self._flush()
                 self._compress.close()
                 if self._size:  # no message at all: rosbags writes the schemas
-                    self.writer.storage.chunk.bio.write(b"".join(self._parts))
+                    self.writer.storage.chunk.bio.write(self._prefix)
             self.writer.close()
             self.closed = True
 

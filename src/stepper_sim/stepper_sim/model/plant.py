@@ -55,6 +55,7 @@ __all__ = [
     "derivative",
     "plant_measure",
     "plant_true_state",
+    "plant_sample",
     "plant_advance",
     "plant_fault",
     "FAULTS",
@@ -500,6 +501,21 @@ def plant_fault(p, s):
     return 0
 
 
+@njit(cache=True)
+def plant_sample(p, s, u_a, u_b, noise_a, noise_b, out):
+    """One sample as the plant node runs it, in one call: :func:`plant_advance` over
+    [t_k, t_k+1), :func:`plant_fault`, then at t_k+1 :func:`plant_measure` into ``out[:3]``
+    and :func:`plant_true_state` into ``out[3:]``. Returns the fault code (then ``out`` is
+    left as it was)."""
+    plant_advance(p, s, u_a, u_b)
+    fault = plant_fault(p, s)
+    if fault != 0:
+        return fault
+    out[0], out[1], out[2] = plant_measure(p, s, noise_a, noise_b)
+    plant_true_state(p, s, out[3:])
+    return 0
+
+
 def trip_of(p: PlantParams, s: PlantState, fault: int, step: int) -> PlantTrip:
     """The :class:`PlantTrip` of fault code ``fault`` found after ``step`` steps."""
     theta, omega, i_a, i_b = (float(v) for v in s.x)
@@ -583,6 +599,8 @@ class MotorPlant:
         self._true_state = bind(plant_true_state, self.p, self.s, self._true)
         self._advance = bind(plant_advance, self.p, self.s, 0.0, 0.0)
         self._fault = bind(plant_fault, self.p, self.s)
+        self._sampled = np.zeros(3 + len(self._true))
+        self._sample = bind(plant_sample, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self._sampled)
 
     def measure(self) -> tuple[float, float, float]:
         """(encoder angle [rad], i_a [A], i_b [A]) at t_k."""
@@ -602,10 +620,25 @@ class MotorPlant:
         self.k += 1
         fault = self._fault(self.p, self.s)
         if fault:
-            self.tripped = trip_of(self.p, self.s, fault, self.k)
-            self.s.u[:] = 0.0  # bridges off
-            self.s.pending[:] = 0.0
+            self._trip(fault)
+
+    def step_measured(self, u_a: float, u_b: float) -> tuple:
+        """:meth:`step`, then :meth:`measure` and :meth:`true_state` at t_k+1, in one
+        compiled call: (encoder angle [rad], i_a [A], i_b [A], *TRUE_STATE_LAYOUT values)."""
+        if self.tripped is not None:
             raise self.tripped
+        na, nb = self.noise.next()
+        fault = self._sample(self.p, self.s, u_a, u_b, na, nb, self._sampled)
+        self.k += 1
+        if fault:
+            self._trip(fault)
+        return tuple(self._sampled.tolist())
+
+    def _trip(self, fault: int):
+        self.tripped = trip_of(self.p, self.s, fault, self.k)
+        self.s.u[:] = 0.0  # bridges off
+        self.s.pending[:] = 0.0
+        raise self.tripped
 
     @property
     def x(self) -> tuple[float, float, float, float]:

@@ -14,7 +14,7 @@ import json
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.cdr import stamp_of_raw
+from stepper_interfaces.cdr import stamp_reader
 from stepper_interfaces.node_utils import Finishable, main_for
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.writer import BagWriter
@@ -64,7 +64,7 @@ class BagRecorderNode(Finishable, Node):
         self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)
         self.stop_ns = round(p["stop_after_s"] * 1e9) if p["stop_after_s"] > 0 else None
         self.progress_ns = round(p["progress_interval_s"] * 1e9)
-        self.next_progress = 0
+        self.next_progress = self.next_event = 0  # stamps [ns]: next progress line, next look
         self.last = {t.name: -1 for t in topics if t.per_step}  # stamps at or past stop_after_s
         self.sim_t = 0.0
         self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
@@ -78,24 +78,30 @@ class BagRecorderNode(Finishable, Node):
         self.get_logger().info(f"recording {len(topics)} topics into {p['bag_path']}")
 
     def _callback(self, topic):
-        name, write = topic.name, self.bag.write
+        name, stamp, put = topic.name, stamp_reader(topic), self.bag.appender(topic.name)
         per_step = name in self.last
 
         def cb(raw):  # the hot path: one call per message of the run
             if self.done:
                 return
-            t_ns = stamp_of_raw(topic, raw)
-            write(name, t_ns, raw)
-            if t_ns >= self.next_progress:
-                self.sim_t = t_ns * 1e-9
-                self.on_progress(self.sim_t)
-                self.next_progress = t_ns + self.progress_ns
-            if self.stop_ns is not None and t_ns >= self.stop_ns and per_step:
-                self.last[name] = t_ns
-                if min(self.last.values()) >= self.stop_ns:
-                    self.close()
+            t_ns = stamp(raw)
+            put(t_ns, raw)
+            if t_ns >= self.next_event:
+                self._event(name, per_step, t_ns)
 
         return cb
+
+    def _event(self, name, per_step, t_ns):
+        """A message at or past the next progress line or the stop stamp."""
+        if t_ns >= self.next_progress:
+            self.sim_t = t_ns * 1e-9
+            self.on_progress(self.sim_t)
+            self.next_progress = t_ns + self.progress_ns
+        if self.stop_ns is not None and t_ns >= self.stop_ns and per_step:
+            self.last[name] = t_ns
+            if min(self.last.values()) >= self.stop_ns:
+                self.close()
+        self.next_event = min(self.next_progress, self.stop_ns or self.next_progress)
 
     def close(self):
         if not self.bag.closed:

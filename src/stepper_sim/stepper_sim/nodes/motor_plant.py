@@ -67,6 +67,7 @@ class MotorPlantNode(Finishable, Node):
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
         self.true = cdr.CODECS[c.TRUE_STATE.name]
+        self.encoder = cdr.JointStateCodec(velocity=False).encode
         self.voltages = cdr.CODECS[c.CURRENT_OUTPUT.name]
         subscribe_raw(self, c.CURRENT_OUTPUT, self.on_voltages)
         self.ua, self.ub = (c.CURRENT_OUTPUT_LAYOUT.index[n] for n in ("u_a_V", "u_b_V"))
@@ -119,16 +120,17 @@ class MotorPlantNode(Finishable, Node):
         self.exit_status = 1
         self.done = True
 
-    def publish_step(self):
-        k = self.plant.k
-        t_ns = c.step_to_ns(k)
-        theta, i_a, i_b = self.plant.measure()
+    def publish_step(self, sample=None):
+        """Publish step k: ``sample`` from :meth:`MotorPlant.step_measured`, or measured here."""
+        t_ns = c.step_to_ns(self.plant.k)
+        if sample is None:
+            sample = self.plant.measure() + self.plant.true_state()
         pub = self.publish
         # the loop's inputs first, so the controllers start while the rest goes out
-        pub[c.ENCODER.name](cdr.encode_joint_state(t_ns, theta))
-        pub[c.PHASE_CURRENTS.name](self.currents.encode(t_ns, (i_a, i_b)))
+        pub[c.ENCODER.name](self.encoder(t_ns, sample[0]))
+        pub[c.PHASE_CURRENTS.name](self.currents.encode(t_ns, sample[1:3]))
         pub[c.CLOCK.name](cdr.encode_clock(t_ns))
-        pub[c.TRUE_STATE.name](self.true.encode(t_ns, self.plant.true_state()))
+        pub[c.TRUE_STATE.name](self.true.encode(t_ns, sample[3:]))
         self.waiting_since = time.monotonic()
 
     def on_voltages(self, raw):
@@ -139,11 +141,11 @@ class MotorPlantNode(Finishable, Node):
             self.finish()
             return
         try:
-            self.plant.step(data[self.ua], data[self.ub])
+            sample = self.plant.step_measured(data[self.ua], data[self.ub])
         except PlantTrip as trip:
             self.trip(trip)
             return
-        self.publish_step()
+        self.publish_step(sample)
 
     def trip(self, trip):
         """Publish the fault (recorded), then end the run with a non-zero status."""
