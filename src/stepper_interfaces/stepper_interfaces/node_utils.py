@@ -229,9 +229,10 @@ class OutputPublisher:
         self.gate = StartupGate(node, pubs, p["startup_timeout_s"])
 
     def publish(self, raw: bytes):
-        """Publish CDR bytes (the first call waits for the subscribers)."""
-        if not self.gate.open:
-            self.gate.wait()
+        """Publish CDR bytes (the first call waits for the subscribers; later calls go to
+        the raw publish itself)."""
+        self.gate.wait()
+        self.publish = self._publish
         self._publish(raw)
 
 

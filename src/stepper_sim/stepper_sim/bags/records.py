@@ -1,4 +1,4 @@
-"""The records of an MCAP chunk, walked in compiled code."""
+"""The records of an MCAP chunk, walked and written in compiled code."""
 
 from __future__ import annotations
 
@@ -6,7 +6,20 @@ import numpy as np
 
 from stepper_control.jit import njit
 
-__all__ = ["message_records"]
+__all__ = ["MESSAGE_HEADER", "message_records", "put_messages"]
+
+MESSAGE_HEADER = np.dtype(
+    [
+        ("op", "u1"),
+        ("length", "<u8"),
+        ("channel", "<u2"),
+        ("sequence", "<u4"),
+        ("log_time", "<u8"),
+        ("publish_time", "<u8"),
+    ]
+)
+"""The header of an MCAP Message record as a packed numpy record (31 bytes): opcode 0x05,
+record length, channel id, sequence, log time and publish time [ns]."""
 
 
 @njit(cache=True)
@@ -27,3 +40,19 @@ def message_records(buf):
             count += 1
         i += 9 + length
     return out[:count]
+
+
+@njit(cache=True)
+def put_messages(head, lengths, payload, out, at):
+    """Message records into ``out`` (uint8) from byte ``at`` on, one after another: record i
+    is its header ``head[i]`` (a :data:`MESSAGE_HEADER` as bytes) and its ``lengths[i]``
+    bytes of ``payload``, the CDR bytes of every message one after another. Returns the
+    offset past the last record."""
+    w, p = head.shape[1], 0
+    for i in range(len(lengths)):
+        n = lengths[i]
+        out[at : at + w] = head[i]
+        out[at + w : at + w + n] = payload[p : p + n]
+        at += w + n
+        p += n
+    return at

@@ -22,6 +22,10 @@ import numpy as np
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 
+from .records import MESSAGE_HEADER, put_messages
+
+_HEAD = MESSAGE_HEADER.itemsize  # bytes of a Message record before its data (31)
+
 __all__ = ["schemas", "OrderedWork", "BagWriter", "RunBag", "step_payloads"]
 
 
@@ -175,22 +179,13 @@ class BagWriter:
         )
         self._pending, self._size = [], 0  # messages of the open chunk: (channel, t_ns, raw)
         self._puts = {}  # topic name -> appender
+        self._put_messages = None  # put_messages compiled for the chunk's arrays
         if self._fast:
             self._cid = {name: conn.id for name, conn in self.connections.items()}
             self._name = {cid: name for name, cid in self._cid.items()}
             self._prefix = st.chunk.bio.getvalue()  # rosbags put the schemas and channels there
             self._size = len(self._prefix)
             st.chunk.bio = type(st.chunk.bio)()
-
-    _MSG = [
-        ("op", "u1"),
-        ("length", "<u8"),
-        ("channel", "<u2"),
-        ("sequence", "<u4"),
-        ("log_time", "<u8"),
-        ("publish_time", "<u8"),
-    ]  # MCAP Message record header as a packed numpy record (31 bytes)
-    _HDR_SIZE = 31
 
     @property
     def counts(self) -> dict[str, int]:
@@ -224,40 +219,46 @@ class BagWriter:
 
         def put(t_ns: int, raw: bytes):
             pending.append((cid, t_ns, raw))
-            self._size += 31 + len(raw)
+            self._size += _HEAD + len(raw)
             if self._size > 2**20:
                 self._flush()
 
         return put
 
     def _flush(self):
-        """Close the open chunk of :meth:`write`: its message records in the order written,
-        its message indexes by channel in the order of their first message (rosbags'
-        close_chunk)."""
+        """Close the open chunk of :meth:`write`: its message records in the order written
+        (:func:`~stepper_sim.bags.records.put_messages`), its message indexes by channel in
+        the order of their first message (rosbags' close_chunk)."""
         msgs = self._pending
         if not msgs:
             return
         n = len(msgs)
         cids, stamps, raws = zip(*msgs)
         msgs.clear()
-        lengths = np.fromiter(map(len, raws), np.uint64, n)
+        lengths = np.fromiter(map(len, raws), np.int64, n)
         t = np.array(stamps, dtype=np.uint64)
         channel = np.array(cids, dtype=np.uint16)
-        hdr = np.zeros(n, dtype=np.dtype(self._MSG))
+        hdr = np.zeros(n, dtype=MESSAGE_HEADER)
         hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + lengths, channel
         hdr["log_time"] = hdr["publish_time"] = t
-        head = hdr.tobytes()
-        parts = [b""] * (2 * n)
-        parts[0::2] = [head[i : i + 31] for i in range(0, 31 * n, 31)]
-        parts[1::2] = raws
-        offsets = len(self._prefix) + np.cumsum(31 + lengths) - (31 + lengths)
+        head = hdr.view(np.uint8).reshape(n, _HEAD)
+        payload = np.frombuffer(b"".join(raws), np.uint8)
+        at = len(self._prefix)
+        data = np.empty(at + _HEAD * n + len(payload), np.uint8)
+        data[:at] = np.frombuffer(self._prefix, np.uint8)
+        if self._put_messages is None:
+            from stepper_control.jit import bind
+
+            self._put_messages = bind(put_messages, head, lengths, payload, data, at)
+        self._put_messages(head, lengths, payload, data, at)
+        offsets = (at + np.cumsum(_HEAD + lengths) - (_HEAD + lengths)).astype(np.uint64)
         uniq, first = np.unique(channel, return_index=True)
         index = {}
         for cid in uniq[np.argsort(first)]:
             sel = channel == cid
             index[int(cid)] = np.stack([t[sel], offsets[sel]], axis=1)
             self._counts[self._name[int(cid)]] += int(sel.sum())
-        self._put_chunk(self._prefix + b"".join(parts), int(t.min()), int(t.max()), index)
+        self._put_chunk(data.tobytes(), int(t.min()), int(t.max()), index)
         self._prefix, self._size = b"", 0
 
     def write_steps(self, n: int, rows, t_of_step):
@@ -278,9 +279,7 @@ class BagWriter:
                         self.write(name, int(t[i]), pay[i].tobytes())
             return
         self._flush()
-        row_len = (
-            sum(self._HDR_SIZE + p.shape[1] for _, p in rows(0, 1)) if n else 0
-        )  # the same every step
+        row_len = sum(_HEAD + p.shape[1] for _, p in rows(0, 1)) if n else 0  # the same every step
         a = 0
         while a < n:
             prefix = self._prefix  # schema and channel records not yet in a chunk
@@ -289,14 +288,14 @@ class BagWriter:
             cols, index, col = [], {}, len(prefix)
             for name, pay in rows(a, b):
                 cid = self._cid[name]
-                hdr = np.zeros(b - a, dtype=np.dtype(self._MSG))
+                hdr = np.zeros(b - a, dtype=MESSAGE_HEADER)
                 hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + pay.shape[1], cid
                 hdr["log_time"] = hdr["publish_time"] = t
                 cols += [hdr.view(np.uint8).reshape(b - a, -1), pay]
                 index[cid] = np.stack(
                     [t, col + row_len * np.arange(b - a, dtype=np.uint64)], axis=1
                 )
-                col += self._HDR_SIZE + pay.shape[1]
+                col += _HEAD + pay.shape[1]
                 self._counts[name] += b - a
             self._put_chunk(prefix + np.hstack(cols).tobytes(), int(t[0]), int(t[-1]), index)
             self._prefix, self._size = b"", 0

@@ -323,7 +323,7 @@ def build_ahead():
     from stepper_control.controllers import CurrentController, PositionController
     from stepper_control.kalman import SpeedFilter
 
-    from ..bags.records import message_records
+    from ..bags.records import MESSAGE_HEADER, message_records, put_messages
     from ..model.plant import MotorPlant
 
     entries = []
@@ -338,6 +338,10 @@ def build_ahead():
             CurrentController(p[c.CURRENT_CONTROLLER])
         entries += bound
     entries.append((message_records, (np.frombuffer(bytes(16), np.uint8),)))  # read-only
+    head = np.zeros(1, MESSAGE_HEADER).view(np.uint8).reshape(1, -1)
+    payload = np.frombuffer(bytes(1), np.uint8)  # read-only, as joined CDR bytes are
+    lengths, out = np.ones(1, np.int64), np.zeros(64, np.uint8)
+    entries.append((put_messages, (head, lengths, payload, out, 0)))
     return aot_build(entries)
 
 
