@@ -193,3 +193,40 @@ def test_a_sweep_resumes_where_it_stopped_and_records_its_failures(tmp_path):
     csv_rows = (tmp_path / "sweep.csv").read_text().splitlines()
     assert len(csv_rows) == 5 and csv_rows[1].startswith("point000,0.5,0.5,,")
     assert (tmp_path / "sweep.png").stat().st_size > 10_000
+
+
+def test_bench_repeats_alternate_graph_and_ring_and_report_medians(monkeypatch):
+    """``stepper bench --floor --repeat 3``: each graph run is followed by its ring run, and
+    the table holds the medians and the median of the ratios pair by pair, with their range."""
+    from stepper_sim.studies import bench as b
+
+    calls, graph, ring = [], iter([3.0, 5.0, 4.0]), iter([2.0, 2.0, 1.0])
+
+    def execute(mode, *args, **kw):
+        calls.append(mode)
+        s = next(graph)
+        return {"wall_s": s + 1.0, "to_step0_s": 0.5, "to_last_step_s": s + 0.5}, {}
+
+    def run_ring(mode, steps, cpu_placement):
+        calls.append("ring")
+        return {"startup_s": 0.1, "wall_s": next(ring) + 0.1}
+
+    monkeypatch.setattr(b, "execute", execute)
+    monkeypatch.setattr(b, "run_ring", run_ring)
+    monkeypatch.setattr(b, "block_costs", lambda *a: {})
+    out = []
+    rows = b.bench(
+        CONFIG / "adaptive_learning_n15.yaml",
+        CONFIG / "motor.yaml",
+        0.01,
+        ["composed"],
+        echo=out.append,
+        floor=True,
+        repeat=3,
+    )
+    assert calls == ["composed", "ring"] * 3
+    assert rows == [("composed", "adaptive_learning_n15", 0.01, 5.0, pytest.approx(0.002))]
+    line = next(x for x in out if "pairs" in x)
+    # graph 3, 5, 4 s against rings of 2, 2, 1 s: ratios 1.5, 2.5, 4.0
+    assert line.split()[:4] == ["composed", "4.00", "2.00", "2.50"]
+    assert line.endswith("ratio 1.50-4.00 over 3 pairs")

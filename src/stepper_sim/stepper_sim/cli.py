@@ -374,6 +374,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="also time the bare ring of the same topology (same topics, sizes, QoS, "
         "executor; no computation) in each graph mode, and print the ratios",
     )
+    b.add_argument(
+        "--repeat",
+        type=_count,
+        default=1,
+        help="runs of each mode, each graph run followed by its ring run: medians and the "
+        "range of the ratios (default %(default)s)",
+    )
     _add_placement(b, "CPU placement of processes mode and its ring, as for stepper run")
     _add_run_args(b)
     b.set_defaults(func=commands.bench_modes)

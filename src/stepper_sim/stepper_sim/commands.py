@@ -239,5 +239,13 @@ def bench_modes(a) -> int:
     """``stepper bench``: wall time of each mode."""
     from .studies.bench import bench
 
-    bench(a.config, a.motor, a.duration, a.modes, floor=a.floor, cpu_placement=a.cpu_placement)
+    bench(
+        a.config,
+        a.motor,
+        a.duration,
+        a.modes,
+        floor=a.floor,
+        cpu_placement=a.cpu_placement,
+        repeat=a.repeat,
+    )
     return 0

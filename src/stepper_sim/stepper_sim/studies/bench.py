@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -59,61 +60,76 @@ def block_costs(config, motor, steps=4000) -> dict:
     return cost
 
 
-def bench(config, motor, duration, modes, echo=print, floor=False, cpu_placement="split"):
+def bench(
+    config, motor, duration, modes, echo=print, floor=False, cpu_placement="split", repeat=1
+):
     """Time one run of ``config`` in each of ``modes`` (``engine-no-bag``, ``engine``,
     ``processes``, ``composed``; composed last) and print the table and each block's cost;
     with ``floor`` also the bare ring of the same topology (:mod:`.floor`) in each graph
-    mode, and the ratios of the graph to it."""
+    mode, and the ratios of the graph to it. ``repeat``: runs of each mode (each graph run
+    followed by a ring run, pair by pair), reported by their median and range."""
     params = load_run(config, motor)
     rows = []
-    ring = {}
+    pairs = {}  # graph mode -> [(graph s, ring s, graph to step 0, ring to step 0)]
     # processes mode forks its nodes from this process only while DDS has never run in it
     # (graph/forked.py): before composed mode and the composed ring
     modes = sorted(modes, key=lambda m: m == "composed")
     with tempfile.TemporaryDirectory() as d:
         for mode in modes:
-            bag = None if mode == "engine-no-bag" else Path(d) / mode
-            summary, _ = execute(
-                "engine" if mode.startswith("engine") else mode,
-                config,
-                motor,
-                params,
-                duration,
-                bag,
-                progress=None,
-                cpu_placement=cpu_placement,
-            )
-            rows.append(
-                (mode, Path(config).stem, duration, summary["wall_s"], summary["real_time_factor"])
-            )
-            if floor and mode in ("composed", "processes"):
-                steps = round(duration / c.SAMPLE_TIME_S) + 1
-                ring[mode] = (summary, run_ring(mode, steps, cpu_placement=cpu_placement))
-            if echo:
-                echo(
-                    f"{mode:14s} {Path(config).stem:28s} {duration:8g} s "
-                    f"{summary['wall_s']:8.2f} s wall RTF {summary['real_time_factor']:8.2f}"
+            walls = []
+            for i in range(repeat):
+                bag = None if mode == "engine-no-bag" else Path(d) / f"{mode}-{i}"
+                summary, _ = execute(
+                    "engine" if mode.startswith("engine") else mode,
+                    config,
+                    motor,
+                    params,
+                    duration,
+                    bag,
+                    progress=None,
+                    cpu_placement=cpu_placement,
                 )
+                walls.append(summary["wall_s"])
+                if floor and mode in ("composed", "processes"):
+                    steps = round(duration / c.SAMPLE_TIME_S) + 1
+                    r = run_ring(mode, steps, cpu_placement=cpu_placement)
+                    pairs.setdefault(mode, []).append(
+                        (
+                            summary["to_last_step_s"] - summary["to_step0_s"],
+                            r["wall_s"] - r["startup_s"],
+                            summary["to_step0_s"],
+                            r["startup_s"],
+                        )
+                    )
+                if echo:
+                    echo(
+                        f"{mode:14s} {Path(config).stem:28s} {duration:8g} s "
+                        f"{summary['wall_s']:8.2f} s wall RTF {duration / summary['wall_s']:8.2f}"
+                    )
+            wall = statistics.median(walls)
+            rows.append((mode, Path(config).stem, duration, wall, duration / wall))
     if echo:
         echo(f"\n{'mode':14s} {'controller set':28s} {'sim [s]':>8s} {'wall [s]':>9s} {'RTF':>8s}")
         for r in rows:
             echo(f"{r[0]:14s} {r[1]:28s} {r[2]:8g} {r[3]:9.2f} {r[4]:8.2f}")
-        if ring:
+        if pairs:
             echo(
                 f"\n{'graph mode':12s} {'graph [s]':>10s} {'ring [s]':>9s} {'ratio':>6s}   "
                 f"{'to step 0: graph [s]':>20s} {'ring [s]':>9s}"
             )
-        for mode, (summary, r) in ring.items():
-            graph_s = summary["to_last_step_s"] - summary["to_step0_s"]
-            ring_s = r["wall_s"] - r["startup_s"]
+        for mode, runs in pairs.items():
+            med = [statistics.median(x) for x in zip(*runs)]
+            ratios = [g / r for g, r, _, _ in runs]
+            spread = f"   ratio {min(ratios):.2f}-{max(ratios):.2f} over {len(runs)} pairs"
             echo(
-                f"{mode:12s} {graph_s:10.2f} {ring_s:9.2f} {graph_s / ring_s:6.2f}   "
-                f"{summary['to_step0_s']:20.2f} {r['startup_s']:9.2f}"
+                f"{mode:12s} {med[0]:10.2f} {med[1]:9.2f} {statistics.median(ratios):6.2f}   "
+                f"{med[2]:20.2f} {med[3]:9.2f}" + (spread if len(runs) > 1 else "")
             )
-        if ring:
+        if pairs:
             echo(
                 "(steps from step 0 to the last message recorded; start-up from the start of "
-                "the node processes, or of the nodes in this process, to step 0)"
+                "the node processes, or of the nodes in this process, to step 0"
+                + ("; medians, and the median of the ratios pair by pair)" if repeat > 1 else ")")
             )
         echo("\nper-step cost of each block as a node calls it [us]:")
         for k, v in block_costs(config, motor).items():
