@@ -319,6 +319,31 @@ def stamp_of_raw(topic, raw) -> int:
     return _STAMP_READERS[topic.name](raw)
 
 
+def stamps_of(topic, raws) -> np.ndarray:
+    """The stamps [ns] of many serialized ``topic`` messages (int64): read with numpy when
+    the messages are all of one length (arrays: the graph's own layout), else one by one
+    (:func:`stamp_of_raw`)."""
+    n = len(raws)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    codec = CODECS.get(topic.name)
+    length = len(raws[0]) if codec is None else codec.offset + codec._data.size
+    if set(map(len, raws)) == {length}:
+        rows = np.frombuffer(b"".join(raws), np.uint8).reshape(n, length)
+        if codec is None:  # header.stamp or clock: int32 sec, uint32 nanosec at byte 4
+            sec = rows[:, 4:8].copy().view("<i4")[:, 0]
+            nsec = rows[:, 8:12].copy().view("<u4")[:, 0]
+        else:  # the stamp elements, where the data sequence has the layout's length
+            x = rows[:, codec.offset : codec.offset + 16].copy().view("<f8")
+            sec, nsec = x[:, 0], x[:, 1]
+            at = codec.count_pos
+            if (rows[:, at : at + 4].copy().view("<u4")[:, 0] != topic.layout.size).any():
+                sec = None
+        if sec is not None:
+            return sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)
+    return np.fromiter(map(_STAMP_READERS[topic.name], raws), np.int64, n)
+
+
 def _codecs():
     return {t.name: ArrayCodec(t.layout) for t in TOPICS if t.layout is not None}
 

@@ -12,6 +12,7 @@ without a bag never needs).
 
 from __future__ import annotations
 
+import itertools
 import struct
 from collections import deque
 from io import BytesIO
@@ -177,8 +178,8 @@ class BagWriter:
             and hasattr(st, "channel_stats")
             and hasattr(self.writer, "min_timestamp")
         )
-        self._pending, self._size = [], 0  # messages of the open chunk: (channel, t_ns, raw)
-        self._puts = {}  # topic name -> appender
+        # the messages of the open chunk: channel ids, stamps [ns], CDR bytes
+        self._cids, self._stamps, self._raws, self._size = [], [], [], 0
         self._put_messages = None  # put_messages compiled for the chunk's arrays
         if self._fast:
             self._cid = {name: conn.id for name, conn in self.connections.items()}
@@ -191,53 +192,71 @@ class BagWriter:
     def counts(self) -> dict[str, int]:
         """Messages written so far, by topic."""
         counts = dict(self._counts)
-        for cid, _, _ in self._pending:
+        for cid in self._cids:
             counts[self._name[cid]] += 1
         return counts
 
     def write(self, topic_name: str, t_ns: int, raw: bytes):
-        """One message (CDR bytes) logged at ``t_ns``."""
-        put = self._puts.get(topic_name)
-        if put is None:
-            put = self._puts[topic_name] = self.appender(topic_name)
-        put(t_ns, raw)
-
-    def appender(self, topic_name: str):
-        """:meth:`write` for one topic: a function ``put(t_ns, raw)``. The fast path (pinned
-        rosbags 0.11.9) writes the bytes rosbags' McapWriter.write writes, chunk for chunk:
-        it keeps each message and builds the records of a chunk at once when the chunk
-        closes (the recorder's hot path: one call per message of the run)."""
+        """One message (CDR bytes) logged at ``t_ns``. The fast path (pinned rosbags 0.11.9)
+        writes the bytes rosbags' McapWriter.write writes, chunk for chunk: it keeps each
+        message and builds the records of a chunk at once when the chunk closes."""
         if not self._fast:
-            conn, counts, write = self.connections[topic_name], self._counts, self.writer.write
+            self._counts[topic_name] += 1
+            self.writer.write(self.connections[topic_name], t_ns, raw)
+            return
+        self._cids.append(self._cid[topic_name])
+        self._stamps.append(t_ns)
+        self._raws.append(raw)
+        self._size += _HEAD + len(raw)
+        if self._size > 2**20:
+            self._flush()
 
-            def put(t_ns: int, raw: bytes):
-                counts[topic_name] += 1
-                write(conn, t_ns, raw)
-
-            return put
-        cid, pending = self._cid[topic_name], self._pending
-
-        def put(t_ns: int, raw: bytes):
-            pending.append((cid, t_ns, raw))
-            self._size += _HEAD + len(raw)
-            if self._size > 2**20:
+    def write_many(self, batches):
+        """Messages of several topics at once: ``batches`` of (topic name, stamps [ns],
+        CDR bytes), each in the order it came, written merged in the order of their stamps
+        (equal stamps: in the order of the batches). The same bag as :meth:`write` called
+        for each message in that order, at a fraction of its cost per message (the
+        recorder's: a step's seven messages written as the engine writes them)."""
+        lens = [len(rs) for _, _, rs in batches]
+        if not sum(lens):
+            return
+        t = np.concatenate([np.asarray(t, dtype=np.int64) for _, t, _ in batches])
+        order = np.lexsort((np.repeat(np.arange(len(batches)), lens), t))
+        every = list(itertools.chain.from_iterable(rs for _, _, rs in batches))
+        raws = [every[i] for i in order.tolist()]
+        t = t[order].tolist()
+        if not self._fast:
+            names = np.repeat(np.array([name for name, _, _ in batches], dtype=object), lens)
+            for name, t_ns, raw in zip(names[order], t, raws):
+                self.write(name, t_ns, raw)
+            return
+        cids = np.repeat([self._cid[name] for name, _, _ in batches], lens)[order].tolist()
+        cum = np.cumsum(_HEAD + np.fromiter(map(len, raws), np.int64, len(raws)))
+        start = 0
+        while start < len(raws):
+            # the message past which the open chunk holds more than 1 MiB closes it
+            sizes = self._size + cum[start:] - (cum[start - 1] if start else 0)
+            past = int(np.searchsorted(sizes, 2**20, side="right"))
+            end = min(len(raws), start + past + 1)
+            self._cids += cids[start:end]
+            self._stamps += t[start:end]
+            self._raws += raws[start:end]
+            self._size = int(sizes[end - start - 1])
+            if past < len(sizes):
                 self._flush()
-
-        return put
+            start = end
 
     def _flush(self):
         """Close the open chunk of :meth:`write`: its message records in the order written
         (:func:`~stepper_sim.bags.records.put_messages`), its message indexes by channel in
         the order of their first message (rosbags' close_chunk)."""
-        msgs = self._pending
-        if not msgs:
+        raws, n = self._raws, len(self._raws)
+        if not n:
             return
-        n = len(msgs)
-        cids, stamps, raws = zip(*msgs)
-        msgs.clear()
         lengths = np.fromiter(map(len, raws), np.int64, n)
-        t = np.array(stamps, dtype=np.uint64)
-        channel = np.array(cids, dtype=np.uint16)
+        t = np.array(self._stamps, dtype=np.uint64)
+        channel = np.array(self._cids, dtype=np.uint16)
+        self._cids, self._stamps, self._raws = [], [], []
         hdr = np.zeros(n, dtype=MESSAGE_HEADER)
         hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + lengths, channel
         hdr["log_time"] = hdr["publish_time"] = t

@@ -512,8 +512,10 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
         for n in nodes:
             ex.add_node(n)
         last_t, changed = -1.0, time.monotonic()
+        idle = Future()  # never done: once the plant has finished, the recorder's timer runs on
         while not recorder.done:
-            spin_until(ex, finished)  # returns when finished, or every 50 ms while idle
+            # returns when finished, or every 50 ms while idle
+            spin_until(ex, idle if finished.done() else finished)
             now = time.monotonic()
             if plant.done and plant.exit_status:
                 err = TripError if plant.exit_status == TRIP_EXIT else RunError

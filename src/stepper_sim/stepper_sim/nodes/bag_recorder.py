@@ -14,7 +14,7 @@ import json
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.cdr import stamp_reader
+from stepper_interfaces.cdr import stamps_of
 from stepper_interfaces.node_utils import Finishable, main_for
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.writer import BagWriter
@@ -46,6 +46,11 @@ RECORDER_PARAMS = (
 )
 
 
+DRAIN_S = 0.05
+"""Wall time between two writes of the messages that came [s] (in composed mode, about 250
+steps: the cost of a write per message is the same from there on)."""
+
+
 class BagRecorderNode(Finishable, Node):
     """Records every contract topic into a rosbag2 MCAP bag."""
 
@@ -63,48 +68,60 @@ class BagRecorderNode(Finishable, Node):
         topics = [t for t in c.TOPICS if not names or t.name in names]
         self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)
         self.stop_ns = round(p["stop_after_s"] * 1e9) if p["stop_after_s"] > 0 else None
+        if self.stop_ns is not None:  # the stamp of the step at or just past stop_after_s
+            self.stop_cut = -(-self.stop_ns // c.SAMPLE_TIME_NS) * c.SAMPLE_TIME_NS
         self.progress_ns = round(p["progress_interval_s"] * 1e9)
-        self.next_progress = self.next_event = 0  # stamps [ns]: next progress line, next look
+        self.next_progress = 0  # stamp [ns] of the next progress line
         self.last = {t.name: -1 for t in topics if t.per_step}  # stamps at or past stop_after_s
         self.sim_t = 0.0
         self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
         self.on_closed = lambda text: print(text, flush=True)
         self.done = False
         self.exit_status = 0
+        # each message is appended to its topic's inbox as it comes (the callback is the
+        # list's append: no Python runs per message), and written every DRAIN_S
+        self.topics = topics
+        self.inbox = {t.name: [] for t in topics}
         for topic in topics:
             self.create_subscription(
-                topic.msg_class, topic.name, self._callback(topic), c.qos(), raw=True
+                topic.msg_class, topic.name, self.inbox[topic.name].append, c.qos(), raw=True
             )
+        self.timer = self.create_timer(DRAIN_S, self.drain)
         self.get_logger().info(f"recording {len(topics)} topics into {p['bag_path']}")
 
-    def _callback(self, topic):
-        name, stamp, put = topic.name, stamp_reader(topic), self.bag.appender(topic.name)
-        per_step = name in self.last
-
-        def cb(raw):  # the hot path: one call per message of the run
-            if self.done:
-                return
-            t_ns = stamp(raw)
-            put(t_ns, raw)
-            if t_ns >= self.next_event:
-                self._event(name, per_step, t_ns)
-
-        return cb
-
-    def _event(self, name, per_step, t_ns):
-        """A message at or past the next progress line or the stop stamp."""
+    def drain(self, closing: bool = False):
+        """Write the messages that came since the last call, then the progress line and,
+        once every per-step topic has reached ``stop_after_s``, the end of the bag (its
+        messages past that step are not written)."""
+        batches = []
+        for topic in self.topics:
+            box = self.inbox[topic.name]
+            if box:
+                raws = box[:]
+                box.clear()
+                t = stamps_of(topic, raws)
+                if self.stop_ns is not None and t[-1] > self.stop_cut:
+                    keep = t <= self.stop_cut
+                    t, raws = t[keep], [r for r, k in zip(raws, keep) if k]
+                if len(t):
+                    batches.append((topic.name, t, raws))
+        if self.done or not batches:
+            return
+        self.bag.write_many(batches)
+        for name, t, _ in batches:
+            if name in self.last:
+                self.last[name] = max(self.last[name], int(t.max()))
+        t_ns = max(int(t.max()) for _, t, _ in batches)
         if t_ns >= self.next_progress:
             self.sim_t = t_ns * 1e-9
             self.on_progress(self.sim_t)
             self.next_progress = t_ns + self.progress_ns
-        if self.stop_ns is not None and t_ns >= self.stop_ns and per_step:
-            self.last[name] = t_ns
-            if min(self.last.values()) >= self.stop_ns:
-                self.close()
-        self.next_event = min(self.next_progress, self.stop_ns or self.next_progress)
+        if not closing and self.stop_ns is not None and min(self.last.values()) >= self.stop_ns:
+            self.close()
 
     def close(self):
         if not self.bag.closed:
+            self.drain(closing=True)
             self.bag.close()
             counts = ", ".join(f"{k} {v}" for k, v in self.bag.counts.items())
             self.on_closed(f"closed {self.bag.path}: {counts}")

@@ -6,7 +6,8 @@ same start-up wait (:class:`~stepper_interfaces.node_utils.StartupGate`) and
 the same EventsExecutor spin, and no computation: each node publishes its
 outputs (fixed payloads of the real sizes) once every input of a step has
 come, the plant steps on each current-controller output, and the recorder
-only counts. What the real graph takes beyond this ring is the project's own
+takes the messages as the bag recorder does (into lists, no Python per message) and
+only counts them. What the real graph takes beyond this ring is the project's own
 cost; ``stepper bench --floor`` prints both, run in the same command.
 
 Run one ring node: ``python -m stepper_sim.studies.floor NODE STEPS``.
@@ -52,6 +53,8 @@ def _ring_node(name: str, steps: int, marks: dict):
         subscribe_raw,
     )
 
+    from ..nodes.bag_recorder import DRAIN_S
+
     per_step = [t for t in c.TOPICS if t.per_step]
     payload = ring_payloads()
 
@@ -68,12 +71,30 @@ def _ring_node(name: str, steps: int, marks: dict):
             self.out = [(raw_publish(p), payload[n]) for n, (p, _) in pubs.items()]
             self.need = {t.name: 0 for t in inputs}
             self.k = 0  # steps published (the plant: the step it is at)
-            self.subs = [
-                subscribe_raw(self, t, lambda raw, n=t.name: self.on_input(n), self.gate)
-                for t in inputs
-            ]
+            if name == c.RECORDER:  # as the bag recorder: into lists, counted every DRAIN_S
+                self.inbox = {t.name: [] for t in inputs}
+                self.subs = [
+                    self.create_subscription(
+                        t.msg_class, t.name, self.inbox[t.name].append, c.qos(), raw=True
+                    )
+                    for t in inputs
+                ]
+                self.timer = self.create_timer(DRAIN_S, self.drain)
+            else:
+                self.subs = [
+                    subscribe_raw(self, t, lambda raw, n=t.name: self.on_input(n), self.gate)
+                    for t in inputs
+                ]
             if name == c.PLANT:
                 self.timer = self.create_timer(0.001, self.start)
+
+        def drain(self):
+            for topic, box in self.inbox.items():
+                self.need[topic] += len(box)
+                box.clear()
+            if not self.done and all(v >= steps for v in self.need.values()):
+                marks["end"] = time.time()
+                self.done = True
 
         def start(self):
             self.timer.cancel()
@@ -98,10 +119,6 @@ def _ring_node(name: str, steps: int, marks: dict):
                 if self.k < steps:
                     self.publish()
                 else:
-                    self.done = True
-            elif name == c.RECORDER:
-                if all(v >= steps for v in need.values()):
-                    marks["end"] = time.time()
                     self.done = True
             elif all(v > self.k for v in need.values()):
                 self.publish()
