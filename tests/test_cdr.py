@@ -1,5 +1,6 @@
 """Our CDR bytes against rclpy's serializer, both directions."""
 
+import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
@@ -187,3 +188,118 @@ def test_the_cached_schemas_are_the_typestores(tmp_path, monkeypatch):
         assert first[t] == (store.generate_msgdef(t, ros_version=2)[0], store.hash_rihs01(t))
     monkeypatch.setattr("rosbags.typesys.get_typestore", None)  # the cache alone, now
     assert schemas(types) == first
+
+
+def test_many_stamps_at_once_are_the_stamps_one_by_one():
+    """stamps_of (the recorder's, with numpy) against stamp_of_raw for the graph's own
+    messages, for messages of mixed lengths and for an array whose label has another length
+    (both read one by one)."""
+    t = [0, c.step_to_ns(1), c.step_to_ns(4001), T_NS, 10**12 + 250_000]
+    other = c.joint_state(T_NS, 0.5, None)
+    other.name = ["another_joint"]
+    cases = {
+        c.CLOCK: [cdr.encode_clock(x) for x in t],
+        c.ENCODER: [cdr.encode_joint_state(x, 0.25 * i) for i, x in enumerate(t)],
+        c.SPEED_ESTIMATE: [cdr.encode_joint_state(x, 1.0, -2.0) for x in t]
+        + [serialize_message(other)],
+    }
+    for topic in (x for x in c.TOPICS if x.layout is not None):
+        raws = [cdr.CODECS[topic.name].encode(x, [0.5] * (topic.layout.size - 2)) for x in t]
+        longer = topic.layout.fill(topic.layout.message(), T_NS, [1.0] * (topic.layout.size - 2))
+        longer.layout.dim[0].label += ",spare"
+        cases[topic] = raws + [serialize_message(longer)]
+        assert list(cdr.stamps_of(topic, raws)) == t  # the numpy path
+    for topic, raws in cases.items():
+        got = cdr.stamps_of(topic, raws)
+        assert got.dtype == np.int64
+        assert list(got) == [cdr.stamp_of_raw(topic, r) for r in raws], topic.name
+    assert len(cdr.stamps_of(c.CLOCK, [])) == 0
+
+
+def test_writing_many_at_once_writes_the_bag_of_single_writes(tmp_path):
+    """write_many (the recorder's: batches merged by stamp, topics in the order given) writes
+    byte for byte the bag that write gives called message by message in that order, chunks
+    closed past 1 MiB included (batches that end inside a chunk and span two)."""
+    from stepper_sim.bags.writer import BagWriter
+
+    n, rng = 9000, np.random.default_rng(2)
+    t = [c.step_to_ns(k) for k in range(n)]
+    enc = [cdr.encode_joint_state(x, 0.001 * k) for k, x in enumerate(t)]
+    cur = [cdr.CODECS[c.CURRENT_OUTPUT.name].encode(x, rng.standard_normal(10)) for x in t]
+    clk = [cdr.encode_clock(x) for x in t]
+    files = []
+    for how in ("many", "single"):
+        w = BagWriter(tmp_path / how / "bag", c.TOPICS, compress=False)
+        if how == "many":
+            edges = [0, 1, 700, 4000, 4001, 8999, n]  # about 1.5 MiB in all
+            for a, b in zip(edges, edges[1:]):
+                # the clock arrives a step late: merged back into the order of the stamps
+                w.write_many(
+                    [
+                        (c.ENCODER.name, t[a:b], enc[a:b]),
+                        (c.CURRENT_OUTPUT.name, t[a:b], cur[a:b]),
+                        (c.CLOCK.name, t[max(0, a - 1) : b - 1], clk[max(0, a - 1) : b - 1]),
+                    ]
+                )
+            w.write_many([(c.CLOCK.name, t[-1:], clk[-1:])])
+        else:
+            for k in range(n):
+                w.write(c.ENCODER.name, t[k], enc[k])
+                w.write(c.CURRENT_OUTPUT.name, t[k], cur[k])
+                w.write(c.CLOCK.name, t[k], clk[k])
+        assert w.counts == {
+            x.name: n if x.name in (c.ENCODER.name, c.CURRENT_OUTPUT.name, c.CLOCK.name) else 0
+            for x in c.TOPICS
+        }
+        w.close()
+        files.append(next((tmp_path / how / "bag").glob("*.mcap")).read_bytes())
+    assert len(files[0]) > 2**20 and files[0] == files[1]
+
+
+_RECORDER_DRAINS = """
+import json, sys
+import rclpy
+from stepper_interfaces import cdr, contract as c
+rclpy.init(args=["x", "--ros-args", "-p", "bag_path:=" + sys.argv[1], "-p", "stop_after_s:=0.5",
+                 "-p", "topics:=['/clock', '/motor/encoder']"])
+from stepper_sim.nodes.bag_recorder import BagRecorderNode
+rec = BagRecorderNode()
+seen, closed = [], []
+rec.on_progress, rec.on_closed = seen.append, closed.append
+for a, b in ((0, 1000), (1000, 3000)):  # two drains; the plant runs on past 0.5 s
+    for k in range(a, b):
+        rec.inbox["/motor/encoder"].append(cdr.encode_joint_state(c.step_to_ns(k), 0.0))
+    for k in range(max(0, a - 1), b - 1):  # the clock of a drain's last step comes later
+        rec.inbox["/clock"].append(cdr.encode_clock(c.step_to_ns(k)))
+    rec.drain()
+    print(json.dumps({"done": rec.done, "seen": seen, "closed": len(closed)}), flush=True)
+rec.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_the_recorder_writes_what_came_and_stops_at_the_step_of_stop_after(tmp_path, ros_env):
+    """The recorder's drain: progress lines on multiples of the interval (with the stamp
+    reached), the bag closed once every per-step topic reached stop_after_s, and nothing
+    past that step written though more came in the same drain."""
+    import json
+    import subprocess
+    import sys
+
+    from test_modes_and_replay import payloads
+
+    r = subprocess.run(
+        [sys.executable, "-c", _RECORDER_DRAINS, str(tmp_path / "bag")],
+        env=ros_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 0, r.stderr
+    first, second = (json.loads(x) for x in r.stdout.split("\n") if x.startswith("{"))
+    assert first == {"done": False, "seen": [pytest.approx(0.24975)], "closed": 0}
+    assert second == {"done": True, "seen": [pytest.approx(0.24975), 0.5], "closed": 1}
+    got = payloads(tmp_path / "bag")
+    assert sorted(got) == [c.CLOCK.name, c.ENCODER.name]
+    for name in got:
+        assert [t for t, _ in got[name]] == [c.step_to_ns(k) for k in range(2001)], name

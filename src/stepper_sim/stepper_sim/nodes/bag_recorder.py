@@ -71,7 +71,7 @@ class BagRecorderNode(Finishable, Node):
         if self.stop_ns is not None:  # the stamp of the step at or just past stop_after_s
             self.stop_cut = -(-self.stop_ns // c.SAMPLE_TIME_NS) * c.SAMPLE_TIME_NS
         self.progress_ns = round(p["progress_interval_s"] * 1e9)
-        self.next_progress = 0  # stamp [ns] of the next progress line
+        self.next_progress = 0  # stamp [ns] of the next progress line (a multiple of the interval)
         self.last = {t.name: -1 for t in topics if t.per_step}  # stamps at or past stop_after_s
         self.sim_t = 0.0
         self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
@@ -115,7 +115,7 @@ class BagRecorderNode(Finishable, Node):
         if t_ns >= self.next_progress:
             self.sim_t = t_ns * 1e-9
             self.on_progress(self.sim_t)
-            self.next_progress = t_ns + self.progress_ns
+            self.next_progress = (t_ns // self.progress_ns + 1) * self.progress_ns
         if not closing and self.stop_ns is not None and min(self.last.values()) >= self.stop_ns:
             self.close()
 
