@@ -174,6 +174,17 @@ def decode_rotor(raw) -> tuple[int, float, float | None]:
     return t_ns, pos[0], vel[0] if vel else None
 
 
+def rotor_reader(velocity: bool):
+    """:func:`decode_rotor` for a topic whose messages have a velocity or not: the graph's
+    own layout read first, in one call."""
+    read = _ROTOR[velocity].read
+
+    def decode(raw) -> tuple[int, float, float | None]:
+        return read(raw) or decode_rotor(raw)
+
+    return decode
+
+
 def decode_joint_state(raw) -> tuple[int, list[float], list[float]]:
     """(stamp ns, position, velocity) of a serialized JointState."""
     for codec in _ROTOR.values():  # the graph's own: fixed offsets

@@ -9,6 +9,8 @@ The law is chosen by the
 
 from __future__ import annotations
 
+import operator
+
 from rclpy.node import Node
 
 from stepper_control.controllers import CurrentController, current_specs
@@ -25,9 +27,11 @@ from stepper_interfaces.node_utils import (
 _POS = c.POSITION_OUTPUT_LAYOUT.index
 # the position controller's output carries the angle and speed it used, so that
 # both loops act on the same sample and this node needs two inputs, not four
-_INPUTS = tuple(
-    _POS[n]
-    for n in ("theta_meas_rad", "omega_hat_rad_s", "i_d_ref_A", "i_q_ref_A", "dlearning_A_s")
+_INPUTS = operator.itemgetter(
+    *(
+        _POS[n]
+        for n in ("theta_meas_rad", "omega_hat_rad_s", "i_d_ref_A", "i_q_ref_A", "dlearning_A_s")
+    )
 )
 
 
@@ -50,7 +54,7 @@ class CurrentControllerNode(Node):
 
         def on_refs(raw):
             d = refs.decode(raw)
-            put("refs", c.Layout.stamp_ns(d), [d[i] for i in _INPUTS])
+            put("refs", c.Layout.stamp_ns(d), _INPUTS(d))
 
         subscribe_raw(self, c.PHASE_CURRENTS, on_currents, self.pub.gate)
         subscribe_raw(self, c.POSITION_OUTPUT, on_refs, self.pub.gate)

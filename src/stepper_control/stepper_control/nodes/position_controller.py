@@ -35,9 +35,11 @@ class PositionControllerNode(Node):
         self.inputs = StampMatcher(("theta", "omega", "currents"), self.on_inputs)
         put = self.inputs.put
 
-        def joint(name, field):
+        def joint(name, field, velocity):
+            decode = cdr.rotor_reader(velocity)
+
             def cb(raw):
-                x = cdr.decode_rotor(raw)  # (stamp, position, velocity)
+                x = decode(raw)  # (stamp, position, velocity)
                 put(name, x[0], x[field])
 
             return cb
@@ -46,8 +48,8 @@ class PositionControllerNode(Node):
             d = currents.decode(raw)
             put("currents", c.Layout.stamp_ns(d), d[2:4])
 
-        subscribe_raw(self, c.ENCODER, joint("theta", 1), self.pub.gate)
-        subscribe_raw(self, c.SPEED_ESTIMATE, joint("omega", 2), self.pub.gate)
+        subscribe_raw(self, c.ENCODER, joint("theta", 1, False), self.pub.gate)
+        subscribe_raw(self, c.SPEED_ESTIMATE, joint("omega", 2, True), self.pub.gate)
         subscribe_raw(self, c.PHASE_CURRENTS, on_currents, self.pub.gate)
 
     def on_inputs(self, t_ns, x):

@@ -29,11 +29,12 @@ class SpeedFilterNode(Node):
         p = declare(self, SPEED_FILTER_PARAMS + startup_param_specs())
         self.filter = SpeedFilter({s.name: p[s.name] for s in SPEED_FILTER_PARAMS})
         self.pub = OutputPublisher(self, c.SPEED_ESTIMATE, p)
+        self.decode = cdr.rotor_reader(velocity=False)
         self.encode = cdr.JointStateCodec(velocity=True).encode
         subscribe_raw(self, c.ENCODER, self.on_encoder, self.pub.gate)
 
     def on_encoder(self, raw):
-        t_ns, position, _ = cdr.decode_rotor(raw)
+        t_ns, position, _ = self.decode(raw)
         theta, omega = self.filter.step(position)
         self.pub.publish(self.encode(t_ns, theta, omega))
 
