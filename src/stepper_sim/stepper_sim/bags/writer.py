@@ -27,6 +27,16 @@ from .records import MESSAGE_HEADER, put_messages
 
 _HEAD = MESSAGE_HEADER.itemsize  # bytes of a Message record before its data (31)
 
+
+def _message_headers(lengths, channel, t) -> np.ndarray:
+    """The headers of MCAP Message records as (n, 31) bytes: data ``lengths``, ``channel``
+    ids (each a scalar or one per message) and log (= publish) times ``t`` (n,) [ns]."""
+    hdr = np.zeros(len(t), dtype=MESSAGE_HEADER)
+    hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + lengths, channel
+    hdr["log_time"] = hdr["publish_time"] = t
+    return hdr.view(np.uint8).reshape(len(t), _HEAD)
+
+
 __all__ = ["schemas", "OrderedWork", "BagWriter", "RunBag", "step_payloads"]
 
 
@@ -216,7 +226,7 @@ class BagWriter:
         CDR bytes), each in the order it came, written merged in the order of their stamps
         (equal stamps: in the order of the batches). The same bag as :meth:`write` called
         for each message in that order, at a fraction of its cost per message (the
-        recorder's: a step's seven messages written as the engine writes them)."""
+        recorder's hot path)."""
         lens = [len(rs) for _, _, rs in batches]
         if not sum(lens):
             return
@@ -257,10 +267,7 @@ class BagWriter:
         t = np.array(self._stamps, dtype=np.uint64)
         channel = np.array(self._cids, dtype=np.uint16)
         self._cids, self._stamps, self._raws = [], [], []
-        hdr = np.zeros(n, dtype=MESSAGE_HEADER)
-        hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + lengths, channel
-        hdr["log_time"] = hdr["publish_time"] = t
-        head = hdr.view(np.uint8).reshape(n, _HEAD)
+        head = _message_headers(lengths, channel, t)
         payload = np.frombuffer(b"".join(raws), np.uint8)
         at = len(self._prefix)
         data = np.empty(at + _HEAD * n + len(payload), np.uint8)
@@ -307,10 +314,7 @@ class BagWriter:
             cols, index, col = [], {}, len(prefix)
             for name, pay in rows(a, b):
                 cid = self._cid[name]
-                hdr = np.zeros(b - a, dtype=MESSAGE_HEADER)
-                hdr["op"], hdr["length"], hdr["channel"] = 0x05, 22 + pay.shape[1], cid
-                hdr["log_time"] = hdr["publish_time"] = t
-                cols += [hdr.view(np.uint8).reshape(b - a, -1), pay]
+                cols += [_message_headers(pay.shape[1], cid, t), pay]
                 index[cid] = np.stack(
                     [t, col + row_len * np.arange(b - a, dtype=np.uint64)], axis=1
                 )

@@ -2,8 +2,10 @@
 
 A stand-in for ``ros2 bag record`` on machines without rosbag2: raw (CDR)
 subscriptions, reliable + keep-all so that nothing is lost, and every
-message logged at its simulated stamp. With ``stop_after_s`` > 0 it closes
-the bag and exits once every per-step topic has reached that stamp.
+message logged at its simulated stamp. The subscriptions append the bytes to
+a list per topic (no Python runs per message); every ``DRAIN_S`` the messages
+that came are written at once, merged by stamp. With ``stop_after_s`` > 0 it
+closes the bag and exits once every per-step topic has reached that stamp.
 Progress (simulated seconds) is printed on stdout as ``progress <t>`` lines.
 """
 
@@ -72,7 +74,7 @@ class BagRecorderNode(Finishable, Node):
             self.stop_cut = -(-self.stop_ns // c.SAMPLE_TIME_NS) * c.SAMPLE_TIME_NS
         self.progress_ns = round(p["progress_interval_s"] * 1e9)
         self.next_progress = 0  # stamp [ns] of the next progress line (a multiple of the interval)
-        self.last = {t.name: -1 for t in topics if t.per_step}  # stamps at or past stop_after_s
+        self.last = {t.name: -1 for t in topics if t.per_step}  # latest stamp of each [ns]
         self.sim_t = 0.0
         self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
         self.on_closed = lambda text: print(text, flush=True)
@@ -100,7 +102,7 @@ class BagRecorderNode(Finishable, Node):
                 raws = box[:]
                 box.clear()
                 t = stamps_of(topic, raws)
-                if self.stop_ns is not None and t[-1] > self.stop_cut:
+                if self.stop_ns is not None and t.max() > self.stop_cut:
                     keep = t <= self.stop_cut
                     t, raws = t[keep], [r for r, k in zip(raws, keep) if k]
                 if len(t):
