@@ -88,7 +88,7 @@ class JointStateCodec:
     def __init__(self, velocity: bool, name: str = JOINT_NAME):
         self.template, self.offsets = _joint_state(0, 0.0, 0.0 if velocity else None, name)
         o, tpl = self.offsets, self.template
-        self.velocity = velocity
+        self.velocity, self.length = velocity, len(tpl)
         # header, stamp (int32 sec, uint32 nanosec) at 4, then fixed bytes and doubles in
         # turn: one pack or unpack of the whole message
         ends = [(12, o[0])] + ([(o[0] + 8, o[1])] if velocity else [])
@@ -106,19 +106,19 @@ class JointStateCodec:
             return self._pack(HEADER, sec, nsec, f0, position, f1, velocity, self._tail)
         return self._pack(HEADER, sec, nsec, self._fixed[0], position, self._tail)
 
-    def read(self, raw):
-        """(stamp [ns], position, velocity or None) of a message with this template's fixed
-        bytes; None for any other message."""
-        if len(raw) != len(self.template):
-            return None
-        x = self._unpack(raw)
-        if self.velocity:
-            if x[3] != self._fixed[0] or x[5] != self._fixed[1]:
-                return None
-            return x[1] * 1_000_000_000 + x[2], x[4], x[6]
-        if x[3] != self._fixed[0]:
-            return None
-        return x[1] * 1_000_000_000 + x[2], x[4], None
+    def read(self, raw) -> tuple[int, float, float | None]:
+        """(stamp [ns], position[0], velocity[0] or None) of a rotor JointState: at this
+        template's offsets when the message has its length and fixed bytes, else field by
+        field (:func:`decode_joint_state`)."""
+        if len(raw) == self.length:
+            x = self._unpack(raw)
+            if x[3] == self._fixed[0]:
+                if not self.velocity:
+                    return x[1] * 1_000_000_000 + x[2], x[4], None
+                if x[5] == self._fixed[1]:
+                    return x[1] * 1_000_000_000 + x[2], x[4], x[6]
+        t_ns, pos, vel = decode_joint_state(raw)
+        return t_ns, pos[0], vel[0] if vel else None
 
     def encode_rows(self, t_ns, *columns):
         """Stamps ``t_ns`` (n,) and the position (and velocity) columns -> (n, length) uint8."""
@@ -131,6 +131,7 @@ class JointStateCodec:
 
 
 _ROTOR = {False: JointStateCodec(False), True: JointStateCodec(True)}
+_ROTOR_BY_LENGTH = {codec.length: codec for codec in _ROTOR.values()}
 
 
 def encode_joint_state(
@@ -166,31 +167,17 @@ def _rows(template: bytes, n: int, fields):
 
 def decode_rotor(raw) -> tuple[int, float, float | None]:
     """(stamp [ns], position[0], velocity[0] or None) of a serialized rotor JointState."""
-    for codec in _ROTOR.values():  # the graph's own: fixed offsets
-        x = codec.read(raw)
-        if x is not None:
-            return x
-    t_ns, pos, vel = decode_joint_state(raw)
-    return t_ns, pos[0], vel[0] if vel else None
+    return _ROTOR_BY_LENGTH.get(len(raw), _ROTOR[False]).read(raw)
 
 
 def rotor_reader(velocity: bool):
     """:func:`decode_rotor` for a topic whose messages have a velocity or not: the graph's
-    own layout read first, in one call."""
-    read = _ROTOR[velocity].read
-
-    def decode(raw) -> tuple[int, float, float | None]:
-        return read(raw) or decode_rotor(raw)
-
-    return decode
+    own layout first, in one call."""
+    return _ROTOR[velocity].read
 
 
 def decode_joint_state(raw) -> tuple[int, list[float], list[float]]:
-    """(stamp ns, position, velocity) of a serialized JointState."""
-    for codec in _ROTOR.values():  # the graph's own: fixed offsets
-        x = codec.read(raw)
-        if x is not None:
-            return x[0], [x[1]], [] if x[2] is None else [x[2]]
+    """(stamp ns, position, velocity) of any serialized JointState, field by field."""
     sec, nsec = _STAMP.unpack_from(raw, 4)
     pos = 12
     (n,) = _U32.unpack_from(raw, pos)  # frame_id
