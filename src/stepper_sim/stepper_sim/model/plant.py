@@ -26,7 +26,8 @@ The block is a record (:class:`PlantParams`, built once by
 (:class:`PlantState`) and compiled functions: :func:`plant_measure` (sensors
 at t_k), :func:`plant_true_state`, :func:`plant_advance` (H-bridges, then
 RK4 of (1) over [t_k, t_k+1)) and :func:`plant_fault` (the drive's
-protection). :class:`MotorPlant` holds them together for the node; the
+protection); :func:`plant_sample` calls the last two and the first two in turn, one
+sample in one call. :class:`MotorPlant` holds them together for the node; the
 engine calls them inside its loop. Every parameter has its unit and
 provenance in :data:`PLANT_PARAMS` and in ``config/motor.yaml``; the sensor
 noise is seeded (:class:`SensorNoise`).

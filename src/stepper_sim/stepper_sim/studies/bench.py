@@ -41,8 +41,7 @@ def block_costs(config, motor, steps=4000) -> dict:
     )
     clock = time.perf_counter
     calls = {
-        "plant": lambda k: (plant.measure(), plant.step(C[k, 0], C[k, 1])),
-        "plant_true_state": lambda k: plant.true_state(),
+        "plant": lambda k: plant.step_measured(C[k, 0], C[k, 1]),  # measure + true state
         "speed_filter": lambda k: filt.step(M[k, 0]),
         "position_controller": lambda k: pos.step(M[k, 0], M[k, 4], M[k, 1], M[k, 2]),
         "current_controller": lambda k: cur.step(
