@@ -77,9 +77,6 @@ def _joint_state(t_ns: int, position: float, velocity: float | None, name: str):
     return b.finish(), offsets
 
 
-_D = struct.Struct("<d")
-
-
 class JointStateCodec:
     """Rotor JointStates (with a velocity if ``velocity``) from a template of their
     fixed bytes: one at a time or many at once, byte for byte as the field-by-field
@@ -221,6 +218,7 @@ class ArrayCodec:
         self.prefix = bytes(b.b)
         self.offset = len(self.prefix)
         self._data = struct.Struct(f"<{layout.size}d")
+        self.length = self.offset + self._data.size  # bytes of a message
         self._pack = struct.Struct(f"<{self.offset}s{layout.size}d").pack  # prefix and data
 
     def encode(self, t_ns: int, values) -> bytes:
@@ -242,7 +240,7 @@ class ArrayCodec:
     def decode(self, raw) -> tuple[float, ...]:
         """Every element (stamp elements first) of a message with this layout."""
         if (
-            len(raw) >= self.offset + self._data.size
+            len(raw) >= self.length
             and _U32.unpack_from(raw, self.count_pos)[0] == self.layout.size
         ):
             return self._data.unpack_from(raw, self.offset)
@@ -294,8 +292,8 @@ def stamp_reader(topic):
     has them, else found by walking the layout)."""
     if topic.layout is None:
         return header_stamp_ns
-    codec = ArrayCodec(topic.layout)
-    length, at, size = codec.offset + codec._data.size, codec.count_pos, topic.layout.size
+    codec = CODECS[topic.name]
+    length, at, size = codec.length, codec.count_pos, topic.layout.size
     # the data sequence length, then (past the alignment) the stamp elements: one unpack
     unpack = struct.Struct(f"<I{codec.offset - at - 4}xdd").unpack_from
 
@@ -307,9 +305,6 @@ def stamp_reader(topic):
         return array_stamp_ns(raw, array_data_offset(raw))
 
     return stamp
-
-
-_STAMP_READERS = {t.name: stamp_reader(t) for t in TOPICS}
 
 
 def stamp_of_raw(topic, raw) -> int:
@@ -325,7 +320,7 @@ def stamps_of(topic, raws) -> np.ndarray:
     if n == 0:
         return np.zeros(0, np.int64)
     codec = CODECS.get(topic.name)
-    length = len(raws[0]) if codec is None else codec.offset + codec._data.size
+    length = len(raws[0]) if codec is None else codec.length
     if set(map(len, raws)) == {length}:
         rows = np.frombuffer(b"".join(raws), np.uint8).reshape(n, length)
         if codec is None:  # header.stamp or clock: int32 sec, uint32 nanosec at byte 4
@@ -348,3 +343,5 @@ def _codecs():
 
 CODECS = _codecs()
 """ArrayCodec of every Float64MultiArray topic of the contract, by topic name."""
+
+_STAMP_READERS = {t.name: stamp_reader(t) for t in TOPICS}
