@@ -68,7 +68,6 @@ class BagRecorderNode(Finishable, Node):
         if unknown:
             raise ParameterError(f"{c.RECORDER}: topics = {unknown}: not topics of the graph")
         topics = [t for t in c.TOPICS if not names or t.name in names]
-        self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)
         self.stop_ns = round(p["stop_after_s"] * 1e9) if p["stop_after_s"] > 0 else None
         if self.stop_ns is not None:  # the stamp of the step at or just past stop_after_s
             self.stop_cut = -(-self.stop_ns // c.SAMPLE_TIME_NS) * c.SAMPLE_TIME_NS
@@ -81,13 +80,18 @@ class BagRecorderNode(Finishable, Node):
         self.done = False
         self.exit_status = 0
         # each message is appended to its topic's inbox as it comes (the callback is the
-        # list's append: no Python runs per message), and written every DRAIN_S
+        # list's append: no Python runs per message), and written every DRAIN_S. The
+        # subscriptions come first, with the node: the other nodes take the recorder's
+        # subscriptions seen within 1 s of the node as the topics it records
+        # (node_utils.RECORDER_TOPICS_S), and opening the bag takes 0.2-0.5 s, more on a
+        # loaded machine
         self.topics = topics
         self.inbox = {t.name: [] for t in topics}
         for topic in topics:
             self.create_subscription(
                 topic.msg_class, topic.name, self.inbox[topic.name].append, c.qos(), raw=True
             )
+        self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)
         self.timer = self.create_timer(DRAIN_S, self.drain)
         self.get_logger().info(f"recording {len(topics)} topics into {p['bag_path']}")
 
