@@ -83,7 +83,7 @@ class BagRecorderNode(Finishable, Node):
         # list's append: no Python runs per message), and written every DRAIN_S. The
         # subscriptions come first, with the node: the other nodes take the recorder's
         # subscriptions seen within 1 s of the node as the topics it records
-        # (node_utils.RECORDER_TOPICS_S), and opening the bag takes 0.2-0.5 s, more on a
+        # (node_utils.RECORDER_TOPICS_S), and opening the bag takes 0.15 s, more on a
         # loaded machine
         self.topics = topics
         self.inbox = {t.name: [] for t in topics}
