@@ -266,6 +266,22 @@ def subscribe_raw(node, topic, callback, gate: StartupGate | None = None):
     return node.create_subscription(topic.msg_class, topic.name, callback, qos(), raw=True)
 
 
+DRAIN_S = 0.05
+"""Wall time between two takes of what :func:`subscribe_inboxes` collected [s] (in composed
+mode about 250 steps: the bag recorder's write costs the same per message from there on)."""
+
+
+def subscribe_inboxes(node, topics) -> dict[str, list]:
+    """Subscribe to contract topics without running Python per message: each subscription's
+    callback is the ``append`` of its topic's list, which collects the CDR bytes as they
+    come (the bag recorder's way; a timer takes them every :data:`DRAIN_S`). Returns topic
+    name -> list."""
+    inbox = {t.name: [] for t in topics}
+    for t in topics:
+        node.create_subscription(t.msg_class, t.name, inbox[t.name].append, qos(), raw=True)
+    return inbox
+
+
 def startup_param_specs():
     """The start-up parameters of every node of the graph."""
     return (
@@ -365,6 +381,8 @@ __all__ = [
     "OutputPublisher",
     "declare_with_algorithm",
     "subscribe_raw",
+    "DRAIN_S",
+    "subscribe_inboxes",
     "startup_param_specs",
     "run",
     "main_for",

@@ -17,7 +17,7 @@ from rclpy.node import Node
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.cdr import stamps_of
-from stepper_interfaces.node_utils import Finishable, main_for
+from stepper_interfaces.node_utils import DRAIN_S, Finishable, main_for, subscribe_inboxes
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.writer import BagWriter
 
@@ -46,11 +46,6 @@ RECORDER_PARAMS = (
     ParamSpec("topics", [""], "topics to record (empty: every topic of the graph)"),
     ParamSpec("progress_interval_s", 0.5, "simulated time between progress lines [s]", 1e-3, 1e6),
 )
-
-
-DRAIN_S = 0.05
-"""Wall time between two writes of the messages that came [s] (in composed mode, about 250
-steps: the cost of a write per message is the same from there on)."""
 
 
 class BagRecorderNode(Finishable, Node):
@@ -86,11 +81,7 @@ class BagRecorderNode(Finishable, Node):
         # (node_utils.RECORDER_TOPICS_S), and opening the bag takes 0.15 s, more on a
         # loaded machine
         self.topics = topics
-        self.inbox = {t.name: [] for t in topics}
-        for topic in topics:
-            self.create_subscription(
-                topic.msg_class, topic.name, self.inbox[topic.name].append, c.qos(), raw=True
-            )
+        self.inbox = subscribe_inboxes(self, topics)
         self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)
         self.timer = self.create_timer(DRAIN_S, self.drain)
         self.get_logger().info(f"recording {len(topics)} topics into {p['bag_path']}")

@@ -46,14 +46,14 @@ def _ring_node(name: str, steps: int, marks: dict):
     from rclpy.node import Node
 
     from stepper_interfaces.node_utils import (
+        DRAIN_S,
         Finishable,
         StartupGate,
         make_publishers,
         raw_publish,
+        subscribe_inboxes,
         subscribe_raw,
     )
-
-    from ..nodes.bag_recorder import DRAIN_S
 
     per_step = [t for t in c.TOPICS if t.per_step]
     payload = ring_payloads()
@@ -72,13 +72,7 @@ def _ring_node(name: str, steps: int, marks: dict):
             self.need = {t.name: 0 for t in inputs}
             self.k = 0  # steps published (the plant: the step it is at)
             if name == c.RECORDER:  # as the bag recorder: into lists, counted every DRAIN_S
-                self.inbox = {t.name: [] for t in inputs}
-                self.subs = [
-                    self.create_subscription(
-                        t.msg_class, t.name, self.inbox[t.name].append, c.qos(), raw=True
-                    )
-                    for t in inputs
-                ]
+                self.inbox = subscribe_inboxes(self, inputs)
                 self.timer = self.create_timer(DRAIN_S, self.drain)
             else:
                 self.subs = [
