@@ -208,42 +208,54 @@ def test_many_stamps_at_once_are_the_stamps_one_by_one():
         longer = topic.layout.fill(topic.layout.message(), T_NS, [1.0] * (topic.layout.size - 2))
         longer.layout.dim[0].label += ",spare"
         cases[topic] = raws + [serialize_message(longer)]
-        assert list(cdr.stamps_of(topic, raws)) == t  # the numpy path
+        assert list(cdr.stamps_of(topic, *cdr.joined(raws))) == t  # the numpy path
     for topic, raws in cases.items():
-        got = cdr.stamps_of(topic, raws)
+        got = cdr.stamps_of(topic, *cdr.joined(raws))
         assert got.dtype == np.int64
         assert list(got) == [cdr.stamp_of_raw(topic, r) for r in raws], topic.name
-    assert len(cdr.stamps_of(c.CLOCK, [])) == 0
+    assert len(cdr.stamps_of(c.CLOCK, *cdr.joined([]))) == 0
 
 
 def test_writing_many_at_once_writes_the_bag_of_single_writes(tmp_path):
     """write_many (the recorder's: batches merged by stamp, topics in the order given) writes
     byte for byte the bag that write gives called message by message in that order, chunks
-    closed past 1 MiB included (batches that end inside a chunk and span two)."""
+    closed past 1 MiB included (batches that end inside a chunk and span two), with single
+    writes in between and messages of another length within a batch."""
     from stepper_sim.bags.writer import BagWriter
 
     n, rng = 9000, np.random.default_rng(2)
     t = [c.step_to_ns(k) for k in range(n)]
     enc = [cdr.encode_joint_state(x, 0.001 * k) for k, x in enumerate(t)]
+    other = c.joint_state(t[5], 0.5, None)
+    other.name = ["another_joint"]
+    enc[5] = serialize_message(other)  # longer than the rest
     cur = [cdr.CODECS[c.CURRENT_OUTPUT.name].encode(x, rng.standard_normal(10)) for x in t]
     clk = [cdr.encode_clock(x) for x in t]
+    single = range(4001, 4004)  # written one by one in the "many" bag too
     files = []
     for how in ("many", "single"):
         w = BagWriter(tmp_path / how / "bag", c.TOPICS, compress=False)
         if how == "many":
-            edges = [0, 1, 700, 4000, 4001, 8999, n]  # about 1.5 MiB in all
+            edges = [0, 1, 700, 4000, 4001, 4004, 8999, n]  # about 1.5 MiB in all
             for a, b in zip(edges, edges[1:]):
+                if a in single:
+                    for k in range(a, b):
+                        w.write(c.CLOCK.name, t[k - 1], clk[k - 1])
+                        w.write(c.ENCODER.name, t[k], enc[k])
+                        w.write(c.CURRENT_OUTPUT.name, t[k], cur[k])
+                    continue
                 # the clock arrives a step late: merged back into the order of the stamps
+                late = slice(max(0, a - 1), b - 1)
                 w.write_many(
                     [
-                        (c.ENCODER.name, t[a:b], enc[a:b]),
-                        (c.CURRENT_OUTPUT.name, t[a:b], cur[a:b]),
-                        (c.CLOCK.name, t[max(0, a - 1) : b - 1], clk[max(0, a - 1) : b - 1]),
+                        (c.ENCODER.name, t[a:b], *cdr.joined(enc[a:b])),
+                        (c.CURRENT_OUTPUT.name, t[a:b], *cdr.joined(cur[a:b])),
+                        (c.CLOCK.name, t[late], *cdr.joined(clk[late])),
                     ]
                 )
-            w.write_many([(c.CLOCK.name, t[-1:], clk[-1:])])
+            w.write_many([(c.CLOCK.name, t[-1:], *cdr.joined(clk[-1:]))])
         else:
-            for k in range(n):
+            for k in range(n):  # the order of the stamps, and of the batches within a step
                 w.write(c.ENCODER.name, t[k], enc[k])
                 w.write(c.CURRENT_OUTPUT.name, t[k], cur[k])
                 w.write(c.CLOCK.name, t[k], clk[k])

@@ -33,6 +33,26 @@ def test_layout_pack_unpack_and_raw_stamp():
         lay.pack(0, [1.0])
 
 
+def test_inputs_are_matched_by_stamp_not_by_arrival():
+    """A node's StampMatcher completes a step once all its inputs of that stamp came, in
+    whatever order and interleaved with the next step's, and keeps nothing after it."""
+    from stepper_interfaces.node_utils import StampMatcher
+
+    done = []
+    m = StampMatcher(("theta", "omega", "currents"), lambda t, x: done.append((t, dict(x))))
+    put = m.put
+    put("omega", 2, 0.2)
+    put("theta", 1, 1.0)
+    put("theta", 2, 2.0)
+    put("currents", 1, (1.5, -1.5))
+    assert done == [] and set(m.pending) == {1, 2}
+    put("omega", 1, 0.1)
+    assert done == [(1, {"theta": 1.0, "currents": (1.5, -1.5), "omega": 0.1})]
+    put("currents", 2, (2.5, -2.5))
+    assert done[1] == (2, {"omega": 0.2, "theta": 2.0, "currents": (2.5, -2.5)})
+    assert m.pending == {}
+
+
 def test_every_topic_has_a_producer_and_named_elements():
     names = [t.name for t in c.TOPICS]
     assert len(set(names)) == len(names)

@@ -220,6 +220,9 @@ class ArrayCodec:
         self._data = struct.Struct(f"<{layout.size}d")
         self.length = self.offset + self._data.size  # bytes of a message
         self._pack = struct.Struct(f"<{self.offset}s{layout.size}d").pack  # prefix and data
+        # the data sequence length, then (past the alignment) the data: one unpack
+        pad = self.offset - self.count_pos - 4
+        self._counted = struct.Struct(f"<I{pad}x{layout.size}d").unpack_from
 
     def encode(self, t_ns: int, values) -> bytes:
         try:
@@ -239,11 +242,10 @@ class ArrayCodec:
 
     def decode(self, raw) -> tuple[float, ...]:
         """Every element (stamp elements first) of a message with this layout."""
-        if (
-            len(raw) >= self.length
-            and _U32.unpack_from(raw, self.count_pos)[0] == self.layout.size
-        ):
-            return self._data.unpack_from(raw, self.offset)
+        if len(raw) == self.length:
+            x = self._counted(raw, self.count_pos)
+            if x[0] == self.layout.size:
+                return x[1:]
         off = array_data_offset(raw)  # another label length: walk the layout
         return self._data.unpack_from(raw, off)
 
@@ -312,17 +314,23 @@ def stamp_of_raw(topic, raw) -> int:
     return _STAMP_READERS[topic.name](raw)
 
 
-def stamps_of(topic, raws) -> np.ndarray:
-    """The stamps [ns] of many serialized ``topic`` messages (int64): read with numpy when
-    the messages are all of one length (arrays: the graph's own layout), else one by one
-    (:func:`stamp_of_raw`)."""
-    n = len(raws)
+def joined(raws) -> tuple[bytes, np.ndarray]:
+    """Many serialized messages as one: (their CDR bytes one after another, the length of
+    each (int64)), the form :func:`stamps_of` and the bag writer's ``write_many`` take."""
+    return b"".join(raws), np.fromiter(map(len, raws), np.int64, len(raws))
+
+
+def stamps_of(topic, payload: bytes, lengths) -> np.ndarray:
+    """The stamps [ns] (int64) of many serialized ``topic`` messages, given :func:`joined`:
+    read with numpy when the messages are all of one length (arrays: the graph's own
+    layout), else one by one (:func:`stamp_of_raw`)."""
+    n = len(lengths)
     if n == 0:
         return np.zeros(0, np.int64)
     codec = CODECS.get(topic.name)
-    length = len(raws[0]) if codec is None else codec.length
-    if set(map(len, raws)) == {length}:
-        rows = np.frombuffer(b"".join(raws), np.uint8).reshape(n, length)
+    length = int(lengths[0]) if codec is None else codec.length
+    if (lengths == length).all():
+        rows = np.frombuffer(payload, np.uint8).reshape(n, length)
         if codec is None:  # header.stamp or clock: int32 sec, uint32 nanosec at byte 4
             sec = rows[:, 4:8].copy().view("<i4")[:, 0]
             nsec = rows[:, 8:12].copy().view("<u4")[:, 0]
@@ -334,7 +342,9 @@ def stamps_of(topic, raws) -> np.ndarray:
                 sec = None
         if sec is not None:
             return sec.astype(np.int64) * 1_000_000_000 + nsec.astype(np.int64)
-    return np.fromiter(map(_STAMP_READERS[topic.name], raws), np.int64, n)
+    read, ends = _STAMP_READERS[topic.name], np.cumsum(lengths).tolist()
+    starts = [0] + ends[:-1]
+    return np.fromiter((read(payload[a:b]) for a, b in zip(starts, ends)), np.int64, n)
 
 
 def _codecs():

@@ -25,19 +25,26 @@ from .params import ParameterError, ParamSpec, declare
 
 class StampMatcher:
     """Collects the inputs of one node by stamp and calls ``on_complete(t_ns, inputs)``
-    once every named input stamped ``t_ns`` has arrived (never by arrival order)."""
+    once every named input stamped ``t_ns`` has arrived (never by arrival order).
+
+    ``put(name, t_ns, value)`` takes one input (a closure: it runs for every message)."""
 
     def __init__(self, names, on_complete):
         self.names = tuple(names)
         self.pending: dict[int, dict] = {}
         self.on_complete = on_complete
+        pending, n, get = self.pending, len(self.names), self.pending.get
 
-    def put(self, name, t_ns, value):
-        slot = self.pending.setdefault(t_ns, {})
-        slot[name] = value
-        if len(slot) == len(self.names):
-            del self.pending[t_ns]
-            self.on_complete(t_ns, slot)
+        def put(name, t_ns, value):
+            slot = get(t_ns)
+            if slot is None:
+                slot = pending[t_ns] = {}
+            slot[name] = value
+            if len(slot) == n:
+                del pending[t_ns]
+                on_complete(t_ns, slot)
+
+        self.put = put
 
 
 class Finishable:
@@ -258,12 +265,14 @@ def subscribe_raw(node, topic, callback, gate: StartupGate | None = None):
     if gate is not None:
         inner = callback
 
-        def callback(raw):
+        def callback(raw):  # the first message only: then the callback itself runs
             if gate.first_input is None:
                 gate.first_input = time.monotonic()
+            sub.callback = inner
             inner(raw)
 
-    return node.create_subscription(topic.msg_class, topic.name, callback, qos(), raw=True)
+    sub = node.create_subscription(topic.msg_class, topic.name, callback, qos(), raw=True)
+    return sub
 
 
 DRAIN_S = 0.05

@@ -43,16 +43,15 @@ def message_records(buf):
 
 
 @njit(cache=True)
-def put_messages(head, lengths, payload, out, at):
+def put_messages(head, lengths, src, payload, out, at):
     """Message records into ``out`` (uint8) from byte ``at`` on, one after another: record i
-    is its header ``head[i]`` (a :data:`MESSAGE_HEADER` as bytes) and its ``lengths[i]``
-    bytes of ``payload``, the CDR bytes of every message one after another. Returns the
-    offset past the last record."""
-    w, p = head.shape[1], 0
+    is its header ``head[i]`` (a :data:`MESSAGE_HEADER` as bytes) and the ``lengths[i]``
+    bytes of ``payload`` from ``src[i]`` on (its CDR bytes). Returns the offset past the
+    last record."""
+    w = head.shape[1]
     for i in range(len(lengths)):
-        n = lengths[i]
+        n, p = lengths[i], src[i]
         out[at : at + w] = head[i]
         out[at + w : at + w + n] = payload[p : p + n]
         at += w + n
-        p += n
     return at

@@ -12,7 +12,6 @@ without a bag never needs).
 
 from __future__ import annotations
 
-import itertools
 import struct
 from collections import deque
 from io import BytesIO
@@ -188,8 +187,10 @@ class BagWriter:
             and hasattr(st, "channel_stats")
             and hasattr(self.writer, "min_timestamp")
         )
-        # the messages of the open chunk: channel ids, stamps [ns], CDR bytes
-        self._cids, self._stamps, self._raws, self._size = [], [], [], 0
+        # the messages of the open chunk: segments of (channel ids, stamps [ns], lengths,
+        # offsets in the payload, payload: their CDR bytes), in the order written, and the
+        # single writes not yet in a segment (channel ids, stamps, CDR bytes); its size
+        self._segments, self._loose, self._size = [], ([], [], []), 0
         self._put_messages = None  # put_messages compiled for the chunk's arrays
         if self._fast:
             self._cid = {name: conn.id for name, conn in self.connections.items()}
@@ -202,8 +203,11 @@ class BagWriter:
     def counts(self) -> dict[str, int]:
         """Messages written so far, by topic."""
         counts = dict(self._counts)
-        for cid in self._cids:
+        for cid in self._loose[0]:
             counts[self._name[cid]] += 1
+        for seg in self._segments:
+            for cid, m in zip(*np.unique(seg[0], return_counts=True)):
+                counts[self._name[int(cid)]] += int(m)
         return counts
 
     def write(self, topic_name: str, t_ns: int, raw: bytes):
@@ -214,69 +218,92 @@ class BagWriter:
             self._counts[topic_name] += 1
             self.writer.write(self.connections[topic_name], t_ns, raw)
             return
-        self._cids.append(self._cid[topic_name])
-        self._stamps.append(t_ns)
-        self._raws.append(raw)
+        cids, stamps, raws = self._loose
+        cids.append(self._cid[topic_name])
+        stamps.append(t_ns)
+        raws.append(raw)
         self._size += _HEAD + len(raw)
         if self._size > 2**20:
             self._flush()
 
     def write_many(self, batches):
         """Messages of several topics at once: ``batches`` of (topic name, stamps [ns],
-        CDR bytes), each in the order it came, written merged in the order of their stamps
+        CDR bytes, lengths), the messages of each in the order they came, given
+        :func:`~stepper_interfaces.cdr.joined`; written merged in the order of their stamps
         (equal stamps: in the order of the batches). The same bag as :meth:`write` called
-        for each message in that order, at a fraction of its cost per message (the
-        recorder's hot path)."""
-        lens = [len(rs) for _, _, rs in batches]
-        if not sum(lens):
+        for each message in that order, with no Python per message (the recorder's hot
+        path)."""
+        counts = [len(b[3]) for b in batches]
+        n = sum(counts)
+        if not n:
             return
-        t = np.concatenate([np.asarray(t, dtype=np.int64) for _, t, _ in batches])
-        order = np.lexsort((np.repeat(np.arange(len(batches)), lens), t))
-        every = list(itertools.chain.from_iterable(rs for _, _, rs in batches))
-        raws = [every[i] for i in order.tolist()]
-        t = t[order].tolist()
+        t = np.concatenate([np.asarray(b[1], dtype=np.int64) for b in batches])
+        order = np.lexsort((np.repeat(np.arange(len(batches)), counts), t))
+        lengths = np.concatenate([np.asarray(b[3], dtype=np.int64) for b in batches])
+        src = (np.cumsum(lengths) - lengths)[order]
+        lengths, t = lengths[order], t[order].astype(np.uint64)
+        payload = np.frombuffer(b"".join(b[2] for b in batches), np.uint8)
         if not self._fast:
-            names = np.repeat(np.array([name for name, _, _ in batches], dtype=object), lens)
-            for name, t_ns, raw in zip(names[order], t, raws):
-                self.write(name, t_ns, raw)
+            names = np.repeat(np.array([b[0] for b in batches], dtype=object), counts)[order]
+            for name, t_ns, a, m in zip(names, t.tolist(), src.tolist(), lengths.tolist()):
+                self.write(name, t_ns, payload[a : a + m].tobytes())
             return
-        cids = np.repeat([self._cid[name] for name, _, _ in batches], lens)[order].tolist()
-        cum = np.cumsum(_HEAD + np.fromiter(map(len, raws), np.int64, len(raws)))
+        self._seal()
+        cids = np.repeat(np.array([self._cid[b[0]] for b in batches], np.uint16), counts)[order]
+        cum = np.cumsum(_HEAD + lengths)
         start = 0
-        while start < len(raws):
+        while start < n:
             # the message past which the open chunk holds more than 1 MiB closes it
             sizes = self._size + cum[start:] - (cum[start - 1] if start else 0)
             past = int(np.searchsorted(sizes, 2**20, side="right"))
-            end = min(len(raws), start + past + 1)
-            self._cids += cids[start:end]
-            self._stamps += t[start:end]
-            self._raws += raws[start:end]
+            end = min(n, start + past + 1)
+            part = slice(start, end)
+            self._segments.append((cids[part], t[part], lengths[part], src[part], payload))
             self._size = int(sizes[end - start - 1])
             if past < len(sizes):
                 self._flush()
             start = end
 
+    def _seal(self):
+        """The single writes (:meth:`write`) not yet in a segment of the chunk, as one."""
+        cids, stamps, raws = self._loose
+        if raws:
+            payload, lengths = cdr.joined(raws)
+            self._segments.append(
+                (
+                    np.array(cids, np.uint16),
+                    np.array(stamps, np.uint64),
+                    lengths,
+                    np.cumsum(lengths) - lengths,
+                    np.frombuffer(payload, np.uint8),
+                )
+            )
+            self._loose = ([], [], [])
+
     def _flush(self):
-        """Close the open chunk of :meth:`write`: its message records in the order written
+        """Close the open chunk: its message records in the order written
         (:func:`~stepper_sim.bags.records.put_messages`), its message indexes by channel in
         the order of their first message (rosbags' close_chunk)."""
-        raws, n = self._raws, len(self._raws)
-        if not n:
+        self._seal()
+        segments = self._segments
+        if not segments:
             return
-        lengths = np.fromiter(map(len, raws), np.int64, n)
-        t = np.array(self._stamps, dtype=np.uint64)
-        channel = np.array(self._cids, dtype=np.uint16)
-        self._cids, self._stamps, self._raws = [], [], []
+        self._segments = []
+        channel, t, lengths = (np.concatenate([seg[i] for seg in segments]) for i in range(3))
         head = _message_headers(lengths, channel, t)
-        payload = np.frombuffer(b"".join(raws), np.uint8)
         at = len(self._prefix)
-        data = np.empty(at + _HEAD * n + len(payload), np.uint8)
+        data = np.empty(at + _HEAD * len(t) + int(lengths.sum()), np.uint8)
         data[:at] = np.frombuffer(self._prefix, np.uint8)
         if self._put_messages is None:
             from stepper_control.jit import bind
 
-            self._put_messages = bind(put_messages, head, lengths, payload, data, at)
-        self._put_messages(head, lengths, payload, data, at)
+            seg = segments[0]
+            self._put_messages = bind(put_messages, head, seg[2], seg[3], seg[4], data, at)
+        pos, i = at, 0
+        for _, _, seg_lengths, src, payload in segments:
+            m = len(seg_lengths)
+            pos = self._put_messages(head[i : i + m], seg_lengths, src, payload, data, pos)
+            i += m
         offsets = (at + np.cumsum(_HEAD + lengths) - (_HEAD + lengths)).astype(np.uint64)
         uniq, first = np.unique(channel, return_index=True)
         index = {}

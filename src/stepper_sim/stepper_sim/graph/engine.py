@@ -340,8 +340,8 @@ def build_ahead():
     entries.append((message_records, (np.frombuffer(bytes(16), np.uint8),)))  # read-only
     head = np.zeros(1, MESSAGE_HEADER).view(np.uint8).reshape(1, -1)
     payload = np.frombuffer(bytes(1), np.uint8)  # read-only, as joined CDR bytes are
-    lengths, out = np.ones(1, np.int64), np.zeros(64, np.uint8)
-    entries.append((put_messages, (head, lengths, payload, out, 0)))
+    lengths, src, out = np.ones(1, np.int64), np.zeros(1, np.int64), np.zeros(64, np.uint8)
+    entries.append((put_messages, (head, lengths, src, payload, out, 0)))
     return aot_build(entries)
 
 

@@ -545,10 +545,12 @@ class SensorNoise:
         self.std = std_A
         self._rng = np.random.default_rng(seed)
         self._buf = np.empty((0, 2))
+        self._pairs = []  # the rows of _buf as Python floats, for next()
         self._i = 0
 
     def _refill(self):
         self._buf = self._rng.standard_normal((self.BLOCK, 2)) * self.std
+        self._pairs = self._buf.tolist()
         self._i = 0
 
     def rows(self, n: int) -> np.ndarray:
@@ -564,15 +566,14 @@ class SensorNoise:
             filled += m
         return rows
 
-    def next(self) -> tuple[float, float]:
-        """The next sample (a, b)."""
+    def next(self) -> list[float]:
+        """The next sample [a, b]."""
         if self.std == 0.0:
-            return 0.0, 0.0
-        if self._i >= len(self._buf):
+            return [0.0, 0.0]
+        if self._i >= len(self._pairs):
             self._refill()
-        n = self._buf[self._i]
         self._i += 1
-        return float(n[0]), float(n[1])
+        return self._pairs[self._i - 1]
 
 
 class MotorPlant:

@@ -16,7 +16,7 @@ import json
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.cdr import stamps_of
+from stepper_interfaces.cdr import joined, stamps_of
 from stepper_interfaces.node_utils import DRAIN_S, Finishable, main_for, subscribe_inboxes
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.writer import BagWriter
@@ -94,21 +94,22 @@ class BagRecorderNode(Finishable, Node):
         for topic in self.topics:
             box = self.inbox[topic.name]
             if box:
-                raws = box[:]
-                box.clear()
-                t = stamps_of(topic, raws)
+                payload, lengths = joined(box)
+                t = stamps_of(topic, payload, lengths)
                 if self.stop_ns is not None and t.max() > self.stop_cut:
                     keep = t <= self.stop_cut
-                    t, raws = t[keep], [r for r, k in zip(raws, keep) if k]
+                    t = t[keep]
+                    payload, lengths = joined([r for r, k in zip(box, keep) if k])
+                box.clear()
                 if len(t):
-                    batches.append((topic.name, t, raws))
+                    batches.append((topic.name, t, payload, lengths))
         if self.done or not batches:
             return
         self.bag.write_many(batches)
-        for name, t, _ in batches:
+        for name, t, _, _ in batches:
             if name in self.last:
                 self.last[name] = max(self.last[name], int(t.max()))
-        t_ns = max(int(t.max()) for _, t, _ in batches)
+        t_ns = max(int(b[1].max()) for b in batches)
         if t_ns >= self.next_progress:
             self.sim_t = t_ns * 1e-9
             self.on_progress(self.sim_t)

@@ -63,7 +63,10 @@ class MotorPlantNode(Finishable, Node):
         self.recorder_grace = p["recorder_grace_s"]
         # whether the consumers were ready before any recorder came, and when one came
         self.checked, self.recorder_late = False, None
-        self.publish = {name: raw_publish(pub) for name, (pub, _) in self.pubs.items()}
+        # the loop's inputs first, so the controllers start while the rest goes out
+        order = (c.ENCODER, c.PHASE_CURRENTS, c.CLOCK, c.TRUE_STATE)
+        self.outputs = tuple(raw_publish(self.pubs[t.name][0]) for t in order)
+        self.t_ns = None  # the stamp of the step published last [ns]
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
         self.true = cdr.CODECS[c.TRUE_STATE.name]
@@ -122,20 +125,19 @@ class MotorPlantNode(Finishable, Node):
 
     def publish_step(self, sample=None):
         """Publish step k: ``sample`` from :meth:`MotorPlant.step_measured`, or measured here."""
-        t_ns = c.step_to_ns(self.plant.k)
+        self.t_ns = t_ns = c.step_to_ns(self.plant.k)
         if sample is None:
             sample = self.plant.measure() + self.plant.true_state()
-        pub = self.publish
-        # the loop's inputs first, so the controllers start while the rest goes out
-        pub[c.ENCODER.name](self.encoder(t_ns, sample[0]))
-        pub[c.PHASE_CURRENTS.name](self.currents.encode(t_ns, sample[1:3]))
-        pub[c.CLOCK.name](cdr.encode_clock(t_ns))
-        pub[c.TRUE_STATE.name](self.true.encode(t_ns, sample[3:]))
+        encoder, currents, clock, true = self.outputs
+        encoder(self.encoder(t_ns, sample[0]))
+        currents(self.currents.encode(t_ns, sample[1:3]))
+        clock(cdr.encode_clock(t_ns))
+        true(self.true.encode(t_ns, sample[3:]))
         self.waiting_since = time.monotonic()
 
     def on_voltages(self, raw):
         data = self.voltages.decode(raw)
-        if self.done or c.ns_to_step(c.Layout.stamp_ns(data)) != self.plant.k:
+        if self.done or c.Layout.stamp_ns(data) != self.t_ns:  # not this step's
             return
         if self.last_step is not None and self.plant.k >= self.last_step:
             self.finish()
