@@ -61,6 +61,10 @@ def test_every_topic_has_a_producer_and_named_elements():
         if t.type == c.ARRAY:
             assert t.layout is not None and t.layout.fields[:2] == c.STAMP_FIELDS
     assert c.TRUE_STATE.consumers == ()  # no controller may read the true state
+    # the plant publishes each of its per-step topics once, the controllers' inputs first
+    order = c.PLANT_PUBLISH_ORDER
+    assert sorted(t.name for t in order) == sorted(t.name for t in c.topics_of(c.PLANT))
+    assert all(t.consumers for t in order[:2]) and not any(t.consumers for t in order[2:])
 
 
 def test_shipped_parameter_files_are_valid():

@@ -233,6 +233,11 @@ TOPICS = (
 )
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 
+PLANT_PUBLISH_ORDER = (ENCODER, PHASE_CURRENTS, CLOCK, TRUE_STATE)
+"""The plant's per-step topics in the order it publishes them at each step: the loop's
+inputs first, so that the controllers start while the rest goes out (the bare ring of
+``stepper bench --floor`` publishes in this order too)."""
+
 
 def topics_of(producer: str, per_step_only: bool = True) -> tuple[Topic, ...]:
     """The topics ``producer`` publishes (by default only those of every step)."""

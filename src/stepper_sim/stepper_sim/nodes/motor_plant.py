@@ -63,9 +63,7 @@ class MotorPlantNode(Finishable, Node):
         self.recorder_grace = p["recorder_grace_s"]
         # whether the consumers were ready before any recorder came, and when one came
         self.checked, self.recorder_late = False, None
-        # the loop's inputs first, so the controllers start while the rest goes out
-        order = (c.ENCODER, c.PHASE_CURRENTS, c.CLOCK, c.TRUE_STATE)
-        self.outputs = tuple(raw_publish(self.pubs[t.name][0]) for t in order)
+        self.outputs = tuple(raw_publish(self.pubs[t.name][0]) for t in c.PLANT_PUBLISH_ORDER)
         self.t_ns = None  # the stamp of the step published last [ns]
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]

@@ -66,6 +66,8 @@ def _ring_node(name: str, steps: int, marks: dict):
             else:
                 inputs = [t for t in per_step if name in t.consumers]
                 outputs = [t for t in per_step if t.producer == name]
+                if name == c.PLANT:  # in the plant node's order: the loop's inputs first
+                    outputs = list(c.PLANT_PUBLISH_ORDER)
             pubs = make_publishers(self, outputs)
             self.gate = StartupGate(self, pubs, 60.0)
             self.out = [(raw_publish(p), payload[n]) for n, (p, _) in pubs.items()]
