@@ -32,7 +32,6 @@ class StampMatcher:
     def __init__(self, names, on_complete):
         self.names = tuple(names)
         self.pending: dict[int, dict] = {}
-        self.on_complete = on_complete
         pending, n, get = self.pending, len(self.names), self.pending.get
 
         def put(name, t_ns, value):
