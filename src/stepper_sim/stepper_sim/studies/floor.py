@@ -19,6 +19,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -124,6 +125,7 @@ def _ring_node(name: str, steps: int, marks: dict):
 
 def _spin(nodes):
     import rclpy
+    from rclpy.duration import Duration
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
 
@@ -136,9 +138,68 @@ def _spin(nodes):
     try:
         while not all(n.done for n in nodes) and rclpy.ok():
             spin_until(ex, finished)
+        for n in nodes:  # as the plant node does: nothing lost for a recorder that lags
+            for pub in n.publishers:
+                pub.wait_for_all_acked(Duration(seconds=10.0))
     finally:
         for n in nodes:
             n.destroy_node()
+
+
+def _run_ring_processes(steps: int, env: dict, cpu_placement: str) -> dict:
+    """The ring's five processes, started as the graph's nodes are: forked from this one
+    where it may fork (:func:`~stepper_sim.graph.forked.can_fork`), else new interpreters
+    (forked, the graph's loop ran 1.6-1.8 times faster than in new interpreters: a floor
+    started the other way is no floor). Returns the marks they print."""
+    import tempfile
+
+    from ..graph.forked import ForkedNode, can_fork, preload
+    from ..graph.launcher import place
+
+    nodes = (c.RECORDER, *c.CONTROL_NODES, c.PLANT)
+    fork = can_fork()
+    if fork:
+        preload(())
+    marks, procs = {}, []
+    with tempfile.TemporaryDirectory(prefix="stepper-ring-") as logs:
+        try:
+            for node in nodes:
+                if fork:
+                    argv = [f"ring_{node}", node, str(steps)]
+                    proc = ForkedNode(node, _main, argv, env, Path(logs) / f"{node}.log", True)
+                else:
+                    proc = subprocess.Popen(
+                        [sys.executable, "-m", __name__, node, str(steps)],
+                        env=env,
+                        stdout=subprocess.PIPE,
+                        text=True,
+                    )
+                place(proc.pid, node, cpu_placement)
+                procs.append(proc)
+            # until all have ended: one that fails (or a ring that stalls) ends the ring
+            limit = time.monotonic() + 60.0 + 0.01 * steps
+            while any(proc.poll() is None for proc in procs):
+                for node, proc in zip(nodes, procs):
+                    if proc.poll():
+                        log = Path(logs) / f"{node}.log"
+                        tail = log.read_text()[-2000:] if log.exists() else ""
+                        raise RuntimeError(f"ring node {node}: exit status {proc.poll()}\n{tail}")
+                if time.monotonic() > limit:
+                    alive = [n for n, proc in zip(nodes, procs) if proc.poll() is None]
+                    raise RuntimeError(f"ring of {steps} steps: {', '.join(alive)} still running")
+                time.sleep(0.05)
+            for proc in procs:
+                for line in proc.stdout.read().split():
+                    key, _, value = line.partition("=")
+                    marks[key] = float(value)
+        finally:
+            for proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+                if proc.stdout is not None:
+                    proc.stdout.close()
+    return marks
 
 
 def run_ring(
@@ -148,36 +209,14 @@ def run_ring(
     seconds from the start (of the processes, or of the nodes here) to step 0 and to the
     recorder's last message. Its processes are placed on CPUs as the graph's are
     (:func:`~stepper_sim.graph.launcher.placement`)."""
-    from ..graph.launcher import DomainLease, place, ros_env
+    from ..graph.launcher import DomainLease, ros_env
 
     lease = DomainLease()
     env = ros_env(lease.domain_id, localhost_only)
     t0 = time.time()
     try:
         if mode == "processes":
-            procs = [
-                subprocess.Popen(
-                    [sys.executable, "-m", __name__, node, str(steps)],
-                    env=env,
-                    stdout=subprocess.PIPE,
-                    text=True,
-                )
-                for node in (c.RECORDER, *c.CONTROL_NODES, c.PLANT)
-            ]
-            for node, proc in zip((c.RECORDER, *c.CONTROL_NODES, c.PLANT), procs):
-                place(proc.pid, node, cpu_placement)
-            marks = {}
-            try:
-                for p in procs:
-                    out, _ = p.communicate(timeout=3600)
-                    for line in out.split():
-                        key, _, value = line.partition("=")
-                        marks[key] = float(value)
-            finally:
-                for p in procs:
-                    if p.poll() is None:
-                        p.kill()
-                        p.wait()
+            marks = _run_ring_processes(steps, env, cpu_placement)
         else:
             import rclpy
 
