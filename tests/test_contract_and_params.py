@@ -384,6 +384,57 @@ def _gate_wait(first_input_ago_s, started_ago_s=10.0, settle_s=0.4):
     return time.monotonic() - now
 
 
+class _RecorderGraph(_Graph):
+    """The same graph with a bag recorder whose subscriptions are visible on ``recorded``
+    only (discovered one by one, or a recorder of a few topics), and matched."""
+
+    def __init__(self, recorded):
+        self.recorded = recorded
+
+    class _Pub:
+        def __init__(self, count):
+            self.count = count
+
+        def get_subscription_count(self):
+            return self.count
+
+    class _RecSub:
+        node_name = "bag_recorder"
+
+    def get_node_names(self):
+        return ["consumer", "me", "bag_recorder"]
+
+    def get_subscriber_names_and_types_by_node(self, node, namespace):
+        assert (node, namespace) == ("bag_recorder", "/")
+        return [(t, ["std_msgs/msg/Float64MultiArray"]) for t in self.recorded]
+
+    def get_subscriptions_info_by_topic(self, topic):
+        return [self._Sub()] + ([self._RecSub()] if topic in self.recorded else [])
+
+
+def test_a_recorder_is_expected_on_every_topic_until_its_subscriptions_settle():
+    """A node that just saw the recorder, with its subscription to another topic visible
+    but not yet to this node's, waits for it (a first message sent now is lost for the
+    bag: seen in a bare-ring run); a recorder seen longer ago records the topics it
+    subscribes to, and one seen on this topic is waited for and then done with."""
+    from stepper_interfaces.node_utils import RECORDER_TOPICS_S, StartupGate
+
+    def pending(recorded, seen_ago_s):
+        g = _RecorderGraph(recorded)
+        matched = 1 + ("/out" in recorded)
+        gate = StartupGate(g, {"/out": (g._Pub(matched), ("consumer",))}, timeout_s=30.0)
+        if seen_ago_s is not None:
+            gate.recorder_seen = time.monotonic() - seen_ago_s
+        return gate.pending()
+
+    (reason,) = pending(["/clock"], seen_ago_s=None)
+    assert "expecting bag_recorder, consumer; not yet: bag_recorder" in reason
+    assert len(pending(["/clock"], seen_ago_s=0.5 * RECORDER_TOPICS_S)) == 1
+    assert pending(["/clock"], seen_ago_s=2.0 * RECORDER_TOPICS_S) == []
+    assert pending(["/clock", "/out"], seen_ago_s=None) == []
+    assert pending(["/clock", "/out"], seen_ago_s=2.0 * RECORDER_TOPICS_S) == []
+
+
 def test_without_a_recorder_the_first_message_waits_the_settle_time_from_the_first_input():
     """A node started long ago whose first input just came (a recorder may have joined since
     its start, as the plant found for step 0) gives DDS the settle time from that input; one

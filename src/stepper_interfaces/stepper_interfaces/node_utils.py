@@ -95,33 +95,18 @@ def recorded_topics(node) -> set[str] | None:
     return {name for name, _ in subs} or None
 
 
-def not_ready(
-    node,
-    pub,
-    topic_name: str,
-    consumers=(),
-    recorder: bool | None = None,
-    recorded: set[str] | None = None,
-) -> str | None:
+def not_ready(node, pub, topic_name: str, need=()) -> str | None:
     """Why ``pub`` may not publish its first message on ``topic_name`` yet, or None.
 
-    Ready once every node named in ``consumers``, and the bag recorder if one is in the
-    graph (or if ``recorder`` says so) and records this topic (``recorded``: its topics,
-    if the caller looked them up), subscribe to the topic, and ``pub`` has matched every
-    subscription the graph knows. Subscribers are told apart by node name, not counted: a
-    count is reached as well by the recorder alone, and a first message sent before a
-    consumer matched is lost for it (volatile durability), which stalled the lockstep
-    graph at step 0.
+    Ready once every node named in ``need`` (its consumers, and the bag recorder where it
+    is expected: :meth:`StartupGate.pending`) subscribes to the topic, and ``pub`` has
+    matched every subscription the graph knows. Subscribers are told apart by node name,
+    not counted: a count is reached as well by the recorder alone, and a first message
+    sent before a consumer matched is lost for it (volatile durability), which stalled the
+    lockstep graph at step 0.
     """
     infos = node.get_subscriptions_info_by_topic(topic_name)
-    if recorder is None:
-        recorder = recorder_present(node)
-    if recorder and recorded is None:
-        recorded = recorded_topics(node)
-    need = set(consumers)
-    if recorder and (recorded is None or topic_name in recorded):
-        need.add(RECORDER)  # a recorder whose topics are not visible yet: wait for them
-    missing = sorted(need - {i.node_name for i in infos})
+    missing = sorted(set(need) - {i.node_name for i in infos})
     matched = pub.get_subscription_count()
     if not missing and matched >= len(infos):
         return None
@@ -158,7 +143,11 @@ class StartupGate:
 
     def pending(self, recorder: bool | None = None) -> list[str]:
         """What is still missing (empty: ready); ``recorder``: whether a recorder is in the
-        graph, if the caller looked already (one look for every topic)."""
+        graph, if the caller looked already (one look for every topic).
+
+        A recorder in the graph is expected on every topic until :data:`RECORDER_TOPICS_S`
+        after this node first saw it, then on the topics it is seen to subscribe to (it may
+        record a few only)."""
         if recorder is None:
             recorder = recorder_present(self.node)
         recorded = recorded_topics(self.node) if recorder else None
@@ -166,10 +155,12 @@ class StartupGate:
             self.recorder_seen = time.monotonic()
         if recorded is not None and time.monotonic() - self.recorder_seen < RECORDER_TOPICS_S:
             recorded = None  # its subscriptions are discovered one by one: expect all for now
-        reasons = [
-            not_ready(self.node, pub, name, consumers, recorder, recorded)
-            for name, (pub, consumers) in self.pubs.items()
-        ]
+        reasons = []
+        for name, (pub, consumers) in self.pubs.items():
+            need = set(consumers)
+            if recorder and (recorded is None or name in recorded):
+                need.add(RECORDER)
+            reasons.append(not_ready(self.node, pub, name, need))
         return [r for r in reasons if r]
 
     def log(self, reasons, extra: str = ""):
