@@ -217,7 +217,9 @@ def test_sigterm_and_sighup_stop_every_child_and_close_the_bag(tmp_path, mode, s
         if len(cpus) >= 2:  # --cpu-placement split: the loop on one CPU, the recorder apart
             for pid, cmd in children.items():
                 want = cpus[1] if cmd.startswith("bag_recorder") else cpus[0]
-                assert os.sched_getaffinity(pid) == {want}, cmd
+                for tid in os.listdir(f"/proc/{pid}/task"):  # DDS's threads as well
+                    assert os.sched_getaffinity(int(tid)) == {want}, cmd
+                    assert os.sched_getscheduler(int(tid)) == os.SCHED_BATCH, cmd
     run.proc.send_signal(sig)
     rc, out, err = run.wait(timeout=30)
     assert rc == 128 + sig, err

@@ -93,8 +93,8 @@ class DomainLease:
 
 PLACEMENTS = ("split", "none")
 """CPU placement of processes mode: ``split`` puts the four nodes of the loop on one CPU and
-the recorder on another (when this process may use two or more); ``none`` leaves it to
-the OS."""
+the recorder on another, all under ``SCHED_BATCH`` (when this process may use two or more
+CPUs: :func:`place`); ``none`` leaves it to the OS."""
 
 
 def placement(node: str, how: str = "split") -> set[int] | None:
@@ -111,11 +111,26 @@ def placement(node: str, how: str = "split") -> set[int] | None:
 
 
 def place(pid: int, node: str, how: str = "split"):
-    """Pin process ``pid`` of ``node`` by :func:`placement` (nothing if it is gone)."""
+    """Place process ``pid`` of ``node`` by :func:`placement`: pinned, and under ``SCHED_BATCH``
+    (every thread it has so far; the ones it starts later inherit both). Nothing if it is
+    gone.
+
+    Under ``SCHED_BATCH`` a node that wakes another on its CPU is not preempted by it: the
+    plant publishes its four messages, and a controller its output, before the consumer
+    runs. Under the default policy each publish handed the CPU over at once, in the middle
+    of the step, and back.
+    """
     cpus = placement(node, how)
-    if cpus is not None:
+    if cpus is None:
+        return
+    try:
+        threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        threads = [pid]
+    for tid in threads:
         try:
-            os.sched_setaffinity(pid, cpus)
+            os.sched_setaffinity(tid, cpus)
+            os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
         except (OSError, AttributeError):
             pass
 
