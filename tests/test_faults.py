@@ -261,6 +261,24 @@ def test_a_forked_node_reports_its_exit_status_output_and_signals(tmp_path):
     t.join()
 
 
+def test_nodes_started_as_new_interpreters_share_one_address_layout_under_split():
+    """placed_command: under split a node process that is not forked runs by setarch -R
+    (ADDR_NO_RANDOMIZE in its personality), laid out as every other; under none, as the
+    OS starts it."""
+    from stepper_sim.graph.launcher import placed_command
+
+    probe = [sys.executable, "-c", "print(open('/proc/self/personality').read())"]
+
+    def personality(how):
+        out = subprocess.run(placed_command(probe, how), capture_output=True, text=True)
+        return int(out.stdout, 16)
+
+    no_randomize = 0x0040000
+    assert personality("split") & no_randomize
+    assert not personality("none") & no_randomize
+    assert placed_command(probe, "none") == probe
+
+
 def motor_with(tmp_path, **values):
     import yaml
 

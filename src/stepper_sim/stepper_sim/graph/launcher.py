@@ -146,6 +146,21 @@ def ros_env(domain_id: int, localhost_only: bool = True) -> dict:
     return env
 
 
+def placed_command(cmd: list[str], how: str = "split") -> list[str]:
+    """The command line that starts a node process (not forked) under placement ``how``:
+    under ``split``, run by ``setarch -R`` (util-linux), so that the address layout of every
+    node is the same, not randomized, as forked nodes share the launcher's.
+
+    Nodes started as new interpreters, each laid out at random, ran the loop 1.6 times
+    slower than forked ones (the graph's, for 4 s: 5.0-5.1 s against 2.9-3.1 s); with the
+    same layout, 3.2-3.3 s. The likely cause is the branch predictor, which is indexed by
+    virtual address: processes that take turns on one CPU keep its training only where
+    their code is at the same addresses.
+    """
+    setarch = shutil.which("setarch") if how == "split" else None
+    return [setarch, "-R", *cmd] if setarch else list(cmd)
+
+
 @dataclass
 class Child:
     """A node process of a run, with its log file."""
@@ -395,7 +410,7 @@ def _run_processes(
             else:
                 with open(log, "w") as logf:
                     proc = subprocess.Popen(
-                        node_command(node) + args,
+                        placed_command(node_command(node) + args, cpu_placement),
                         env=env,
                         stdin=subprocess.DEVNULL,
                         stderr=logf,

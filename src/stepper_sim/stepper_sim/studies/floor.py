@@ -149,12 +149,12 @@ def _spin(nodes):
 def _run_ring_processes(steps: int, env: dict, cpu_placement: str) -> dict:
     """The ring's five processes, started as the graph's nodes are: forked from this one
     where it may fork (:func:`~stepper_sim.graph.forked.can_fork`), else new interpreters
-    (forked, the graph's loop ran 1.6-1.8 times faster than in new interpreters: a floor
-    started the other way is no floor). Returns the marks they print."""
+    (:func:`~stepper_sim.graph.launcher.placed_command`): a floor started another way than
+    the graph is no floor. Returns the marks they print."""
     import tempfile
 
     from ..graph.forked import ForkedNode, can_fork, preload
-    from ..graph.launcher import place
+    from ..graph.launcher import place, placed_command
 
     nodes = (c.RECORDER, *c.CONTROL_NODES, c.PLANT)
     fork = can_fork()
@@ -168,8 +168,9 @@ def _run_ring_processes(steps: int, env: dict, cpu_placement: str) -> dict:
                     argv = [f"ring_{node}", node, str(steps)]
                     proc = ForkedNode(node, _main, argv, env, Path(logs) / f"{node}.log", True)
                 else:
+                    cmd = [sys.executable, "-m", __name__, node, str(steps)]
                     proc = subprocess.Popen(
-                        [sys.executable, "-m", __name__, node, str(steps)],
+                        placed_command(cmd, cpu_placement),
                         env=env,
                         stdout=subprocess.PIPE,
                         text=True,
