@@ -217,8 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_placement(
         r,
         "processes mode: 'split' runs the four nodes of the loop on one CPU and the recorder "
-        "on another, all under SCHED_BATCH (about half the wall time on a 2-core VM), "
-        "'none' leaves it to the OS",
+        "on another, all under SCHED_BATCH and at one address layout (about half the wall "
+        "time on a 2-core VM), 'none' leaves it to the OS",
     )
     r.set_defaults(func=commands.run)
     an = sub.add_parser(

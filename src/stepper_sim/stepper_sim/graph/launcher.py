@@ -94,7 +94,8 @@ class DomainLease:
 PLACEMENTS = ("split", "none")
 """CPU placement of processes mode: ``split`` puts the four nodes of the loop on one CPU and
 the recorder on another, all under ``SCHED_BATCH`` (when this process may use two or more
-CPUs: :func:`place`); ``none`` leaves it to the OS."""
+CPUs: :func:`place`), and starts the node processes it does not fork at one address layout
+(:func:`placed_command`); ``none`` leaves it to the OS."""
 
 
 def placement(node: str, how: str = "split") -> set[int] | None:
