@@ -124,16 +124,21 @@ def place(pid: int, node: str, how: str = "split"):
     cpus = placement(node, how)
     if cpus is None:
         return
-    try:
-        threads = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
-    except OSError:
-        threads = [pid]
-    for tid in threads:
+    placed = set()
+    while True:  # again until no new thread: one started between the two calls has only one
         try:
-            os.sched_setaffinity(tid, cpus)
-            os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
-        except (OSError, AttributeError):
-            pass
+            threads = {int(t) for t in os.listdir(f"/proc/{pid}/task")} - placed
+        except OSError:  # gone
+            return
+        if not threads:
+            return
+        for tid in threads:
+            try:
+                os.sched_setaffinity(tid, cpus)
+                os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
+            except (OSError, AttributeError):
+                pass
+        placed |= threads
 
 
 def ros_env(domain_id: int, localhost_only: bool = True) -> dict:
