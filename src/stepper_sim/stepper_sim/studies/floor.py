@@ -164,17 +164,20 @@ def _run_ring_processes(steps: int, env: dict, cpu_placement: str) -> dict:
     with tempfile.TemporaryDirectory(prefix="stepper-ring-") as logs:
         try:
             for node in nodes:
+                log = Path(logs) / f"{node}.log"  # its stderr, read if it fails
                 if fork:
                     argv = [f"ring_{node}", node, str(steps)]
-                    proc = ForkedNode(node, _main, argv, env, Path(logs) / f"{node}.log", True)
+                    proc = ForkedNode(node, _main, argv, env, log, True)
                 else:
                     cmd = [sys.executable, "-m", __name__, node, str(steps)]
-                    proc = subprocess.Popen(
-                        placed_command(cmd, cpu_placement),
-                        env=env,
-                        stdout=subprocess.PIPE,
-                        text=True,
-                    )
+                    with open(log, "w") as err:
+                        proc = subprocess.Popen(
+                            placed_command(cmd, cpu_placement),
+                            env=env,
+                            stdout=subprocess.PIPE,
+                            stderr=err,
+                            text=True,
+                        )
                 place(proc.pid, node, cpu_placement)
                 procs.append(proc)
             # until all have ended: one that fails (or a ring that stalls) ends the ring
