@@ -40,16 +40,20 @@ class AdaptivePositionState(NamedTuple):
     """rho_hat and the scratch of one step."""
 
     rho: np.ndarray
-    phi: np.ndarray
-    dphi: np.ndarray
-    xi: np.ndarray
-    rho_dot: np.ndarray
+    work: np.ndarray  # Scratch (4, N): Phi_N, dPhi_N/dt, xi, d rho_hat/dt, rows in turn
+
+
+def _work(n: int) -> np.ndarray:
+    """The scratch of one basis of n terms: its rows (Phi, dPhi/dt, xi, the projected xi).
+    One array, not four: each array a compiled call takes costs its caller about 0.1 us."""
+    return np.zeros((4, n))
 
 
 @njit(cache=True)
 def position_step(p, s, k, t, e_theta, e_omega, i_q, base):
     """(rho_hat^T Phi_N, d/dt of it) at step k, then rho_hat advanced by (14)."""
-    rho, phi, dphi, xi, rdot = s.rho, s.phi, s.dphi, s.xi, s.rho_dot
+    rho, w = s.rho, s.work
+    phi, dphi, xi, rdot = w[0], w[1], w[2], w[3]
     n = len(rho)
     fourier_basis(t, p.w, phi, dphi)
     for i in range(n):
@@ -70,7 +74,7 @@ def position_step(p, s, k, t, e_theta, e_omega, i_q, base):
 def _position(v, ts):
     n = v["n_fourier"]
     rec = AdaptivePosition(v["mu_q"], 2 * math.pi / v["period_s"], v["bound_q"], v["nu_q"], ts)
-    return rec, AdaptivePositionState(*(np.zeros(n) for _ in range(5)))
+    return rec, AdaptivePositionState(np.zeros(n), _work(n))
 
 
 class AdaptiveCurrent(NamedTuple):
@@ -96,24 +100,20 @@ class AdaptiveCurrentState(NamedTuple):
     alpha: np.ndarray
     delta: np.ndarray
     i_hat: np.ndarray
-    phi_d: np.ndarray
-    dphi_d: np.ndarray
-    xi_d: np.ndarray
-    dalpha: np.ndarray
-    phi_q: np.ndarray
-    dphi_q: np.ndarray
-    xi_q: np.ndarray
-    ddelta: np.ndarray
+    work_d: np.ndarray  # Scratch (4, M_d): Phi, dPhi/dt, xi_d, d alpha_hat/dt
+    work_q: np.ndarray  # Scratch (4, M_q): Phi, dPhi/dt, xi_q, d delta_hat/dt
 
 
 @njit(cache=True)
 def current_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
     """(q_d_hat, q_q_hat) at step k, then the observer and (15) advanced."""
-    alpha, delta, phd, phq = s.alpha, s.delta, s.phi_d, s.phi_q
+    alpha, delta, wd, wq = s.alpha, s.delta, s.work_d, s.work_q
+    phd, xi_d, dalpha = wd[0], wd[2], wd[3]
+    phq, xi_q, ddelta = wq[0], wq[2], wq[3]
     md, mq = len(alpha), len(delta)
     L0, nw = p.L0, p.N_r * omega
-    fourier_basis(t, p.w, phd, s.dphi_d)
-    fourier_basis(t, p.w, phq, s.dphi_q)
+    fourier_basis(t, p.w, phd, wd[1])
+    fourier_basis(t, p.w, phq, wq[1])
     qd = 0.0
     for i in range(md):
         qd += alpha[i] * phd[i]
@@ -125,17 +125,17 @@ def current_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
     did = nw * i_q + u_d / L0 - qd / L0 + p.k_ed * e_ed  # observer (15)
     diq = -nw * i_d + u_q / L0 - qq / L0 + p.k_eq * e_eq
     for i in range(md):
-        s.xi_d[i] = -p.mu_alpha * phd[i] / L0 * e_ed  # (15)
+        xi_d[i] = -p.mu_alpha * phd[i] / L0 * e_ed  # (15)
     for i in range(mq):
-        s.xi_q[i] = -p.mu_delta * phq[i] / L0 * e_eq
-    project(s.xi_d, alpha, p.nu_alpha, p.bound_qd, s.dalpha)
-    project(s.xi_q, delta, p.nu_delta, p.bound_qq, s.ddelta)
+        xi_q[i] = -p.mu_delta * phq[i] / L0 * e_eq
+    project(xi_d, alpha, p.nu_alpha, p.bound_qd, dalpha)
+    project(xi_q, delta, p.nu_delta, p.bound_qq, ddelta)
     s.i_hat[0] += p.ts * did
     s.i_hat[1] += p.ts * diq
     for i in range(md):
-        alpha[i] = alpha[i] + p.ts * s.dalpha[i]
+        alpha[i] = alpha[i] + p.ts * dalpha[i]
     for i in range(mq):
-        delta[i] = delta[i] + p.ts * s.ddelta[i]
+        delta[i] = delta[i] + p.ts * ddelta[i]
     return qd, qq
 
 
@@ -156,10 +156,7 @@ def _current(v, ts):
         ts,
     )
     z = np.zeros
-    state = AdaptiveCurrentState(
-        z(md), z(mq), z(2), z(md), z(md), z(md), z(md), z(mq), z(mq), z(mq), z(mq)
-    )
-    return rec, state
+    return rec, AdaptiveCurrentState(z(md), z(mq), z(2), _work(md), _work(mq))
 
 
 CURRENT_BOUNDS = (
