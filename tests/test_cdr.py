@@ -56,7 +56,7 @@ def test_arrays_round_trip_with_rclpy(topic):
     assert c.Layout.names_of(msg) == topic.layout.fields
     assert list(msg.data) == topic.layout.pack(T_NS, values)
     theirs = serialize_message(topic.layout.fill(topic.layout.message(), T_NS, values))
-    assert codec.decode(theirs) == tuple(topic.layout.pack(T_NS, values))
+    assert codec.read(theirs) == (T_NS, tuple(values))
     assert cdr.stamp_of_raw(topic, raw) == T_NS
     assert cdr.array_data_offset(raw) == codec.offset
     assert cdr.array_layout(theirs) == (msg.layout.dim[0].label, codec.offset)
@@ -68,6 +68,7 @@ def test_arrays_round_trip_with_rclpy(topic):
     longer = topic.layout.fill(topic.layout.message(), T_NS, values)
     longer.layout.dim[0].label += ",spare"  # the stamp found past a label of another length
     assert cdr.stamp_of_raw(topic, serialize_message(longer)) == T_NS
+    assert codec.read(serialize_message(longer)) == (T_NS, tuple(values))
     assert label == "ab" and raw2[off : off + 16] == b"".join(
         x.to_bytes(8, "little") for x in (0x3FF8000000000000, 0x4004000000000000)
     )

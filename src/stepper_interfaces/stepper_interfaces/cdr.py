@@ -223,6 +223,7 @@ class ArrayCodec:
         # the data sequence length, then (past the alignment) the data: one unpack
         pad = self.offset - self.count_pos - 4
         self._counted = struct.Struct(f"<I{pad}x{layout.size}d").unpack_from
+        self._size = layout.size
 
     def encode(self, t_ns: int, values) -> bytes:
         try:
@@ -240,14 +241,15 @@ class ArrayCodec:
         data[:, 2:] = values
         return _rows(self.prefix + bytes(self._data.size), len(t_ns), ((self.offset, data),))
 
-    def decode(self, raw) -> tuple[float, ...]:
-        """Every element (stamp elements first) of a message with this layout."""
+    def read(self, raw) -> tuple[int, tuple[float, ...]]:
+        """(stamp [ns], the elements after the stamp elements) of a message with this layout:
+        in one unpack where it has the layout's own label, else found by walking the layout."""
         if len(raw) == self.length:
             x = self._counted(raw, self.count_pos)
-            if x[0] == self.layout.size:
-                return x[1:]
-        off = array_data_offset(raw)  # another label length: walk the layout
-        return self._data.unpack_from(raw, off)
+            if x[0] == self._size:
+                return int(x[1]) * 1_000_000_000 + int(x[2]), x[3:]
+        d = self._data.unpack_from(raw, array_data_offset(raw))  # another label length
+        return int(d[0]) * 1_000_000_000 + int(d[1]), d[2:]
 
 
 def array_layout(raw) -> tuple[str, int]:

@@ -27,9 +27,10 @@ from stepper_interfaces.node_utils import (
 _POS = c.POSITION_OUTPUT_LAYOUT.index
 # the position controller's output carries the angle and speed it used, so that
 # both loops act on the same sample and this node needs two inputs, not four
+# (indices past the two stamp elements, as ArrayCodec.read gives them)
 _INPUTS = operator.itemgetter(
     *(
-        _POS[n]
+        _POS[n] - 2
         for n in ("theta_meas_rad", "omega_hat_rad_s", "i_d_ref_A", "i_q_ref_A", "dlearning_A_s")
     )
 )
@@ -49,12 +50,11 @@ class CurrentControllerNode(Node):
         put = self.inputs.put
 
         def on_currents(raw):
-            d = currents.decode(raw)
-            put("currents", c.Layout.stamp_ns(d), d[2:4])
+            put("currents", *currents.read(raw))  # (i_a, i_b)
 
         def on_refs(raw):
-            d = refs.decode(raw)
-            put("refs", c.Layout.stamp_ns(d), _INPUTS(d))
+            t_ns, d = refs.read(raw)
+            put("refs", t_ns, _INPUTS(d))
 
         subscribe_raw(self, c.PHASE_CURRENTS, on_currents, self.pub.gate)
         subscribe_raw(self, c.POSITION_OUTPUT, on_refs, self.pub.gate)

@@ -45,8 +45,7 @@ class PositionControllerNode(Node):
             return cb
 
         def on_currents(raw):
-            d = currents.decode(raw)
-            put("currents", c.Layout.stamp_ns(d), d[2:4])
+            put("currents", *currents.read(raw))  # (i_a, i_b)
 
         subscribe_raw(self, c.ENCODER, joint("theta", 1, False), self.pub.gate)
         subscribe_raw(self, c.SPEED_ESTIMATE, joint("omega", 2, True), self.pub.gate)

@@ -71,7 +71,8 @@ class MotorPlantNode(Finishable, Node):
         self.encoder = cdr.JointStateCodec(velocity=False).encode
         self.voltages = cdr.CODECS[c.CURRENT_OUTPUT.name]
         subscribe_raw(self, c.CURRENT_OUTPUT, self.on_voltages)
-        self.ua, self.ub = (c.CURRENT_OUTPUT_LAYOUT.index[n] for n in ("u_a_V", "u_b_V"))
+        # past the two stamp elements, as ArrayCodec.read gives them
+        self.ua, self.ub = (c.CURRENT_OUTPUT_LAYOUT.index[n] - 2 for n in ("u_a_V", "u_b_V"))
         self.done = False
         self.exit_status = 0
         self.error_text = ""
@@ -134,8 +135,8 @@ class MotorPlantNode(Finishable, Node):
         self.waiting_since = time.monotonic()
 
     def on_voltages(self, raw):
-        data = self.voltages.decode(raw)
-        if self.done or c.Layout.stamp_ns(data) != self.t_ns:  # not this step's
+        t_ns, data = self.voltages.read(raw)
+        if t_ns != self.t_ns or self.done:  # not this step's
             return
         if self.last_step is not None and self.plant.k >= self.last_step:
             self.finish()
