@@ -223,7 +223,6 @@ class ArrayCodec:
         # the data sequence length, then (past the alignment) the data: one unpack
         pad = self.offset - self.count_pos - 4
         self._counted = struct.Struct(f"<I{pad}x{layout.size}d").unpack_from
-        self._size = layout.size
 
     def encode(self, t_ns: int, values) -> bytes:
         try:
@@ -246,7 +245,7 @@ class ArrayCodec:
         in one unpack where it has the layout's own label, else found by walking the layout."""
         if len(raw) == self.length:
             x = self._counted(raw, self.count_pos)
-            if x[0] == self._size:
+            if x[0] == self.layout.size:
                 return int(x[1]) * 1_000_000_000 + int(x[2]), x[3:]
         d = self._data.unpack_from(raw, array_data_offset(raw))  # another label length
         return int(d[0]) * 1_000_000_000 + int(d[1]), d[2:]
