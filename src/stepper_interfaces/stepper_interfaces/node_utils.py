@@ -150,11 +150,13 @@ class StartupGate:
         record a few only)."""
         if recorder is None:
             recorder = recorder_present(self.node)
-        recorded = recorded_topics(self.node) if recorder else None
-        if recorder and self.recorder_seen is None:
-            self.recorder_seen = time.monotonic()
-        if recorded is not None and time.monotonic() - self.recorder_seen < RECORDER_TOPICS_S:
-            recorded = None  # its subscriptions are discovered one by one: expect all for now
+        recorded = None  # the topics of the recorder; None: expected on every topic
+        if recorder:
+            if self.recorder_seen is None:
+                self.recorder_seen = time.monotonic()
+            # its subscriptions are discovered one by one: looked up once they have settled
+            if time.monotonic() - self.recorder_seen >= RECORDER_TOPICS_S:
+                recorded = recorded_topics(self.node)
         reasons = []
         for name, (pub, consumers) in self.pubs.items():
             need = set(consumers)
