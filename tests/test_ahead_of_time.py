@@ -13,6 +13,7 @@ import pytest
 from stepper_control import jit
 from stepper_control.kalman import steady_state_gain
 from stepper_control.reference import transition
+from stepper_interfaces import contract as c
 from stepper_sim.config import load_run
 from stepper_sim.graph import engine
 
@@ -22,7 +23,7 @@ PAIRINGS = list(engine._builtin_pairings())
 
 
 def chunk(b, n, seed_rows):
-    rows = [np.zeros((n, w)) for w in (len(engine.MEASUREMENTS), *engine._row_widths())]
+    rows = [np.zeros((n, w)) for w in (len(c.MEASUREMENTS), *engine._row_widths())]
     return engine._loop_args(b, seed_rows, *rows, False), rows
 
 
@@ -68,14 +69,14 @@ def test_the_ahead_of_time_loop_is_refused_for_other_types():
     args, rows = chunk(b, 4, b.noise.rows(4))
     assert ahead_of_time(b, args) is not None
     fortran = list(args)
-    fortran[9] = np.asfortranarray(np.zeros((4, len(engine.MEASUREMENTS))))
+    fortran[9] = np.asfortranarray(np.zeros((4, len(c.MEASUREMENTS))))
     assert ahead_of_time(b, fortran) is None
     frozen = list(args)
     frozen[10] = rows[1].copy()
     frozen[10].flags.writeable = False
     assert ahead_of_time(b, frozen) is None
     as_int = list(args)
-    as_int[3] = b.speed_filter._replace(**{b.speed_filter._fields[2]: 1})
+    as_int[3] = b.speed_filter._replace(ts=1)  # a float field
     assert ahead_of_time(b, as_int) is None
     twin = type(b.speed_filter).__name__ + "Twin"
     from typing import NamedTuple

@@ -124,18 +124,6 @@ def test_the_controllers_give_their_laws_step_k_and_t_k():
     assert learn != 0.0 and cur[9] != 0.0  # the laws did act
 
 
-def test_the_current_loop_reads_its_inputs_where_the_position_loop_writes_them():
-    from stepper_control.controllers import DLEARNING, I_D_REF, I_Q_REF
-    from stepper_interfaces.contract import POSITION_OUTPUT_LAYOUT
-
-    values = POSITION_OUTPUT_LAYOUT.fields[2:]  # after the stamp fields
-    assert (values[I_D_REF], values[I_Q_REF], values[DLEARNING]) == (
-        "i_d_ref_A",
-        "i_q_ref_A",
-        "dlearning_A_s",
-    )
-
-
 def test_a_bag_reads_back_as_the_engine_columns(tmp_path):
     params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
     mem = run_columns(params, 0.5)

@@ -35,6 +35,7 @@ from stepper_interfaces.contract import (
 )
 from stepper_interfaces.params import ParamSpec
 
+from .frames import inv_park, park
 from .jit import bind, njit
 from .laws import (
     CURRENT_LAWS,
@@ -61,9 +62,8 @@ __all__ = [
     "current_step",
     "PositionController",
     "CurrentController",
-    "I_D_REF",
-    "I_Q_REF",
-    "DLEARNING",
+    "PO",
+    "CO",
 ]
 
 _KNOWN = (
@@ -122,10 +122,10 @@ CURRENT_COMMON = (
     ParamSpec("r_q", 3.5e-3, "r_q of (11) [H] (paper: r_q = L0)", 1e-9, 1e3),
 )
 
-I_D_REF, I_Q_REF, DLEARNING = (
-    POSITION_OUTPUT_LAYOUT.index[k] - 2 for k in ("i_d_ref_A", "i_q_ref_A", "dlearning_A_s")
-)
-"""Where the current loop's inputs sit among the position controller's output values."""
+PO = POSITION_OUTPUT_LAYOUT.slot
+"""The slot of each value of the position controller's output row."""
+CO = CURRENT_OUTPUT_LAYOUT.slot
+"""The slot of each value of the current controller's output row."""
 
 
 def _specs(common, laws, values: dict, where: str):
@@ -203,12 +203,14 @@ def position_step(p, s, theta_meas, omega_hat, i_a, i_b, out):
     omega_ref = -p.k_theta * e_theta + dth_ref  # (2)
     e_omega = omega_hat - omega_ref  # (3)
     x = p.N_r * theta_meas
-    i_q = -math.sin(x) * i_a + math.cos(x) * i_b  # Park transform, q axis
+    _, i_q = park(math.cos(x), math.sin(x), i_a, i_b)
     base = -p.k_omega * e_omega - p.k_v * e_theta
     learn, dlearn = position_law_step(p.law, s.law, k, t, e_theta, e_omega, i_q, base)
-    out[0], out[1], out[2], out[3], out[4] = th_ref, dth_ref, theta_meas, e_theta, omega_ref
-    out[5], out[6], out[7], out[8] = omega_hat, e_omega, learn, dlearn
-    out[9], out[10] = 0.0, base + learn  # i_d* = 0, i_q* of (10)
+    out[PO.theta_ref_rad], out[PO.dtheta_ref_rad_s] = th_ref, dth_ref
+    out[PO.theta_meas_rad], out[PO.e_theta_rad] = theta_meas, e_theta
+    out[PO.omega_ref_rad_s], out[PO.omega_hat_rad_s] = omega_ref, omega_hat
+    out[PO.e_omega_rad_s], out[PO.learning_A], out[PO.dlearning_A_s] = e_omega, learn, dlearn
+    out[PO.i_d_ref_A], out[PO.i_q_ref_A] = 0.0, base + learn  # i_d* = 0, i_q* of (10)
 
 
 class CurrentParams(NamedTuple):
@@ -258,8 +260,7 @@ def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearn
     s.k[0] = k + 1
     x = p.N_r * theta_meas
     c, sn = math.cos(x), math.sin(x)
-    i_d = c * i_a + sn * i_b  # Park transform
-    i_q = -sn * i_a + c * i_b
+    i_d, i_q = park(c, sn, i_a, i_b)
     e_id, e_iq = i_d - i_d_ref, i_q - i_q_ref
     L0, nw = p.L0, p.N_r * omega_hat
     v_d = L0 * (-nw * i_q - p.k_id / p.r_d * e_id)  # (11) without learning terms
@@ -268,10 +269,9 @@ def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearn
         p.law, s.law, k, k * p.ts, e_id, e_iq, omega_hat, i_d, i_q, v_d, v_q
     )
     u_d, u_q = v_d + q_d, v_q + q_q  # (11)
-    out[0] = c * u_d - sn * u_q  # inverse Park transform
-    out[1] = sn * u_d + c * u_q
-    out[2], out[3], out[4], out[5] = u_d, u_q, i_d, i_q
-    out[6], out[7], out[8], out[9] = e_id, e_iq, q_d, q_q
+    out[CO.u_a_V], out[CO.u_b_V] = inv_park(c, sn, u_d, u_q)
+    out[CO.u_d_V], out[CO.u_q_V], out[CO.i_d_A], out[CO.i_q_A] = u_d, u_q, i_d, i_q
+    out[CO.e_id_A], out[CO.e_iq_A], out[CO.q_d_hat_V], out[CO.q_q_hat_V] = e_id, e_iq, q_d, q_q
 
 
 class PositionController:
@@ -283,7 +283,7 @@ class PositionController:
 
     def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
         self.p, self.s = position_params(values, ts)
-        self.out = np.zeros(POSITION_OUTPUT_LAYOUT.size - 2)
+        self.out = np.zeros(len(PO))
         step = compiled_for(position_step, self.p.law)
         self._step = bind(step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self.out)
 
@@ -303,7 +303,7 @@ class CurrentController:
 
     def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
         self.p, self.s = current_params(values, ts)
-        self.out = np.zeros(CURRENT_OUTPUT_LAYOUT.size - 2)
+        self.out = np.zeros(len(CO))
         step = compiled_for(current_step, self.p.law)
         self._step = bind(step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self.out)
 

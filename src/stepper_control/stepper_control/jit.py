@@ -12,10 +12,12 @@ imported: a process that runs only functions compiled ahead of time (:func:`aot_
 never imports it.
 
 numba's disk cache does not notice when a function that a cached function
-calls changes in another file. The cache therefore lives in a folder named
-after a digest of the source files of this workspace's compiled functions
+calls changes in another file, nor when a module-level value it froze in (a
+slot of the contract's layouts) changes. The cache therefore lives in a folder
+named after a digest of the source files of this workspace's compiled functions
+and of every module of ``stepper_interfaces``
 (``$XDG_CACHE_HOME/stepper/numba/<digest>``, unless ``NUMBA_CACHE_DIR`` is
-set): an edit of any block starts a fresh cache. The ahead-of-time modules
+set): an edit of any block or of the contract starts a fresh cache. The ahead-of-time modules
 live in its ``aot`` folder, for the same reason.
 """
 
@@ -53,14 +55,16 @@ __all__ = [
 
 def _cache_dir() -> str:
     roots = [Path(__file__).resolve().parent]
-    sim = importlib.util.find_spec("stepper_sim")  # found, not imported
-    if sim is not None and sim.submodule_search_locations:
-        roots += [Path(p) for p in sim.submodule_search_locations]
+    for name in ("stepper_sim", "stepper_interfaces"):
+        spec = importlib.util.find_spec(name)  # found, not imported
+        if spec is not None and spec.submodule_search_locations:
+            roots += [Path(p) for p in spec.submodule_search_locations]
     digest = hashlib.sha256()
     for root in roots:
         for f in sorted(root.rglob("*.py")) if root.is_dir() else ():
             text = f.read_bytes()
-            if b"@njit" in text:  # the files of compiled functions
+            # the files of compiled functions, and the contract whose slots they read
+            if b"@njit" in text or root.name == "stepper_interfaces":
                 digest.update(text)
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     return str(base / "stepper" / "numba" / digest.hexdigest()[:16])

@@ -87,7 +87,7 @@ def _model(order: int, ts: float):
     F = np.eye(order)
     for i in range(order):
         for j in range(i + 1, order):
-            F[i, j] = ts ** (j - i) / math.factorial(j - i)
+            F[i, j] = math.prod([ts] * (j - i)) / math.factorial(j - i)  # Ts^n / n!
     H = np.zeros((1, order))
     H[0, 0] = 1.0
     # Q = int_0^T e^{A s} b b^T e^{A^T s} ds for a white input on the last state
@@ -131,6 +131,9 @@ class SpeedFilterParams(NamedTuple):
 
     K: np.ndarray
     """Steady-state Kalman gain, 3 values (the third 0 for the 2-state model) [-, 1/s, 1/s^2]."""
+    F: np.ndarray
+    """State transition of the integrator chain over Ts, 3 x 3 (upper triangular; the model
+    the gain was solved for, padded with the identity for the 2-state model)."""
     order: int  # Number of states, 2 or 3
     ts: float  # Sample time [s]
 
@@ -154,7 +157,9 @@ def speed_filter_params(v: dict, ts: float = SAMPLE_TIME_S) -> SpeedFilterParams
     w = (2 * math.pi * v["bandwidth_hz"]) ** (2 * order) * r * ts
     K = np.zeros(3)
     K[:order] = steady_state_gain(order, w, r, ts)[:, 0]
-    return SpeedFilterParams(K, order, ts)
+    F = np.eye(3)
+    F[:order, :order] = _model(order, ts)[0]
+    return SpeedFilterParams(K, F, order, ts)
 
 
 def speed_filter_state() -> SpeedFilterState:
@@ -164,20 +169,55 @@ def speed_filter_state() -> SpeedFilterState:
 
 @njit(cache=True)
 def speed_filter_step(p, s, theta_meas):
-    """Filtered (angle [rad], speed [rad/s]) after the measurement ``theta_meas`` [rad] at t_k."""
-    x, K, ts = s.x, p.K, p.ts
+    r"""One sample of the steady-state Kalman filter on the encoder angle.
+
+    .. math::
+
+        \hat x_{k|k-1} = F \hat x_{k-1}, \qquad
+        \hat x_k = \hat x_{k|k-1} + K (\theta_k - H \hat x_{k|k-1})
+
+    with F the integrator chain over Ts (:attr:`SpeedFilterParams.F`), H = [1, 0, 0] and
+    K the steady-state gain. The first sample sets the state at rest at the measured angle.
+
+    Parameters
+    ----------
+    p : SpeedFilterParams
+        The filter's record.
+    s : SpeedFilterState
+        Its state, updated in place.
+    theta_meas : float
+        The encoder angle at t_k [rad].
+
+    Returns
+    -------
+    theta_hat : float
+        Filtered angle [rad].
+    omega_hat : float
+        Speed estimate [rad/s].
+
+    Examples
+    --------
+    A rotor turning at 2 rad/s, seen by an ideal encoder, is followed without error:
+
+    >>> f = SpeedFilter({"model": "constant_acceleration", "bandwidth_hz": 40.0,
+    ...                  "encoder_ppr": 1000})
+    >>> for k in range(4000):
+    ...     theta_hat, omega_hat = f.step(2.0 * k * SAMPLE_TIME_S)
+    >>> round(omega_hat, 9)
+    2.0
+    """
+    x, K, F, n = s.x, p.K, p.F, p.order
     if s.started[0] == 0.0:  # first sample: at rest where the encoder says
         x[0], x[1], x[2], s.started[0] = theta_meas, 0.0, 0.0, 1.0
-    elif p.order == 2:
-        p0, p1 = x[0] + ts * x[1], x[1]  # predict
-        inn = theta_meas - p0
-        x[0], x[1] = p0 + K[0] * inn, p1 + K[1] * inn  # correct
-    else:
-        p0 = x[0] + ts * x[1] + 0.5 * ts * ts * x[2]
-        p1 = x[1] + ts * x[2]
-        p2 = x[2]
-        inn = theta_meas - p0
-        x[0], x[1], x[2] = p0 + K[0] * inn, p1 + K[1] * inn, p2 + K[2] * inn
+        return x[0], x[1]
+    for i in range(n):  # predict, in place: F is upper triangular, row i reads x[i:]
+        acc = x[i]
+        for j in range(i + 1, n):
+            acc += F[i, j] * x[j]
+        x[i] = acc
+    inn = theta_meas - x[0]
+    for i in range(n):  # correct
+        x[i] += K[i] * inn
     return x[0], x[1]
 
 

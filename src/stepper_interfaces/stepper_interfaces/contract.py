@@ -26,6 +26,7 @@ never need (``python -X importtime``).
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass, field
 
 SAMPLE_TIME_NS = 250_000
@@ -61,6 +62,21 @@ def split_ns(t_ns: int) -> tuple[int, int]:
     return t_ns // 1_000_000_000, t_ns % 1_000_000_000
 
 
+def slots(name: str, names):
+    """The index of every named value of a row, as a named tuple of ints.
+
+    Blocks write and read the rows of a layout through it (``out[PO.e_theta_rad]``),
+    never through a number. numba freezes such a module-level tuple into the
+    compiled code as constants, so a named slot costs nothing in a compiled step.
+
+    >>> s = slots("Example", ["i_a_A", "i_b_A"])
+    >>> s.i_b_A, len(s)
+    (1, 2)
+    """
+    names = tuple(names)
+    return namedtuple(name, names)(*range(len(names)))
+
+
 class Layout:
     """Named elements of one Float64MultiArray topic.
 
@@ -68,9 +84,18 @@ class Layout:
     ----------
     names : sequence of str
         Element names after the two stamp elements, each ending in its unit.
+    slot_name : str
+        Class name of :attr:`slot`.
+
+    Attributes
+    ----------
+    slot : named tuple of int
+        The index of each value among the values after the stamp (:func:`slots`): the
+        rows the blocks write hold these values only.
     """
 
-    def __init__(self, names):
+    def __init__(self, names, slot_name: str = "Slots"):
+        self.slot = slots(slot_name, names)
         self.fields = STAMP_FIELDS + tuple(names)
         self.index = {n: i for i, n in enumerate(self.fields)}
         self.label = ",".join(self.fields)
@@ -146,7 +171,7 @@ JOINT_STATE = "sensor_msgs/msg/JointState"
 ARRAY = "std_msgs/msg/Float64MultiArray"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 
-PHASE_CURRENTS_LAYOUT = Layout(["i_a_A", "i_b_A"])
+PHASE_CURRENTS_LAYOUT = Layout(["i_a_A", "i_b_A"], "PhaseCurrents")
 TRUE_STATE_LAYOUT = Layout(
     [
         "theta_rad",
@@ -162,7 +187,8 @@ TRUE_STATE_LAYOUT = Layout(
         "bus_voltage_V",
         "voltage_saturated",
         "supply_current_limited",
-    ]
+    ],
+    "TrueState",
 )
 POSITION_OUTPUT_LAYOUT = Layout(
     [
@@ -177,7 +203,8 @@ POSITION_OUTPUT_LAYOUT = Layout(
         "dlearning_A_s",
         "i_d_ref_A",
         "i_q_ref_A",
-    ]
+    ],
+    "PositionOutput",
 )
 CURRENT_OUTPUT_LAYOUT = Layout(
     [
@@ -191,8 +218,16 @@ CURRENT_OUTPUT_LAYOUT = Layout(
         "e_iq_A",
         "q_d_hat_V",
         "q_q_hat_V",
-    ]
+    ],
+    "CurrentOutput",
 )
+MEASUREMENTS = slots(
+    "Measurements", ["theta_rad", "i_a_A", "i_b_A", "theta_hat_rad", "omega_hat_rad_s"]
+)
+"""The per-step row of what the loop measures and estimates: the encoder angle, the
+measured phase currents and the speed filter's output. The engine keeps one such row a
+step and the bag writer turns its slots into the encoder, phase-current and
+speed-estimate messages."""
 
 CLOCK = Topic("/clock", CLOCK_TYPE, PLANT, ())
 ENCODER = Topic("/motor/encoder", JOINT_STATE, PLANT, (SPEED_FILTER, POSITION_CONTROLLER))

@@ -23,7 +23,7 @@ from stepper_interfaces.params import ParamSpec, odd_positive
 
 from ..jit import njit
 from ..learning import fourier_basis, project
-from . import register_current_law, register_position_law
+from .registry import register_current_law, register_position_law
 
 
 class AdaptivePosition(NamedTuple):

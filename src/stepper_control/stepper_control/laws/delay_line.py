@@ -22,9 +22,9 @@ from stepper_interfaces.params import ParameterError, ParamSpec
 
 from ..jit import njit
 from ..learning import delayed, phi_ramp
-from . import register_current_law, register_position_law
 from .adaptive import CURRENT_BOUNDS
 from .pade import sign_check
+from .registry import register_current_law, register_position_law
 
 
 class DelayPosition(NamedTuple):

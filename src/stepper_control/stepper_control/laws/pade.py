@@ -34,7 +34,7 @@ from ..learning import (
     ss_advance,
     ss_output,
 )
-from . import register_current_law, register_position_law
+from .registry import register_current_law, register_position_law
 
 
 def _beta_check(v):

@@ -19,7 +19,7 @@ import numpy as np
 from stepper_interfaces.params import ParamSpec
 
 from ..jit import njit
-from . import register_current_law, register_position_law
+from .registry import register_current_law, register_position_law
 
 
 class PIPosition(NamedTuple):

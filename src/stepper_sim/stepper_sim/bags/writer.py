@@ -426,16 +426,21 @@ def _fault_bytes(t_ns, trip) -> bytes:
 def step_payloads(t_ns, M, P, C, T) -> list:
     """The CDR payloads of the steps stamped ``t_ns`` as the node graph publishes them:
     (topic name, (steps, length) uint8 rows) in the order of a step. ``M``: rows of
-    (encoder angle, i_a, i_b measured, theta_hat, omega_hat); ``P``, ``C``, ``T``: the
-    values of the position and current controller layouts and of the true state."""
+    :data:`~stepper_interfaces.contract.MEASUREMENTS`; ``P``, ``C``, ``T``: the values of
+    the position and current controller layouts and of the true state."""
     codec = cdr.CODECS
     enc, speed = cdr.JointStateCodec(False), cdr.JointStateCodec(True)
+    ms = c.MEASUREMENTS
+    currents = M[:, ms.i_a_A : ms.i_b_A + 1]
     return [
-        (c.ENCODER.name, enc.encode_rows(t_ns, M[:, 0])),
-        (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t_ns, M[:, 1:3])),
+        (c.ENCODER.name, enc.encode_rows(t_ns, M[:, ms.theta_rad])),
+        (c.PHASE_CURRENTS.name, codec[c.PHASE_CURRENTS.name].encode_rows(t_ns, currents)),
         (c.CLOCK.name, cdr.encode_clock_rows(t_ns)),
         (c.TRUE_STATE.name, codec[c.TRUE_STATE.name].encode_rows(t_ns, T)),
-        (c.SPEED_ESTIMATE.name, speed.encode_rows(t_ns, M[:, 3], M[:, 4])),
+        (
+            c.SPEED_ESTIMATE.name,
+            speed.encode_rows(t_ns, M[:, ms.theta_hat_rad], M[:, ms.omega_hat_rad_s]),
+        ),
         (c.POSITION_OUTPUT.name, codec[c.POSITION_OUTPUT.name].encode_rows(t_ns, P)),
         (c.CURRENT_OUTPUT.name, codec[c.CURRENT_OUTPUT.name].encode_rows(t_ns, C)),
     ]
@@ -445,10 +450,11 @@ class RunBag:
     """The bag of an engine run, written chunk by chunk of its per-step rows as they come:
     the topics, stamps, payloads and per-step order the node graph records.
 
-    :meth:`add` takes the rows of steps ``step0 ..``: ``M`` of (encoder angle, i_a, i_b
-    measured, theta_hat, omega_hat); ``P``, ``C``, ``T``: the values of the position and
-    current controller layouts and of the true state. :meth:`close` records the
-    :class:`~stepper_sim.errors.PlantTrip` that ended the run, if any, and closes the bag.
+    :meth:`add` takes the rows of steps ``step0 ..``: ``M`` of
+    :data:`~stepper_interfaces.contract.MEASUREMENTS`; ``P``, ``C``, ``T``: the values of
+    the position and current controller layouts and of the true state. :meth:`close`
+    records the :class:`~stepper_sim.errors.PlantTrip` that ended the run, if any, and
+    closes the bag.
     """
 
     def __init__(self, bag, compress=True, run_info=None):

@@ -19,9 +19,8 @@ from typing import NamedTuple
 import numpy as np
 
 from stepper_control.controllers import (
-    DLEARNING,
-    I_D_REF,
-    I_Q_REF,
+    CO,
+    PO,
     current_params,
     current_step,
     position_params,
@@ -46,7 +45,6 @@ from ..model.plant import (
 )
 
 __all__ = [
-    "MEASUREMENTS",
     "CHUNK_STEPS",
     "Blocks",
     "build_blocks",
@@ -59,8 +57,7 @@ __all__ = [
     "columns",
 ]
 
-MEASUREMENTS = ("theta_rad", "i_a_A", "i_b_A", "theta_hat_rad", "omega_hat_rad_s")
-"""Columns of the measurement rows: encoder angle, measured currents, the speed filter's output."""
+MS = c.MEASUREMENTS
 
 
 class Blocks(NamedTuple):
@@ -112,13 +109,14 @@ def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T
         th_hat, w_hat = speed_filter_step(filt, filt_s, th_m)
         po, co = P[k], C[k]
         position_step(pos, pos_s, th_m, w_hat, i_a, i_b, po)
-        current_step(
-            cur, cur_s, th_m, w_hat, i_a, i_b, po[I_D_REF], po[I_Q_REF], po[DLEARNING], co
-        )
-        M[k, 0], M[k, 1], M[k, 2], M[k, 3], M[k, 4] = th_m, i_a, i_b, th_hat, w_hat
+        i_d_ref, i_q_ref, dlearn = po[PO.i_d_ref_A], po[PO.i_q_ref_A], po[PO.dlearning_A_s]
+        current_step(cur, cur_s, th_m, w_hat, i_a, i_b, i_d_ref, i_q_ref, dlearn, co)
+        m = M[k]
+        m[MS.theta_rad], m[MS.i_a_A], m[MS.i_b_A] = th_m, i_a, i_b
+        m[MS.theta_hat_rad], m[MS.omega_hat_rad_s] = th_hat, w_hat
         if last and k == n - 1:
             break
-        plant_advance(plant, plant_s, co[0], co[1])
+        plant_advance(plant, plant_s, co[CO.u_a_V], co[CO.u_b_V])
         fault = plant_fault(plant, plant_s)
         if fault != 0:
             return k + 1, fault
@@ -134,14 +132,14 @@ def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS):
     """Steps 0..n-1 of the loop from validated parameters, ``chunk`` steps at a time.
 
     After each chunk ``sink(step0, M, P, C, T)`` gets its per-step rows (steps step0..):
-    the measurements (:data:`MEASUREMENTS`), the position and current controller outputs
-    and the true state, cut at the step the drive tripped. The rows are valid during the
-    call only. Returns ``(steps done, trip)``: the
+    the measurements (:data:`~stepper_interfaces.contract.MEASUREMENTS`), the position and
+    current controller outputs and the true state, cut at the step the drive tripped. The
+    rows are valid during the call only. Returns ``(steps done, trip)``: the
     :class:`~stepper_sim.errors.PlantTrip` or None.
     """
     b = build_blocks(params)
     m = max(1, min(n, chunk))
-    M = np.zeros((m, len(MEASUREMENTS)))
+    M = np.zeros((m, len(MS)))
     P, C, T = (np.zeros((m, w)) for w in _row_widths())
     done, fault = 0, 0
     while done < n and not fault:
@@ -286,7 +284,7 @@ def columns(P, C, T, step0: int = 0) -> dict[str, np.ndarray]:
         ("cur.", c.CURRENT_OUTPUT_LAYOUT, C),
         ("true.", c.TRUE_STATE_LAYOUT, T),
     ):
-        for j, name in enumerate(lay.fields[2:]):
+        for name, j in lay.slot._asdict().items():
             out[prefix + name] = arr[:, j]
     return out
 
@@ -329,7 +327,7 @@ def build_ahead():
     entries = []
     for p in _builtin_pairings():
         b = build_blocks(p)
-        rows = (np.zeros((2, w)) for w in (len(MEASUREMENTS), *_row_widths()))
+        rows = (np.zeros((2, w)) for w in (len(MS), *_row_widths()))
         entries.append((loop, _loop_args(b, b.noise.rows(2), *rows, True)))
         with recording() as bound:
             MotorPlant(p[c.PLANT])
@@ -347,7 +345,7 @@ def build_ahead():
 
 def _row_widths():
     return tuple(
-        lay.size - 2
+        len(lay.slot)
         for lay in (c.POSITION_OUTPUT_LAYOUT, c.CURRENT_OUTPUT_LAYOUT, c.TRUE_STATE_LAYOUT)
     )
 

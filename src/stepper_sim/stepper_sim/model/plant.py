@@ -40,8 +40,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from stepper_control.frames import inv_park, park
 from stepper_control.jit import bind, njit
-from stepper_interfaces.contract import SAMPLE_TIME_S, TRUE_STATE_LAYOUT
+from stepper_interfaces.contract import SAMPLE_TIME_S, TRUE_STATE_LAYOUT, slots
 from stepper_interfaces.params import ParamSpec
 
 from ..errors import PlantTrip
@@ -63,7 +64,16 @@ __all__ = [
     "trip_of",
     "SensorNoise",
     "MotorPlant",
+    "SENSORS",
+    "SAMPLED",
 ]
+
+TS = TRUE_STATE_LAYOUT.slot
+SENSORS = slots("Sensors", ["theta_rad", "i_a_A", "i_b_A"])
+"""What the sensors read at t_k: the encoder angle and the two Hall currents."""
+SAMPLED = slots("Sampled", SENSORS._fields + tuple("true_" + f for f in TS._fields))
+"""The row of :func:`plant_sample`: the :data:`SENSORS` values, then the true state (its
+names prefixed ``true_``)."""
 
 G = 9.80665
 """Standard gravity [m/s^2]."""
@@ -338,15 +348,14 @@ def derivative(p, x, u_a, u_b, cs, ss, out):
     t_cog = 0.0
     for j in range(len(p.cog)):
         t_cog += p.cog[j] * ss[j + 4]  # cogging, sin(j N_r theta), j >= 4
-    i_d = c1 * i_a + s1 * i_b  # Park transform at N_r theta
-    i_q = -s1 * i_a + c1 * i_b
+    i_d, i_q = park(c1, s1, i_a, i_b)
     torque = eta_q * i_q + eta_d * i_d
     out[0] = omega
     out[1] = (torque - t_cog - p.mgl * math.sin(theta) - p.D * omega) / p.J  # (1)
-    e_d, e_q = omega * eta_d, omega * eta_q
+    e_a, e_b = inv_park(c1, s1, omega * eta_d, omega * eta_q)  # back-EMF
     inv_l = 1.0 / p.L0
-    out[2] = (u_a - p.R * i_a - (c1 * e_d - s1 * e_q)) * inv_l  # back-EMF: inverse Park
-    out[3] = (u_b - p.R * i_b - (s1 * e_d + c1 * e_q)) * inv_l
+    out[2] = (u_a - p.R * i_a - e_a) * inv_l  # (1)
+    out[3] = (u_b - p.R * i_b - e_b) * inv_l
     return eta_q, eta_d
 
 
@@ -410,13 +419,14 @@ def plant_true_state(p, s, out):
     x = s.x
     theta, i_a, i_b = x[0], x[2], x[3]
     a = p.N_r * theta
-    co, si = math.cos(a), math.sin(a)
+    i_d, i_q = park(math.cos(a), math.sin(a), i_a, i_b)
     eta_q, eta_d = derivative(p, x, 0.0, 0.0, cs, ss, k1)
-    out[0], out[1], out[2], out[3] = theta, x[1], i_a, i_b
-    out[4], out[5] = co * i_a + si * i_b, -si * i_a + co * i_b
-    out[6], out[7] = s.u[0], s.u[1]
-    out[8] = eta_q * (-si * i_a + co * i_b) + eta_d * (co * i_a + si * i_b)  # torque
-    out[9], out[10], out[11], out[12] = s.bus[0], s.bus[1], s.bus[2], s.bus[3]
+    out[TS.theta_rad], out[TS.omega_rad_s], out[TS.i_a_A], out[TS.i_b_A] = theta, x[1], i_a, i_b
+    out[TS.i_d_A], out[TS.i_q_A] = i_d, i_q
+    out[TS.u_a_V], out[TS.u_b_V] = s.u[0], s.u[1]
+    out[TS.torque_Nm] = eta_q * i_q + eta_d * i_d  # (1)
+    out[TS.bus_current_A], out[TS.bus_voltage_V] = s.bus[0], s.bus[1]
+    out[TS.voltage_saturated], out[TS.supply_current_limited] = s.bus[2], s.bus[3]
 
 
 @njit(cache=True)
@@ -505,15 +515,16 @@ def plant_fault(p, s):
 @njit(cache=True)
 def plant_sample(p, s, u_a, u_b, noise_a, noise_b, out):
     """One sample as the plant node runs it, in one call: :func:`plant_advance` over
-    [t_k, t_k+1), :func:`plant_fault`, then at t_k+1 :func:`plant_measure` into ``out[:3]``
-    and :func:`plant_true_state` into ``out[3:]``. Returns the fault code (then ``out`` is
-    left as it was)."""
+    [t_k, t_k+1), :func:`plant_fault`, then at t_k+1 :func:`plant_measure` and
+    :func:`plant_true_state` into ``out`` (its slots: :data:`SAMPLED`). Returns the fault
+    code (then ``out`` is left as it was)."""
     plant_advance(p, s, u_a, u_b)
     fault = plant_fault(p, s)
     if fault != 0:
         return fault
-    out[0], out[1], out[2] = plant_measure(p, s, noise_a, noise_b)
-    plant_true_state(p, s, out[3:])
+    th, i_a, i_b = plant_measure(p, s, noise_a, noise_b)
+    out[SAMPLED.theta_rad], out[SAMPLED.i_a_A], out[SAMPLED.i_b_A] = th, i_a, i_b
+    plant_true_state(p, s, out[len(SENSORS) :])
     return 0
 
 
@@ -596,12 +607,12 @@ class MotorPlant:
         self.noise = SensorNoise(values["current_noise_std_A"], values["seed"])
         self.k = 0
         self.tripped: PlantTrip | None = None
-        self._true = np.zeros(TRUE_STATE_LAYOUT.size - 2)
+        self._true = np.zeros(len(TS))
         self._measure = bind(plant_measure, self.p, self.s, 0.0, 0.0)
         self._true_state = bind(plant_true_state, self.p, self.s, self._true)
         self._advance = bind(plant_advance, self.p, self.s, 0.0, 0.0)
         self._fault = bind(plant_fault, self.p, self.s)
-        self._sampled = np.zeros(3 + len(self._true))
+        self._sampled = np.zeros(len(SAMPLED))
         self._sample = bind(plant_sample, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self._sampled)
 
     def measure(self) -> tuple[float, float, float]:
@@ -626,7 +637,7 @@ class MotorPlant:
 
     def step_measured(self, u_a: float, u_b: float) -> tuple:
         """:meth:`step`, then :meth:`measure` and :meth:`true_state` at t_k+1, in one
-        compiled call: (encoder angle [rad], i_a [A], i_b [A], *TRUE_STATE_LAYOUT values)."""
+        compiled call: the values of :data:`SAMPLED`."""
         if self.tripped is not None:
             raise self.tripped
         na, nb = self.noise.next()

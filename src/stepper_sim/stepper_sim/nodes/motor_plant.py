@@ -26,7 +26,7 @@ from stepper_interfaces.node_utils import (
 )
 from stepper_interfaces.params import ParamSpec, declare
 from stepper_sim.errors import TRIP_EXIT, PlantTrip
-from stepper_sim.model.plant import PLANT_PARAMS, MotorPlant
+from stepper_sim.model.plant import PLANT_PARAMS, SAMPLED, SENSORS, MotorPlant
 
 RUN_PARAMS = (
     ParamSpec("duration_s", 0.0, "simulated time to run [s]; 0: until stopped", 0.0, 1e6),
@@ -128,10 +128,10 @@ class MotorPlantNode(Finishable, Node):
         if sample is None:
             sample = self.plant.measure() + self.plant.true_state()
         encoder, currents, clock, true = self.outputs
-        encoder(self.encoder(t_ns, sample[0]))
-        currents(self.currents.encode(t_ns, sample[1:3]))
+        encoder(self.encoder(t_ns, sample[SAMPLED.theta_rad]))
+        currents(self.currents.encode(t_ns, sample[SAMPLED.i_a_A : SAMPLED.i_b_A + 1]))
         clock(cdr.encode_clock(t_ns))
-        true(self.true.encode(t_ns, sample[3:]))
+        true(self.true.encode(t_ns, sample[len(SENSORS) :]))
         self.waiting_since = time.monotonic()
 
     def on_voltages(self, raw):

@@ -7,13 +7,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from stepper_control.controllers import (
-    DLEARNING,
-    I_D_REF,
-    I_Q_REF,
-    CurrentController,
-    PositionController,
-)
+from stepper_control.controllers import CO, PO, CurrentController, PositionController
 from stepper_control.kalman import SpeedFilter
 from stepper_interfaces import contract as c
 
@@ -40,13 +34,14 @@ def block_costs(config, motor, steps=4000) -> dict:
         CurrentController(p[c.CURRENT_CONTROLLER]),
     )
     clock = time.perf_counter
-    calls = {
-        "plant": lambda k: plant.step_measured(C[k, 0], C[k, 1]),  # measure + true state
-        "speed_filter": lambda k: filt.step(M[k, 0]),
-        "position_controller": lambda k: pos.step(M[k, 0], M[k, 4], M[k, 1], M[k, 2]),
-        "current_controller": lambda k: cur.step(
-            M[k, 0], M[k, 4], M[k, 1], M[k, 2], P[k, I_D_REF], P[k, I_Q_REF], P[k, DLEARNING]
-        ),
+    ms = c.MEASUREMENTS
+    sensed = M[:, [ms.theta_rad, ms.omega_hat_rad_s, ms.i_a_A, ms.i_b_A]]
+    refs = P[:, [PO.i_d_ref_A, PO.i_q_ref_A, PO.dlearning_A_s]]
+    calls = {  # the plant: measure + true state
+        "plant": lambda k: plant.step_measured(C[k, CO.u_a_V], C[k, CO.u_b_V]),
+        "speed_filter": lambda k: filt.step(M[k, ms.theta_rad]),
+        "position_controller": lambda k: pos.step(*sensed[k]),
+        "current_controller": lambda k: cur.step(*sensed[k], *refs[k]),
     }
     cost = {}
     for name, call in calls.items():
