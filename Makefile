@@ -30,6 +30,7 @@ test: $(STAMP)
 	$(AOT)
 	$(VENV)/bin/ruff check src tests scripts
 	$(VENV)/bin/ruff format --check -q src tests scripts
+	$(PY) scripts/check_code.py
 	$(PY) -m pytest -q tests
 
 test-fast: $(STAMP)    # the unit and loop tiers (pytest.ini): a minute, no DDS graph

@@ -20,6 +20,7 @@ TIERS = {
     "test_plant": "unit",
     "test_speed_filter": "unit",
     "test_signals": "unit",
+    "test_check_code": "unit",
     "test_ahead_of_time": "loop",
     "test_closed_loop": "loop",
     "test_plain_python": "loop",

@@ -115,14 +115,14 @@ def speed_response(K: np.ndarray, f_hz, ts: float = SAMPLE_TIME_S) -> np.ndarray
     order = K.shape[0]
     F, H, _ = _model(order, ts)
     A = (np.eye(order) - K @ H) @ F  # x_k = A x_{k-1} + K y_k
-    C = np.zeros((1, order))
-    C[0, 1] = 1.0
+    speed = np.zeros((1, order))  # picks the speed out of the state
+    speed[0, 1] = 1.0
     out = []
     for f in np.atleast_1d(f_hz):
         w = 2 * math.pi * f
         z = np.exp(1j * w * ts)
         X = np.linalg.solve(np.eye(order) - A / z, K)  # x = (I - A z^-1)^-1 K y
-        out.append((C @ X)[0, 0] / (1j * w))  # divide by the true speed jw
+        out.append((speed @ X)[0, 0] / (1j * w))  # divide by the true speed jw
     return np.array(out)
 
 

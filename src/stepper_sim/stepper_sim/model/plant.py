@@ -68,6 +68,8 @@ __all__ = [
     "SAMPLED",
 ]
 
+X = slots("PlantStateVector", ["theta_rad", "omega_rad_s", "i_a_A", "i_b_A"])
+"""The slots of the state vector x of (1) and of its derivative."""
 TS = TRUE_STATE_LAYOUT.slot
 SENSORS = slots("Sensors", ["theta_rad", "i_a_A", "i_b_A"])
 """What the sensors read at t_k: the encoder angle and the two Hall currents."""
@@ -266,7 +268,7 @@ class PlantParams(NamedTuple):
 class PlantState(NamedTuple):
     """The plant's state, updated in place."""
 
-    x: np.ndarray  # (theta [rad], omega [rad/s], i_a [A], i_b [A])
+    x: np.ndarray  # (theta [rad], omega [rad/s], i_a [A], i_b [A]), slots X
     u: np.ndarray  # Phase voltages applied over the last interval (u_a, u_b) [V]
     bus: np.ndarray
     """Last interval's (bus current [A], bus voltage [V], saturated, current-limited)."""
@@ -332,7 +334,7 @@ def derivative(p, x, u_a, u_b, cs, ss, out):
 
     ``cs``, ``ss``: scratch for cos(j N_r theta), sin(j N_r theta), j = 0..n.
     """
-    theta, omega, i_a, i_b = x[0], x[1], x[2], x[3]
+    theta, omega, i_a, i_b = x[X.theta_rad], x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
     a = p.N_r * theta
     c1, s1 = math.cos(a), math.sin(a)
     cs[0], ss[0], cs[1], ss[1] = 1.0, 0.0, c1, s1
@@ -350,12 +352,12 @@ def derivative(p, x, u_a, u_b, cs, ss, out):
         t_cog += p.cog[j] * ss[j + 4]  # cogging, sin(j N_r theta), j >= 4
     i_d, i_q = park(c1, s1, i_a, i_b)
     torque = eta_q * i_q + eta_d * i_d
-    out[0] = omega
-    out[1] = (torque - t_cog - p.mgl * math.sin(theta) - p.D * omega) / p.J  # (1)
+    out[X.theta_rad] = omega
+    out[X.omega_rad_s] = (torque - t_cog - p.mgl * math.sin(theta) - p.D * omega) / p.J  # (1)
     e_a, e_b = inv_park(c1, s1, omega * eta_d, omega * eta_q)  # back-EMF
     inv_l = 1.0 / p.L0
-    out[2] = (u_a - p.R * i_a - e_a) * inv_l  # (1)
-    out[3] = (u_b - p.R * i_b - e_b) * inv_l
+    out[X.i_a_A] = (u_a - p.R * i_a - e_a) * inv_l  # (1)
+    out[X.i_b_A] = (u_b - p.R * i_b - e_b) * inv_l
     return eta_q, eta_d
 
 
@@ -402,9 +404,9 @@ def plant_measure(p, s, noise_a, noise_b):
     rounds to the ADC step.
     """
     x = s.x
-    counts = math.floor(x[0] * p.counts_per_rad + 1e-9)
-    i_a = max(-p.sensor_range, min(p.sensor_range, x[2] + p.offset_a + noise_a))
-    i_b = max(-p.sensor_range, min(p.sensor_range, x[3] + p.offset_b + noise_b))
+    counts = math.floor(x[X.theta_rad] * p.counts_per_rad + 1e-9)
+    i_a = max(-p.sensor_range, min(p.sensor_range, x[X.i_a_A] + p.offset_a + noise_a))
+    i_b = max(-p.sensor_range, min(p.sensor_range, x[X.i_b_A] + p.offset_b + noise_b))
     if p.adc_lsb != 0.0:
         i_a = np.rint(i_a / p.adc_lsb) * p.adc_lsb
         i_b = np.rint(i_b / p.adc_lsb) * p.adc_lsb
@@ -417,11 +419,11 @@ def plant_true_state(p, s, out):
     of the last interval)."""
     cs, ss, k1, _, _, _, _ = _scratch(p, s.work)
     x = s.x
-    theta, i_a, i_b = x[0], x[2], x[3]
+    theta, omega, i_a, i_b = x[X.theta_rad], x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
     a = p.N_r * theta
     i_d, i_q = park(math.cos(a), math.sin(a), i_a, i_b)
     eta_q, eta_d = derivative(p, x, 0.0, 0.0, cs, ss, k1)
-    out[TS.theta_rad], out[TS.omega_rad_s], out[TS.i_a_A], out[TS.i_b_A] = theta, x[1], i_a, i_b
+    out[TS.theta_rad], out[TS.omega_rad_s], out[TS.i_a_A], out[TS.i_b_A] = theta, omega, i_a, i_b
     out[TS.i_d_A], out[TS.i_q_A] = i_d, i_q
     out[TS.u_a_V], out[TS.u_b_V] = s.u[0], s.u[1]
     out[TS.torque_Nm] = eta_q * i_q + eta_d * i_d  # (1)
@@ -471,7 +473,7 @@ def plant_advance(p, s, u_a, u_b):
     """
     if p.delay != 0:  # the command of the previous sample
         u_a, u_b, s.pending[0], s.pending[1] = s.pending[0], s.pending[1], u_a, u_b
-    i_a, i_b = s.x[2], s.x[3]
+    i_a, i_b = s.x[X.i_a_A], s.x[X.i_b_A]
     v = p.V_bus
     if v <= 0.0:
         d_a, d_b, v, sat, lim = 0.0, 0.0, 0.0, True, False
@@ -501,13 +503,12 @@ FAULTS = ("", "non-finite state", "overcurrent", "overspeed")
 def plant_fault(p, s):
     """The drive's protection: 0, or the index in :data:`FAULTS` of the fault of this state."""
     x = s.x
-    if not (
-        math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(x[2]) and math.isfinite(x[3])
-    ):
-        return 1
-    if max(abs(x[2]), abs(x[3])) > p.trip_current:
+    for i in range(len(X)):
+        if not math.isfinite(x[i]):
+            return 1
+    if max(abs(x[X.i_a_A]), abs(x[X.i_b_A])) > p.trip_current:
         return 2
-    if abs(x[1]) > p.trip_speed:
+    if abs(x[X.omega_rad_s]) > p.trip_speed:
         return 3
     return 0
 

@@ -1,0 +1,167 @@
+"""Structural checks of the source tree, run by ``make test``.
+
+1. No import cycle among the modules of ``src/``: the module-level imports of
+   every module (a package's ``__init__`` included) form a graph without a cycle.
+   Importing ``a.b.c`` counts as an edge to ``a.b.c`` only, not to its parents.
+2. No literal index into a signal array: rows of the contract's layouts are written
+   and read through their slots (``out[PO.e_theta_rad]``), never as ``out[3]``.
+   A subscript of one of :data:`SIGNAL_ARRAYS` whose index, an element of it or a
+   bound of a slice of it is an integer literal is refused, in the modules of
+   :data:`SIGNAL_MODULES`: the blocks, the nodes, the engine and the bag writer.
+   (The CDR codec and the MCAP records index bytes, not signals.)
+
+Prints one line per finding and exits 1 if there is any.
+"""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+
+SIGNAL_ARRAYS = {"out", "M", "P", "C", "T", "po", "co", "m", "sample", "sampled", "row", "rows"}
+"""The names the blocks, the engine, the nodes and the bag writer give to signal rows:
+block outputs, the engine's per-step rows and the plant's sampled row."""
+
+
+SIGNAL_MODULES = (
+    "stepper_control",
+    "stepper_sim.model",
+    "stepper_sim.nodes",
+    "stepper_sim.graph.engine",
+    "stepper_sim.bags.writer",
+    "stepper_sim.studies.bench",
+)
+"""The modules (and packages) whose arrays hold signal rows."""
+
+
+def modules() -> dict[str, Path]:
+    """Dotted module name -> file, for every module of the packages under ``src/``."""
+    out = {}
+    for pkg in sorted(SRC.glob("*/*/__init__.py")):
+        base = pkg.parent.parent
+        for f in sorted(pkg.parent.rglob("*.py")):
+            parts = f.relative_to(base).with_suffix("").parts
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = f
+    return out
+
+
+def _top_level(tree: ast.Module):
+    """The statements run at import: the module body and the blocks of its if/try."""
+    todo = list(tree.body)
+    while todo:
+        node = todo.pop(0)
+        yield node
+        if isinstance(node, (ast.If, ast.Try)):
+            for field in ("body", "orelse", "finalbody"):
+                todo.extend(getattr(node, field, []))
+            for h in getattr(node, "handlers", []):
+                todo.extend(h.body)
+
+
+def imports_of(name: str, path: Path, known: dict[str, Path]) -> set[str]:
+    """The modules of ``known`` that module ``name`` imports at import time."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in _top_level(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names if a.name in known)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            for a in node.names:
+                sub = f"{target}.{a.name}"
+                if sub in known:  # a submodule
+                    found.add(sub)
+                elif target in known:
+                    found.add(target)
+    found.discard(name)
+    return found
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """One cycle through each strongly connected part of ``graph`` that has one."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            part = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                part.append(w)
+                if w == v:
+                    break
+            if len(part) > 1:
+                out.append(sorted(part))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _is_int(node) -> bool:
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+        node = node.operand
+    return isinstance(node, ast.Constant) and type(node.value) is int
+
+
+def _index_parts(index):
+    """The parts of a subscript's index that name a position: the index itself, each
+    element of a tuple, each bound of a slice (``ms.i_b_A + 1`` is a slot, not a literal)."""
+    for part in index.elts if isinstance(index, ast.Tuple) else [index]:
+        if isinstance(part, ast.Slice):
+            yield from (b for b in (part.lower, part.upper) if b is not None)
+        else:
+            yield part
+
+
+def literal_indices(path: Path) -> list[str]:
+    """``file:line: name[...]`` of every subscript of a signal array by an integer literal."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if not (isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name)):
+            continue
+        if node.value.id not in SIGNAL_ARRAYS:
+            continue
+        ints = [n for n in _index_parts(node.slice) if _is_int(n)]
+        if ints:
+            rel = path.relative_to(ROOT)
+            out.append(f"{rel}:{node.lineno}: {ast.unparse(node)}: index a signal by its slot")
+    return out
+
+
+def main() -> int:
+    known = modules()
+    graph = {n: imports_of(n, p, known) for n, p in known.items()}
+    problems = [f"import cycle: {' -> '.join(c)}" for c in cycles(graph)]
+    for name, path in known.items():
+        if any(name == m or name.startswith(m + ".") for m in SIGNAL_MODULES):
+            problems += literal_indices(path)
+    for line in problems:
+        print(line)
+    print(f"check_code: {len(known)} modules, {len(problems)} problem(s)")
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

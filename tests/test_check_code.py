@@ -1,0 +1,75 @@
+"""The structural check that ``make test`` runs (scripts/check_code.py) finds an import
+cycle and a literal index into a signal array, and passes on this tree."""
+
+import importlib.util
+
+import pytest
+
+from conftest import ROOT
+
+
+@pytest.fixture
+def check(monkeypatch, tmp_path):
+    spec = importlib.util.spec_from_file_location("check_code", ROOT / "scripts/check_code.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    monkeypatch.setattr(mod, "ROOT", tmp_path)
+    monkeypatch.setattr(mod, "SRC", tmp_path / "src")
+    return mod
+
+
+def write(root, rel, text):
+    f = root / "src" / rel
+    f.parent.mkdir(parents=True, exist_ok=True)
+    f.write_text(text)
+
+
+def test_this_tree_passes():
+    spec = importlib.util.spec_from_file_location("check_code", ROOT / "scripts/check_code.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main() == 0
+
+
+def test_a_registry_cycle_is_found(check, tmp_path, capsys):
+    write(tmp_path, "stepper_control/stepper_control/__init__.py", "")
+    write(tmp_path, "stepper_control/stepper_control/laws/__init__.py", "from . import pi\n")
+    write(
+        tmp_path,
+        "stepper_control/stepper_control/laws/pi.py",
+        "from . import register\n\ndef f():\n    import os\n",
+    )
+    assert check.main() == 1
+    assert (
+        "import cycle: stepper_control.laws -> stepper_control.laws.pi" in capsys.readouterr().out
+    )
+
+
+def test_a_registry_of_its_own_is_no_cycle(check, tmp_path):
+    write(tmp_path, "stepper_control/stepper_control/__init__.py", "")
+    write(tmp_path, "stepper_control/stepper_control/laws/__init__.py", "from . import pi\n")
+    write(tmp_path, "stepper_control/stepper_control/laws/registry.py", "X = 1\n")
+    write(tmp_path, "stepper_control/stepper_control/laws/pi.py", "from .registry import X\n")
+    assert check.main() == 0
+
+
+@pytest.mark.parametrize(
+    "line, found",
+    [
+        ("out[3] = e", True),
+        ("M[:, 1:3] = e", True),
+        ("x = M[k, -1]", True),
+        ("out[PO.e_theta_rad] = e", False),
+        ("x = M[:, ms.i_a_A : ms.i_b_A + 1]", False),
+        ("work[0] = e", False),  # not a signal row
+    ],
+)
+def test_a_literal_index_into_a_signal_row_is_found(check, tmp_path, capsys, line, found):
+    write(tmp_path, "stepper_control/stepper_control/__init__.py", "")
+    write(
+        tmp_path,
+        "stepper_control/stepper_control/block.py",
+        f"def f(out, M, work, e, k):\n    {line}\n",
+    )
+    assert check.main() == (1 if found else 0)
+    assert ("index a signal by its slot" in capsys.readouterr().out) is found
