@@ -22,20 +22,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main():
-    from stepper_sim.config import load_param_file
+    from stepper_sim.specs import StudySpec
     from stepper_sim.studies.jobs import make_job, run_jobs, run_one
-    from stepper_sim.studies.robustness import SCALED, _overrides, draw, load_variants
+    from stepper_sim.studies.robustness import Variants, plant_cases
 
     points = int(sys.argv[1]) if len(sys.argv) > 1 else 64
     cfg, motor = ROOT / "config/adaptive_learning_n15.yaml", ROOT / "config/motor.yaml"
-    spec = load_variants(ROOT / "config/robustness/uniform_30.yaml")
-    spec["samples"] = points - 1
-    nominal = load_param_file(motor)["motor_plant"]
-    vary = {k: v["parameters"] for k, v in spec["vary"].items()} or SCALED
-    jobs = [
-        make_job(name, cfg, motor, "engine", 36.0, None, _overrides(nominal, vary, f))
-        for name, f in draw(spec).items()
-    ]
+    study = StudySpec(Path(tempfile.gettempdir()), motor, 36.0)
+    variants = Variants(ROOT / "config/robustness/uniform_30.yaml", samples=points - 1)
+    _, _, cases, _ = plant_cases(study, variants)
+    jobs = [make_job(name, study, cfg, None, ov) for name, ov in cases.items()]
     run_one(jobs[0])  # compiled code loaded
     single = []
     for job in jobs[:3]:
@@ -48,7 +44,8 @@ def main():
     for workers in (1, 2):
         with tempfile.TemporaryDirectory() as d:
             t = time.monotonic()
-            res = run_jobs(jobs, workers, out=Path(d), keep_going=True)
+            at = StudySpec(Path(d), motor, 36.0, workers=workers)
+            res = run_jobs(jobs, at, keep_going=True)
             wall[workers] = time.monotonic() - t
         failed = sum("error" in r for r in res.values())
         ideal = len(jobs) * one / workers

@@ -9,6 +9,7 @@ RMS of every set and the findings of section VII with their numbers.
 import tempfile
 from pathlib import Path
 
+from stepper_sim.specs import StudySpec
 from stepper_sim.studies.compare import compare
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -16,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def main():
     with tempfile.TemporaryDirectory() as d:
-        res = compare(Path(d), motor=ROOT / "config/motor.yaml", config_dir=ROOT / "config")
+        study = StudySpec(Path(d), ROOT / "config/motor.yaml")
+        res = compare(study, config_dir=ROOT / "config")
     print(f"\n{'set':34s} {'RMS e_theta':>12s} {'RMS e_id':>10s} {'RMS e_iq':>10s}")
     for name, r in res.items():
         print(

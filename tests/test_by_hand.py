@@ -18,9 +18,9 @@ import pytest
 
 from stepper_interfaces import contract as c
 from stepper_sim.bags.reader import bag_info
-from stepper_sim.config import load_run
 from stepper_sim.graph.launcher import DomainLease, processes, ros_env
 from stepper_sim.graph.modes import execute
+from stepper_sim.specs import RunSpec
 
 from conftest import CONFIG, ROOT
 from test_modes_and_replay import payloads
@@ -169,7 +169,7 @@ OUTPUTS = (c.SPEED_ESTIMATE.name, c.POSITION_OUTPUT.name, c.CURRENT_OUTPUT.name)
 def test_controllers_on_a_recorded_bag_reproduce_it_or_show_another_set(tmp_path, graph):
     cfg, motor = CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml"
     source = tmp_path / "source"
-    execute("engine", cfg, motor, load_run(cfg, motor), 1.0, source)
+    execute(RunSpec(cfg, motor, 1.0, "engine", source))
     recorded = payloads(source)
     same = replay(tmp_path, graph, source, cfg, tmp_path / "same")
     for topic in OUTPUTS:

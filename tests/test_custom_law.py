@@ -17,6 +17,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.params import ParamSpec
 from stepper_sim.config import load_run
 from stepper_sim.graph.modes import execute
+from stepper_sim.specs import RunSpec
 
 from conftest import CONFIG
 from test_modes_and_replay import payloads
@@ -73,7 +74,7 @@ def test_a_law_from_one_file_runs_bit_identically_in_every_mode(tmp_path, custom
     bags = {}
     for mode in ("engine", "composed", "processes"):
         bags[mode] = tmp_path / mode
-        execute(mode, custom_set, motor, params, 1.0, bags[mode])
+        execute(RunSpec(custom_set, motor, 1.0, mode, bags[mode], params=params))
     ref = payloads(bags["engine"])
     assert {len(m) for m in ref.values()} == {4001}
     for mode in ("composed", "processes"):

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from stepper_interfaces import contract as c
+from stepper_sim.specs import RunSpec
 
 from conftest import CONFIG, ROOT, running
 
@@ -389,18 +390,10 @@ def other_projects_bag(path):
 
 
 def test_bad_bags_give_one_line_errors(tmp_path):
-    from stepper_sim.config import load_run
     from stepper_sim.graph.modes import execute
 
     good = tmp_path / "good"
-    execute(
-        "engine",
-        CONFIG / "pi_baseline.yaml",
-        CONFIG / "motor.yaml",
-        load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"),
-        1.0,
-        good,
-    )
+    execute(RunSpec(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml", 1.0, "engine", good))
     trunc = tmp_path / "trunc"
     import shutil
 
@@ -443,12 +436,14 @@ def test_same_seed_same_bag_other_seed_other_noise_only(tmp_path):
         params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
         params[c.PLANT].update(plant)
         execute(
-            "engine",
-            CONFIG / "adaptive_learning_n15.yaml",
-            CONFIG / "motor.yaml",
-            params,
-            1.0,
-            tmp_path / name,
+            RunSpec(
+                CONFIG / "adaptive_learning_n15.yaml",
+                CONFIG / "motor.yaml",
+                1.0,
+                "engine",
+                tmp_path / name,
+                params=params,
+            )
         )
         return tmp_path / name
 
@@ -468,20 +463,12 @@ def test_same_seed_same_bag_other_seed_other_noise_only(tmp_path):
 
 
 def test_two_runs_at_once_do_not_interfere(tmp_path):
-    from stepper_sim.config import load_run
     from stepper_sim.graph.modes import execute
 
     from test_modes_and_replay import payloads
 
     cfg = CONFIG / "repetitive_pade_m7.yaml"
-    execute(
-        "engine",
-        cfg,
-        CONFIG / "motor.yaml",
-        load_run(cfg, CONFIG / "motor.yaml"),
-        1.0,
-        tmp_path / "alone",
-    )
+    execute(RunSpec(cfg, CONFIG / "motor.yaml", 1.0, "engine", tmp_path / "alone"))
     runs = [
         Run("run", "--config", str(cfg), "--duration", "1", "--bag", str(tmp_path / f"r{i}"))
         for i in (0, 1)
@@ -577,19 +564,11 @@ def test_the_plant_gives_up_when_its_consumers_never_come(ros_env):
 
 
 def test_replay_on_another_domain_does_not_cross_over(tmp_path):
-    from stepper_sim.config import load_run
     from stepper_sim.graph.launcher import DomainLease, node_command, ros_env
     from stepper_sim.graph.modes import execute
 
     bag = tmp_path / "src"
-    execute(
-        "engine",
-        CONFIG / "pi_baseline.yaml",
-        CONFIG / "motor.yaml",
-        load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"),
-        0.5,
-        bag,
-    )
+    execute(RunSpec(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml", 0.5, "engine", bag))
     a, b = DomainLease(), DomainLease()
     recorders = []
     try:
@@ -649,6 +628,7 @@ _SIGNAL_IN_LOCK = """
 import os, signal, time
 from rclpy.node import Node
 from stepper_interfaces.node_utils import Finishable, run
+from stepper_sim.specs import RunSpec
 
 class N(Finishable, Node):
     def __init__(self):
@@ -718,14 +698,13 @@ def test_a_signal_stops_a_study_and_every_worker(tmp_path, name, sig):
 
 
 def test_a_signal_stops_a_replay_and_its_player(tmp_path):
-    from stepper_sim.config import load_run
     from stepper_sim.graph.modes import execute
 
     from conftest import descendants
 
     bag = tmp_path / "src"
     cfg = CONFIG / "pi_baseline.yaml"
-    execute("engine", cfg, CONFIG / "motor.yaml", load_run(cfg, CONFIG / "motor.yaml"), 4.0, bag)
+    execute(RunSpec(cfg, CONFIG / "motor.yaml", 4.0, "engine", bag))
     run = Run("replay", str(bag), "--rate", "0.5")
     end = time.monotonic() + 60
     while not descendants(run.proc.pid):
@@ -743,7 +722,6 @@ def test_a_stalled_composed_graph_is_stopped_after_the_stall_timeout(tmp_path, m
     drops the step); the launcher stops the run after the stall timeout, and the bag is
     closed with everything up to then."""
     from stepper_control.nodes.current_controller import CurrentControllerNode
-    from stepper_sim.config import load_run
     from stepper_sim.errors import RunError
     from stepper_sim.graph.modes import execute
 
@@ -760,14 +738,7 @@ def test_a_stalled_composed_graph_is_stopped_after_the_stall_timeout(tmp_path, m
         RunError, match=r"run stalled at t = 0\.\d+ s simulated: no progress for 2 s"
     ):
         execute(
-            "composed",
-            cfg,
-            motor,
-            load_run(cfg, motor),
-            36.0,
-            bag,
-            stall_timeout=2.0,
-            input_timeout=60.0,
+            RunSpec(cfg, motor, 36.0, "composed", bag, stall_timeout_s=2.0, input_timeout_s=60.0)
         )
     assert time.monotonic() - t0 < 60.0
     stamps = assert_bag_consistent(bag)

@@ -12,6 +12,7 @@ from stepper_interfaces import contract as c
 from stepper_sim.config import load_run
 from stepper_sim.graph.launcher import DomainLease, node_command, ros_env
 from stepper_sim.graph.modes import execute
+from stepper_sim.specs import RunSpec
 
 from conftest import CONFIG, ROOT
 
@@ -33,7 +34,7 @@ def test_three_modes_write_bit_identical_payloads(tmp_path, name):
     bags = {}
     for mode in ("engine", "composed", "processes"):
         bags[mode] = tmp_path / mode
-        execute(mode, cfg, motor, params, 2.0, bags[mode])
+        execute(RunSpec(cfg, motor, 2.0, mode, bags[mode], params=params))
     ref = payloads(bags["engine"])
     assert set(ref) == {t.name for t in c.TOPICS if t.per_step}  # and no fault
     for topic, msgs in ref.items():
@@ -115,7 +116,7 @@ def run_refilter(bag, out, bandwidth_hz):
 def test_replaying_the_encoder_into_a_fresh_filter_reproduces_it(tmp_path):
     cfg, motor = CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"
     bag = tmp_path / "run"
-    execute("engine", cfg, motor, load_run(cfg, motor), 1.0, bag)
+    execute(RunSpec(cfg, motor, 1.0, "engine", bag))
     recorded = [cdr.decode_joint_state(raw)[1:] for _, raw in payloads(bag)[c.SPEED_ESTIMATE.name]]
     same = run_refilter(bag, tmp_path / "same", 40.0)  # the set's own cut-off
     assert same == recorded  # exactly, every sample

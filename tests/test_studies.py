@@ -13,6 +13,7 @@ import pytest
 from stepper_interfaces import contract as c
 from stepper_sim.analysis.metrics import HARMONICS, periodic_part
 from stepper_sim.config import load_param_file
+from stepper_sim.specs import RunSpec, StudySpec
 from stepper_sim.studies.jobs import run_jobs
 from stepper_sim.studies.robustness import cases, robustness
 
@@ -47,8 +48,7 @@ def test_a_run_that_trips_is_recorded_and_the_others_go_on():
     )
     res = run_jobs(
         [job("ok", {}), job("trips", {"motor_plant.trip_current_A": 0.5})],
-        1,
-        "engine",
+        StudySpec(None, workers=1),
         keep_going=True,
     )
     assert res["ok"]["rms_e_theta_rad"] > 0
@@ -56,7 +56,8 @@ def test_a_run_that_trips_is_recorded_and_the_others_go_on():
 
 
 def test_robustness_table_of_a_short_study(tmp_path):
-    doc = robustness(tmp_path, sets=["pi_baseline"], duration=2.0, jobs=2, echo=None)
+    study = StudySpec(tmp_path, CONFIG / "motor.yaml", 2.0, workers=2, echo=None)
+    doc = robustness(study, sets=["pi_baseline"], config_dir=CONFIG)
     assert len(doc["results"]["pi_baseline"]) == 23
     text = (tmp_path / "robustness.md").read_text()
     assert "| corner R +30%, K_m +30%, load +30% |" in text and "(1.00)" in text
@@ -164,7 +165,8 @@ def test_a_study_on_a_real_cluster_equals_the_local_cluster_and_single_runs(
     assert remote == local
     for (s, case), value in remote.items():
         ov = runs["remote"]["cases"][case]
-        _, single = run_one(make_job(case, cfg, CONFIG / "motor.yaml", "engine", 1.0, None, ov))
+        study = StudySpec(tmp_path, CONFIG / "motor.yaml", 1.0)
+        _, single = run_one(make_job(case, study, cfg, None, ov))
         assert single["rms_e_theta_rad"] == value, case
     assert runs["remote"]["factors"]["variant000"] != runs["remote"]["factors"]["variant001"]
 
@@ -174,9 +176,9 @@ def test_a_sweep_resumes_where_it_stopped_and_records_its_failures(tmp_path):
 
     sets = ["motor_plant.trip_current_A=0.5,20", "position_controller.k_omega=0.5,1"]
     cfg, motor = CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"
-    study = lambda **kw: sweep(
-        cfg, motor, sets, 1.0, tmp_path, bags=False, jobs=2, echo=None, **kw
-    )  # noqa: E731
+    study = lambda **kw: sweep(  # noqa: E731
+        StudySpec(tmp_path, motor, 1.0, workers=2, echo=None, **kw), cfg, sets, bags=False
+    )
     first = study()
     assert ["error" in first[f"point{i:03d}"] for i in range(4)] == [True, True, False, False]
     assert "overcurrent" in first["point000"]["error"]
@@ -202,8 +204,8 @@ def test_bench_repeats_alternate_graph_and_ring_and_report_medians(monkeypatch):
 
     calls, graph, ring = [], iter([3.0, 5.0, 4.0]), iter([2.0, 2.0, 1.0])
 
-    def execute(mode, *args, **kw):
-        calls.append(mode)
+    def execute(spec, *args, **kw):
+        calls.append(spec.mode)
         s = next(graph)
         return {"wall_s": s + 1.0, "to_step0_s": 0.5, "to_last_step_s": s + 0.5}, {}
 
@@ -215,15 +217,8 @@ def test_bench_repeats_alternate_graph_and_ring_and_report_medians(monkeypatch):
     monkeypatch.setattr(b, "run_ring", run_ring)
     monkeypatch.setattr(b, "block_costs", lambda *a: {})
     out = []
-    rows = b.bench(
-        CONFIG / "adaptive_learning_n15.yaml",
-        CONFIG / "motor.yaml",
-        0.01,
-        ["composed"],
-        echo=out.append,
-        floor=True,
-        repeat=3,
-    )
+    spec = RunSpec(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml", 0.01)
+    rows = b.bench(spec, ["composed"], floor=True, repeat=3, echo=out.append)
     assert calls == ["composed", "ring"] * 3
     assert rows == [("composed", "adaptive_learning_n15", 0.01, 5.0, pytest.approx(0.002))]
     line = next(x for x in out if "pairs" in x)

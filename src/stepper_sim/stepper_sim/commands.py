@@ -27,6 +27,7 @@ from .bags.repair import repair
 from .errors import BagError
 from .graph.launcher import node_command, ros_env
 from .progress import Progress
+from .specs import RunSpec, StudySpec
 
 __all__ = [
     "UsageError",
@@ -46,64 +47,69 @@ class UsageError(ValueError):
     """A combination of arguments that cannot be used (exit status 2)."""
 
 
-def run(a) -> int:
-    """``stepper run``: one run in any mode, its figures and plots."""
-    from .config import load_run
-    from .graph.modes import execute
-
-    params = load_run(a.config, a.motor)
+def run_spec(a) -> RunSpec:
+    """The :class:`~stepper_sim.specs.RunSpec` of ``stepper run``'s arguments; the bag
+    folder made ready (an existing one replaced only with ``--overwrite``)."""
     if a.no_bag and a.mode != "engine":
         raise UsageError("--no-bag needs --mode engine (the node graph is always recorded)")
-    bag = None if a.no_bag else Path(a.bag or f"bags/{Path(a.config).stem}_{a.duration:g}s")
-    if bag is not None:
-        if bag.exists():
-            if not a.overwrite:
-                raise UsageError(f"{bag} exists already (use --overwrite to replace it)")
-            shutil.rmtree(bag)
-        bag.parent.mkdir(parents=True, exist_ok=True)
-    where = f", bag {bag}" if bag else ", no bag"
+    spec = RunSpec(
+        a.config,
+        a.motor,
+        a.duration,
+        a.mode,
+        compress=not a.no_compress,
+        cpu_placement=a.cpu_placement,
+        localhost_only=not a.network,
+        stall_timeout_s=a.stall_timeout,
+        input_timeout_s=a.input_timeout,
+    )
+    if a.no_bag:
+        return spec
+    bag = Path(a.bag or f"bags/{spec.name}_{a.duration:g}s")
+    if bag.exists():
+        if not a.overwrite:
+            raise UsageError(f"{bag} exists already (use --overwrite to replace it)")
+        shutil.rmtree(bag)
+    bag.parent.mkdir(parents=True, exist_ok=True)
+    return spec.but(bag=bag)
+
+
+def _summary_line(spec: RunSpec, summary: dict) -> str:
+    step0 = summary["step0_after_command_s"]
+    return (
+        f"done: {spec.duration_s:g} s simulated in {summary['wall_s']:.1f} s wall "
+        f"(real-time factor {summary['real_time_factor']:.2f})"
+        + (f", step 0 at {step0:.2f} s from the command" if step0 is not None else "")
+        + (f", ROS_DOMAIN_ID {summary['domain_id']}" if summary["domain_id"] else "")
+    )
+
+
+def run(a) -> int:
+    """``stepper run``: one run in any mode, its figures and plots."""
+    from .graph.modes import execute
+
+    spec = run_spec(a)
+    where = f", bag {spec.bag}" if spec.bag else ", no bag"
     print(
-        f"stepper run: {Path(a.config).stem}, {a.duration:g} s simulated, mode {a.mode}{where}",
+        f"stepper run: {spec.name}, {spec.duration_s:g} s simulated, mode {spec.mode}{where}",
         flush=True,
     )
-    trace = Trace(round(a.duration / SAMPLE_TIME_S) + 1) if a.plots else None
+    trace = Trace(spec.steps) if a.plots else None
     try:
-        with Progress(a.duration, desc="stepper run: ") as bar:
-            summary, r = execute(
-                a.mode,
-                a.config,
-                a.motor,
-                params,
-                a.duration,
-                bag,
-                not a.no_compress,
-                a.stall_timeout,
-                progress=bar.update_to,
-                input_timeout=a.input_timeout,
-                localhost_only=not a.network,
-                trace=trace,
-                cpu_placement=a.cpu_placement,
-            )
+        with Progress(spec.duration_s, desc="stepper run: ") as bar:
+            summary, r = execute(spec, progress=bar.update_to, trace=trace)
     except KeyboardInterrupt as exc:
         print("stepper run: interrupted; every node stopped, bag closed", file=sys.stderr)
         return 128 + getattr(exc, "signum", signal.SIGINT)
-    print(
-        f"done: {a.duration:g} s simulated in {summary['wall_s']:.1f} s wall "
-        f"(real-time factor {summary['real_time_factor']:.2f})"
-        + (
-            f", step 0 at {summary['step0_after_command_s']:.2f} s from the command"
-            if summary["step0_after_command_s"] is not None
-            else ""
-        )
-        + (f", ROS_DOMAIN_ID {summary['domain_id']}" if summary["domain_id"] else "")
-    )
+    print(_summary_line(spec, summary))
     if summary["recorder"]:
         print(summary["recorder"])
     print(format_report(r))
     if trace is not None:
-        for f in write_plots(a.plots, trace, r, Path(a.config).stem):
+        for f in write_plots(a.plots, trace, r, spec.name):
             print(f"plot: {f}")
-    if bag is not None:
+    if spec.bag is not None:
+        bag = spec.bag
         print(
             f"bag: {bag}  (stepper info {bag}; stepper analyze {bag} --plots DIR; stepper "
             f"replay {bag})"
@@ -180,19 +186,24 @@ def bag_repair(a) -> int:
     return 0
 
 
+def study_spec(a) -> StudySpec:
+    """The :class:`~stepper_sim.specs.StudySpec` of a study's arguments."""
+    return StudySpec(
+        Path(a.out),
+        a.motor,
+        a.duration,
+        getattr(a, "mode", "engine"),
+        workers=a.jobs,
+        scheduler=a.scheduler,
+        resume=getattr(a, "resume", False),
+    )
+
+
 def compare_sets(a) -> int:
     """``stepper compare``: the paper's sets, Tables II and III."""
     from .studies.compare import compare
 
-    compare(
-        Path(a.out),
-        mode=a.mode,
-        duration=a.duration,
-        motor=a.motor,
-        jobs=a.jobs,
-        bags=a.bags,
-        scheduler=a.scheduler,
-    )
+    compare(study_spec(a), bags=a.bags)
     return 0
 
 
@@ -200,20 +211,10 @@ def robustness_study(a) -> int:
     """``stepper robustness``: controller sets on perturbed plants; 1 if a case failed."""
     if a.variants is None and (a.samples is not None or a.seed is not None):
         raise UsageError("--samples and --seed need --variants (the default cases are fixed)")
-    from .studies.robustness import robustness
+    from .studies.robustness import Variants, robustness
 
-    doc = robustness(
-        Path(a.out),
-        motor=a.motor,
-        duration=a.duration,
-        jobs=a.jobs,
-        variants=a.variants,
-        samples=a.samples,
-        seed=a.seed,
-        configs=a.config,
-        scheduler=a.scheduler,
-        resume=a.resume,
-    )
+    variants = Variants(a.variants, a.samples, a.seed) if a.variants else None
+    doc = robustness(study_spec(a), configs=a.config, variants=variants)
     return 0 if doc["passed"] else 1
 
 
@@ -221,17 +222,7 @@ def sweep_grid(a) -> int:
     """``stepper sweep``: a grid of parameter values; 1 if a point failed."""
     from .studies.sweep import sweep
 
-    res = sweep(
-        a.config,
-        a.motor,
-        a.set,
-        a.duration,
-        Path(a.out),
-        bags=not a.no_bag,
-        jobs=a.jobs,
-        scheduler=a.scheduler,
-        resume=a.resume,
-    )
+    res = sweep(study_spec(a), a.config, a.set, bags=not a.no_bag)
     return 1 if any("error" in r for r in res.values()) else 0
 
 
@@ -239,13 +230,6 @@ def bench_modes(a) -> int:
     """``stepper bench``: wall time of each mode."""
     from .studies.bench import bench
 
-    bench(
-        a.config,
-        a.motor,
-        a.duration,
-        a.modes,
-        floor=a.floor,
-        cpu_placement=a.cpu_placement,
-        repeat=a.repeat,
-    )
+    spec = RunSpec(a.config, a.motor, a.duration, cpu_placement=a.cpu_placement)
+    bench(spec, a.modes, floor=a.floor, repeat=a.repeat)
     return 0

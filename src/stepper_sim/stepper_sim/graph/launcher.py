@@ -31,6 +31,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.node_utils import spin_until
 
 from ..errors import TRIP_EXIT, RunError, TripError
+from ..specs import RunSpec
 from .forked import ForkedNode, can_fork, preload
 
 EXECUTABLES = {
@@ -239,114 +240,61 @@ def stop_all(children, grace_s: float = 5.0):
             ch.proc.wait()
 
 
-def run_params(bag, duration_s, compress, info_file, overrides=None, input_timeout_s=10.0) -> dict:
-    """The parameters a run adds to the parameter files, by node."""
+def run_params(spec: RunSpec, info_file) -> dict:
+    """The parameters a run adds to the parameter files, by node: the run's own (duration,
+    timeouts, the recorder's bag) and the spec's overrides."""
     out = {n: {} for n in c.GRAPH_NODES}
-    out[c.PLANT]["duration_s"] = float(duration_s)
-    out[c.PLANT]["input_timeout_s"] = float(input_timeout_s)
+    out[c.PLANT]["duration_s"] = spec.duration_s
+    out[c.PLANT]["input_timeout_s"] = float(spec.input_timeout_s)
     out[c.RECORDER] = {
-        "bag_path": str(bag),
-        "stop_after_s": float(duration_s),
-        "compress": bool(compress),
+        "bag_path": str(spec.bag),
+        "stop_after_s": spec.duration_s,
+        "compress": bool(spec.compress),
         "run_info_file": str(info_file),
     }
-    for node, values in (overrides or {}).items():
+    for node, values in spec.node_overrides().items():
         out.setdefault(node, {}).update(values)
     return out
 
 
-def write_run_params(
-    path: Path, bag, duration_s, compress, info_file, overrides=None, input_timeout_s=10.0
-) -> Path:
+def write_run_params(path: Path, spec: RunSpec, info_file) -> Path:
     """A ROS 2 parameter file with :func:`run_params` (one section per node)."""
-    doc = {
-        n: {"ros__parameters": v}
-        for n, v in run_params(
-            bag, duration_s, compress, info_file, overrides, input_timeout_s
-        ).items()
-    }
+    doc = {n: {"ros__parameters": v} for n, v in run_params(spec, info_file).items()}
     path.write_text(yaml.safe_dump(doc))
     return path
 
 
 @contextmanager
-def run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s):
+def run_workspace(spec: RunSpec):
     """A leased ROS domain and a scratch folder with the run's parameter file, both
     given back when the run ends, however it ends. Yields (domain id, run.yaml)."""
     lease = DomainLease()
     work = Path(tempfile.mkdtemp(prefix="stepper-run-"))
     try:
         info_file = work / "run_info.json"
-        info_file.write_text(json.dumps(run_info or {}))
-        yield (
-            lease.domain_id,
-            write_run_params(
-                work / "run.yaml", bag, duration_s, compress, info_file, overrides, input_timeout_s
-            ),
-        )
+        info_file.write_text(json.dumps(spec.run_info()))
+        yield lease.domain_id, write_run_params(work / "run.yaml", spec, info_file)
     finally:
         lease.release()
         shutil.rmtree(work, ignore_errors=True)
 
 
-def run_graph(
-    params_files: dict[str, Path],
-    bag: Path,
-    duration_s: float,
-    *,
-    composed: bool = False,
-    overrides=None,
-    run_info: dict | None = None,
-    compress: bool = True,
-    stall_timeout_s: float = 30.0,
-    localhost_only: bool = True,
-    progress=None,
-    input_timeout_s: float = 10.0,
-    params: dict | None = None,
-    cpu_placement: str = "split",
-) -> dict:
-    """Run the node graph until ``duration_s`` of simulated time is recorded: one process
-    per node (pinned to CPUs by :func:`placement` ``cpu_placement``), or with ``composed``
-    every node and the recorder in this process.
+def run_graph(spec: RunSpec, progress=None) -> dict:
+    """Run the node graph of ``spec`` until its duration of simulated time is recorded:
+    one process per node (pinned to CPUs by :func:`placement` ``spec.cpu_placement``), or
+    in composed mode every node and the recorder in this process.
 
-    ``params_files`` maps node name -> parameter file; ``params``, their validated
-    values, if known, to compile the blocks here once rather than in every node at
-    once. ``progress(simulated s)`` is called as the run goes. Returns a summary dict;
-    raises :class:`RunError` if a node dies or the run
-    stalls, and re-raises KeyboardInterrupt after stopping everything.
+    ``progress(simulated s)`` is called as the run goes. Returns a summary dict;
+    raises :class:`RunError` if a node dies or the run stalls, and re-raises
+    KeyboardInterrupt after stopping everything.
     """
-    if composed:
-        return _run_composed(
-            params_files,
-            bag,
-            duration_s,
-            overrides,
-            run_info,
-            compress,
-            stall_timeout_s,
-            localhost_only,
-            progress,
-            input_timeout_s,
-        )
-    if params is not None:
-        from .engine import warm  # the blocks: not for replay or the bag tools
+    if spec.mode == "composed":
+        return _run_composed(spec, progress)
+    from .engine import warm  # the blocks: not for replay or the bag tools
 
-        warm(params)  # compile the blocks here if their cache is stale, not in every node at once
-    with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (
-        domain,
-        run_file,
-    ):
-        return _run_processes(
-            params_files,
-            bag,
-            duration_s,
-            domain,
-            run_file,
-            ros_env(domain, localhost_only),
-            stall_timeout_s,
-            progress,
-            cpu_placement=cpu_placement,
-        )
+    warm(spec.params)  # compile the blocks here if their cache is stale, not in every node
+    with run_workspace(spec) as (domain, run_file):
+        return _run_processes(spec, domain, run_file, progress)
 
 
 STARTUP_LIMIT_S = 90.0
@@ -367,105 +315,108 @@ def _stalled(sim_t: float, stall_timeout_s: float, step0) -> RunError:
     )
 
 
-def _run_processes(
-    params_files,
-    bag,
-    duration_s,
-    domain,
-    run_file,
-    env,
-    stall_timeout_s,
-    progress,
-    fork=True,
-    cpu_placement="split",
-) -> dict:
-    children: list[Child] = []
-    t0 = time.monotonic()
-    state = {"sim_t": 0.0, "changed": t0, "closed": False, "step0": None, "last": None}
+class _Watch:
+    """What the launcher knows of a graph run from the recorder's progress lines."""
 
-    def read_recorder(ch: Child):
+    def __init__(self, t0: float):
+        self.sim_t, self.changed, self.closed = 0.0, t0, False
+        self.step0 = self.last = None
+
+    def read(self, ch: Child):
+        """Follow the recorder's stdout (a thread): ``progress T`` and ``closed ...``."""
         for line in ch.proc.stdout:
             line = line.rstrip()
             if line.startswith("progress "):
-                state["sim_t"] = float(line.split()[1])
-                state["last"] = time.monotonic()
-                if state["step0"] is None:
-                    state["step0"] = state["last"]
-                state["changed"] = time.monotonic()
-            elif line.startswith("closed "):
-                state["closed"] = True
-                ch.lines.append(line)
+                self.sim_t = float(line.split()[1])
+                self.changed = self.last = time.monotonic()
+                if self.step0 is None:
+                    self.step0 = self.last
             else:
+                self.closed = self.closed or line.startswith("closed ")
                 ch.lines.append(line)
 
+
+def _start_node(node: str, spec: RunSpec, run_file: Path, env: dict, mains: dict) -> Child:
+    """One node's process: forked from this process's preloaded modules (``mains``), or a
+    new interpreter; placed on its CPUs."""
+    exe, module = EXECUTABLES[node]
+    args = ["--ros-args"]
+    if node in spec.files():
+        args += ["--params-file", str(spec.files()[node])]
+    args += ["--params-file", str(run_file)]
+    log = run_file.parent / f"{node}.log"
+    if mains:
+        proc = ForkedNode(
+            node, mains[module].main, [exe, *args], env, log, pipe=node == c.RECORDER
+        )
+    else:
+        with open(log, "w") as logf:
+            proc = subprocess.Popen(
+                placed_command(node_command(node) + args, spec.cpu_placement),
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stderr=logf,
+                stdout=subprocess.PIPE if node == c.RECORDER else logf,
+                text=True,
+                start_new_session=True,
+            )
+    place(proc.pid, node, spec.cpu_placement)
+    return Child(node, proc, log)
+
+
+def _check_children(children: list[Child], watch: _Watch, bag) -> None:
+    """Raise the error of the first child that ended before its time."""
+    for ch in children:
+        rc = ch.proc.poll()
+        if rc is None or (rc == 0 and ch.name == c.PLANT):  # the plant ends with the run
+            continue
+        if rc == 0 and ch.name == c.RECORDER and watch.closed:
+            continue
+        if ch.name == c.PLANT:
+            raise (TripError if rc == TRIP_EXIT else RunError)(
+                f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}"
+            )
+        if ch.name == c.RECORDER:
+            raise RunError(
+                f"node {c.RECORDER} died (exit status {rc}) at t = {watch.sim_t:.3f} s "
+                f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
+                f"every complete chunk"
+            )
+        how = "stopped (exit status 0)" if rc == 0 else f"died (exit status {rc})"
+        raise RunError(
+            f"node {ch.name} {how} at t = {watch.sim_t:.3f} s "
+            f"simulated; its last output: {ch.tail()}"
+        )
+
+
+def _run_processes(spec: RunSpec, domain: int, run_file: Path, progress, fork=True) -> dict:
+    """One process per node, watched until the recorder has closed the bag."""
+    children: list[Child] = []
+    t0 = time.monotonic()
+    watch = _Watch(t0)
     nodes = (c.RECORDER,) + c.CONTROL_NODES + (c.PLANT,)
     fork = fork and can_fork()
     mains = preload(EXECUTABLES[n][1] for n in nodes) if fork else {}
+    env = ros_env(domain, spec.localhost_only)
     try:
         for node in nodes:
-            exe, module = EXECUTABLES[node]
-            args = ["--ros-args"]
-            if node in params_files:
-                args += ["--params-file", str(params_files[node])]
-            args += ["--params-file", str(run_file)]
-            log = run_file.parent / f"{node}.log"
-            if fork:
-                proc = ForkedNode(
-                    node, mains[module].main, [exe, *args], env, log, pipe=node == c.RECORDER
-                )
-            else:
-                with open(log, "w") as logf:
-                    proc = subprocess.Popen(
-                        placed_command(node_command(node) + args, cpu_placement),
-                        env=env,
-                        stdin=subprocess.DEVNULL,
-                        stderr=logf,
-                        stdout=subprocess.PIPE if node == c.RECORDER else logf,
-                        text=True,
-                        start_new_session=True,
-                    )
-            place(proc.pid, node, cpu_placement)
-            children.append(Child(node, proc, log))
-        threading.Thread(target=read_recorder, args=(children[0],), daemon=True).start()
+            children.append(_start_node(node, spec, run_file, env, mains))
+        threading.Thread(target=watch.read, args=(children[0],), daemon=True).start()
         while True:
             time.sleep(0.05)
-            now = time.monotonic()
-            for ch in children:
-                rc = ch.proc.poll()
-                if rc is None:
-                    continue
-                if ch.name == c.RECORDER and rc == 0 and state["closed"]:
-                    continue
-                if ch.name == c.PLANT and rc == 0:
-                    continue
-                if ch.name == c.PLANT:
-                    raise (TripError if rc == TRIP_EXIT else RunError)(
-                        f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}"
-                    )
-                if ch.name == c.RECORDER:
-                    raise RunError(
-                        f"node {c.RECORDER} died (exit status {rc}) at t = {state['sim_t']:.3f} s "
-                        f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
-                        f"every complete chunk"
-                    )
-                how = "stopped (exit status 0)" if rc == 0 else f"died (exit status {rc})"
-                raise RunError(
-                    f"node {ch.name} {how} at t = {state['sim_t']:.3f} s "
-                    f"simulated; its last output: {ch.tail()}"
-                )
-            rec = children[0]
-            if rec.proc.poll() == 0 and state["closed"]:
+            _check_children(children, watch, spec.bag)
+            if children[0].proc.poll() == 0 and watch.closed:
                 break
-            if now - state["changed"] > _stall_limit(stall_timeout_s, state["step0"]):
-                raise _stalled(state["sim_t"], stall_timeout_s, state["step0"])
+            if time.monotonic() - watch.changed > _stall_limit(spec.stall_timeout_s, watch.step0):
+                raise _stalled(watch.sim_t, spec.stall_timeout_s, watch.step0)
             if progress:
-                progress(state["sim_t"])
+                progress(watch.sim_t)
         return run_summary(
-            t0, duration_s, domain, "\n".join(children[0].lines), state["step0"], state["last"]
+            t0, spec.duration_s, domain, "\n".join(children[0].lines), watch.step0, watch.last
         )
     except RunError as exc:
         stop_all(children)
-        logs = Path(bag).with_name(Path(bag).name + ".logs")
+        logs = Path(spec.bag).with_name(Path(spec.bag).name + ".logs")
         shutil.rmtree(logs, ignore_errors=True)
         shutil.copytree(run_file.parent, logs, ignore=shutil.ignore_patterns("*.yaml", "*.json"))
         raise type(exc)(f"{exc}; every node's log: {logs}") from None
@@ -473,31 +424,16 @@ def _run_processes(
         stop_all(children)
 
 
-def _run_composed(
-    params_files,
-    bag,
-    duration_s,
-    overrides,
-    run_info,
-    compress,
-    stall_timeout_s,
-    localhost_only,
-    progress,
-    input_timeout_s,
-) -> dict:
+def _run_composed(spec: RunSpec, progress) -> dict:
     """Every node and the recorder in this process under one EventsExecutor, real DDS topics."""
-    with run_workspace(bag, duration_s, compress, run_info, overrides, input_timeout_s) as (
-        domain,
-        run_file,
-    ):
+    with run_workspace(spec) as (domain, run_file):
         keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")
         saved = {k: os.environ.get(k) for k in keys}
         os.environ.pop("ROS_LOCALHOST_ONLY", None)
-        os.environ.update({k: v for k, v in ros_env(domain, localhost_only).items() if k in keys})
+        env = ros_env(domain, spec.localhost_only)
+        os.environ.update({k: v for k, v in env.items() if k in keys})
         try:
-            return _run_in_process(
-                params_files, duration_s, domain, run_file, stall_timeout_s, progress
-            )
+            return _run_in_process(spec, domain, run_file, progress)
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -506,7 +442,7 @@ def _run_composed(
                     os.environ[k] = v
 
 
-def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s, progress) -> dict:
+def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress) -> dict:
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
@@ -517,7 +453,7 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
     from stepper_sim.nodes.bag_recorder import BagRecorderNode
     from stepper_sim.nodes.motor_plant import MotorPlantNode
 
-    files = list(dict.fromkeys(str(f) for f in params_files.values())) + [str(run_file)]
+    files = list(dict.fromkeys(str(f) for f in spec.files().values())) + [str(run_file)]
     args = ["stepper", "--ros-args"] + [a for f in files for a in ("--params-file", f)]
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     nodes = []
@@ -562,11 +498,11 @@ def _run_in_process(params_files, duration_s, domain, run_file, stall_timeout_s,
                 raise err(f"{c.PLANT} stopped the run: {plant.error_text}")
             if recorder.sim_t != last_t:
                 last_t, changed = recorder.sim_t, now
-            elif now - changed > _stall_limit(stall_timeout_s, step0):
-                raise _stalled(recorder.sim_t, stall_timeout_s, step0)
+            elif now - changed > _stall_limit(spec.stall_timeout_s, step0):
+                raise _stalled(recorder.sim_t, spec.stall_timeout_s, step0)
         return run_summary(
             t0,
-            duration_s,
+            spec.duration_s,
             domain,
             "\n".join(closed),
             step0[0] if step0 else None,

@@ -15,6 +15,7 @@ from ..config import load_run
 from ..graph.engine import collect_steps
 from ..graph.modes import execute
 from ..model.plant import MotorPlant
+from ..specs import RunSpec
 from .floor import run_ring
 
 __all__ = ["block_costs", "bench"]
@@ -54,78 +55,79 @@ def block_costs(config, motor, steps=4000) -> dict:
     return cost
 
 
-def bench(
-    config, motor, duration, modes, echo=print, floor=False, cpu_placement="split", repeat=1
-):
-    """Time one run of ``config`` in each of ``modes`` (``engine-no-bag``, ``engine``,
+def _time_mode(spec: RunSpec, mode: str, folder: Path, i: int, floor: bool):
+    """One run of ``spec`` in ``mode`` (``engine-no-bag`` too): its summary and, with
+    ``floor`` in a graph mode, the ring run after it as a (graph, ring, graph to step 0,
+    ring to step 0) pair [s]."""
+    bag = None if mode == "engine-no-bag" else folder / f"{mode}-{i}"
+    run_mode = "engine" if mode.startswith("engine") else mode
+    summary, _ = execute(spec.but(mode=run_mode, bag=bag))
+    if not (floor and mode in ("composed", "processes")):
+        return summary, None
+    r = run_ring(mode, spec.steps, cpu_placement=spec.cpu_placement)
+    pair = (
+        summary["to_last_step_s"] - summary["to_step0_s"],
+        r["wall_s"] - r["startup_s"],
+        summary["to_step0_s"],
+        r["startup_s"],
+    )
+    return summary, pair
+
+
+def _echo_pairs(echo, pairs: dict, repeat: int):
+    echo(
+        f"\n{'graph mode':12s} {'graph [s]':>10s} {'ring [s]':>9s} {'ratio':>6s}   "
+        f"{'to step 0: graph [s]':>20s} {'ring [s]':>9s}"
+    )
+    for mode, runs in pairs.items():
+        med = [statistics.median(x) for x in zip(*runs)]
+        ratios = [g / r for g, r, _, _ in runs]
+        spread = f"   ratio {min(ratios):.2f}-{max(ratios):.2f} over {len(runs)} pairs"
+        echo(
+            f"{mode:12s} {med[0]:10.2f} {med[1]:9.2f} {statistics.median(ratios):6.2f}   "
+            f"{med[2]:20.2f} {med[3]:9.2f}" + (spread if len(runs) > 1 else "")
+        )
+    echo(
+        "(steps from step 0 to the last message recorded; start-up from the start of "
+        "the node processes, or of the nodes in this process, to step 0"
+        + ("; medians, and the median of the ratios pair by pair)" if repeat > 1 else ")")
+    )
+
+
+def bench(spec: RunSpec, modes, floor=False, repeat=1, echo=print):
+    """Time one run of ``spec`` in each of ``modes`` (``engine-no-bag``, ``engine``,
     ``processes``, ``composed``; composed last) and print the table and each block's cost;
     with ``floor`` also the bare ring of the same topology (:mod:`.floor`) in each graph
     mode, and the ratios of the graph to it. ``repeat``: runs of each mode (each graph run
     followed by a ring run, pair by pair), reported by their median and range."""
-    params = load_run(config, motor)
     rows = []
     pairs = {}  # graph mode -> [(graph s, ring s, graph to step 0, ring to step 0)]
     # processes mode forks its nodes from this process only while DDS has never run in it
     # (graph/forked.py): before composed mode and the composed ring
     modes = sorted(modes, key=lambda m: m == "composed")
+    duration = spec.duration_s
     with tempfile.TemporaryDirectory() as d:
         for mode in modes:
             walls = []
             for i in range(repeat):
-                bag = None if mode == "engine-no-bag" else Path(d) / f"{mode}-{i}"
-                summary, _ = execute(
-                    "engine" if mode.startswith("engine") else mode,
-                    config,
-                    motor,
-                    params,
-                    duration,
-                    bag,
-                    progress=None,
-                    cpu_placement=cpu_placement,
-                )
+                summary, pair = _time_mode(spec, mode, Path(d), i, floor)
                 walls.append(summary["wall_s"])
-                if floor and mode in ("composed", "processes"):
-                    steps = round(duration / c.SAMPLE_TIME_S) + 1
-                    r = run_ring(mode, steps, cpu_placement=cpu_placement)
-                    pairs.setdefault(mode, []).append(
-                        (
-                            summary["to_last_step_s"] - summary["to_step0_s"],
-                            r["wall_s"] - r["startup_s"],
-                            summary["to_step0_s"],
-                            r["startup_s"],
-                        )
-                    )
+                if pair is not None:
+                    pairs.setdefault(mode, []).append(pair)
                 if echo:
                     echo(
-                        f"{mode:14s} {Path(config).stem:28s} {duration:8g} s "
+                        f"{mode:14s} {spec.name:28s} {duration:8g} s "
                         f"{summary['wall_s']:8.2f} s wall RTF {duration / summary['wall_s']:8.2f}"
                     )
             wall = statistics.median(walls)
-            rows.append((mode, Path(config).stem, duration, wall, duration / wall))
+            rows.append((mode, spec.name, duration, wall, duration / wall))
     if echo:
         echo(f"\n{'mode':14s} {'controller set':28s} {'sim [s]':>8s} {'wall [s]':>9s} {'RTF':>8s}")
         for r in rows:
             echo(f"{r[0]:14s} {r[1]:28s} {r[2]:8g} {r[3]:9.2f} {r[4]:8.2f}")
         if pairs:
-            echo(
-                f"\n{'graph mode':12s} {'graph [s]':>10s} {'ring [s]':>9s} {'ratio':>6s}   "
-                f"{'to step 0: graph [s]':>20s} {'ring [s]':>9s}"
-            )
-        for mode, runs in pairs.items():
-            med = [statistics.median(x) for x in zip(*runs)]
-            ratios = [g / r for g, r, _, _ in runs]
-            spread = f"   ratio {min(ratios):.2f}-{max(ratios):.2f} over {len(runs)} pairs"
-            echo(
-                f"{mode:12s} {med[0]:10.2f} {med[1]:9.2f} {statistics.median(ratios):6.2f}   "
-                f"{med[2]:20.2f} {med[3]:9.2f}" + (spread if len(runs) > 1 else "")
-            )
-        if pairs:
-            echo(
-                "(steps from step 0 to the last message recorded; start-up from the start of "
-                "the node processes, or of the nodes in this process, to step 0"
-                + ("; medians, and the median of the ratios pair by pair)" if repeat > 1 else ")")
-            )
+            _echo_pairs(echo, pairs, repeat)
         echo("\nper-step cost of each block as a node calls it [us]:")
-        for k, v in block_costs(config, motor).items():
+        for k, v in block_costs(spec.config, spec.motor).items():
             echo(f"  {k:22s} {v:9.1f}")
     return rows

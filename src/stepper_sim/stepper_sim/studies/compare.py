@@ -16,6 +16,7 @@ import math
 import time
 from pathlib import Path
 
+from ..specs import StudySpec
 from .jobs import make_job, run_jobs
 
 __all__ = ["PAPER", "SETS", "RIG", "findings", "targets", "compare"]
@@ -194,21 +195,12 @@ def targets(res: dict) -> list[tuple[str, str, bool]]:
 
 
 def compare(
-    out: Path,
-    mode: str = "engine",
-    duration: float = 36.0,
-    motor="config/motor.yaml",
-    jobs: int | None = None,
-    sets=SETS,
-    config_dir: Path = CONFIG_DIR,
-    echo=print,
-    bags: bool = False,
-    rig: bool = True,
-    scheduler: str | None = None,
+    study: StudySpec, sets=SETS, config_dir: Path = CONFIG_DIR, bags: bool = False, rig=True
 ) -> dict:
-    """Run ``sets`` for ``duration`` s each (and, with ``rig``, the rig-like variant of the
-    paper's sets); Tables II and III, the findings and the targets in ``out/report.md``, the
-    figures in ``out/results.json``."""
+    """Run ``sets`` for ``study.duration_s`` each (and, with ``rig``, the rig-like variant
+    of the paper's sets); Tables II and III, the findings and the targets in
+    ``study.out/report.md``, the figures in ``study.out/results.json``."""
+    out, mode, duration, echo = study.out, study.mode, study.duration_s, study.echo
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     bags = bags or mode != "engine"  # the node graph always records
@@ -216,20 +208,12 @@ def compare(
     if rig:
         variants += [(f"{n}_rig", n, RIG) for n in RIG_SETS if n in sets]
     job_list = [
-        make_job(
-            name,
-            config_dir / f"{n}.yaml",
-            motor,
-            mode,
-            duration,
-            out / "bags" / name if bags else None,
-            ov,
-        )
+        make_job(name, study, config_dir / f"{n}.yaml", out / "bags" / name if bags else None, ov)
         for name, n, ov in variants
     ]
     if bags:
         (out / "bags").mkdir(exist_ok=True)
-    res = run_jobs(job_list, jobs, mode, scheduler=scheduler, out=out, desc="stepper compare: ")
+    res = run_jobs(job_list, study, desc="stepper compare: ")
     names = [name for name, _, _ in variants]
     wall = time.monotonic() - t0
     lines = [

@@ -19,29 +19,36 @@ import os
 import shutil
 from pathlib import Path
 
-from ..config import load_run, with_overrides
 from ..errors import ConfigError, RunError
 from ..graph.modes import execute
 from ..progress import Progress
+from ..specs import RunSpec, StudySpec
 
-__all__ = ["make_job", "run_one", "run_jobs", "POINTS"]
+__all__ = ["make_job", "job_spec", "run_one", "run_jobs", "POINTS"]
 
 POINTS = "points.jsonl"
 """The file of a study's output folder that holds one finished job per line."""
 
 
-def make_job(name, config, motor, mode, duration, bag, overrides) -> tuple:
+def make_job(name: str, study: StudySpec, config, bag=None, overrides=None) -> tuple:
     """A job: a name, the parameter files (absolute paths), the mode, the duration [s],
-    its bag folder or None, and ``{"node.param": value}`` overrides."""
+    its bag folder or None, and ``{"node.param": value}`` overrides: plain values, so that
+    it travels to a Dask worker and into ``points.jsonl`` as it is."""
     return (
         name,
         str(Path(config).resolve()),
-        str(Path(motor).resolve()),
-        mode,
-        float(duration),
+        str(Path(study.motor).resolve()),
+        study.mode,
+        study.duration_s,
         str(Path(bag).resolve()) if bag is not None else None,
         dict(overrides or {}),
     )
+
+
+def job_spec(job) -> RunSpec:
+    """The :class:`~stepper_sim.specs.RunSpec` of a job (its files read and validated)."""
+    _name, config, motor, mode, duration, bag, overrides = job
+    return RunSpec(config, motor, duration, mode, bag, overrides)
 
 
 def run_one(job, keep_going: bool = False):
@@ -50,12 +57,12 @@ def run_one(job, keep_going: bool = False):
     With ``keep_going`` a run that fails gives ``{"set": name, "error": message}``
     (``"trip": true`` when the drive tripped) instead of raising.
     """
-    name, config, motor, mode, duration, bag, overrides = job
+    name, bag = job[0], job[5]
     try:
-        params = with_overrides(load_run(config, motor), overrides)
+        spec = job_spec(job)
         if bag is not None and Path(bag).exists():
             shutil.rmtree(bag)
-        summary, r = execute(mode, config, motor, params, duration, bag)
+        summary, r = execute(spec)
     except (RunError, ConfigError, OSError, ValueError, ArithmeticError) as exc:
         if not keep_going:
             raise
@@ -84,24 +91,16 @@ def _done_before(out: Path, jobs) -> dict:
     return done
 
 
-def run_jobs(
-    jobs,
-    workers: int | None = None,
-    mode: str = "engine",
-    keep_going: bool = False,
-    scheduler: str | None = None,
-    out: Path | None = None,
-    resume: bool = False,
-    desc: str = "",
-):
+def run_jobs(jobs, study: StudySpec, keep_going: bool = False, desc: str = ""):
     """``{name: figures}`` of every job (see :func:`run_one` for ``keep_going``).
 
-    Engine mode runs on Dask: a ``LocalCluster`` of ``workers`` processes (None: every
-    core), or the cluster of ``scheduler``. The graph modes run here, one job at a time
-    (each is a DDS graph of its own). With ``out`` each result is appended to
-    ``out/points.jsonl`` as it comes, and ``resume`` takes the results already there for
-    the same jobs instead of running them again. A progress line counts the jobs.
+    Engine mode runs on Dask: a ``LocalCluster`` of ``study.workers`` processes (None:
+    every core), or the cluster of ``study.scheduler``. The graph modes run here, one job
+    at a time (each is a DDS graph of its own). Each result is appended to
+    ``study.out/points.jsonl`` as it comes, and ``study.resume`` takes the results already
+    there for the same jobs instead of running them again. A progress line counts the jobs.
     """
+    out, resume = study.out, study.resume
     done = _done_before(out, jobs) if (out is not None and resume) else {}
     todo = [j for j in jobs if j[0] not in done]
     log = None
@@ -123,11 +122,11 @@ def run_jobs(
         bar.update_to(len(results), f"{failed} failed" if failed else "")
 
     try:
-        if mode != "engine" or not todo:
+        if study.mode != "engine" or not todo:
             for job in todo:
                 record(job, *run_one(job, keep_going))
         else:
-            _on_dask(todo, workers, scheduler, keep_going, record)
+            _on_dask(todo, study.workers, study.scheduler, keep_going, record)
     finally:
         bar.close()
         if log is not None:

@@ -21,7 +21,9 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import yaml
@@ -30,11 +32,22 @@ from stepper_interfaces import contract as c
 
 from ..config import load_param_file, load_run, validate_section, with_overrides
 from ..errors import ConfigError
+from ..specs import StudySpec
 from . import compare
 from .jobs import make_job, run_jobs
 from .results import plot_against, short_error, write_csv
 
-__all__ = ["SETS", "LIMIT", "SCALED", "cases", "load_variants", "draw", "robustness"]
+__all__ = [
+    "SETS",
+    "LIMIT",
+    "SCALED",
+    "Variants",
+    "cases",
+    "load_variants",
+    "draw",
+    "plant_cases",
+    "robustness",
+]
 
 SETS = [s for s in compare.SETS if not s.endswith("_pi_current")]
 """The paper's four sets, the delay-line set and the PI baseline."""
@@ -182,72 +195,50 @@ def _cell(r, nominal):
     return f"{r['rms_e_theta_rad']:.2e} ({ratio:.2f})", ratio <= LIMIT
 
 
-def robustness(
-    out: Path,
-    sets=SETS,
-    config_dir=Path("config"),
-    motor="config/motor.yaml",
-    duration: float = 36.0,
-    jobs: int | None = None,
-    echo=print,
-    variants=None,
-    samples: int | None = None,
-    seed: int | None = None,
-    configs=None,
-    scheduler: str | None = None,
-    resume: bool = False,
-) -> dict:
-    """Run every set on every plant case; ``out/robustness.*``. Returns ``{"cases": {name:
-    overrides}, "factors": {name: {label: factor}}, "results": {set: {case: figures}},
-    "passed": bool}``.
+class Variants(NamedTuple):
+    """A variants file and what the command line overrides of it (None: the file's)."""
 
-    ``variants``: a variants file (:func:`load_variants`; ``samples``, ``seed`` override
-    its own), else the default cases; ``configs``: controller files to run instead of
-    the paper's ``sets`` from ``config_dir``.
-    """
-    nominal = load_param_file(motor, (c.PLANT,))[c.PLANT]
+    path: Path
+    samples: int | None = None
+    seed: int | None = None
+
+
+def plant_cases(study: StudySpec, variants: Variants | None = None):
+    """``(vary, factors, cases, spec)``: the varied labels and the plant parameters each
+    scales, the factors of every case by label, the overrides of every case, and the
+    variants file's checked contents (None for the default cases)."""
+    nominal = load_param_file(study.motor, (c.PLANT,))[c.PLANT]
+    spec = None
     if variants is not None:
-        spec = load_variants(variants)
-        if samples is not None:
-            spec["samples"] = samples
-        if seed is not None:
-            spec["seed"] = seed
+        spec = load_variants(variants.path)
+        if variants.samples is not None:
+            spec["samples"] = variants.samples
+        if variants.seed is not None:
+            spec["seed"] = variants.seed
         vary = {k: v["parameters"] for k, v in spec["vary"].items()}
         factors = draw(spec)
     else:
         vary, factors = SCALED, _default_factors(0.3)
-    plant_cases = {name: _overrides(nominal, vary, f) for name, f in factors.items()}
-    files = (
-        {Path(f).stem: Path(f) for f in configs}
-        if configs
-        else {s: Path(config_dir) / f"{s}.yaml" for s in sets}
-    )
-    for path in files.values():  # every plant refused here, before any run, if it is bad
+    overrides = {name: _overrides(nominal, vary, f) for name, f in factors.items()}
+    return vary, factors, overrides, spec
+
+
+def _check_cases(files: dict, motor, cases: dict) -> None:
+    """Every plant case refused here, before any run, if it is bad."""
+    for path in files.values():
         base = load_run(path, motor)
-        for name, ov in plant_cases.items():
+        for name, ov in cases.items():
             try:
                 with_overrides(base, ov)
             except ConfigError as exc:
                 raise ConfigError(f"plant case {name}: {exc}") from None
-    job_list = [
-        make_job(f"{s}|{case}", path, motor, "engine", duration, None, ov)
-        for s, path in files.items()
-        for case, ov in plant_cases.items()
-    ]
-    res = run_jobs(
-        job_list,
-        jobs,
-        keep_going=True,
-        scheduler=scheduler,
-        out=out,
-        resume=resume,
-        desc="stepper robustness: ",
-    )
-    names = list(files)
-    table = {s: {case: res[f"{s}|{case}"] for case in plant_cases} for s in names}
+
+
+def _table(table: dict, names, cases: dict, factors: dict):
+    """The markdown rows, one CSV row per (set, case), and whether every case passed."""
     lines = ["| plant case | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
     passed, rows = True, []
-    for case in plant_cases:
+    for case in cases:
         cells = []
         for s in names:
             r = table[s][case]
@@ -255,13 +246,12 @@ def robustness(
             text, ok = _cell(r, nom)
             passed &= ok
             cells.append(text if ok else f"**{text}**")
+            ratio = r["rms_e_theta_rad"] / nom if "error" not in r and nom else None
             row = {"set": s, "case": case, **factors[case]}
             row.update(
                 {
                     "rms_e_theta_rad": r.get("rms_e_theta_rad"),
-                    "ratio_to_nominal": r["rms_e_theta_rad"] / nom
-                    if "error" not in r and nom
-                    else None,
+                    "ratio_to_nominal": ratio,
                     "passed": ok,
                 }
             )
@@ -269,14 +259,50 @@ def robustness(
                 row["error"] = r["error"]
             rows.append(row)
         lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    return lines, rows, passed
+
+
+def robustness(
+    study: StudySpec,
+    configs=None,
+    variants: Variants | None = None,
+    sets=SETS,
+    config_dir=Path("config"),
+) -> dict:
+    """Run every set on every plant case; ``study.out/robustness.*``. Returns ``{"cases":
+    {name: overrides}, "factors": {name: {label: factor}}, "results": {set: {case:
+    figures}}, "passed": bool}``.
+
+    ``variants``: a variants file (:func:`load_variants`) and its overrides, else the
+    default cases; ``configs``: controller files to run instead of the paper's ``sets``
+    from ``config_dir``.
+    """
+    out, echo = study.out, study.echo
+    study = replace(study, mode="engine")  # every case in engine mode
+    vary, factors, cases, spec = plant_cases(study, variants)
+    files = (
+        {Path(f).stem: Path(f) for f in configs}
+        if configs
+        else {s: Path(config_dir) / f"{s}.yaml" for s in sets}
+    )
+    _check_cases(files, study.motor, cases)
+    job_list = [
+        make_job(f"{s}|{case}", study, path, None, ov)
+        for s, path in files.items()
+        for case, ov in cases.items()
+    ]
+    res = run_jobs(job_list, study, keep_going=True, desc="stepper robustness: ")
+    names = list(files)
+    table = {s: {case: res[f"{s}|{case}"] for case in cases} for s in names}
+    lines, rows, passed = _table(table, names, cases, factors)
     what = (
-        f"{len(plant_cases) - 1} plants drawn from {variants} (seed {spec['seed']}) and the "
+        f"{len(cases) - 1} plants drawn from {variants.path} (seed {spec['seed']}) and the "
         "nominal one"
         if variants is not None
-        else f"{len(plant_cases)} plants"
+        else f"{len(cases)} plants"
     )
     head = [
-        f"# Robustness: {what} x {len(names)} sets, {duration:g} s each",
+        f"# Robustness: {what} x {len(names)} sets, {study.duration_s:g} s each",
         "",
         f"RMS of e_theta (21) and, in brackets, its ratio to the set's "
         f"nominal value; a case passes without a trip and within {LIMIT:g}x. The "
@@ -286,26 +312,8 @@ def robustness(
     verdict = ["", "All cases pass." if passed else "Cases in bold fail."]
     out.mkdir(parents=True, exist_ok=True)
     (out / "robustness.md").write_text("\n".join(head + lines + verdict) + "\n")
-    labels = list(vary)
-    for row in rows:  # a factor is 1 where the case leaves it nominal
-        for label in labels:
-            row.setdefault(label, 1.0)
-    write_csv(
-        out / "robustness.csv",
-        rows,
-        ["set", "case", *labels, "rms_e_theta_rad", "ratio_to_nominal", "passed", "error"],
-    )
-    plot = plot_against(
-        out / "robustness.png",
-        f"robustness: RMS e_theta (21) / nominal, {len(plant_cases)} plants",
-        rows,
-        labels,
-        "ratio_to_nominal",
-        "RMS / nominal",
-        group="set",
-        xlabel="factor on {}",
-    )
-    doc = {"cases": plant_cases, "factors": factors, "results": table, "passed": passed}
+    plot = _write_rows(out, rows, list(vary), len(cases))
+    doc = {"cases": cases, "factors": factors, "results": table, "passed": passed}
     (out / "robustness.json").write_text(json.dumps(doc, indent=2))
     if echo:
         echo("\n".join(lines + verdict))
@@ -314,3 +322,25 @@ def robustness(
             + (f", plot: {plot}" if plot else "")
         )
     return doc
+
+
+def _write_rows(out: Path, rows: list, labels: list, n_cases: int):
+    """``robustness.csv`` and ``robustness.png``; returns the plot's path or None."""
+    for row in rows:  # a factor is 1 where the case leaves it nominal
+        for label in labels:
+            row.setdefault(label, 1.0)
+    write_csv(
+        out / "robustness.csv",
+        rows,
+        ["set", "case", *labels, "rms_e_theta_rad", "ratio_to_nominal", "passed", "error"],
+    )
+    return plot_against(
+        out / "robustness.png",
+        f"robustness: RMS e_theta (21) / nominal, {n_cases} plants",
+        rows,
+        labels,
+        "ratio_to_nominal",
+        "RMS / nominal",
+        group="set",
+        xlabel="factor on {}",
+    )

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import itertools
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import yaml
 
 from ..config import load_run, with_overrides
 from ..errors import ConfigError
+from ..specs import StudySpec
 from .jobs import make_job, run_jobs
 from .results import plot_against, short_error, write_csv
 
@@ -45,46 +47,21 @@ FIGURES = ("rms_e_theta_rad", "rms_e_theta_true_rad", "rms_e_id_A", "rms_e_iq_A"
 """The figures of each point in the table and the CSV."""
 
 
-def sweep(
-    config,
-    motor,
-    sets,
-    duration,
-    out: Path,
-    bags=True,
-    jobs=None,
-    echo=print,
-    scheduler=None,
-    resume=False,
-) -> dict:
-    """Run every point of the grid of ``sets`` in engine mode; ``out/sweep.*``. Returns
-    ``{point name: figures or {"error": ...}}``."""
+def sweep(study: StudySpec, config, sets, bags=True) -> dict:
+    """Run every point of the grid of ``sets`` (``NODE.PARAM=V1,V2,...``) from ``config`` in
+    engine mode; ``study.out/sweep.*``. Returns ``{point name: figures or {"error": ...}}``."""
+    out, echo = study.out, study.echo
+    study = replace(study, mode="engine")
     grid = parse_grid(sets)
-    base = load_run(config, motor)
+    base = load_run(config, study.motor)
     for point in grid:  # every point refused here, before any run, if it is bad
         with_overrides(base, point)
     out.mkdir(parents=True, exist_ok=True)
     job_list = [
-        make_job(
-            f"point{i:03d}",
-            config,
-            motor,
-            "engine",
-            duration,
-            out / f"point{i:03d}" if bags else None,
-            point,
-        )
+        make_job(f"point{i:03d}", study, config, out / f"point{i:03d}" if bags else None, point)
         for i, point in enumerate(grid)
     ]
-    res = run_jobs(
-        job_list,
-        jobs,
-        keep_going=True,
-        scheduler=scheduler,
-        out=out,
-        resume=resume,
-        desc="stepper sweep: ",
-    )
+    res = run_jobs(job_list, study, keep_going=True, desc="stepper sweep: ")
     keys = sorted({k for p in grid for k in p})
     rows = []
     for j in job_list:
