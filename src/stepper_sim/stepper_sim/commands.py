@@ -24,12 +24,15 @@ from .analysis.plots import Trace, write_plots
 from .analysis.report import format_info, format_report
 from .bags.reader import bag_end_s, bag_info, open_bag
 from .bags.repair import repair
+from .cli_args import add_cluster_args, add_placement, add_run_args, count, domain_id, seed
 from .errors import BagError
+from .graph import MODES
 from .graph.launcher import node_command, ros_env
 from .progress import Progress
 from .specs import RunSpec, StudySpec
 
 __all__ = [
+    "PARSERS",
     "UsageError",
     "run",
     "analyze_bag",
@@ -45,6 +48,55 @@ __all__ = [
 
 class UsageError(ValueError):
     """A combination of arguments that cannot be used (exit status 2)."""
+
+
+def add_run(sub):
+    """The parser of ``stepper run``."""
+    r = sub.add_parser("run", help="run the graph and record a bag")
+    r.add_argument("--config", required=True, help="controller set, e.g. config/pi_baseline.yaml")
+    add_run_args(r)
+    r.add_argument("--bag", help="bag folder to write (default bags/<set>_<duration>s)")
+    r.add_argument(
+        "--mode",
+        choices=MODES,
+        default="processes",
+        help="processes: one OS process per node (default); composed: every node in one "
+        "process, real DDS; engine: the blocks in lockstep, no DDS",
+    )
+    r.add_argument(
+        "--no-bag", action="store_true", help="engine mode only: no bag, figures from memory"
+    )
+    r.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    r.add_argument(
+        "--no-compress", action="store_true", help="write the MCAP file without zstd chunks"
+    )
+    r.add_argument("--plots", metavar="DIR", help="also write the paper's figures as PNG into DIR")
+    r.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=30.0,
+        help="wall seconds without progress before the run is stopped (default %(default)s)",
+    )
+    r.add_argument(
+        "--input-timeout",
+        type=float,
+        default=10.0,
+        help="wall seconds the plant waits for a step's voltages before it stops the run "
+        "naming the missing topic (default %(default)s)",
+    )
+    r.add_argument(
+        "--network",
+        action="store_true",
+        help="let DDS discovery leave this machine (default: "
+        "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)",
+    )
+    add_placement(
+        r,
+        "processes mode: 'split' runs the four nodes of the loop on one CPU and the recorder "
+        "on another, all under SCHED_BATCH and at one address layout (about half the wall "
+        "time on a 2-core VM), 'none' leaves it to the OS",
+    )
+    r.set_defaults(func=run)
 
 
 def run_spec(a) -> RunSpec:
@@ -117,6 +169,35 @@ def run(a) -> int:
     return 0
 
 
+def add_analyze(sub):
+    """The parser of ``stepper analyze``."""
+    an = sub.add_parser(
+        "analyze", help="RMS of e_theta (21), per-trial RMS, current errors, from a bag"
+    )
+    an.add_argument("bag", help="the bag folder")
+    an.add_argument(
+        "--window",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("T0", "T1"),
+        help="window [T0, T1) s of the RMS (21) (default: [32, 36], or the last full period "
+        "of a shorter bag); the bag must cover it",
+    )
+    an.add_argument(
+        "--period", type=float, default=None, help="trial length T* [s] (default: the bag's)"
+    )
+    an.add_argument(
+        "--periods",
+        type=int,
+        default=4,
+        help="whole periods, the last ones, of the synchronous average (default %(default)s)",
+    )
+    an.add_argument("--plots", metavar="DIR", help="write the paper's figures as PNG into DIR")
+    an.add_argument("--json", action="store_true", help="print the figures as JSON")
+    an.set_defaults(func=analyze_bag)
+
+
 def analyze_bag(a) -> int:
     """``stepper analyze``: the figures of a bag."""
     trace = Trace(round(bag_end_s(a.bag) / SAMPLE_TIME_S) + 1) if a.plots else None
@@ -133,11 +214,54 @@ def analyze_bag(a) -> int:
     return 0
 
 
+def add_info(sub):
+    """The parser of ``stepper info``."""
+    i = sub.add_parser(
+        "info", help="topics, types, counts, duration, controller set and parameters of a bag"
+    )
+    i.add_argument("bag", help="the bag folder")
+    i.add_argument("--json", action="store_true", help="print it as JSON")
+    i.set_defaults(func=info)
+
+
 def info(a) -> int:
     """``stepper info``: what a bag holds."""
     info = bag_info(a.bag)
     print(json.dumps(info, indent=2) if a.json else format_info(info))
     return 0
+
+
+def add_replay(sub):
+    """The parser of ``stepper replay``."""
+    rp = sub.add_parser("replay", help="publish a bag's messages on their topics, /clock included")
+    rp.add_argument("bag", help="the bag folder")
+    rp.add_argument(
+        "--rate", type=float, default=1.0, help="times real time; 0: as fast as possible"
+    )
+    rp.add_argument("--topics", nargs="+", help="only these topics")
+    rp.add_argument("--start", type=float, default=0.0, help="first recorded second to play")
+    rp.add_argument("--end", type=float, default=None, help="last recorded second to play")
+    rp.add_argument(
+        "--wait-for-subscribers",
+        type=int,
+        default=0,
+        help="subscribers per topic to wait for before playing (default 0: play at once, as "
+        "ros2 bag play; a recorder in the graph is always waited for)",
+    )
+    rp.add_argument(
+        "--wait-for-consumers",
+        action="store_true",
+        help="also wait for the nodes of the contract that consume each played topic, by name",
+    )
+    rp.add_argument(
+        "--domain-id", type=domain_id, help="ROS_DOMAIN_ID to play on (default: this shell's)"
+    )
+    rp.add_argument(
+        "--network",
+        action="store_true",
+        help="let DDS discovery leave this machine (default: LOCALHOST only)",
+    )
+    rp.set_defaults(func=replay)
 
 
 def replay(a) -> int:
@@ -173,6 +297,18 @@ def replay(a) -> int:
         return 128 + getattr(exc, "signum", signal.SIGINT)
 
 
+def add_bag(sub):
+    """The parser of ``stepper bag`` and its ``repair``."""
+    bg = sub.add_parser("bag", help="bag tools")
+    bsub = bg.add_subparsers(dest="bag_command", required=True)
+    rep = bsub.add_parser(
+        "repair", help="recover every complete chunk of a bag whose recorder died"
+    )
+    rep.add_argument("bag", help="the bag folder whose recorder died")
+    rep.add_argument("--out", help="repaired bag folder (default BAG_repaired)")
+    rep.set_defaults(func=bag_repair)
+
+
 def bag_repair(a) -> int:
     """``stepper bag repair``: recover a bag whose recorder died."""
     try:
@@ -199,12 +335,65 @@ def study_spec(a) -> StudySpec:
     )
 
 
+def add_compare(sub):
+    """The parser of ``stepper compare``."""
+    cp = sub.add_parser(
+        "compare", help="the paper's sets for 36 s each: Tables II and III, report.md"
+    )
+    cp.add_argument("--out", default="out/compare", help="report folder (default %(default)s)")
+    cp.add_argument(
+        "--mode",
+        choices=MODES,
+        default="engine",
+        help="mode of every run (default %(default)s; the graph modes run one set at a time)",
+    )
+    add_cluster_args(cp)
+    cp.add_argument(
+        "--bags",
+        action="store_true",
+        help="record a bag per set under OUT/bags (engine mode records none by default: "
+        "the compiled kernel then runs each set in well under a second)",
+    )
+    add_run_args(cp)
+    cp.set_defaults(func=compare_sets)
+
+
 def compare_sets(a) -> int:
     """``stepper compare``: the paper's sets, Tables II and III."""
     from .studies.compare import compare
 
     compare(study_spec(a), bags=a.bags)
     return 0
+
+
+def add_robustness(sub):
+    """The parser of ``stepper robustness``."""
+    rb = sub.add_parser(
+        "robustness",
+        help="controller sets on perturbed plants (+/-30 %% cases or drawn variants), "
+        "controllers unchanged",
+    )
+    rb.add_argument("--out", default="out/robustness", help="report folder (default %(default)s)")
+    rb.add_argument(
+        "--variants",
+        metavar="FILE.yaml",
+        help="draw the plants from the distributions of FILE (e.g. "
+        "config/robustness/uniform_30.yaml) instead of the 23 default cases",
+    )
+    rb.add_argument("--samples", type=count, help="plants to draw (default: the variants file's)")
+    rb.add_argument("--seed", type=seed, help="seed of the draw (default: the variants file's)")
+    rb.add_argument(
+        "--config",
+        action="append",
+        metavar="SET.yaml",
+        help="controller set to study, repeatable (default: the paper's sets and the PI baseline)",
+    )
+    add_cluster_args(rb)
+    rb.add_argument(
+        "--resume", action="store_true", help="skip the cases already in OUT/points.jsonl"
+    )
+    add_run_args(rb)
+    rb.set_defaults(func=robustness_study)
 
 
 def robustness_study(a) -> int:
@@ -218,12 +407,71 @@ def robustness_study(a) -> int:
     return 0 if doc["passed"] else 1
 
 
+def add_sweep(sub):
+    """The parser of ``stepper sweep``."""
+    sw = sub.add_parser(
+        "sweep", help="a grid of parameter values in engine mode, on a Dask cluster"
+    )
+    sw.add_argument("--config", required=True, help="the controller set every point starts from")
+    sw.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=V1,V2,...",
+        help="a parameter and its values (YAML), repeatable: the grid is every combination",
+    )
+    sw.add_argument(
+        "--out", default="out/sweep", help="folder of the results and bags (default %(default)s)"
+    )
+    sw.add_argument(
+        "--no-bag", action="store_true", help="record no bag (default: OUT/pointNNN per point)"
+    )
+    add_cluster_args(sw)
+    sw.add_argument(
+        "--resume", action="store_true", help="skip the points already in OUT/points.jsonl"
+    )
+    add_run_args(sw)
+    sw.set_defaults(func=sweep_grid)
+
+
 def sweep_grid(a) -> int:
     """``stepper sweep``: a grid of parameter values; 1 if a point failed."""
     from .studies.sweep import sweep
 
     res = sweep(study_spec(a), a.config, a.set, bags=not a.no_bag)
     return 1 if any("error" in r for r in res.values()) else 0
+
+
+def add_bench(sub):
+    """The parser of ``stepper bench``."""
+    b = sub.add_parser("bench", help="wall time and real-time factor of each mode (a benchmark)")
+    b.add_argument(
+        "--config",
+        default="config/adaptive_learning_n15.yaml",
+        help="controller set (default %(default)s)",
+    )
+    b.add_argument(
+        "--modes",
+        nargs="+",
+        default=["engine-no-bag", "engine", "processes", "composed"],
+        help="modes to time (default: %(default)s)",
+    )
+    b.add_argument(
+        "--floor",
+        action="store_true",
+        help="also time the bare ring of the same topology (same topics, sizes, QoS, "
+        "executor; no computation) in each graph mode, and print the ratios",
+    )
+    b.add_argument(
+        "--repeat",
+        type=count,
+        default=1,
+        help="runs of each mode, each graph run followed by its ring run: medians and the "
+        "range of the ratios (default %(default)s)",
+    )
+    add_placement(b, "CPU placement of processes mode and its ring, as for stepper run")
+    add_run_args(b)
+    b.set_defaults(func=bench_modes)
 
 
 def bench_modes(a) -> int:
@@ -233,3 +481,17 @@ def bench_modes(a) -> int:
     spec = RunSpec(a.config, a.motor, a.duration, cpu_placement=a.cpu_placement)
     bench(spec, a.modes, floor=a.floor, repeat=a.repeat)
     return 0
+
+
+PARSERS = (
+    add_run,
+    add_analyze,
+    add_info,
+    add_replay,
+    add_bag,
+    add_compare,
+    add_robustness,
+    add_sweep,
+    add_bench,
+)
+"""The parser of every subcommand, in the order of ``stepper --help``."""
