@@ -7,6 +7,14 @@ SETUP := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg)
 
 .PHONY: run paper test test-fast bench clean
 
+# the block modules whose docstring examples make test runs
+DOCTESTED := src/stepper_control/stepper_control/frames.py \
+  src/stepper_control/stepper_control/reference.py \
+  src/stepper_control/stepper_control/learning.py \
+  src/stepper_control/stepper_control/kalman.py \
+  src/stepper_control/stepper_control/controllers.py \
+  src/stepper_sim/stepper_sim/model/plant.py
+
 # after an edit of a block (a new digest): its ahead-of-time module, once
 AOT := $(PY) -m stepper_sim.graph.engine --missing
 
@@ -31,10 +39,12 @@ test: $(STAMP)
 	$(VENV)/bin/ruff check src tests scripts
 	$(VENV)/bin/ruff format --check -q src tests scripts
 	$(PY) scripts/check_code.py
+	$(PY) -m pytest -q --doctest-modules $(DOCTESTED)
 	$(PY) -m pytest -q tests
 
 test-fast: $(STAMP)    # the unit and loop tiers (pytest.ini): a minute, no DDS graph
 	$(AOT)
+	$(PY) -m pytest -q --doctest-modules $(DOCTESTED)
 	$(PY) -m pytest -q -m "unit or loop" tests
 
 bench: $(STAMP)

@@ -21,6 +21,7 @@ TIERS = {
     "test_speed_filter": "unit",
     "test_signals": "unit",
     "test_check_code": "unit",
+    "test_docstrings": "unit",
     "test_ahead_of_time": "loop",
     "test_closed_loop": "loop",
     "test_plain_python": "loop",

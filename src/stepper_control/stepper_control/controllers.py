@@ -191,9 +191,44 @@ def position_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[PositionParams,
 
 @njit(cache=True)
 def position_step(p, s, theta_meas, omega_hat, i_a, i_b, out):
-    """One sample of the position loop into ``out`` (the values of POSITION_OUTPUT_LAYOUT).
+    r"""One sample of the position loop into ``out``, the values of POSITION_OUTPUT_LAYOUT.
 
-    Inputs: encoder angle [rad], speed estimate [rad/s], measured phase currents [A].
+    .. math::
+
+        e_\theta = \theta - \theta^*, \quad \omega^* = -k_\theta e_\theta + \dot\theta^*,
+        \quad e_\omega = \hat\omega - \omega^*                        \quad (2), (3)
+
+        i_q^* = -k_\omega e_\omega - k_v e_\theta + \hat q, \qquad i_d^* = 0   \quad (10)
+
+    with theta* from the reference filter (20) and the learning term q_hat (and its
+    derivative) from the position law of the record.
+
+    Parameters
+    ----------
+    p : PositionParams
+        The record (:func:`position_params`).
+    s : PositionState
+        The state, advanced in place.
+    theta_meas : float
+        Encoder angle at t_k [rad].
+    omega_hat : float
+        Speed estimate at t_k [rad/s].
+    i_a, i_b : float
+        Measured phase currents at t_k [A].
+    out : ndarray, shape (11,)
+        Out: the values of POSITION_OUTPUT_LAYOUT, by their slots :data:`PO`.
+
+    Examples
+    --------
+    At rest at theta(0) = pi, with the PI law, everything is zero:
+
+    >>> import math
+    >>> from stepper_interfaces.params import validate
+    >>> p, s = position_params(validate(position_specs(), {}, ""))
+    >>> out = np.zeros(len(PO))
+    >>> position_step(p, s, math.pi, 0.0, 0.0, 0.0, out)
+    >>> out[[PO.e_theta_rad, PO.i_q_ref_A]].tolist()
+    [0.0, 0.0]
     """
     k = s.k[0]
     s.k[0] = k + 1
@@ -251,10 +286,49 @@ def current_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[CurrentParams, C
 
 @njit(cache=True)
 def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning, out):
-    """One sample of the current loops into ``out`` (the values of CURRENT_OUTPUT_LAYOUT).
+    r"""One sample of the current loops into ``out``, the values of CURRENT_OUTPUT_LAYOUT.
 
-    Inputs: encoder angle [rad], speed estimate [rad/s], measured phase
-    currents [A], i_d*, i_q* [A] and the derivative of the learning term [A/s].
+    .. math::
+
+        u_d = L_0 [-N_r \hat\omega i_q - (k_{id} / r_d) e_{id}] + \hat q_d
+
+        u_q = L_0 [N_r \hat\omega i_d - (k_{iq} / r_q) e_{iq} + \dot{\hat q}] + \hat q_q
+        \qquad (11)
+
+    at the measured electrical angle N_r theta, with (i_d, i_q) the Park transform of
+    the measured currents, e = i - i*, (q_d_hat, q_q_hat) from the current law of the
+    record; the inverse Park transform gives the phase voltages (u_a, u_b).
+
+    Parameters
+    ----------
+    p : CurrentParams
+        The record (:func:`current_params`).
+    s : CurrentState
+        The state, advanced in place.
+    theta_meas : float
+        Encoder angle at t_k [rad].
+    omega_hat : float
+        Speed estimate at t_k [rad/s].
+    i_a, i_b : float
+        Measured phase currents at t_k [A].
+    i_d_ref, i_q_ref : float
+        i_d*, i_q* of (10) [A].
+    dlearning : float
+        Time derivative of the position law's learning term [A/s].
+    out : ndarray, shape (10,)
+        Out: the values of CURRENT_OUTPUT_LAYOUT, by their slots :data:`CO`.
+
+    Examples
+    --------
+    At rest, a q-axis current error of -1 A asks for u_q = L0 k_iq / r_q = 9 V; at
+    N_r theta = 0 that is phase b:
+
+    >>> from stepper_interfaces.params import validate
+    >>> p, s = current_params(validate(current_specs(), {}, ""))
+    >>> out = np.zeros(len(CO))
+    >>> current_step(p, s, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, out)
+    >>> out[[CO.u_q_V, CO.u_b_V, CO.u_a_V]].round(12).tolist()
+    [9.0, 9.0, 0.0]
     """
     k = s.k[0]
     s.k[0] = k + 1

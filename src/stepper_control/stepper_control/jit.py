@@ -6,10 +6,10 @@ records (:class:`typing.NamedTuple` of floats and arrays) and state records
 compiled and cached on disk; without numba, or with ``NUMBA_DISABLE_JIT=1``,
 the very same source runs as plain Python.
 
-numba itself (0.3 s to import, 0.3 s more for its compiler's target context) is
-imported on the first call of a compiled function, not when a block module is
-imported: a process that runs only functions compiled ahead of time (:func:`aot_find`)
-never imports it.
+numba itself, and its compiler's target context, are imported on the first call
+of a compiled function, not when a block module is imported: a process that runs
+only functions compiled ahead of time (:func:`aot_find`) never imports it
+(docs/performance.md, import costs).
 
 numba's disk cache does not notice when a function that a cached function
 calls changes in another file, nor when a module-level value it froze in (a
@@ -147,7 +147,8 @@ def njit(*args, **kwargs):
 
 def bind(fn, *args):
     """``fn`` compiled (or loaded) for the types of ``args``, callable without numba's
-    per-call type dispatch (about 2.5 us per NamedTuple argument); ``fn`` itself without numba.
+    per-call type dispatch, which costs microseconds per NamedTuple argument; ``fn`` itself
+    without numba.
 
     Where the install step compiled ``fn`` ahead of time for exactly these types
     (:func:`aot_find`), that function is returned and numba is not imported.
@@ -330,7 +331,7 @@ def aot_find(fn, args, module: str = AOT_MODULE):
 
 
 def _scipy_version() -> str:
-    spec = importlib.util.find_spec("scipy")  # found, not imported (0.2 s)
+    spec = importlib.util.find_spec("scipy")  # found, not imported
     if spec is None or not spec.submodule_search_locations:
         return ""
     try:
@@ -343,7 +344,7 @@ def stored(fn):
     """``fn(*scalars) -> ndarray`` kept on disk, in the compiled code's cache, by its
     arguments, its code and scipy's version: for the builders of parameter records that call
     scipy (a Riccati equation, a matrix exponential), so that a run whose records were built
-    before does not import scipy (0.2 s). The array is the one ``fn`` returned, bit for bit.
+    before does not import scipy. The array is the one ``fn`` returned, bit for bit.
     """
 
     @functools.wraps(fn)

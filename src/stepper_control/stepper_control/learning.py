@@ -42,16 +42,32 @@ __all__ = [
 
 @njit(cache=True)
 def fourier_basis(t, w, phi, dphi):
-    r"""Phi_M(t) and dPhi_M/dt into ``phi``, ``dphi`` (length M, odd), footnote 2.
+    r"""Phi_M(t) and dPhi_M/dt into ``phi``, ``dphi``: the Fourier basis of footnote 2.
 
     .. math:: \Phi_M = [1, \sqrt2 \sin(w t), \sqrt2 \cos(w t), \ldots,
               \sqrt2 \sin(j w t), \sqrt2 \cos(j w t)], \quad w = 2\pi / T^*
 
-    Element 2j-1 is sqrt2 sin(j w t), element 2j is sqrt2 cos(j w t), j = 1..(M-1)/2.
-    ``t`` [s], ``w`` [rad/s]. The harmonics come from sin(w t), cos(w t) by the angle-addition
-    formulas: two trigonometric calls for any M, and no less accurate than sin(j w t) in
-    double precision (against extended precision over 36 s: 3.5e-14 for M = 15, 2.5e-12 for
-    M = 999; sin(j w t) itself: 6.7e-14 and 4.8e-12).
+    Element 2j-1 is sqrt2 sin(j w t), element 2j is sqrt2 cos(j w t), j = 1..(M-1)/2:
+    orthonormal over one period. The harmonics come from sin(w t), cos(w t) by the
+    angle-addition formulas: two trigonometric calls for any M, and as accurate as
+    sin(j w t) in double precision.
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    w : float
+        Fundamental 2 pi / T* [rad/s].
+    phi, dphi : ndarray, shape (M,), M odd
+        Out: Phi_M(t) [-] and its time derivative [1/s].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> phi, dphi = np.zeros(5), np.zeros(5)
+    >>> fourier_basis(1.0, np.pi / 2, phi, dphi)  # t = T*/4
+    >>> np.round(phi / np.sqrt(2), 12).tolist()
+    [0.707106781187, 1.0, 0.0, 0.0, -1.0]
     """
     phi[0], dphi[0] = 1.0, 0.0
     r2 = math.sqrt(2.0)
@@ -65,12 +81,39 @@ def fourier_basis(t, w, phi, dphi):
 
 @njit(cache=True)
 def project(xi, z, nu, bound, out):
-    """Smooth projection of the adaptation law dz/dt = xi onto the ball |z| <= bound + nu.
+    r"""Smooth projection of the adaptation law dz/dt = xi onto the ball |z| <= bound + nu.
 
-    Writes into ``out``: ``xi`` inside the ball |z| <= bound or when xi points
-    inwards; between bound and bound + nu the outward component is removed
-    progressively, all of it on the outer sphere (and more beyond it, which
-    pulls a discretised estimate back inside).
+    .. math::
+
+        \mathrm{Proj}[\xi, z] = \begin{cases}
+        \xi & |z| \le B \text{ or } \xi^T z \le 0 \\
+        \xi - \frac{|z|^2 - B^2}{\nu^2 + 2 \nu B} \frac{\xi^T z}{|z|^2} z & \text{else}
+        \end{cases}
+
+    the smooth projection of [12]: between B and B + nu the outward component is removed
+    progressively, all of it on the outer sphere (and more beyond it, which pulls a
+    discretised estimate back inside).
+
+    Parameters
+    ----------
+    xi : ndarray, shape (n,)
+        The unprojected rate of the estimate, in the estimate's unit per second.
+    z : ndarray, shape (n,)
+        The estimate.
+    nu : float
+        Width of the boundary layer, in the estimate's unit.
+    bound : float
+        B, the bound of the estimate's norm, in the estimate's unit.
+    out : ndarray, shape (n,)
+        Out: the projected rate.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> out = np.zeros(2)
+    >>> project(np.array([1.0, 0.0]), np.array([2.0, 0.0]), 1.0, 1.0, out)  # on the outer sphere
+    >>> out.tolist()
+    [0.0, 0.0]
     """
     n2 = 0.0
     xz = 0.0
@@ -87,7 +130,30 @@ def project(xi, z, nu, bound, out):
 
 @njit(cache=True)
 def sat(q, bound, delta):
-    """sat_B(q) of (12): C^1, odd, increasing; q on [-B, B]; tends to +/-(B + delta)."""
+    r"""sat_B(q) of (12): C^1, odd, increasing; q itself on [-B, B]; tends to +/-(B + delta).
+
+    .. math:: \mathrm{sat}_B(q) = \begin{cases} q & |q| \le B \\
+              \mathrm{sgn}(q) (B + \delta \tanh((|q| - B) / \delta)) & \text{else} \end{cases}
+
+    Parameters
+    ----------
+    q : float
+        The value to saturate, in its own unit.
+    bound : float
+        B, in the unit of q.
+    delta : float
+        Width of the soft region beyond B, in the unit of q.
+
+    Returns
+    -------
+    float
+        sat_B(q), in the unit of q.
+
+    Examples
+    --------
+    >>> sat(0.5, 1.0, 0.1), round(sat(-100.0, 1.0, 0.1), 12)
+    (0.5, -1.1)
+    """
     a = abs(q)
     if a <= bound:
         return q
@@ -96,7 +162,27 @@ def sat(q, bound, delta):
 
 @njit(cache=True)
 def phi_ramp(t, period_s):
-    """phi_T*(t) of (12): C^1, from phi(0) = phi'(0) = 0 to phi(T*) = 1, phi'(T*) = 0."""
+    r"""phi_T*(t) of (12): C^1, from phi(0) = phi'(0) = 0 to phi(T*) = 1, phi'(T*) = 0.
+
+    .. math:: \phi_{T^*}(t) = 3 (t / T^*)^2 - 2 (t / T^*)^3, \quad 0 \le t \le T^*
+
+    Parameters
+    ----------
+    t : float
+        Time [s].
+    period_s : float
+        T* [s].
+
+    Returns
+    -------
+    float
+        phi_T*(t) [-]: 0 before t = 0, 1 after T*.
+
+    Examples
+    --------
+    >>> phi_ramp(-1.0, 4.0), phi_ramp(2.0, 4.0), phi_ramp(5.0, 4.0)
+    (0.0, 0.5, 1.0)
+    """
     if t >= period_s:
         return 1.0
     if t <= 0.0:
@@ -107,12 +193,38 @@ def phi_ramp(t, period_s):
 
 @njit(cache=True)
 def delayed(buf, j, half_width, bound, delta):
-    """sat_B of the stored sample of step ``j`` (zero before t = 0), step j in slot j mod len.
+    r"""sat_B of the stored sample of step ``j`` (zero before t = 0), step j in slot j mod len.
 
-    With ``half_width`` w > 0 the stored samples are read through a centred
-    moving average over 2w + 1 samples around step j (zero phase, and all of
-    them already in the past at j = k - T*/Ts): the low-pass "Q filter" of
-    practical repetitive control. w = 0 is the paper's scheme.
+    .. math:: \mathrm{sat}_B\Big(\frac{1}{2w + 1} \sum_{i = j - w}^{j + w} q(i)\Big),
+              \quad q(i) = 0 \text{ for } i < 0
+
+    With ``half_width`` w > 0 the stored samples are read through a centred moving
+    average over 2w + 1 samples around step j (zero phase, and all of them already in the
+    past at j = k - T*/Ts): the low-pass "Q filter" of practical repetitive control.
+    w = 0 is the paper's scheme, (12)-(13).
+
+    Parameters
+    ----------
+    buf : ndarray, shape (N,)
+        One period of stored samples, step i in slot i mod N, in the estimate's unit.
+    j : int
+        The step to read.
+    half_width : int
+        w, half the width of the moving average [samples].
+    bound, delta : float
+        B and delta of :func:`sat`, in the estimate's unit.
+
+    Returns
+    -------
+    float
+        The saturated delayed sample.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> buf = np.array([1.0, 2.0, 3.0, 4.0])
+    >>> [delayed(buf, j, w, 10.0, 1.0) for j, w in ((5, 0), (5, 1), (-1, 0))]
+    [2.0, 2.0, 0.0]
     """
     if j + half_width < 0:
         return 0.0
@@ -190,7 +302,31 @@ def pade_estimator(num, den, period_s: float, ts: float, derivative: bool = Fals
 
 @njit(cache=True)
 def ss_output(ss, x, row):
-    """Row ``row`` of C x (the output without its direct term)."""
+    r"""Row ``row`` of C x: an output of a discrete estimator without its direct term.
+
+    .. math:: y_r(k) = C_r x(k)
+
+    Parameters
+    ----------
+    ss : StateSpace
+        The estimator.
+    x : ndarray, shape (n,)
+        Its state.
+    row : int
+        The output.
+
+    Returns
+    -------
+    float
+        C[row] x, in the output's unit.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ss = StateSpace(np.eye(2), np.ones(2), np.array([[1.0, 2.0]]), np.zeros(1))
+    >>> ss_output(ss, np.array([3.0, 4.0]), 0)
+    11.0
+    """
     s = 0.0
     for i in range(len(x)):
         s += ss.C[row, i] * x[i]
@@ -199,7 +335,31 @@ def ss_output(ss, x, row):
 
 @njit(cache=True)
 def ss_advance(ss, x, u, tmp):
-    """x <- A x + B u (``tmp``: scratch of len(x))."""
+    r"""One step of a discrete estimator's state.
+
+    .. math:: x(k + 1) = A x(k) + B u(k)
+
+    Parameters
+    ----------
+    ss : StateSpace
+        The estimator.
+    x : ndarray, shape (n,)
+        Its state, advanced in place.
+    u : float
+        The input at step k.
+    tmp : ndarray, shape (n,)
+        Scratch.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> ss = StateSpace(np.array([[0.5, 0.0], [1.0, 1.0]]), np.array([1.0, 0.0]),
+    ...                 np.zeros((1, 2)), np.zeros(1))
+    >>> x = np.array([2.0, 3.0])
+    >>> ss_advance(ss, x, 1.0, np.zeros(2))
+    >>> x.tolist()
+    [2.0, 5.0]
+    """
     for i in range(len(x)):
         s = 0.0
         for j in range(len(x)):

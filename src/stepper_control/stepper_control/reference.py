@@ -70,9 +70,41 @@ def reference_state(amplitude_rad: float, period_s: float) -> np.ndarray:
 
 @njit(cache=True)
 def reference_step(p, x, tmp):
-    """(theta* [rad], dtheta*/dt [rad/s]) at t_k; ``x`` advances to t_k+1.
+    r"""theta* and dtheta*/dt at t_k, the output of the filter (20); the state advances to t_k+1.
 
-    ``tmp``: scratch of len(x).
+    .. math::
+
+        \theta^*(t_k) = \theta_0 + p^3 \zeta_1(t_k), \quad
+        \dot\theta^*(t_k) = p^3 \zeta_2(t_k), \quad
+        x(t_{k+1}) = e^{A T_s} x(t_k)
+
+    with x = (zeta1, zeta2, zeta3, w, dw/dt): the filter (20) and the harmonic
+    oscillator of its input, discretised exactly.
+
+    Parameters
+    ----------
+    p : ReferenceParams
+        The record (:func:`reference_params`).
+    x : ndarray, shape (5,)
+        The state, advanced in place.
+    tmp : ndarray, shape (5,)
+        Scratch.
+
+    Returns
+    -------
+    theta_ref : float
+        theta*(t_k) [rad].
+    dtheta_ref : float
+        dtheta*/dt(t_k) [rad/s].
+
+    Examples
+    --------
+    >>> import math
+    >>> import numpy as np
+    >>> p = reference_params(1.2, 4.0, 12.0, math.pi)
+    >>> x = reference_state(1.2, 4.0)
+    >>> reference_step(p, x, np.zeros(5)) == (math.pi, 0.0)  # from rest at theta(0) = pi
+    True
     """
     out = (p.offset + p.gain * x[0], p.gain * x[1])
     for i in range(len(x)):  # exact discretisation of (20)

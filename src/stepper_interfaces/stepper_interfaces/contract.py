@@ -20,8 +20,8 @@ elements). A bag alone therefore says what each number is; the element name
 carries its SI unit as a suffix.
 
 rclpy and the message packages are imported inside the functions that build
-messages: together 0.2-0.3 s of start-up that engine runs and the bag tools
-never need (``python -X importtime``).
+messages: start-up that engine runs and the bag tools never need
+(docs/performance.md, import costs).
 """
 
 from __future__ import annotations

@@ -8,8 +8,8 @@ SIGINT and SIGTERM handlers complete the same future (from a helper thread:
 the handler can interrupt this thread inside the future's own lock), so every
 node stops promptly on either, after the callback that was running.
 
-rclpy is imported in :func:`run` only (0.2 s that the engine, which imports
-these helpers through the launcher, never needs).
+rclpy is imported in :func:`run` only: the engine, which imports these helpers
+through the launcher, never needs it.
 """
 
 from __future__ import annotations
@@ -182,10 +182,11 @@ class StartupGate:
         A node that sees no bag recorder waits until ``settle_s`` after its first input
         message (or its start, without one): DDS may take that long to discover a recorder
         that is there (a participant whose first announcements were missed is found at the
-        next one, 3 s later). Counted from the node's start instead, a recorder started
-        after the node, which the plant had found for step 0, was missed by a controller
-        whose start was long enough before: it lost its first messages. The first inputs of
-        every node come with step 0, so their waits overlap.
+        next one, 3 s later). It counts from the first input rather than from the node's
+        start, because a recorder started after the node, which the plant found for step
+        0, would otherwise be missed by a controller started long enough before, and lose
+        its first messages. The first inputs of every node come with step 0, so their
+        waits overlap.
         """
         since = self.first_input if self.first_input is not None else self.started
         while not self.open:
@@ -268,8 +269,8 @@ def subscribe_raw(node, topic, callback, gate: StartupGate | None = None):
 
 
 DRAIN_S = 0.05
-"""Wall time between two takes of what :func:`subscribe_inboxes` collected [s] (in composed
-mode about 250 steps: the bag recorder's write costs the same per message from there on)."""
+"""Wall time between two takes of what :func:`subscribe_inboxes` collected [s]: long enough
+that the bag recorder writes many steps at a time, where its cost per message levels off."""
 
 
 def subscribe_inboxes(node, topics) -> dict[str, list]:

@@ -7,8 +7,8 @@ parameter descriptor); a runner without ROS validates a parameter-file
 section with :func:`validate`. Both refuse a bad value with a
 :class:`ParameterError` that names the parameter, the value and the rule.
 
-``rcl_interfaces`` is imported in :func:`declare` only (0.1 s that runs without
-ROS never need).
+``rcl_interfaces`` is imported in :func:`declare` only: runs without ROS never
+pay for it (docs/performance.md, import costs).
 """
 
 from __future__ import annotations

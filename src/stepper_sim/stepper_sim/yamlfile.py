@@ -1,5 +1,5 @@
 """YAML text to Python values with libyaml's safe loader where PyYAML was built with it
-(10x faster than the pure-Python one): the parameter files and the bags' metadata."""
+(much faster than the pure-Python one): the parameter files and the bags' metadata."""
 
 from __future__ import annotations
 

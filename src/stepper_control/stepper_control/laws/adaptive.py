@@ -45,7 +45,7 @@ class AdaptivePositionState(NamedTuple):
 
 def _work(n: int) -> np.ndarray:
     """The scratch of one basis of n terms: its rows (Phi, dPhi/dt, xi, the projected xi).
-    One array, not four: each array a compiled call takes costs its caller about 0.1 us."""
+    One array, not four: every array a compiled call takes is unboxed on every call."""
     return np.zeros((4, n))
 
 

@@ -9,7 +9,7 @@
 
 The series are decimated for display as the run streams by (:class:`Trace`):
 the figures of :mod:`.metrics` never are. matplotlib is imported when a figure
-is drawn (0.9 s).
+is drawn, not before.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Only the topics asked for are read, and Float64MultiArray payloads are
 decoded with numpy; the element names come from the recorded layout labels,
 so a bag stays readable when the contract grows.
 
-rosbags and mcap are imported where a bag is opened (0.15-0.2 s each).
+rosbags and mcap are imported where a bag is opened, not before.
 """
 
 from __future__ import annotations

@@ -6,8 +6,8 @@ writer with zstd chunk compression unless turned off. The log time of every
 message is its simulated stamp t_k (not the wall time it arrived), so a bag
 does not depend on how fast the graph ran.
 
-rosbags and rclpy are imported where a bag is written (0.2-0.3 s that a run
-without a bag never needs).
+rosbags and rclpy are imported where a bag is written: a run without a bag never
+needs them.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def _qos_profile():
 def schemas(types) -> dict[str, tuple[str, str]]:
     """(message definition, RIHS01 hash) of each message type as rosbags' Jazzy typestore
     gives them to its writer, kept in ``$XDG_CACHE_HOME/stepper/schemas-rosbags-<version>.json``
-    (building the typestore takes 0.15-0.25 s of every start of a recorder)."""
+    (building the typestore would otherwise be paid at every start of a recorder)."""
     import json
     import os
     from importlib.metadata import version

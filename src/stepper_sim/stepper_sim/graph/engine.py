@@ -178,7 +178,7 @@ def loop_for(b: Blocks, args):
     """The compiled :func:`loop` for the blocks ``b`` and the arguments ``args`` of a call.
 
     For built-in laws it is the same source compiled ahead of time (:func:`build_ahead`):
-    that process never imports numba (0.6 s with its compiler's target context). It is
+    that process never imports numba nor its compiler's target context. It is
     used only when it was built for exactly the types of ``args``
     (:func:`stepper_control.jit.type_key`); otherwise numba's just-in-time loop runs.
     """

@@ -1,9 +1,9 @@
 """Node processes forked from the launcher, which has loaded what they share once.
 
 A node started as its console script spends CPU on imports before it does
-anything: rclpy (0.4 s), and, where its blocks are not compiled ahead of time
-(:func:`stepper_control.jit.aot_find`), numba (0.3 s), scipy (0.2 s) and the
-compiled blocks (0.4 s). Five of them on two cores took about 3 s to reach step 0.
+anything: rclpy, and, where its blocks are not compiled ahead of time
+(:func:`stepper_control.jit.aot_find`), numba, scipy and the compiled blocks; five
+of them on two cores pay that five times before step 0 (docs/performance.md).
 In processes mode the launcher therefore imports rclpy, the node modules and
 the compiled blocks once, and then forks each node: the child is an OS process
 of its own (its own PID, session, log, DDS participant) that runs the node's

@@ -5,7 +5,7 @@ own OS process with its parameter file, on a ROS domain of its own and with
 DDS discovery kept on this machine; shows progress in simulated seconds;
 stops every process at the end or as soon as one dies or the run stalls.
 
-rclpy and the node modules are imported by composed mode only (0.3 s).
+rclpy and the node modules are imported by composed mode only.
 """
 
 from __future__ import annotations
@@ -119,8 +119,8 @@ def place(pid: int, node: str, how: str = "split"):
 
     Under ``SCHED_BATCH`` a node that wakes another on its CPU is not preempted by it: the
     plant publishes its four messages, and a controller its output, before the consumer
-    runs. Under the default policy the woken consumer took the CPU in the middle of the
-    step: a 4 s run had 3.3 times the context switches, and took about 1.4 times as long.
+    runs. Under the default policy the woken consumer takes the CPU in the middle of the
+    step, and the run pays for the extra context switches (docs/performance.md).
     """
     cpus = placement(node, how)
     if cpus is None:
@@ -158,11 +158,11 @@ def placed_command(cmd: list[str], how: str = "split") -> list[str]:
     under ``split``, run by ``setarch -R`` (util-linux), so that the address layout of every
     node is the same, not randomized, as forked nodes share the launcher's.
 
-    Nodes started as new interpreters, each laid out at random, ran the loop 1.6 times
-    slower than forked ones (the graph's, for 4 s: 5.0-5.1 s against 2.9-3.1 s); with the
-    same layout, 3.2-3.3 s. The likely cause is the branch predictor, which is indexed by
-    virtual address: processes that take turns on one CPU keep its training only where
-    their code is at the same addresses.
+    Nodes started as new interpreters, each laid out at random, run the loop markedly
+    slower than forked ones, and as fast with one layout (docs/performance.md). The likely
+    cause is the branch predictor, which is indexed by virtual address: processes that
+    take turns on one CPU keep its training only where their code is at the same
+    addresses.
     """
     setarch = shutil.which("setarch") if how == "split" else None
     return [setarch, "-R", *cmd] if setarch else list(cmd)

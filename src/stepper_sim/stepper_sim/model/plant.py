@@ -330,9 +330,46 @@ def plant_state(p: PlantParams, v: dict) -> PlantState:
 
 @njit(cache=True)
 def derivative(p, x, u_a, u_b, cs, ss, out):
-    """dx/dt of (1) into ``out`` for applied phase voltages [V]; returns (eta_q, eta_d).
+    r"""dx/dt of model (1) into ``out``, for phase voltages applied at the terminals.
 
-    ``cs``, ``ss``: scratch for cos(j N_r theta), sin(j N_r theta), j = 0..n.
+    .. math::
+
+        \dot\theta = \omega, \quad
+        J \dot\omega = \eta_q i_q + \eta_d i_d - T_{cog} - m g l \sin\theta - D \omega,
+
+        L_0 \dot i_a = u_a - R i_a - e_a, \quad L_0 \dot i_b = u_b - R i_b - e_b   \qquad (1)
+
+    with (i_d, i_q) the Park transform of (i_a, i_b) at N_r theta and (e_a, e_b) the
+    inverse Park transform of (omega eta_d, omega eta_q).
+
+    Parameters
+    ----------
+    p : PlantParams
+        The record.
+    x : ndarray, shape (4,)
+        The state, slots :data:`X`: theta [rad], omega [rad/s], i_a, i_b [A].
+    u_a, u_b : float
+        Phase voltages [V].
+    cs, ss : ndarray, shape (n + 1,)
+        Scratch for cos(j N_r theta), sin(j N_r theta), j = 0..n.
+    out : ndarray, shape (4,)
+        Out: dx/dt, slots :data:`X` ([rad/s], [rad/s^2], [A/s], [A/s]).
+
+    Returns
+    -------
+    eta_q, eta_d : float
+        The torque functions of (1) at theta [N m/A].
+
+    Examples
+    --------
+    >>> from stepper_interfaces.params import validate
+    >>> v = validate(PLANT_PARAMS, {}, "")
+    >>> p = plant_params(v)
+    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> dx, h = np.zeros(4), np.zeros(len(p.eta) + len(p.cog) + 5)
+    >>> _ = derivative(p, s.x, 1.0, 0.0, h, h.copy(), dx)
+    >>> round(float(dx[X.i_a_A]) * p.L0, 12)  # at rest, no current: L0 di_a/dt = u_a
+    1.0
     """
     theta, omega, i_a, i_b = x[X.theta_rad], x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
     a = p.N_r * theta
@@ -397,11 +434,38 @@ def _rk4(p, x, u_a, u_b, h, n, work):
 
 @njit(cache=True)
 def plant_measure(p, s, noise_a, noise_b):
-    """Sensor readings at t_k: (encoder angle [rad], i_a [A], i_b [A]).
+    r"""What the sensors read at t_k: the encoder angle and the two Hall currents.
 
-    The encoder counts floor(theta 4 ppr / 2 pi); each Hall channel adds its
-    offset and the noise sample ``noise_*`` [A], clips to its range and
-    rounds to the ADC step.
+    .. math::
+
+        \theta_m = \lfloor \theta \, 4 \mathrm{ppr} / 2\pi \rfloor \, 2\pi / (4 \mathrm{ppr}),
+        \qquad i_m = q_{ADC}(\mathrm{clip}(i + i_{offset} + n))
+
+    Parameters
+    ----------
+    p : PlantParams
+        The record.
+    s : PlantState
+        The state (not changed).
+    noise_a, noise_b : float
+        This sample's white noise of each Hall channel [A].
+
+    Returns
+    -------
+    theta_meas : float
+        Encoder angle [rad].
+    i_a, i_b : float
+        Measured phase currents [A].
+
+    Examples
+    --------
+    >>> from stepper_interfaces.params import validate
+    >>> v = validate(PLANT_PARAMS, {}, "")
+    >>> p = plant_params(v)
+    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> th, i_a, i_b = plant_measure(p, s, 0.0, 0.0)
+    >>> abs(th - np.pi) < 2 * np.pi / 4000, i_a, i_b  # within one count of pi
+    (True, 0.0, 0.0)
     """
     x = s.x
     counts = math.floor(x[X.theta_rad] * p.counts_per_rad + 1e-9)
@@ -415,8 +479,31 @@ def plant_measure(p, s, noise_a, noise_b):
 
 @njit(cache=True)
 def plant_true_state(p, s, out):
-    """Values of the contract's TRUE_STATE layout at t_k into ``out`` (voltages and bus:
-    of the last interval)."""
+    r"""The true state at t_k into ``out``: the values of TRUE_STATE_LAYOUT, by their slots
+    :data:`TS`; the voltages and the bus values are those of the last interval.
+
+    .. math:: T_e = \eta_q(\theta) i_q + \eta_d(\theta) i_d \qquad (1)
+
+    Parameters
+    ----------
+    p : PlantParams
+        The record.
+    s : PlantState
+        The state (not changed).
+    out : ndarray, shape (13,)
+        Out: the true state.
+
+    Examples
+    --------
+    >>> from stepper_interfaces.params import validate
+    >>> v = validate(PLANT_PARAMS, {}, "")
+    >>> p = plant_params(v)
+    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> out = np.zeros(len(TS))
+    >>> plant_true_state(p, s, out)
+    >>> out[[TS.theta_rad, TS.torque_Nm, TS.bus_voltage_V]].tolist() == [np.pi, 0.0, 80.0]
+    True
+    """
     cs, ss, k1, _, _, _, _ = _scratch(p, s.work)
     x = s.x
     theta, omega, i_a, i_b = x[X.theta_rad], x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
@@ -463,13 +550,35 @@ def _switched_interval(p, s, d_a, d_b, v):
 
 @njit(cache=True)
 def plant_advance(p, s, u_a, u_b):
-    """Apply the commanded phase voltages [V] over [t_k, t_k+1) and advance the state.
+    r"""Apply the commanded phase voltages over [t_k, t_k+1) and advance the state.
 
-    Two H-bridges on a current-limited bench supply: the command becomes the
-    duty cycle d = u / V_bus clipped to [-1, 1]; when the supply current
-    sum d_j i_j exceeds the limit, the supply leaves constant-voltage mode
-    and the bus voltage is scaled by I_lim / i_bus for that sample.
-    Regenerated current is absorbed by the supply's output RC filter.
+    Two H-bridges on a current-limited bench supply: the command becomes the duty cycle
+    d = u / V_bus clipped to [-1, 1]; when the supply current sum d_j i_j exceeds the
+    limit, the supply leaves constant-voltage mode and the bus voltage is scaled by
+    I_lim / i_bus for that sample. Regenerated current is absorbed by the supply's output
+    RC filter. The state then follows (1) by RK4, over the averaged interval or over each
+    constant-voltage segment of the switched PWM period.
+
+    .. math:: u_j = \mathrm{clip}(u_j^* / V_{bus}, -1, 1) \, V_{bus}
+
+    Parameters
+    ----------
+    p : PlantParams
+        The record.
+    s : PlantState
+        The state, advanced in place to t_k+1.
+    u_a, u_b : float
+        Commanded phase voltages [V].
+
+    Examples
+    --------
+    >>> from stepper_interfaces.params import validate
+    >>> v = validate(PLANT_PARAMS, {}, "")
+    >>> p = plant_params(v)
+    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> plant_advance(p, s, 100.0, 0.0)  # more than the 80 V bus gives
+    >>> s.u.tolist(), float(s.bus[2])  # applied, saturated
+    ([80.0, 0.0], 1.0)
     """
     if p.delay != 0:  # the command of the previous sample
         u_a, u_b, s.pending[0], s.pending[1] = s.pending[0], s.pending[1], u_a, u_b
@@ -501,7 +610,35 @@ FAULTS = ("", "non-finite state", "overcurrent", "overspeed")
 
 @njit(cache=True)
 def plant_fault(p, s):
-    """The drive's protection: 0, or the index in :data:`FAULTS` of the fault of this state."""
+    r"""The drive's protection: 0, or the index in :data:`FAULTS` of the fault of this state.
+
+    .. math:: \max(|i_a|, |i_b|) > I_{trip} \;\text{or}\; |\omega| > \omega_{trip}
+              \;\text{or a non-finite state} \Rightarrow \text{trip}
+
+    Parameters
+    ----------
+    p : PlantParams
+        The record.
+    s : PlantState
+        The state (not changed).
+
+    Returns
+    -------
+    int
+        0: no fault; 1: non-finite state; 2: overcurrent; 3: overspeed.
+
+    Examples
+    --------
+    >>> from stepper_interfaces.params import validate
+    >>> v = validate(PLANT_PARAMS, {}, "")
+    >>> p = plant_params(v)
+    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> plant_fault(p, s)
+    0
+    >>> s.x[X.i_b_A] = 20.0
+    >>> FAULTS[plant_fault(p, s)]
+    'overcurrent'
+    """
     x = s.x
     for i in range(len(X)):
         if not math.isfinite(x[i]):
@@ -515,10 +652,44 @@ def plant_fault(p, s):
 
 @njit(cache=True)
 def plant_sample(p, s, u_a, u_b, noise_a, noise_b, out):
-    """One sample as the plant node runs it, in one call: :func:`plant_advance` over
-    [t_k, t_k+1), :func:`plant_fault`, then at t_k+1 :func:`plant_measure` and
-    :func:`plant_true_state` into ``out`` (its slots: :data:`SAMPLED`). Returns the fault
-    code (then ``out`` is left as it was)."""
+    r"""One sample as the plant node runs it, in one call.
+
+    :func:`plant_advance` over [t_k, t_k+1), :func:`plant_fault`, then at t_k+1
+    :func:`plant_measure` and :func:`plant_true_state` into ``out``.
+
+    .. math:: x(t_{k+1}) = \Phi_{T_s}(x(t_k), u_k), \qquad
+              y_{k+1} = h(x(t_{k+1}), n_{k+1})
+
+    with Phi the H-bridges and (1) over one sample, h the sensors.
+
+    Parameters
+    ----------
+    p : PlantParams
+        The record.
+    s : PlantState
+        The state, advanced in place to t_k+1.
+    u_a, u_b : float
+        Commanded phase voltages [V].
+    noise_a, noise_b : float
+        The Hall channels' noise at t_k+1 [A].
+    out : ndarray, shape (16,)
+        Out: the values of :data:`SAMPLED` (left as it was on a fault).
+
+    Returns
+    -------
+    int
+        The fault code of :func:`plant_fault`.
+
+    Examples
+    --------
+    >>> from stepper_interfaces.params import validate
+    >>> v = validate(PLANT_PARAMS, {}, "")
+    >>> p = plant_params(v)
+    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> out = np.zeros(len(SAMPLED))
+    >>> plant_sample(p, s, 1.0, 0.0, 0.0, 0.0, out), float(out[SAMPLED.true_u_a_V])
+    (0, 1.0)
+    """
     plant_advance(p, s, u_a, u_b)
     fault = plant_fault(p, s)
     if fault != 0:

@@ -78,8 +78,8 @@ class BagRecorderNode(Finishable, Node):
         # list's append: no Python runs per message), and written every DRAIN_S. The
         # subscriptions come first, with the node: the other nodes take the recorder's
         # subscriptions seen within 1 s of the node as the topics it records
-        # (node_utils.RECORDER_TOPICS_S), and opening the bag takes 0.15 s, more on a
-        # loaded machine
+        # (node_utils.RECORDER_TOPICS_S), and opening the bag takes a noticeable part of
+        # that, more on a loaded machine
         self.topics = topics
         self.inbox = subscribe_inboxes(self, topics)
         self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)

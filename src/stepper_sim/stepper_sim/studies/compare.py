@@ -216,13 +216,51 @@ def compare(
     res = run_jobs(job_list, study, desc="stepper compare: ")
     names = [name for name, _, _ in variants]
     wall = time.monotonic() - t0
+    tables = _tables(res)
+    found, goals = findings(res), targets(res)
     lines = [
         f"# Paper reproduction: {duration:g} s per set, mode {mode}",
         "",
         "RMS of e_theta over [32, 36] s, (21), on the measured position as the paper did. "
         "Rows ending in `_rig`: switched 4 kHz PWM and a one-sample computation delay.",
         "",
+        *tables,
+        *_every_set(res, names),
+        *_convergence(res, names, out),
+        "",
+        "## Section VII, finding by finding",
+        "",
+        *(f"- {f}" for f in found),
+        "",
+        "## Targets on the default plant",
+        "",
+        "| target | measured | met |",
+        "|---|---|---|",
+        *(f"| {t} | {m} | {'yes' if ok else '**no**'} |" for t, m, ok in goals),
+        "",
+        f"All runs: {wall:.1f} s of wall time."
+        + (
+            f" Bags: `{out / 'bags'}`."
+            if bags
+            else " No bags (engine mode); `stepper compare --bags` records one per set."
+        ),
     ]
+    (out / "report.md").write_text("\n".join(lines) + "\n")
+    (out / "results.json").write_text(json.dumps(res, indent=2))
+    if echo:
+        echo("\n\n".join(tables))
+        echo("")
+        for f in found:
+            echo("- " + f.replace("**", ""))
+        echo("")
+        for t, m, ok in goals:
+            echo(f"target: {t}: {m} -- {'met' if ok else 'NOT MET'}")
+        echo(f"\nreport: {out / 'report.md'}  ({wall:.1f} s wall for {len(res)} runs)")
+    return res
+
+
+def _tables(res: dict) -> list[str]:
+    """Tables II and III, measured and rig-like against the paper, one string each."""
     tables = []
     for title, table in (
         (
@@ -247,8 +285,12 @@ def compare(
                     f"| {n} | {m:.3e} | {_fmt(_get(res, n + '_rig'))} | {p:.3e} | {m / p:.2f} |"
                 )
         tables.append("\n".join(t))
-    lines += tables
-    lines += [
+    return tables
+
+
+def _every_set(res: dict, names) -> list[str]:
+    """The table of every set: RMS and periodic parts of the errors, peak current."""
+    lines = [
         "",
         "## Every set",
         "",
@@ -268,9 +310,14 @@ def compare(
             f"{per('e_id_A')} | {_fmt(r['rms_e_iq_A'])} | {per('e_iq_A')} | "
             f"{r['peak_phase_current_A']:.2f} |"
         )
+    return lines
+
+
+def _convergence(res: dict, names, out: Path) -> list[str]:
+    """The per-trial RMS of every set: ``convergence.png`` and its table."""
     plot = _convergence_plot(res, names, out / "convergence.png")
     n_tr = max(len(r["trials"]) for r in res.values())
-    lines += [
+    lines = [
         "",
         "## Per-trial convergence",
         "",
@@ -283,40 +330,11 @@ def compare(
         lines.append(
             f"| {n} | " + " | ".join(_fmt(t["rms_e_theta_rad"]) for t in res[n]["trials"]) + " |"
         )
-    found, goals = findings(res), targets(res)
-    lines += ["", "## Section VII, finding by finding", ""] + [f"- {f}" for f in found]
-    lines += [
-        "",
-        "## Targets on the default plant",
-        "",
-        "| target | measured | met |",
-        "|---|---|---|",
-    ] + [f"| {t} | {m} | {'yes' if ok else '**no**'} |" for t, m, ok in goals]
-    lines += [
-        "",
-        f"All runs: {wall:.1f} s of wall time."
-        + (
-            f" Bags: `{out / 'bags'}`."
-            if bags
-            else " No bags (engine mode); `stepper compare --bags` records one per set."
-        ),
-    ]
-    (out / "report.md").write_text("\n".join(lines) + "\n")
-    (out / "results.json").write_text(json.dumps(res, indent=2))
-    if echo:
-        echo("\n\n".join(tables))
-        echo("")
-        for f in found:
-            echo("- " + f.replace("**", ""))
-        echo("")
-        for t, m, ok in goals:
-            echo(f"target: {t}: {m} -- {'met' if ok else 'NOT MET'}")
-        echo(f"\nreport: {out / 'report.md'}  ({wall:.1f} s wall for {len(res)} runs)")
-    return res
+    return lines
 
 
 def _convergence_plot(res, sets, path):
-    import matplotlib  # 0.9 s to import: only when the report is drawn
+    import matplotlib  # only when the report is drawn
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -9,7 +9,7 @@ is recorded with its error and the rest go on. Each result is appended to
 ``points.jsonl`` in the output folder as it arrives, so that ``resume`` can
 skip the jobs already done.
 
-dask.distributed is imported when a study starts (0.5 s).
+dask.distributed is imported when a study starts, not before.
 """
 
 from __future__ import annotations

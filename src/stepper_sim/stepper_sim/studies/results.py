@@ -1,6 +1,6 @@
 """The tables of a study as CSV, and its plot: a figure against each varied parameter.
 
-matplotlib is imported when the plot is drawn (0.9 s).
+matplotlib is imported when the plot is drawn, not before.
 """
 
 from __future__ import annotations
