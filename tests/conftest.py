@@ -22,6 +22,7 @@ TIERS = {
     "test_signals": "unit",
     "test_check_code": "unit",
     "test_docstrings": "unit",
+    "test_law_interface": "unit",
     "test_ahead_of_time": "loop",
     "test_closed_loop": "loop",
     "test_plain_python": "loop",
