@@ -305,12 +305,9 @@ def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearn
         The record (:func:`current_params`).
     s : CurrentState
         The state, advanced in place.
-    theta_meas : float
-        Encoder angle at t_k [rad].
-    omega_hat : float
-        Speed estimate at t_k [rad/s].
-    i_a, i_b : float
-        Measured phase currents at t_k [A].
+    theta_meas, omega_hat, i_a, i_b : float
+        The measurements at t_k, as for :func:`position_step`: encoder angle [rad],
+        speed estimate [rad/s], phase currents [A].
     i_d_ref, i_q_ref : float
         i_d*, i_q* of (10) [A].
     dlearning : float

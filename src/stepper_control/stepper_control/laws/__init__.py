@@ -28,36 +28,9 @@ numba, so every law is called directly). A law knows only its own gains, N_r,
 L0 and T* (``common``).
 """
 
-from .registry import (
-    CURRENT_LAWS,
-    POSITION_LAWS,
-    CurrentLawStep,
-    Law,
-    LawBuild,
-    PositionLawStep,
-    compiled_for,
-    current_law_step,
-    import_law_modules,
-    is_builtin,
-    position_law_step,
-    register_current_law,
-    register_position_law,
-)
+from . import registry
+from .registry import *  # noqa: F403  (the registry and the law interface)
 
-__all__ = [
-    "Law",
-    "LawBuild",
-    "PositionLawStep",
-    "CurrentLawStep",
-    "POSITION_LAWS",
-    "CURRENT_LAWS",
-    "register_position_law",
-    "register_current_law",
-    "import_law_modules",
-    "position_law_step",
-    "current_law_step",
-    "compiled_for",
-    "is_builtin",
-]
+__all__ = list(registry.__all__)
 
 from . import adaptive, delay_line, pade, pi  # noqa: E402,F401  (the built-in laws register)

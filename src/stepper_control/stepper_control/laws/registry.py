@@ -32,6 +32,8 @@ __all__ = [
     "import_law_modules",
     "position_law_step",
     "current_law_step",
+    "compiled_for",
+    "is_builtin",
 ]
 
 

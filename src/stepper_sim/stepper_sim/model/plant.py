@@ -54,6 +54,7 @@ __all__ = [
     "PlantState",
     "plant_params",
     "plant_state",
+    "plant_at_start",
     "derivative",
     "plant_measure",
     "plant_true_state",
@@ -314,6 +315,16 @@ def plant_params(v: dict, ts: float = SAMPLE_TIME_S) -> PlantParams:
     )
 
 
+def plant_at_start(values: dict | None = None, ts: float = SAMPLE_TIME_S):
+    """The record and the state at t = 0 of the plant of ``values`` (defaults for what it
+    leaves out), validated as a parameter file is: ``(PlantParams, PlantState)``."""
+    from stepper_interfaces.params import validate
+
+    v = validate(PLANT_PARAMS, dict(values or {}), "motor_plant: ")
+    p = plant_params(v, ts)
+    return p, plant_state(p, v)
+
+
 def _harmonics(p):
     """How many harmonics of N_r theta the flux and cogging terms need."""
     return max(len(p.eta), 4 + len(p.cog))
@@ -362,10 +373,7 @@ def derivative(p, x, u_a, u_b, cs, ss, out):
 
     Examples
     --------
-    >>> from stepper_interfaces.params import validate
-    >>> v = validate(PLANT_PARAMS, {}, "")
-    >>> p = plant_params(v)
-    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
     >>> dx, h = np.zeros(4), np.zeros(len(p.eta) + len(p.cog) + 5)
     >>> _ = derivative(p, s.x, 1.0, 0.0, h, h.copy(), dx)
     >>> round(float(dx[X.i_a_A]) * p.L0, 12)  # at rest, no current: L0 di_a/dt = u_a
@@ -459,10 +467,7 @@ def plant_measure(p, s, noise_a, noise_b):
 
     Examples
     --------
-    >>> from stepper_interfaces.params import validate
-    >>> v = validate(PLANT_PARAMS, {}, "")
-    >>> p = plant_params(v)
-    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
     >>> th, i_a, i_b = plant_measure(p, s, 0.0, 0.0)
     >>> abs(th - np.pi) < 2 * np.pi / 4000, i_a, i_b  # within one count of pi
     (True, 0.0, 0.0)
@@ -495,10 +500,7 @@ def plant_true_state(p, s, out):
 
     Examples
     --------
-    >>> from stepper_interfaces.params import validate
-    >>> v = validate(PLANT_PARAMS, {}, "")
-    >>> p = plant_params(v)
-    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
     >>> out = np.zeros(len(TS))
     >>> plant_true_state(p, s, out)
     >>> out[[TS.theta_rad, TS.torque_Nm, TS.bus_voltage_V]].tolist() == [np.pi, 0.0, 80.0]
@@ -572,10 +574,7 @@ def plant_advance(p, s, u_a, u_b):
 
     Examples
     --------
-    >>> from stepper_interfaces.params import validate
-    >>> v = validate(PLANT_PARAMS, {}, "")
-    >>> p = plant_params(v)
-    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
     >>> plant_advance(p, s, 100.0, 0.0)  # more than the 80 V bus gives
     >>> s.u.tolist(), float(s.bus[2])  # applied, saturated
     ([80.0, 0.0], 1.0)
@@ -629,10 +628,7 @@ def plant_fault(p, s):
 
     Examples
     --------
-    >>> from stepper_interfaces.params import validate
-    >>> v = validate(PLANT_PARAMS, {}, "")
-    >>> p = plant_params(v)
-    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
     >>> plant_fault(p, s)
     0
     >>> s.x[X.i_b_A] = 20.0
@@ -664,12 +660,9 @@ def plant_sample(p, s, u_a, u_b, noise_a, noise_b, out):
 
     Parameters
     ----------
-    p : PlantParams
-        The record.
-    s : PlantState
-        The state, advanced in place to t_k+1.
-    u_a, u_b : float
-        Commanded phase voltages [V].
+    p, s, u_a, u_b
+        As for :func:`plant_advance`: the record, the state (advanced in place to
+        t_k+1) and the commanded phase voltages [V].
     noise_a, noise_b : float
         The Hall channels' noise at t_k+1 [A].
     out : ndarray, shape (16,)
@@ -682,10 +675,7 @@ def plant_sample(p, s, u_a, u_b, noise_a, noise_b, out):
 
     Examples
     --------
-    >>> from stepper_interfaces.params import validate
-    >>> v = validate(PLANT_PARAMS, {}, "")
-    >>> p = plant_params(v)
-    >>> s = plant_state(p, v)  # at rest at theta = pi
+    >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
     >>> out = np.zeros(len(SAMPLED))
     >>> plant_sample(p, s, 1.0, 0.0, 0.0, 0.0, out), float(out[SAMPLED.true_u_a_V])
     (0, 1.0)
