@@ -68,23 +68,20 @@ def test_the_ahead_of_time_loop_is_refused_for_other_types():
     b = engine.build_blocks(PAIRINGS[0])
     args, rows = chunk(b, 4, b.noise.rows(4))
     assert ahead_of_time(b, args) is not None
-    fortran = list(args)
-    fortran[9] = np.asfortranarray(np.zeros((4, len(c.MEASUREMENTS))))
-    assert ahead_of_time(b, fortran) is None
-    frozen = list(args)
-    frozen[10] = rows[1].copy()
-    frozen[10].flags.writeable = False
-    assert ahead_of_time(b, frozen) is None
-    as_int = list(args)
-    as_int[3] = b.speed_filter._replace(ts=1)  # a float field
-    assert ahead_of_time(b, as_int) is None
+    blocks, noise, chunk_rows, last = args
+    fortran = np.asfortranarray(np.zeros((4, len(c.MEASUREMENTS))))
+    assert ahead_of_time(b, (blocks, noise, chunk_rows._replace(M=fortran), last)) is None
+    frozen = rows[1].copy()
+    frozen.flags.writeable = False
+    assert ahead_of_time(b, (blocks, noise, chunk_rows._replace(P=frozen), last)) is None
+    as_int = blocks._replace(speed_filter=b.speed_filter._replace(ts=1))  # a float field
+    assert ahead_of_time(b, (as_int, noise, chunk_rows, last)) is None
     twin = type(b.speed_filter).__name__ + "Twin"
     from typing import NamedTuple
 
     Twin = NamedTuple(twin, [(f, object) for f in b.speed_filter._fields])
-    other = list(args)
-    other[3] = Twin(*b.speed_filter)
-    assert ahead_of_time(b, other) is None
+    other = blocks._replace(speed_filter=Twin(*b.speed_filter))
+    assert ahead_of_time(b, (other, noise, chunk_rows, last)) is None
     assert jit.type_key(True) != jit.type_key(1) != jit.type_key(1.0)
     with pytest.raises(TypeError):
         jit.type_key("text")

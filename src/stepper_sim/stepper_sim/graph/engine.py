@@ -34,6 +34,7 @@ from stepper_interfaces import contract as c
 from ..config import validate_section
 from ..errors import TripError
 from ..model.plant import (
+    NOISE,
     SensorNoise,
     plant_advance,
     plant_fault,
@@ -47,6 +48,8 @@ from ..model.plant import (
 __all__ = [
     "CHUNK_STEPS",
     "Blocks",
+    "LoopBlocks",
+    "Rows",
     "build_blocks",
     "loop",
     "run_steps",
@@ -60,8 +63,30 @@ __all__ = [
 MS = c.MEASUREMENTS
 
 
+class LoopBlocks(NamedTuple):
+    """The records and states that the compiled loop steps, block by block."""
+
+    plant: object
+    plant_state: object
+    speed_filter: object
+    speed_filter_state: object
+    position: object
+    position_state: object
+    current: object
+    current_state: object
+
+
+class Rows(NamedTuple):
+    """The per-step rows of a chunk, one row a step."""
+
+    M: np.ndarray  # what the loop measures and estimates: contract.MEASUREMENTS
+    P: np.ndarray  # the position controller's output: its layout's slots (PO)
+    C: np.ndarray  # the current controller's output: its layout's slots (CO)
+    T: np.ndarray  # the plant's true state: its layout's slots (TS)
+
+
 class Blocks(NamedTuple):
-    """The four blocks of a run: each a record and its state."""
+    """The four blocks of a run: each a record and its state, and the sensor noise."""
 
     plant: object
     plant_state: object
@@ -72,6 +97,19 @@ class Blocks(NamedTuple):
     position_state: object
     current: object
     current_state: object
+
+    def for_loop(self) -> LoopBlocks:
+        """What :func:`loop` takes of them: the records and states."""
+        return LoopBlocks(
+            self.plant,
+            self.plant_state,
+            self.speed_filter,
+            self.speed_filter_state,
+            self.position,
+            self.position_state,
+            self.current,
+            self.current_state,
+        )
 
 
 def build_blocks(params: dict) -> Blocks:
@@ -94,17 +132,22 @@ def build_blocks(params: dict) -> Blocks:
 
 
 @njit(cache=True, nogil=True)
-def loop(plant, plant_s, noise, filt, filt_s, pos, pos_s, cur, cur_s, M, P, C, T, last):
-    """The next n = len(M) steps of the graph into the rows of M, P, C, T.
+def loop(b, noise, rows, last):
+    """The next n steps of the graph into ``rows`` (:class:`Rows` of n rows each).
 
-    Returns (steps done, fault code of :func:`~stepper_sim.model.plant.plant_fault`, 0 if
-    none). After the run's ``last`` step the voltages are computed but not applied, as in
-    the graph. It runs without the GIL, so that the bag of the chunk before is written
-    meanwhile.
+    ``b``: the :class:`LoopBlocks`; ``noise``: the Hall channels' noise of each step,
+    (n, 2) rows of :data:`~stepper_sim.model.plant.NOISE` [A]. Returns (steps done, fault
+    code of :func:`~stepper_sim.model.plant.plant_fault`, 0 if none). After the run's
+    ``last`` step the voltages are computed but not applied, as in the graph. It runs
+    without the GIL, so that the bag of the chunk before is written meanwhile.
     """
+    plant, plant_s, filt, filt_s = b.plant, b.plant_state, b.speed_filter, b.speed_filter_state
+    pos, pos_s, cur, cur_s = b.position, b.position_state, b.current, b.current_state
+    M, P, C, T = rows.M, rows.P, rows.C, rows.T
     n = len(M)
     for k in range(n):
-        th_m, i_a, i_b = plant_measure(plant, plant_s, noise[k, 0], noise[k, 1])
+        nz = noise[k]
+        th_m, i_a, i_b = plant_measure(plant, plant_s, nz[NOISE.i_a_A], nz[NOISE.i_b_A])
         plant_true_state(plant, plant_s, T[k])
         th_hat, w_hat = speed_filter_step(filt, filt_s, th_m)
         po, co = P[k], C[k]
@@ -155,23 +198,8 @@ def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS):
 
 
 def _loop_args(b: Blocks, noise, M, P, C, T, last: bool) -> tuple:
-    """The arguments of :func:`loop` for the blocks ``b``."""
-    return (
-        b.plant,
-        b.plant_state,
-        noise,
-        b.speed_filter,
-        b.speed_filter_state,
-        b.position,
-        b.position_state,
-        b.current,
-        b.current_state,
-        M,
-        P,
-        C,
-        T,
-        last,
-    )
+    """The arguments of :func:`loop` for the blocks ``b`` and the rows of a chunk."""
+    return b.for_loop(), noise, Rows(M, P, C, T), last
 
 
 def loop_for(b: Blocks, args):

@@ -65,6 +65,7 @@ __all__ = [
     "trip_of",
     "SensorNoise",
     "MotorPlant",
+    "NOISE",
     "SENSORS",
     "SAMPLED",
 ]
@@ -72,6 +73,8 @@ __all__ = [
 X = slots("PlantStateVector", ["theta_rad", "omega_rad_s", "i_a_A", "i_b_A"])
 """The slots of the state vector x of (1) and of its derivative."""
 TS = TRUE_STATE_LAYOUT.slot
+NOISE = slots("HallNoise", ["i_a_A", "i_b_A"])
+"""The slots of a sample of the Hall channels' noise (:class:`SensorNoise`)."""
 SENSORS = slots("Sensors", ["theta_rad", "i_a_A", "i_b_A"])
 """What the sensors read at t_k: the encoder angle and the two Hall currents."""
 SAMPLED = slots("Sampled", SENSORS._fields + tuple("true_" + f for f in TS._fields))
