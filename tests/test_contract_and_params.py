@@ -56,8 +56,8 @@ def test_inputs_are_matched_by_stamp_not_by_arrival():
 def test_every_topic_has_a_producer_and_named_elements():
     names = [t.name for t in c.TOPICS]
     assert len(set(names)) == len(names)
-    for t in c.TOPICS:
-        assert t.producer in c.GRAPH_NODES
+    for t in c.TOPICS:  # /parameter_events: every node publishes its own changes
+        assert t.producer in c.GRAPH_NODES or (t is c.PARAMETER_EVENTS and t.producer == "")
         if t.type == c.ARRAY:
             assert t.layout is not None and t.layout.fields[:2] == c.STAMP_FIELDS
     assert c.TRUE_STATE.consumers == ()  # no controller may read the true state

@@ -105,9 +105,9 @@ POSITION_COMMON = (
         -1e6,
         1e6,
     ),
-    ParamSpec("k_theta", 13.0, "k_theta of (2) [1/s] (paper: 13)", 1e-9, 1e6),
-    ParamSpec("k_omega", 5.0, "k_omega of (10) [A s/rad] (paper: 5)", 1e-9, 1e6),
-    ParamSpec("k_v", -2.0, "k_v of (10) [A/rad] (paper: -2)", -1e6, 1e6),
+    ParamSpec("k_theta", 13.0, "k_theta of (2) [1/s] (paper: 13)", 1e-9, 1e6, tunable=True),
+    ParamSpec("k_omega", 5.0, "k_omega of (10) [A s/rad] (paper: 5)", 1e-9, 1e6, tunable=True),
+    ParamSpec("k_v", -2.0, "k_v of (10) [A/rad] (paper: -2)", -1e6, 1e6, tunable=True),
 )
 
 CURRENT_COMMON = (
@@ -116,10 +116,10 @@ CURRENT_COMMON = (
     ParamSpec(*_KNOWN),
     ParamSpec(*_L0),
     ParamSpec(*_PERIOD),
-    ParamSpec("k_id", 9.0, "k_id of (11) [1/s] (paper: 9)", 1e-9, 1e6),
-    ParamSpec("k_iq", 9.0, "k_iq of (11) [1/s] (paper: 9)", 1e-9, 1e6),
-    ParamSpec("r_d", 3.5e-3, "r_d of (11) [H] (paper: r_d = L0)", 1e-9, 1e3),
-    ParamSpec("r_q", 3.5e-3, "r_q of (11) [H] (paper: r_q = L0)", 1e-9, 1e3),
+    ParamSpec("k_id", 9.0, "k_id of (11) [1/s] (paper: 9)", 1e-9, 1e6, tunable=True),
+    ParamSpec("k_iq", 9.0, "k_iq of (11) [1/s] (paper: 9)", 1e-9, 1e6, tunable=True),
+    ParamSpec("r_d", 3.5e-3, "r_d of (11) [H] (paper: r_d = L0)", 1e-9, 1e3, tunable=True),
+    ParamSpec("r_q", 3.5e-3, "r_q of (11) [H] (paper: r_q = L0)", 1e-9, 1e3, tunable=True),
 )
 
 PO = POSITION_OUTPUT_LAYOUT.slot
@@ -358,6 +358,12 @@ class PositionController:
         step = compiled_for(position_step, self.p.law)
         self._step = bind(step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self.out)
 
+    def retune(self, values: dict):
+        """The function that puts the controller of ``values`` in place of this one, its
+        state kept: a change on a running controller."""
+        p = position_params(values, self.p.ts)[0]
+        return lambda: setattr(self, "p", p)
+
     def step(self, theta_meas, omega_hat, i_a, i_b) -> tuple:
         """The output values of one sample (call once per sample, in order)."""
         self._step(self.p, self.s, theta_meas, omega_hat, i_a, i_b, self.out)
@@ -377,6 +383,12 @@ class CurrentController:
         self.out = np.zeros(len(CO))
         step = compiled_for(current_step, self.p.law)
         self._step = bind(step, self.p, self.s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, self.out)
+
+    def retune(self, values: dict):
+        """The function that puts the controller of ``values`` in place of this one, its
+        state kept: a change on a running controller."""
+        p = current_params(values, self.p.ts)[0]
+        return lambda: setattr(self, "p", p)
 
     def step(self, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearning) -> tuple:
         """The output values of one sample (call once per sample, in order)."""

@@ -71,6 +71,7 @@ SPEED_FILTER_PARAMS = (
         "40 Hz keeps the loop stable on every plant of the robustness study)",
         0.1,
         1000.0,
+        tunable=True,
     ),
     ParamSpec(
         "encoder_ppr",
@@ -235,6 +236,12 @@ class SpeedFilter:
     def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
         self.p, self.s = speed_filter_params(values, ts), speed_filter_state()
         self._step = bind(speed_filter_step, self.p, self.s, 0.0)
+
+    def retune(self, values: dict):
+        """The function that puts the filter of ``values`` in place of this one, its state
+        kept: a change on a running filter."""
+        p = speed_filter_params(values, self.p.ts)
+        return lambda: setattr(self, "p", p)
 
     def step(self, theta_meas: float) -> tuple[float, float]:
         """Filtered (angle [rad], speed [rad/s]) after the measurement at t_k."""

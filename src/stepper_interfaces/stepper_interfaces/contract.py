@@ -256,6 +256,14 @@ CURRENT_OUTPUT = Topic(
 FAULT = Topic("/motor/fault", "diagnostic_msgs/msg/DiagnosticArray", PLANT, (), per_step=False)
 """Published once when the drive trips: level ERROR, the fault, its time and the values."""
 
+PARAMETER_EVENTS = Topic(
+    "/parameter_events", "rcl_interfaces/msg/ParameterEvent", "", (), per_step=False
+)
+"""The standard topic of parameter changes. The bag holds the changes the graph's nodes
+applied, one message per accepted change (``changed_parameters``), stamped with the
+simulated time of the step where it took effect; the nodes' start-up declarations are
+not recorded."""
+
 TOPICS = (
     CLOCK,
     ENCODER,
@@ -265,6 +273,7 @@ TOPICS = (
     POSITION_OUTPUT,
     CURRENT_OUTPUT,
     FAULT,
+    PARAMETER_EVENTS,
 )
 TOPIC_BY_NAME = {t.name: t for t in TOPICS}
 

@@ -240,15 +240,15 @@ def declare_with_algorithm(node, specs_for):
     """Declare a controller's parameters: ``law_modules`` and ``algorithm`` first (they
     select the law's own parameters), then those specs and :func:`startup_param_specs`.
 
-    Returns (the law's validated parameters, every validated parameter)."""
+    Returns (the controller's own specs, every spec declared, every validated value)."""
     first = {}
     for spec in specs_for({})[:2]:  # algorithm, law_modules
         node.declare_parameter(spec.name, spec.default)
         first[spec.name] = node.get_parameter(spec.name).value
         node.undeclare_parameter(spec.name)
     specs = specs_for(first, f"{node.get_name()}: ")
-    p = declare(node, specs + startup_param_specs())
-    return {s.name: p[s.name] for s in specs}, p
+    every = specs + startup_param_specs()
+    return specs, every, declare(node, every)
 
 
 def subscribe_raw(node, topic, callback, gate: StartupGate | None = None):
@@ -285,8 +285,12 @@ def subscribe_inboxes(node, topics) -> dict[str, list]:
 
 
 def startup_param_specs():
-    """The start-up parameters of every node of the graph."""
+    """The start-up parameters of every node of the loop, and its scheduled changes
+    (:data:`stepper_interfaces.live.CHANGES`)."""
+    from .live import CHANGES
+
     return (
+        CHANGES,
         ParamSpec(
             "wait_for_consumers",
             True,

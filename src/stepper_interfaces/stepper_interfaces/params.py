@@ -14,7 +14,7 @@ pay for it (docs/performance.md, import costs).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 
@@ -26,8 +26,10 @@ class ParameterError(ValueError):
 class ParamSpec:
     """One parameter: ``name``, ``default`` (its type is the parameter's type),
     ``description`` (with unit and provenance), inclusive range ``lo``..``hi``
-    (None: unbounded), an optional ``choices`` tuple and an optional extra
-    ``check`` (value -> error text or None)."""
+    (None: unbounded), an optional ``choices`` tuple, an optional extra
+    ``check`` (value -> error text or None), and whether it is ``tunable``: changed on
+    a running node (a gain, a plant constant) rather than fixed at start-up (an
+    algorithm, a size, a file; declared read-only)."""
 
     name: str
     default: Any
@@ -36,6 +38,7 @@ class ParamSpec:
     hi: float | None = None
     choices: tuple | None = None
     check: Callable[[Any], str | None] | None = None
+    tunable: bool = False
 
     @property
     def kind(self):
@@ -120,6 +123,11 @@ def validate(specs, values: dict, where: str = "") -> dict:
     return {s.name: s.validate(values.get(s.name, s.default), where) for s in specs}
 
 
+def tunable(spec: ParamSpec) -> ParamSpec:
+    """``spec``, tunable on a running node."""
+    return replace(spec, tunable=True)
+
+
 def odd_positive(v) -> str | None:
     """Refuse what is not a positive odd integer (a ParamSpec check)."""
     return None if v >= 1 and v % 2 == 1 else "must be a positive odd integer"
@@ -137,8 +145,11 @@ def declare(node, specs) -> dict:
     overrides = getattr(node, "_parameter_overrides", {})
     values = {}
     for s in specs:
+        what = "tunable" if s.tunable else "structural: fixed at start-up"
         desc = ParameterDescriptor(
-            name=s.name, description=f"{s.description} (allowed: {s.rule()})"
+            name=s.name,
+            description=f"{s.description} (allowed: {s.rule()}; {what})",
+            read_only=not s.tunable,
         )
         if s.kind is float and (s.lo is not None or s.hi is not None):
             desc.floating_point_range = [

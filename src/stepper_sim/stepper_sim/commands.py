@@ -22,7 +22,7 @@ from stepper_interfaces.contract import SAMPLE_TIME_S
 from .analysis.metrics import analyze
 from .analysis.plots import Trace, write_plots
 from .analysis.report import format_info, format_report
-from .bags.reader import bag_end_s, bag_info, open_bag
+from .bags.reader import bag_changes, bag_end_s, bag_info, open_bag
 from .bags.repair import repair
 from .cli_args import add_cluster_args, add_placement, add_run_args, count, domain_id, seed
 from .errors import BagError
@@ -72,6 +72,21 @@ def add_run(sub):
     )
     r.add_argument("--plots", metavar="DIR", help="also write the paper's figures as PNG into DIR")
     r.add_argument(
+        "--set-at",
+        nargs=2,
+        action="append",
+        default=[],
+        metavar=("T", "NODE.PARAM=VALUE"),
+        help="change a tunable parameter at the first step with t >= T s (repeatable; "
+        "VALUE is YAML), in any mode, recorded on /parameter_events",
+    )
+    r.add_argument(
+        "--changes-from",
+        metavar="BAG",
+        help="apply the parameter changes recorded in BAG at the same steps (a tuned run "
+        "replayed exactly, in any mode)",
+    )
+    r.add_argument(
         "--stall-timeout",
         type=float,
         default=30.0,
@@ -104,11 +119,17 @@ def run_spec(a) -> RunSpec:
     folder made ready (an existing one replaced only with ``--overwrite``)."""
     if a.no_bag and a.mode != "engine":
         raise UsageError("--no-bag needs --mode engine (the node graph is always recorded)")
+    from .config import set_at_changes
+
+    changes = set_at_changes(a.set_at)
+    if a.changes_from:
+        changes = bag_changes(a.changes_from) + changes
     spec = RunSpec(
         a.config,
         a.motor,
         a.duration,
         a.mode,
+        changes=tuple(changes),
         compress=not a.no_compress,
         cpu_placement=a.cpu_placement,
         localhost_only=not a.network,

@@ -13,16 +13,31 @@ from pathlib import Path
 
 import yaml
 
-from stepper_control.controllers import current_specs, position_specs
-from stepper_control.kalman import SPEED_FILTER_PARAMS
+from stepper_control.controllers import (
+    current_params,
+    current_specs,
+    position_params,
+    position_specs,
+)
+from stepper_control.kalman import SPEED_FILTER_PARAMS, speed_filter_params
 from stepper_interfaces import contract as c
+from stepper_interfaces.live import changed
 from stepper_interfaces.params import ParameterError, validate
 
 from . import yamlfile
 from .errors import ConfigError
-from .model.plant import PLANT_PARAMS
+from .model.plant import PLANT_PARAMS, plant_params
 
-__all__ = ["NODE_SPECS", "validate_section", "load_param_file", "load_run", "with_overrides"]
+__all__ = [
+    "NODE_SPECS",
+    "RECORDS",
+    "validate_section",
+    "load_param_file",
+    "load_run",
+    "with_overrides",
+    "changed_values",
+    "check_changes",
+]
 
 NODE_SPECS = {
     c.PLANT: lambda v, w: PLANT_PARAMS,
@@ -31,6 +46,15 @@ NODE_SPECS = {
     c.CURRENT_CONTROLLER: current_specs,
 }
 """Node name -> ``specs(values, where)``: the parameter declarations of each graph node."""
+
+RECORDS = {
+    c.PLANT: plant_params,
+    c.SPEED_FILTER: speed_filter_params,
+    c.POSITION_CONTROLLER: lambda v: position_params(v)[0],
+    c.CURRENT_CONTROLLER: lambda v: current_params(v)[0],
+}
+"""Node name -> the builder of its block's record from its validated values: what a
+parameter change builds again (the block's state is kept)."""
 
 
 def validate_section(node: str, values: dict | None = None, where: str | None = None) -> dict:
@@ -108,4 +132,65 @@ def with_overrides(params: dict[str, dict], overrides: dict) -> dict[str, dict]:
             out[node] = validate_section(node, out[node], f"override {node}.")
         except ParameterError as exc:
             raise ConfigError(str(exc)) from None
+    return out
+
+
+def changed_values(params: dict[str, dict], change) -> dict:
+    """The values of ``change``'s node (:class:`~stepper_interfaces.live.Change`) after it,
+    validated as the running node validates a change (:func:`~stepper_interfaces.live.changed`);
+    :class:`~stepper_interfaces.params.ParameterError` if the node would refuse it."""
+    node = change.node
+    if node not in NODE_SPECS:
+        raise ParameterError(f"{node}: not a node of the loop ({', '.join(NODE_SPECS)})")
+    where = f"{node}: "
+    specs = {s.name: s for s in NODE_SPECS[node](params[node], where)}
+    return changed(specs, params[node], change.values, where)
+
+
+def check_changes(params: dict[str, dict], changes) -> tuple:
+    """``changes`` as their nodes would apply them, each value of its parameter's type (a
+    YAML ``20`` for a double: 20.0), in the order of their steps; refused
+    (:class:`ConfigError`) before a run starts if a node would refuse one, each checked on
+    the values the ones before it left."""
+    from stepper_interfaces.live import Change
+
+    values = {node: dict(v) for node, v in params.items()}
+    out = []
+    for ch in sorted(changes, key=lambda ch: ch.step):
+        try:
+            values[ch.node] = changed_values(values, ch)
+            RECORDS[ch.node](values[ch.node])
+        except ParameterError as exc:
+            raise ConfigError(
+                f"change at step {ch.step} (t = {ch.t_ns * 1e-9:g} s): {exc}"
+            ) from None
+        out.append(Change(ch.step, ch.node, tuple((n, values[ch.node][n]) for n, _ in ch.values)))
+    return tuple(out)
+
+
+def set_at_changes(items) -> list:
+    """The changes of ``--set-at T NODE.PARAM=VALUE`` pairs ``(T, text)``: each at the first
+    step with t >= T [s], VALUE read as YAML (:class:`~stepper_interfaces.live.Change`, in
+    the order given)."""
+    from stepper_interfaces.live import Change
+
+    out = []
+    for t_text, item in items:
+        where = f"--set-at {t_text} {item}"
+        try:
+            t_s = float(t_text)
+        except ValueError:
+            raise ConfigError(f"{where}: {t_text!r} is not a time in seconds") from None
+        key, eq, value = item.partition("=")
+        node, _, param = key.partition(".")
+        if not eq or not node or not param or not value.strip():
+            raise ConfigError(f"{where}: expected T NODE.PARAM=VALUE")
+        if not (0.0 <= t_s <= 1e6):
+            raise ConfigError(f"{where}: the time must be in [0, 1e6] s")
+        try:
+            v = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(f"{where}: {value!r} is not YAML") from None
+        step = -(-round(t_s * 1e9) // c.SAMPLE_TIME_NS)  # the first step with t_k >= T
+        out.append(Change(step, node, ((param, v),)))
     return out

@@ -18,8 +18,6 @@ from typing import Any, Callable
 
 from stepper_interfaces import contract as c
 
-from .config import load_run, with_overrides
-
 __all__ = ["DEFAULT_MOTOR", "RunSpec", "StudySpec"]
 
 DEFAULT_MOTOR = Path("config/motor.yaml")
@@ -58,6 +56,10 @@ class RunSpec:
         Wall seconds without progress before a graph run is stopped.
     input_timeout_s : float
         Wall seconds the plant waits for a step's voltages.
+    changes : tuple of Change
+        Parameter changes (:class:`~stepper_interfaces.live.Change`) applied at their
+        steps, in every mode (``--set-at``, ``--changes-from``); checked when the record
+        is made, as their nodes would check them.
     """
 
     config: Path
@@ -72,6 +74,7 @@ class RunSpec:
     localhost_only: bool = True
     stall_timeout_s: float = 30.0
     input_timeout_s: float = 10.0
+    changes: tuple = ()
 
     def __post_init__(self):
         set_ = object.__setattr__  # frozen: normalised once, here
@@ -81,9 +84,13 @@ class RunSpec:
         if self.bag is not None:
             set_(self, "bag", Path(self.bag))
         set_(self, "overrides", dict(self.overrides or {}))
+        # the blocks' parameter specs: imported by what makes a run, not by the bag tools
+        from .config import check_changes, load_run, with_overrides
+
         if self.params is None:
             base = load_run(self.config, self.motor)
             set_(self, "params", with_overrides(base, self.overrides))
+        set_(self, "changes", check_changes(self.params, self.changes))
 
     @property
     def name(self) -> str:
@@ -118,12 +125,12 @@ class RunSpec:
             "stepper.file." + self.motor.name: self.motor.read_text(),
         }
 
-    def but(self, **changes) -> RunSpec:
-        """This run with ``changes`` (the parameters loaded again if a file or an override
-        changes)."""
-        if {"config", "motor", "overrides"} & set(changes):
-            changes.setdefault("params", None)
-        return replace(self, **changes)
+    def but(self, **fields) -> RunSpec:
+        """This run with other ``fields`` (the parameters loaded again if a file or an
+        override changes)."""
+        if {"config", "motor", "overrides"} & set(fields):
+            fields.setdefault("params", None)
+        return replace(self, **fields)
 
 
 @dataclass(frozen=True)

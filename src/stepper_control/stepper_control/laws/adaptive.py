@@ -160,15 +160,22 @@ def _current(v, ts):
 
 
 CURRENT_BOUNDS = (
-    ParamSpec("bound_qd", 10.0, "B_qd, known bound on |q_d(t)| [V]", 1e-9, 1e6),
-    ParamSpec("bound_qq", 10.0, "B_qq, known bound on |q_q(t)| [V]", 1e-9, 1e6),
+    ParamSpec("bound_qd", 10.0, "B_qd, known bound on |q_d(t)| [V]", 1e-9, 1e6, tunable=True),
+    ParamSpec("bound_qq", 10.0, "B_qq, known bound on |q_q(t)| [V]", 1e-9, 1e6, tunable=True),
 )
 """The bounds of the current-loop estimates, shared with the delay-line law."""
 
 register_position_law(
     "adaptive_learning",
     (
-        ParamSpec("mu_q", 1.0, "learning gain mu_q of (14), SI units (paper: 1)", 1e-12, 1e6),
+        ParamSpec(
+            "mu_q",
+            1.0,
+            "learning gain mu_q of (14), SI units (paper: 1)",
+            1e-12,
+            1e6,
+            tunable=True,
+        ),
         ParamSpec(
             "n_fourier",
             15,
@@ -177,8 +184,10 @@ register_position_law(
             999,
             check=odd_positive,
         ),
-        ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
-        ParamSpec("nu_q", 1.0, "nu of the projection (ball radius B_q + nu) [A]", 1e-9, 1e6),
+        ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6, tunable=True),
+        ParamSpec(
+            "nu_q", 1.0, "nu of the projection (ball radius B_q + nu) [A]", 1e-9, 1e6, tunable=True
+        ),
     ),
     _position,
     AdaptivePosition,
@@ -188,8 +197,22 @@ register_position_law(
 register_current_law(
     "adaptive_learning",
     (
-        ParamSpec("mu_alpha", 0.6, "learning gain mu_alpha of (15) (paper: 0.6)", 1e-12, 1e6),
-        ParamSpec("mu_delta", 0.6, "learning gain mu_delta of (15) (paper: 0.6)", 1e-12, 1e6),
+        ParamSpec(
+            "mu_alpha",
+            0.6,
+            "learning gain mu_alpha of (15) (paper: 0.6)",
+            1e-12,
+            1e6,
+            tunable=True,
+        ),
+        ParamSpec(
+            "mu_delta",
+            0.6,
+            "learning gain mu_delta of (15) (paper: 0.6)",
+            1e-12,
+            1e6,
+            tunable=True,
+        ),
         ParamSpec(
             "m_d", 15, "M_d, Fourier terms of alpha_hat (positive odd)", 1, 999, check=odd_positive
         ),
@@ -199,10 +222,14 @@ register_current_law(
     )
     + CURRENT_BOUNDS
     + (
-        ParamSpec("nu_alpha", 1.0, "nu of the projection of alpha_hat [V]", 1e-9, 1e6),
-        ParamSpec("nu_delta", 1.0, "nu of the projection of delta_hat [V]", 1e-9, 1e6),
-        ParamSpec("k_ed", 1000.0, "observer gain k_ed [1/s]", 1e-9, 7000.0),
-        ParamSpec("k_eq", 1000.0, "observer gain k_eq [1/s]", 1e-9, 7000.0),
+        ParamSpec(
+            "nu_alpha", 1.0, "nu of the projection of alpha_hat [V]", 1e-9, 1e6, tunable=True
+        ),
+        ParamSpec(
+            "nu_delta", 1.0, "nu of the projection of delta_hat [V]", 1e-9, 1e6, tunable=True
+        ),
+        ParamSpec("k_ed", 1000.0, "observer gain k_ed [1/s]", 1e-9, 7000.0, tunable=True),
+        ParamSpec("k_eq", 1000.0, "observer gain k_eq [1/s]", 1e-9, 7000.0, tunable=True),
     ),
     _current,
     AdaptiveCurrent,

@@ -137,10 +137,10 @@ Q_FILTER = ParamSpec(
 register_position_law(
     "repetitive_delay",
     (
-        ParamSpec("mu_q", 3.0, "learning gain mu_q of (12)", 1e-12, 1e6),
-        ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6),
-        ParamSpec("delta_s", 0.5, "delta_s of sat_B [A]", 1e-9, 1e6),
-        ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
+        ParamSpec("mu_q", 3.0, "learning gain mu_q of (12)", 1e-12, 1e6, tunable=True),
+        ParamSpec("bound_q", 5.0, "B_q, known bound on |q_c(t)| [A]", 1e-9, 1e6, tunable=True),
+        ParamSpec("delta_s", 0.5, "delta_s of sat_B [A]", 1e-9, 1e6, tunable=True),
+        ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3, tunable=True),
         ParamSpec(
             "sign_b_c",
             -1,
@@ -159,11 +159,15 @@ register_position_law(
 register_current_law(
     "repetitive_delay",
     (
-        ParamSpec("mu_alpha", 3.0, "learning gain mu_alpha of (13) [V/A]", 1e-12, 1e6),
-        ParamSpec("mu_delta", 3.0, "learning gain mu_delta of (13) [V/A]", 1e-12, 1e6),
+        ParamSpec(
+            "mu_alpha", 3.0, "learning gain mu_alpha of (13) [V/A]", 1e-12, 1e6, tunable=True
+        ),
+        ParamSpec(
+            "mu_delta", 3.0, "learning gain mu_delta of (13) [V/A]", 1e-12, 1e6, tunable=True
+        ),
     )
     + CURRENT_BOUNDS
-    + (ParamSpec("delta_s", 1.0, "delta_s of sat_B [V]", 1e-9, 1e6), Q_FILTER),
+    + (ParamSpec("delta_s", 1.0, "delta_s of sat_B [V]", 1e-9, 1e6, tunable=True), Q_FILTER),
     _current,
     DelayCurrent,
     current_step,

@@ -62,6 +62,7 @@ PADE_COMMON = (
         1e-9,
         1.0 - 1e-12,
         check=_beta_check,
+        tunable=True,
     ),
 )
 
@@ -151,8 +152,10 @@ register_position_law(
     "repetitive_pade",
     PADE_COMMON
     + (
-        ParamSpec("mu_q", 14.0, "learning gain mu_q of (17) (paper: 14)", 1e-12, 1e6),
-        ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3),
+        ParamSpec(
+            "mu_q", 14.0, "learning gain mu_q of (17) (paper: 14)", 1e-12, 1e6, tunable=True
+        ),
+        ParamSpec("r_q", 3.5e-3, "r_q of F_q [H] (paper: r_q = L0)", 0.0, 1e3, tunable=True),
         ParamSpec(
             "sign_b_c",
             -1,
@@ -171,8 +174,22 @@ register_current_law(
     "repetitive_pade",
     PADE_COMMON
     + (
-        ParamSpec("mu_alpha", 6.0, "learning gain mu_alpha of (17) [V/A] (paper: 6)", 1e-12, 1e6),
-        ParamSpec("mu_delta", 6.0, "learning gain mu_delta of (17) [V/A] (paper: 6)", 1e-12, 1e6),
+        ParamSpec(
+            "mu_alpha",
+            6.0,
+            "learning gain mu_alpha of (17) [V/A] (paper: 6)",
+            1e-12,
+            1e6,
+            tunable=True,
+        ),
+        ParamSpec(
+            "mu_delta",
+            6.0,
+            "learning gain mu_delta of (17) [V/A] (paper: 6)",
+            1e-12,
+            1e6,
+            tunable=True,
+        ),
     ),
     _current,
     PadeCurrent,

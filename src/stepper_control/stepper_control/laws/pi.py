@@ -63,7 +63,7 @@ def current_step(p, s, k, t, e_id, e_iq, omega, i_d, i_q, v_d, v_q):
 
 register_position_law(
     "pi",
-    (ParamSpec("ki_omega", 20.0, "integral gain on e_omega [A/rad]", 0.0, 1e6),),
+    (ParamSpec("ki_omega", 20.0, "integral gain on e_omega [A/rad]", 0.0, 1e6, tunable=True),),
     lambda v, ts: (PIPosition(v["ki_omega"], ts), PIState(np.zeros(1))),
     PIPosition,
     position_step,
@@ -72,8 +72,22 @@ register_position_law(
 register_current_law(
     "pi",
     (
-        ParamSpec("ki_d", 1000.0, "integral gain of the d-axis current loop [V/(A s)]", 0.0, 1e9),
-        ParamSpec("ki_q", 1000.0, "integral gain of the q-axis current loop [V/(A s)]", 0.0, 1e9),
+        ParamSpec(
+            "ki_d",
+            1000.0,
+            "integral gain of the d-axis current loop [V/(A s)]",
+            0.0,
+            1e9,
+            tunable=True,
+        ),
+        ParamSpec(
+            "ki_q",
+            1000.0,
+            "integral gain of the q-axis current loop [V/(A s)]",
+            0.0,
+            1e9,
+            tunable=True,
+        ),
     ),
     lambda v, ts: (PICurrent(v["ki_d"], v["ki_q"], ts), PIState(np.zeros(2))),
     PICurrent,

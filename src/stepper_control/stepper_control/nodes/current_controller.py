@@ -16,6 +16,7 @@ from rclpy.node import Node
 from stepper_control.controllers import CurrentController, current_specs
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
+from stepper_interfaces.live import live_block
 from stepper_interfaces.node_utils import (
     OutputPublisher,
     StampMatcher,
@@ -24,15 +25,12 @@ from stepper_interfaces.node_utils import (
     subscribe_raw,
 )
 
-_POS = c.POSITION_OUTPUT_LAYOUT.index
+_PO = c.POSITION_OUTPUT_LAYOUT.slot
 # the position controller's output carries the angle and speed it used, so that
 # both loops act on the same sample and this node needs two inputs, not four
-# (indices past the two stamp elements, as ArrayCodec.read gives them)
+# (the values past the stamp, as ArrayCodec.read gives them)
 _INPUTS = operator.itemgetter(
-    *(
-        _POS[n] - 2
-        for n in ("theta_meas_rad", "omega_hat_rad_s", "i_d_ref_A", "i_q_ref_A", "dlearning_A_s")
-    )
+    _PO.theta_meas_rad, _PO.omega_hat_rad_s, _PO.i_d_ref_A, _PO.i_q_ref_A, _PO.dlearning_A_s
 )
 
 
@@ -41,8 +39,9 @@ class CurrentControllerNode(Node):
 
     def __init__(self):
         super().__init__(c.CURRENT_CONTROLLER)
-        law, p = declare_with_algorithm(self, current_specs)
-        self.block = CurrentController(law)
+        own, every, p = declare_with_algorithm(self, current_specs)
+        self.block = CurrentController({s.name: p[s.name] for s in own})
+        self.live = live_block(self, every, p, self.block, own)
         self.pub = OutputPublisher(self, c.CURRENT_OUTPUT, p)
         self.out = cdr.CODECS[c.CURRENT_OUTPUT.name]
         currents, refs = cdr.CODECS[c.PHASE_CURRENTS.name], cdr.CODECS[c.POSITION_OUTPUT.name]
@@ -60,6 +59,8 @@ class CurrentControllerNode(Node):
         subscribe_raw(self, c.POSITION_OUTPUT, on_refs, self.pub.gate)
 
     def on_inputs(self, t_ns, x):
+        if t_ns >= self.live.due:  # changes to apply before this step
+            self.live.apply(t_ns)
         i_a, i_b = x["currents"]
         theta, omega, i_d_ref, i_q_ref, dlearn = x["refs"]
         out = self.block.step(theta, omega, i_a, i_b, i_d_ref, i_q_ref, dlearn)

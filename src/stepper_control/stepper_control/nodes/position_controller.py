@@ -13,6 +13,7 @@ from rclpy.node import Node
 from stepper_control.controllers import PositionController, position_specs
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
+from stepper_interfaces.live import live_block
 from stepper_interfaces.node_utils import (
     OutputPublisher,
     StampMatcher,
@@ -27,8 +28,9 @@ class PositionControllerNode(Node):
 
     def __init__(self):
         super().__init__(c.POSITION_CONTROLLER)
-        law, p = declare_with_algorithm(self, position_specs)
-        self.block = PositionController(law)
+        own, every, p = declare_with_algorithm(self, position_specs)
+        self.block = PositionController({s.name: p[s.name] for s in own})
+        self.live = live_block(self, every, p, self.block, own)
         self.pub = OutputPublisher(self, c.POSITION_OUTPUT, p)
         self.out = cdr.CODECS[c.POSITION_OUTPUT.name]
         currents = cdr.CODECS[c.PHASE_CURRENTS.name]
@@ -52,6 +54,8 @@ class PositionControllerNode(Node):
         subscribe_raw(self, c.PHASE_CURRENTS, on_currents, self.pub.gate)
 
     def on_inputs(self, t_ns, x):
+        if t_ns >= self.live.due:  # changes to apply before this step
+            self.live.apply(t_ns)
         i_a, i_b = x["currents"]
         out = self.block.step(x["theta"], x["omega"], i_a, i_b)
         self.pub.publish(self.out.encode(t_ns, out))

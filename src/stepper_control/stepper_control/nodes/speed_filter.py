@@ -12,6 +12,7 @@ from rclpy.node import Node
 from stepper_control.kalman import SPEED_FILTER_PARAMS, SpeedFilter
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
+from stepper_interfaces.live import live_block
 from stepper_interfaces.node_utils import (
     OutputPublisher,
     main_for,
@@ -26,8 +27,10 @@ class SpeedFilterNode(Node):
 
     def __init__(self):
         super().__init__(c.SPEED_FILTER)
-        p = declare(self, SPEED_FILTER_PARAMS + startup_param_specs())
+        specs = SPEED_FILTER_PARAMS + startup_param_specs()
+        p = declare(self, specs)
         self.filter = SpeedFilter({s.name: p[s.name] for s in SPEED_FILTER_PARAMS})
+        self.live = live_block(self, specs, p, self.filter, SPEED_FILTER_PARAMS)
         self.pub = OutputPublisher(self, c.SPEED_ESTIMATE, p)
         self.decode = cdr.rotor_reader(velocity=False)
         self.encode = cdr.JointStateCodec(velocity=True).encode
@@ -35,6 +38,8 @@ class SpeedFilterNode(Node):
 
     def on_encoder(self, raw):
         t_ns, position, _ = self.decode(raw)
+        if t_ns >= self.live.due:  # changes to apply before this step
+            self.live.apply(t_ns)
         theta, omega = self.filter.step(position)
         self.pub.publish(self.encode(t_ns, theta, omega))
 

@@ -30,12 +30,13 @@ import numpy as np
 
 from stepper_interfaces import contract as c
 
-from ..bags.reader import bag_end_s, iter_columns, run_info
+from ..bags.reader import bag_changes, bag_end_s, iter_columns, run_info
 from ..errors import BagError
 
 __all__ = [
     "rms",
     "default_window",
+    "change_record",
     "periodic_part",
     "Figures",
     "analyze",
@@ -286,9 +287,21 @@ def analyze(path, window=None, period_s: float | None = None, periods: int = 4, 
             s.add(cols)
     r = fig.result()
     r["controller_set"] = info.get("stepper.controller_set", "?")
+    r["changes"] = [change_record(ch) for ch in bag_changes(path)]
     if note:
         r["note"] = note
     return r
+
+
+def change_record(change) -> dict:
+    """A parameter change (:class:`~stepper_interfaces.live.Change`) as the figures list it:
+    its simulated time [s], step, node and values."""
+    return {
+        "t_s": change.t_ns * 1e-9,
+        "step": change.step,
+        "node": change.node,
+        "values": dict(change.values),
+    }
 
 
 def analyze_arrays(

@@ -113,6 +113,28 @@ def _save(fig, path):
     return path
 
 
+def _mark_changes(axes, changes, label: bool = True):
+    """A dashed vertical line at each parameter change, named on the first axes."""
+    for ch in changes:
+        text = ", ".join(
+            f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+            for k, v in ch["values"].items()
+        )
+        for i, ax in enumerate(axes):
+            ax.axvline(ch["t_s"], color="tab:red", ls="--", lw=0.8)
+            if label and i == 0:
+                ax.annotate(
+                    text,
+                    (ch["t_s"], 1.0),
+                    xycoords=("data", "axes fraction"),
+                    fontsize=7,
+                    color="tab:red",
+                    rotation=90,
+                    va="top",
+                    ha="right",
+                )
+
+
 def write_plots(out_dir, trace: Trace, result: dict, name: str) -> list[Path]:
     """Write the figures of a run (its :class:`Trace` and its figures of
     :class:`~.metrics.Figures`) into ``out_dir``; returns the files written."""
@@ -125,6 +147,8 @@ def write_plots(out_dir, trace: Trace, result: dict, name: str) -> list[Path]:
     ax.set_ylabel("e_theta [rad]")
     ax.set_xlabel("t [s]")
     ax.grid(True, alpha=0.3)
+    changes = result.get("changes", [])
+    _mark_changes([ax], changes)
     files.append(_save(fig, out / "e_theta.png"))
 
     stacks = (
@@ -155,6 +179,7 @@ def write_plots(out_dir, trace: Trace, result: dict, name: str) -> list[Path]:
             ax.plot(*trace.series(key), lw=0.5)
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)
+        _mark_changes(axes, changes)
         axes[-1].set_xlabel("t [s]")
         files.append(_save(fig, out / fname))
 

@@ -30,6 +30,11 @@ def format_report(r: dict) -> str:
             f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  "
             f"{tr['rms_e_theta_rad']:.4e}"
         )
+    if r.get("changes"):
+        lines += ["", "parameter changes (/parameter_events), at the step each took effect:"]
+        for ch in r["changes"]:
+            vals = ", ".join(f"{k} = {v!r}" for k, v in ch["values"].items())
+            lines.append(f"  t = {ch['t_s']:9.4f} s  step {ch['step']:8d}  {ch['node']}: {vals}")
     per = r.get("periodic")
     if per:
         any_ = next(iter(per.values()))

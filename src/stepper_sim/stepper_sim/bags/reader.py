@@ -341,3 +341,47 @@ def bag_info(path) -> dict:
         "parameters": meta.get("params"),
         "files": sorted(k[len("stepper.file.") :] for k in meta if k.startswith("stepper.file.")),
     }
+
+
+_VALUE_FIELDS = {
+    1: "bool_value",
+    2: "integer_value",
+    3: "double_value",
+    4: "string_value",
+    5: "byte_array_value",
+    6: "bool_array_value",
+    7: "integer_array_value",
+    8: "double_array_value",
+    9: "string_array_value",
+}
+"""rcl_interfaces/msg/ParameterValue: the field that holds a value of each type."""
+
+
+def _value(v):
+    x = getattr(v, _VALUE_FIELDS[v.type])
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return list(x) if isinstance(x, (list, tuple)) else x
+
+
+def bag_changes(path) -> list:
+    """The parameter changes recorded in a bag (``/parameter_events``), in their order:
+    :class:`~stepper_interfaces.live.Change` each, at the step of its stamp."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from stepper_interfaces.live import Change
+
+    reader = open_bag(path)
+    try:
+        conns = [x for x in reader.connections if x.topic == c.PARAMETER_EVENTS.name]
+        if not conns:
+            return []
+        store = get_typestore(Stores.ROS2_JAZZY)
+        out = []
+        for conn, t, raw in reader.messages(connections=conns):
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            values = tuple((p.name, _value(p.value)) for p in msg.changed_parameters)
+            out.append(Change(c.ns_to_step(t), msg.node.lstrip("/"), values))
+        return out
+    finally:
+        reader.close()

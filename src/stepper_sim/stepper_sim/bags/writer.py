@@ -471,6 +471,16 @@ class RunBag:
         self.writer.write_steps(len(P), rows, t_of)
         self.steps = step0 + len(P)
 
+    def add_change(self, change):
+        """A parameter change (:class:`~stepper_interfaces.live.Change`) on
+        ``/parameter_events`` at its step, as the node that applies it publishes it."""
+        from rclpy.serialization import serialize_message
+
+        from stepper_interfaces.live import event_message
+
+        raw = serialize_message(event_message(change))
+        self.writer.write(c.PARAMETER_EVENTS.name, change.t_ns, raw)
+
     def close(self, trip=None):
         try:
             if trip is not None:

@@ -26,12 +26,12 @@ from stepper_control.controllers import (
     position_params,
     position_step,
 )
-from stepper_control.jit import aot_build, aot_built, aot_find, njit, recording
+from stepper_control.jit import aot_build, aot_built, aot_find, bind, njit, recording
 from stepper_control.kalman import speed_filter_params, speed_filter_state, speed_filter_step
 from stepper_control.laws import compiled_for, is_builtin
 from stepper_interfaces import contract as c
 
-from ..config import validate_section
+from ..config import RECORDS, changed_values, validate_section
 from ..errors import TripError
 from ..model.plant import (
     NOISE,
@@ -171,30 +171,92 @@ CHUNK_STEPS = 16000
 of a run, whatever its length."""
 
 
-def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS):
+_FIELDS = {
+    c.PLANT: "plant",
+    c.SPEED_FILTER: "speed_filter",
+    c.POSITION_CONTROLLER: "position",
+    c.CURRENT_CONTROLLER: "current",
+}
+"""Each node: the field of its record in :class:`Blocks`."""
+
+
+def retuned(b: Blocks, values: dict, change) -> Blocks:
+    """The blocks with ``change`` (:class:`~stepper_interfaces.live.Change`) applied: its
+    node's values in ``values`` (by node, updated in place) validated as the node validates
+    a change, and its record built again (:data:`~stepper_sim.config.RECORDS`); the
+    states are kept, as the nodes keep theirs."""
+    values[change.node] = changed_values(values, change)
+    return b._replace(**{_FIELDS[change.node]: RECORDS[change.node](values[change.node])})
+
+
+def _chunk_end(done: int, k: int, todo: list) -> tuple[int, bool]:
+    """The steps of the next chunk (at most ``k``) and whether it holds its last step's
+    advance for a plant change: a controller's change at step j takes effect at step j,
+    the plant's over the interval of step j, after step j was measured."""
+    ends = [(ch.step + 1, True) if ch.node == c.PLANT else (ch.step, False) for ch in todo]
+    end, hold = min(ends, default=(done + k, False))
+    return (end - done, hold) if end - done <= k else (k, False)
+
+
+def _apply_due(b: Blocks, values: dict, todo: list, due, on_change) -> Blocks:
+    """``b`` with the changes of ``todo`` for which ``due(change)`` holds applied, in order
+    (and taken out of ``todo``)."""
+    for ch in [ch for ch in todo if due(ch)]:
+        b = retuned(b, values, ch)
+        todo.remove(ch)
+        if on_change is not None:
+            on_change(ch)
+    return b
+
+
+def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS, changes=(), on_change=None):
     """Steps 0..n-1 of the loop from validated parameters, ``chunk`` steps at a time.
 
     After each chunk ``sink(step0, M, P, C, T)`` gets its per-step rows (steps step0..):
     the measurements (:data:`~stepper_interfaces.contract.MEASUREMENTS`), the position and
     current controller outputs and the true state, cut at the step the drive tripped. The
-    rows are valid during the call only. Returns ``(steps done, trip)``: the
-    :class:`~stepper_sim.errors.PlantTrip` or None.
+    rows are valid during the call only. ``changes``
+    (:class:`~stepper_interfaces.live.Change`, in the order they are applied) take effect
+    at their steps as in the node graph; ``on_change(change)`` is told of each. Returns
+    ``(steps done, trip)``: the :class:`~stepper_sim.errors.PlantTrip` or None.
     """
     b = build_blocks(params)
+    values = {node: dict(v) for node, v in params.items()}
+    todo = sorted(changes, key=lambda ch: ch.step)  # stable: in their order within a step
     m = max(1, min(n, chunk))
     M = np.zeros((m, len(MS)))
     P, C, T = (np.zeros((m, w)) for w in _row_widths())
-    done, fault = 0, 0
+    done, fault, run, advance = 0, 0, None, None
     while done < n and not fault:
-        k = min(m, n - done)
-        args = _loop_args(b, b.noise.rows(k), M[:k], P[:k], C[:k], T[:k], done + k == n)
-        if done == 0:
+        b = _apply_due(
+            b, values, todo, lambda ch: ch.step == done and ch.node != c.PLANT, on_change
+        )
+        k, hold = _chunk_end(done, min(m, n - done), todo)
+        args = _loop_args(b, b.noise.rows(k), M[:k], P[:k], C[:k], T[:k], hold or done + k == n)
+        if run is None:
             run = loop_for(b, args)
         steps, fault = run(*args)
         sink(done, M[:steps], P[:steps], C[:steps], T[:steps])
         done += steps
+        if hold and not fault and done < n:  # the plant's changes, then step done-1's advance
+            b = _apply_due(b, values, todo, lambda ch: ch.step == done - 1, on_change)
+            advance = advance or _advance_fn(b)
+            fault = advance(b.plant, b.plant_state, C[k - 1, CO.u_a_V], C[k - 1, CO.u_b_V])
     trip = trip_of(b.plant, b.plant_state, fault, done) if fault else None
     return done, trip
+
+
+def _advance_fn(b: Blocks):
+    """Step k's interval of the plant outside the loop: :func:`plant_advance`, then
+    :func:`plant_fault`; the node's compiled functions."""
+    adv = bind(plant_advance, b.plant, b.plant_state, 0.0, 0.0)
+    flt = bind(plant_fault, b.plant, b.plant_state)
+
+    def advance(p, s, u_a, u_b):
+        adv(p, s, u_a, u_b)
+        return flt(p, s)
+
+    return advance
 
 
 def _loop_args(b: Blocks, noise, M, P, C, T, last: bool) -> tuple:
@@ -238,11 +300,14 @@ def run_engine(
     run_info: dict | None = None,
     sinks=(),
     progress=None,
+    changes=(),
 ) -> int:
     """Run the loop for ``duration_s`` of simulated time (stamps 0 .. duration inclusive)
-    in flat memory, chunk by chunk.
+    in flat memory, chunk by chunk, with the parameter ``changes``
+    (:class:`~stepper_interfaces.live.Change`) applied at their steps.
 
-    With ``bag`` (a folder) the run is recorded as the node graph records it. Each of
+    With ``bag`` (a folder) the run is recorded as the node graph records it, each applied
+    change on ``/parameter_events``. Each of
     ``sinks`` (:class:`~stepper_sim.analysis.metrics.Figures`,
     :class:`~stepper_sim.analysis.plots.Trace`, :class:`Columns`) has ``add(cols)`` fed
     the :func:`columns` of each chunk; ``progress(steps done)`` is called after each.
@@ -266,9 +331,14 @@ def run_engine(
         if progress is not None:
             progress(step0 + len(P))
 
+    def on_change(ch):
+        if writer is not None:  # after the rows of the chunks before, in the same thread
+            queue.submit(None, writer.add_change, ch)
+
     trip = None
     try:
-        done, trip = run_steps(params, round(duration_s / c.SAMPLE_TIME_S) + 1, sink)
+        n = round(duration_s / c.SAMPLE_TIME_S) + 1
+        done, trip = run_steps(params, n, sink, changes=changes, on_change=on_change)
     finally:
         if writer is not None:
             try:

@@ -28,6 +28,7 @@ from pathlib import Path
 import yaml
 
 from stepper_interfaces import contract as c
+from stepper_interfaces.live import CHANGES, change_entries
 from stepper_interfaces.node_utils import spin_until
 
 from ..errors import TRIP_EXIT, RunError, TripError
@@ -254,6 +255,10 @@ def run_params(spec: RunSpec, info_file) -> dict:
     }
     for node, values in spec.node_overrides().items():
         out.setdefault(node, {}).update(values)
+    for node in c.GRAPH_NODES:
+        entries = change_entries(spec.changes, node)
+        if entries:
+            out[node][CHANGES.name] = entries
     return out
 
 

@@ -15,7 +15,7 @@ import time
 
 from stepper_interfaces import contract as c
 
-from ..analysis.metrics import Figures, analyze, default_window
+from ..analysis.metrics import Figures, analyze, change_record, default_window
 from ..specs import RunSpec
 from . import MODES
 from .engine import run_engine, warm
@@ -50,9 +50,11 @@ def execute(spec: RunSpec, progress=None, trace=None, window=None):
             run_info=spec.run_info(),
             sinks=(fig, *extra),
             progress=(lambda k: progress(k * c.SAMPLE_TIME_S)) if progress else None,
+            changes=spec.changes,
         )
         summary, r = run_summary(t0, spec.duration_s, step0=t0), fig.result()
         r["controller_set"] = spec.name
+        r["changes"] = [change_record(ch) for ch in spec.changes if ch.step < spec.steps]
     else:
         summary = run_graph(spec, progress)
         r = analyze(spec.bag, window, period, sinks=extra)

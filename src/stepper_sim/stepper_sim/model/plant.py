@@ -100,6 +100,7 @@ PLANT_PARAMS = (
         "K_m = N_r i_f L_m1 [N m/A]; 2.6 N m stall = sqrt(2) K_m 6 A",
         1e-6,
         100.0,
+        tunable=True,
     ),
     ParamSpec(
         "flux_harmonic_ratios",
@@ -108,6 +109,7 @@ PLANT_PARAMS = (
         -1.0,
         1.0,
         check=_ratios_check,
+        tunable=True,
     ),
     ParamSpec(
         "cogging_torques_Nm",
@@ -115,6 +117,7 @@ PLANT_PARAMS = (
         "C_j = N_r i_f^2 j L_fj / 2 for j = 4, 5, ... [N m]; detent ~3 % of stall (assumed)",
         -10.0,
         10.0,
+        tunable=True,
     ),
     ParamSpec(
         "resistance_ohm",
@@ -122,6 +125,7 @@ PLANT_PARAMS = (
         "R, phase resistance [ohm]; NEMA 34 5.5 A datasheet class",
         1e-6,
         100.0,
+        tunable=True,
     ),
     ParamSpec(
         "inductance_H",
@@ -129,10 +133,23 @@ PLANT_PARAMS = (
         "L0, phase self inductance [H]; NEMA 34 5.5 A datasheet class",
         1e-6,
         1.0,
+        tunable=True,
     ),
-    ParamSpec("rotor_inertia_kg_m2", 1.4e-4, "J_rotor [kg m^2]; datasheet class", 1e-9, 10.0),
     ParamSpec(
-        "viscous_friction_Nm_s_rad", 2e-3, "D, viscous friction [N m s/rad] (assumed)", 0.0, 10.0
+        "rotor_inertia_kg_m2",
+        1.4e-4,
+        "J_rotor [kg m^2]; datasheet class",
+        1e-9,
+        10.0,
+        tunable=True,
+    ),
+    ParamSpec(
+        "viscous_friction_Nm_s_rad",
+        2e-3,
+        "D, viscous friction [N m s/rad] (assumed)",
+        0.0,
+        10.0,
+        tunable=True,
     ),
     # single-link load: 21 cm bar with a brass ball at the end
     ParamSpec(
@@ -141,10 +158,23 @@ PLANT_PARAMS = (
         "mass of the 21 cm link bar [kg]: steel 20 x 5 mm (assumed, see config/motor.yaml)",
         0.0,
         100.0,
+        tunable=True,
     ),
-    ParamSpec("bar_length_m", 0.21, "length of the link bar [m] (paper section VI)", 0.0, 10.0),
     ParamSpec(
-        "ball_mass_kg", 0.285, "mass of the brass ball [kg]: 40 mm diameter (assumed)", 0.0, 100.0
+        "bar_length_m",
+        0.21,
+        "length of the link bar [m] (paper section VI)",
+        0.0,
+        10.0,
+        tunable=True,
+    ),
+    ParamSpec(
+        "ball_mass_kg",
+        0.285,
+        "mass of the brass ball [kg]: 40 mm diameter (assumed)",
+        0.0,
+        100.0,
+        tunable=True,
     ),
     ParamSpec(
         "ball_arm_m",
@@ -152,10 +182,16 @@ PLANT_PARAMS = (
         "distance of the ball centre from the shaft [m]: bar + ball radius",
         0.0,
         10.0,
+        tunable=True,
     ),
     # drive: two H-bridges on the bench supply
     ParamSpec(
-        "bus_voltage_V", 80.0, "DC bus voltage [V] (paper: GEN-300-11 set to 80 V)", 0.0, 1000.0
+        "bus_voltage_V",
+        80.0,
+        "DC bus voltage [V] (paper: GEN-300-11 set to 80 V)",
+        0.0,
+        1000.0,
+        tunable=True,
     ),
     ParamSpec(
         "supply_current_limit_A",
@@ -163,6 +199,7 @@ PLANT_PARAMS = (
         "bench supply current limit [A] (paper: 10 A)",
         1e-3,
         1000.0,
+        tunable=True,
     ),
     ParamSpec(
         "pwm_mode",
@@ -201,6 +238,7 @@ PLANT_PARAMS = (
         -10.0,
         10.0,
         check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)",
+        tunable=True,
     ),
     ParamSpec(
         "current_adc_bits",
@@ -224,9 +262,15 @@ PLANT_PARAMS = (
         "phase current trip level of the drive [A] (2x rated 6 A, assumed)",
         1e-3,
         1e308,
+        tunable=True,
     ),
     ParamSpec(
-        "trip_speed_rad_s", 60.0, "overspeed trip level [rad/s] (~570 rpm, assumed)", 1e-3, 1e308
+        "trip_speed_rad_s",
+        60.0,
+        "overspeed trip level [rad/s] (~570 rpm, assumed)",
+        1e-3,
+        1e308,
+        tunable=True,
     ),
     # integration and initial state
     ParamSpec(
@@ -779,6 +823,12 @@ class MotorPlant:
         self._fault = bind(plant_fault, self.p, self.s)
         self._sampled = np.zeros(len(SAMPLED))
         self._sample = bind(plant_sample, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self._sampled)
+
+    def retune(self, values: dict):
+        """The function that puts the plant of ``values`` (validated :data:`PLANT_PARAMS`
+        values) in place of this one, its state kept: a change on a running plant."""
+        p = plant_params(values, self.p.ts)
+        return lambda: setattr(self, "p", p)
 
     def measure(self) -> tuple[float, float, float]:
         """(encoder angle [rad], i_a [A], i_b [A]) at t_k."""

@@ -17,6 +17,7 @@ from rclpy.node import Node
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.cdr import joined, stamps_of
+from stepper_interfaces.live import applied_change
 from stepper_interfaces.node_utils import DRAIN_S, Finishable, main_for, subscribe_inboxes
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.writer import BagWriter
@@ -46,6 +47,21 @@ RECORDER_PARAMS = (
     ParamSpec("topics", [""], "topics to record (empty: every topic of the graph)"),
     ParamSpec("progress_interval_s", 0.5, "simulated time between progress lines [s]", 1e-3, 1e6),
 )
+
+
+def applied_events(raws) -> list[bytes]:
+    """Of the ``/parameter_events`` messages that came, the changes the graph's nodes
+    applied (not their start-up declarations, nor another node's events), by stamp; of one
+    stamp, by node (one node's in the order it published them)."""
+    from rcl_interfaces.msg import ParameterEvent
+    from rclpy.serialization import deserialize_message
+
+    keep = []
+    for raw in raws:
+        ch = applied_change(deserialize_message(raw, ParameterEvent), c.GRAPH_NODES)
+        if ch is not None:
+            keep.append((ch.t_ns, ch.node, raw))
+    return [raw for _t, _node, raw in sorted(keep, key=lambda x: x[:2])]
 
 
 class BagRecorderNode(Finishable, Node):
@@ -93,6 +109,8 @@ class BagRecorderNode(Finishable, Node):
         batches = []
         for topic in self.topics:
             box = self.inbox[topic.name]
+            if box and topic is c.PARAMETER_EVENTS:
+                box[:] = applied_events(box)
             if box:
                 payload, lengths = joined(box)
                 t = stamps_of(topic, payload, lengths)

@@ -14,6 +14,7 @@ from rclpy.node import Node
 
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
+from stepper_interfaces.live import live_block
 from stepper_interfaces.node_utils import (
     Finishable,
     StartupGate,
@@ -56,6 +57,7 @@ class MotorPlantNode(Finishable, Node):
         super().__init__(c.PLANT)
         p = declare(self, PLANT_PARAMS + RUN_PARAMS)
         self.plant = MotorPlant({k: p[k] for k in (s.name for s in PLANT_PARAMS)})
+        self.live = live_block(self, PLANT_PARAMS + RUN_PARAMS, p, self.plant, PLANT_PARAMS)
         self.last_step = round(p["duration_s"] / c.SAMPLE_TIME_S) if p["duration_s"] > 0 else None
         self.input_timeout = p["input_timeout_s"]
         self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_consumers"])
@@ -71,8 +73,8 @@ class MotorPlantNode(Finishable, Node):
         self.encoder = cdr.JointStateCodec(velocity=False).encode
         self.voltages = cdr.CODECS[c.CURRENT_OUTPUT.name]
         subscribe_raw(self, c.CURRENT_OUTPUT, self.on_voltages)
-        # past the two stamp elements, as ArrayCodec.read gives them
-        self.ua, self.ub = (c.CURRENT_OUTPUT_LAYOUT.index[n] - 2 for n in ("u_a_V", "u_b_V"))
+        # the values past the stamp, as ArrayCodec.read gives them
+        self.ua, self.ub = c.CURRENT_OUTPUT_LAYOUT.slot.u_a_V, c.CURRENT_OUTPUT_LAYOUT.slot.u_b_V
         self.done = False
         self.exit_status = 0
         self.error_text = ""
@@ -141,6 +143,8 @@ class MotorPlantNode(Finishable, Node):
         if self.last_step is not None and self.plant.k >= self.last_step:
             self.finish()
             return
+        if t_ns >= self.live.due:  # changes to apply over this step's interval
+            self.live.apply(t_ns)
         try:
             sample = self.plant.step_measured(data[self.ua], data[self.ub])
         except PlantTrip as trip:

@@ -36,9 +36,9 @@ def ring_payloads() -> dict[str, bytes]:
     rows = step_payloads(
         np.zeros(1, dtype=np.int64),
         zeros(5),
-        zeros(c.POSITION_OUTPUT_LAYOUT.size - 2),
-        zeros(c.CURRENT_OUTPUT_LAYOUT.size - 2),
-        zeros(c.TRUE_STATE_LAYOUT.size - 2),
+        zeros(len(c.POSITION_OUTPUT_LAYOUT.slot)),
+        zeros(len(c.CURRENT_OUTPUT_LAYOUT.slot)),
+        zeros(len(c.TRUE_STATE_LAYOUT.slot)),
     )
     return {name: pay[0].tobytes() for name, pay in rows}
 
