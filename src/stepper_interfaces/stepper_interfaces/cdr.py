@@ -52,6 +52,67 @@ class _Buf:
     def finish(self) -> bytes:
         return bytes(self.b)  # no trailing padding (rosbags checks the size)
 
+    def raw(self, fmt: str, *values):
+        """Primitives packed with ``struct`` format ``fmt`` (one kind), aligned to its size."""
+        self.align(struct.calcsize("<" + fmt[-1]))
+        self.b.extend(struct.pack("<" + fmt, *values))
+
+    def sequence(self, fmt: str, values):
+        """A sequence of one primitive kind: its count, then (if any) the values aligned."""
+        self.u32(len(values))
+        if values:
+            self.raw(f"{len(values)}{fmt}", *values)
+
+
+# ---- rcl_interfaces/msg/ParameterEvent -----------------------------------------
+_PARAM_TYPES = {bool: (1, "?"), int: (2, "q"), float: (3, "d"), str: (4, None)}
+"""Python type -> (rcl_interfaces/msg/ParameterType, struct code) of a scalar value."""
+
+
+def _parameter_value(buf: _Buf, v):
+    """rcl_interfaces/msg/ParameterValue of ``v`` (bool, int, float, str or a list of one
+    of them), its type chosen as rclpy's ``Parameter`` chooses it."""
+    kind = type(v)
+    if kind in _PARAM_TYPES:
+        code = _PARAM_TYPES[kind][0]
+        items = []
+    else:
+        items = list(v)
+        kinds = {type(x) for x in items}
+        if len(kinds) != 1 or next(iter(kinds)) not in _PARAM_TYPES:
+            raise TypeError(f"no parameter type for {v!r}")
+        code = _PARAM_TYPES[next(iter(kinds))][0] + 5  # BOOL_ARRAY = 6 .. STRING_ARRAY = 9
+    buf.raw("B", code)
+    buf.raw("?", v if code == 1 else False)
+    buf.raw("q", v if code == 2 else 0)
+    buf.raw("d", v if code == 3 else 0.0)
+    buf.string(v if code == 4 else "")
+    buf.sequence("B", [])  # byte_array_value
+    for array_code, fmt in ((6, "?"), (7, "q"), (8, "d")):
+        buf.sequence(fmt, items if code == array_code else [])
+    strings = items if code == 9 else []
+    buf.u32(len(strings))
+    for x in strings:
+        buf.string(x)
+
+
+def encode_parameter_event(t_ns: int, node: str, values) -> bytes:
+    """CDR bytes of an rcl_interfaces/msg/ParameterEvent stamped ``t_ns`` of ``node``
+    (its fully qualified name) whose ``changed_parameters`` are ``values``, (name, value)
+    pairs: the message rclpy builds when it accepts a change, with zero padding (rclpy's
+    and Fast DDS's serializers leave padding uninitialised, so their bytes of one message
+    may differ)."""
+    buf = _Buf()
+    buf.b.extend(_STAMP.pack(*split_ns(t_ns)))
+    buf.string(node)
+    buf.u32(0)  # new_parameters
+    buf.u32(len(values))
+    for name, v in values:
+        buf.string(name)
+        _parameter_value(buf, v)
+    buf.u32(0)  # deleted_parameters
+    return buf.finish()
+
 
 # ---- rosgraph_msgs/Clock ------------------------------------------------------
 def encode_clock(t_ns: int) -> bytes:

@@ -12,9 +12,11 @@ parameter, the value and the rule.
 An accepted change takes effect at the first step whose inputs complete after it was
 accepted: the node calls :meth:`LiveParameters.apply` with that step's stamp before it
 computes the step. The change is then logged with its step and simulated time, and its
-``rcl_interfaces/msg/ParameterEvent`` (the one rclpy built when it accepted the change)
-is published on ``/parameter_events`` stamped with that step's simulated time, which is
-what the bag recorder keeps. A run that replays a bag's changes, or ``--set-at`` ones,
+``rcl_interfaces/msg/ParameterEvent`` (the one rclpy built when it accepted the change,
+held until then) is published on ``/parameter_events`` stamped with that step's
+simulated time, which is what the bag recorder keeps. Its bytes are this package's own
+(:func:`event_bytes`): an engine run that applies the same change writes the same bytes.
+A run that replays a bag's changes, or ``--set-at`` ones,
 hands them to the nodes as ``parameter_changes`` entries (:func:`change_entries`); the
 node sets them itself at their step, through the same path.
 
@@ -37,7 +39,7 @@ __all__ = [
     "changed",
     "change_entries",
     "parse_entries",
-    "event_message",
+    "event_bytes",
     "applied_change",
     "LiveParameters",
     "live_block",
@@ -127,16 +129,13 @@ def _parameter(name: str, value):
     return Parameter(name, value=value)
 
 
-def event_message(change: Change):
-    """The ``ParameterEvent`` of an applied change, as a node publishes it: rclpy's own
-    message of the accepted change, stamped with the step's simulated time."""
-    from rcl_interfaces.msg import ParameterEvent
+def event_bytes(change: Change) -> bytes:
+    """The CDR bytes of the ``ParameterEvent`` of an applied change, as its node publishes
+    them: stamped with the step's simulated time, zero padding
+    (:func:`~stepper_interfaces.cdr.encode_parameter_event`)."""
+    from .cdr import encode_parameter_event
 
-    msg = ParameterEvent()
-    msg.node = "/" + change.node
-    msg.changed_parameters = [_parameter(n, v).to_parameter_msg() for n, v in change.values]
-    msg.stamp.sec, msg.stamp.nanosec = divmod(change.t_ns, 1_000_000_000)
-    return msg
+    return encode_parameter_event(change.t_ns, "/" + change.node, change.values)
 
 
 def applied_change(msg, nodes) -> Change | None:
@@ -257,12 +256,12 @@ class LiveParameters:
                 )
         for msg, apply in self.pending:
             apply()
-            msg.stamp.sec, msg.stamp.nanosec = divmod(t_ns, 1_000_000_000)
-            self.publisher.publish(msg)
-            text = ", ".join(
-                f"{p.name} = {self._parameter.from_parameter_msg(p).value!r}"
+            values = tuple(
+                (p.name, _plain(self._parameter.from_parameter_msg(p).value))
                 for p in msg.changed_parameters
             )
+            self.publisher.publish(event_bytes(Change(step, self.node.get_name(), values)))
+            text = ", ".join(f"{n} = {v!r}" for n, v in values)
             self.node.get_logger().info(f"applied {text} at step {step} (t = {t_ns * 1e-9:.4f} s)")
         self.pending.clear()
         self.values = dict(self.accepted)

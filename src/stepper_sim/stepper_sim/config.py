@@ -156,7 +156,7 @@ def check_changes(params: dict[str, dict], changes) -> tuple:
 
     values = {node: dict(v) for node, v in params.items()}
     out = []
-    for ch in sorted(changes, key=lambda ch: ch.step):
+    for ch in sorted(changes, key=lambda ch: (ch.step, ch.node)):  # as the recorder orders
         try:
             values[ch.node] = changed_values(values, ch)
             RECORDS[ch.node](values[ch.node])

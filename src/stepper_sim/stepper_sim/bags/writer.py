@@ -474,12 +474,9 @@ class RunBag:
     def add_change(self, change):
         """A parameter change (:class:`~stepper_interfaces.live.Change`) on
         ``/parameter_events`` at its step, as the node that applies it publishes it."""
-        from rclpy.serialization import serialize_message
+        from stepper_interfaces.live import event_bytes
 
-        from stepper_interfaces.live import event_message
-
-        raw = serialize_message(event_message(change))
-        self.writer.write(c.PARAMETER_EVENTS.name, change.t_ns, raw)
+        self.writer.write(c.PARAMETER_EVENTS.name, change.t_ns, event_bytes(change))
 
     def close(self, trip=None):
         try:

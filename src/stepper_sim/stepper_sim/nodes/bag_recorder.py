@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
@@ -49,19 +50,19 @@ RECORDER_PARAMS = (
 )
 
 
-def applied_events(raws) -> list[bytes]:
+def applied_events(raws) -> list[tuple[int, str, bytes]]:
     """Of the ``/parameter_events`` messages that came, the changes the graph's nodes
-    applied (not their start-up declarations, nor another node's events), by stamp; of one
-    stamp, by node (one node's in the order it published them)."""
+    applied (not their start-up declarations, nor another node's events): (stamp [ns],
+    node, CDR bytes) each."""
     from rcl_interfaces.msg import ParameterEvent
     from rclpy.serialization import deserialize_message
 
-    keep = []
+    out = []
     for raw in raws:
         ch = applied_change(deserialize_message(raw, ParameterEvent), c.GRAPH_NODES)
         if ch is not None:
-            keep.append((ch.t_ns, ch.node, raw))
-    return [raw for _t, _node, raw in sorted(keep, key=lambda x: x[:2])]
+            out.append((ch.t_ns, ch.node, raw))
+    return out
 
 
 class BagRecorderNode(Finishable, Node):
@@ -85,6 +86,7 @@ class BagRecorderNode(Finishable, Node):
         self.progress_ns = round(p["progress_interval_s"] * 1e9)
         self.next_progress = 0  # stamp [ns] of the next progress line (a multiple of the interval)
         self.last = {t.name: -1 for t in topics if t.per_step}  # latest stamp of each [ns]
+        self.held = []  # applied parameter changes not written yet: (stamp, node, bytes)
         self.sim_t = 0.0
         self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
         self.on_closed = lambda text: print(text, flush=True)
@@ -109,8 +111,13 @@ class BagRecorderNode(Finishable, Node):
         batches = []
         for topic in self.topics:
             box = self.inbox[topic.name]
-            if box and topic is c.PARAMETER_EVENTS:
-                box[:] = applied_events(box)
+            if topic is c.PARAMETER_EVENTS:  # held until every node has passed its step
+                self.held += applied_events(box)
+                box.clear()
+                events = self._ready_events(closing)
+                if events:
+                    batches.append(events)
+                continue
             if box:
                 payload, lengths = joined(box)
                 t = stamps_of(topic, payload, lengths)
@@ -134,6 +141,20 @@ class BagRecorderNode(Finishable, Node):
             self.next_progress = (t_ns // self.progress_ns + 1) * self.progress_ns
         if not closing and self.stop_ns is not None and min(self.last.values()) >= self.stop_ns:
             self.close()
+
+    def _ready_events(self, closing: bool):
+        """The batch of the held parameter events whose step every per-step topic has
+        passed (all of them when closing), by stamp and, of one stamp, by node (one
+        node's in the order it published them): the order the engine writes them in."""
+        passed = min(self.last.values(), default=-1)
+        ready = sorted((e for e in self.held if closing or e[0] < passed), key=lambda e: e[:2])
+        if not ready:
+            return None
+        self.held = [e for e in self.held if not (closing or e[0] < passed)]
+        if self.stop_ns is not None:
+            ready = [e for e in ready if e[0] <= self.stop_cut]
+        payload, lengths = joined([e[2] for e in ready])
+        return c.PARAMETER_EVENTS.name, np.array([e[0] for e in ready], np.int64), payload, lengths
 
     def close(self):
         if not self.bag.closed:
