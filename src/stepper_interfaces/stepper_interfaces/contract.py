@@ -35,6 +35,11 @@ SAMPLE_TIME_S = SAMPLE_TIME_NS * 1e-9
 JOINT_NAME = "rotor"
 """``JointState.name`` of every rotor position/velocity message."""
 
+DOMAIN_IDS = (0, 232)
+"""The ROS_DOMAIN_ID values a run may use, inclusive: the range whose ports Fast DDS's
+default port mapping keeps valid (ROS 2 documents 0..101 as safe on Linux next to the
+ephemeral ports; ``stepper run`` leases one in 1..100 unless told)."""
+
 STAMP_FIELDS = ("stamp_sec", "stamp_nanosec")
 
 # node names (also the section names of the parameter files)

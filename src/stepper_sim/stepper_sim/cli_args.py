@@ -10,6 +10,8 @@ import argparse
 import math
 import os
 
+from stepper_interfaces.contract import DOMAIN_IDS
+
 from .specs import DEFAULT_MOTOR
 
 __all__ = [
@@ -72,8 +74,8 @@ def int_in(lo: int, hi: int | None = None):
     return parse
 
 
-domain_id = int_in(0, 232)
-"""A ROS_DOMAIN_ID."""
+domain_id = int_in(*DOMAIN_IDS)
+"""A ROS_DOMAIN_ID (:data:`stepper_interfaces.contract.DOMAIN_IDS`)."""
 count = int_in(1, 100000)
 """A count of workers or of plants."""
 seed = int_in(0)

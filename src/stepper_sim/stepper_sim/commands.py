@@ -105,6 +105,12 @@ def add_run(sub):
         help="let DDS discovery leave this machine (default: "
         "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)",
     )
+    r.add_argument(
+        "--domain-id",
+        type=domain_id,
+        help="graph modes: the ROS_DOMAIN_ID of the graph, so that ROS tools can attach "
+        "(default: a free one of 1..100, printed at step 0)",
+    )
     add_placement(
         r,
         "processes mode: 'split' runs the four nodes of the loop on one CPU and the recorder "
@@ -119,6 +125,8 @@ def run_spec(a) -> RunSpec:
     folder made ready (an existing one replaced only with ``--overwrite``)."""
     if a.no_bag and a.mode != "engine":
         raise UsageError("--no-bag needs --mode engine (the node graph is always recorded)")
+    if a.domain_id is not None and a.mode == "engine":
+        raise UsageError("--domain-id needs a graph mode (--mode processes or composed)")
     from .config import set_at_changes
 
     changes = set_at_changes(a.set_at)
@@ -135,6 +143,7 @@ def run_spec(a) -> RunSpec:
         localhost_only=not a.network,
         stall_timeout_s=a.stall_timeout,
         input_timeout_s=a.input_timeout,
+        domain_id=a.domain_id,
     )
     if a.no_bag:
         return spec
@@ -145,6 +154,24 @@ def run_spec(a) -> RunSpec:
         shutil.rmtree(bag)
     bag.parent.mkdir(parents=True, exist_ok=True)
     return spec.but(bag=bag)
+
+
+def attach_lines(spec: RunSpec, bar):
+    """``on_step0`` of a graph run: the ROS_DOMAIN_ID, and the environment another terminal
+    needs to attach to the running graph (``ros2 topic echo``, ``ros2 param set``,
+    PlotJuggler)."""
+
+    def on_step0(domain: int):
+        lines = [
+            f"step 0 on ROS_DOMAIN_ID {domain}; to attach from another terminal "
+            "(ros2 topic echo, ros2 param set, PlotJuggler):",
+            f"  export ROS_DOMAIN_ID={domain}",
+        ]
+        if spec.localhost_only:
+            lines.append("  export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST")
+        bar.write("\n".join(lines))
+
+    return on_step0
 
 
 def _summary_line(spec: RunSpec, summary: dict) -> str:
@@ -170,7 +197,9 @@ def run(a) -> int:
     trace = Trace(spec.steps) if a.plots else None
     try:
         with Progress(spec.duration_s, desc="stepper run: ") as bar:
-            summary, r = execute(spec, progress=bar.update_to, trace=trace)
+            summary, r = execute(
+                spec, progress=bar.update_to, trace=trace, on_step0=attach_lines(spec, bar)
+            )
     except KeyboardInterrupt as exc:
         print("stepper run: interrupted; every node stopped, bag closed", file=sys.stderr)
         return 128 + getattr(exc, "signum", signal.SIGINT)

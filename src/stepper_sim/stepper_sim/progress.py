@@ -86,6 +86,13 @@ class Progress:
             self.last = now
             print(self.line(note), file=self.stream, flush=True)
 
+    def write(self, text: str):
+        """``text`` on stdout, above the bar when there is one."""
+        if self.bar is not None:
+            self.bar.write(text, file=sys.stdout)
+        else:
+            print(text, flush=True)
+
     def line(self, note: str = "") -> str:
         """The plain line: done, rate, ETA."""
         wall = time.monotonic() - self.t0

@@ -56,6 +56,9 @@ class RunSpec:
         Wall seconds without progress before a graph run is stopped.
     input_timeout_s : float
         Wall seconds the plant waits for a step's voltages.
+    domain_id : int or None
+        The graph's ROS_DOMAIN_ID (:data:`~stepper_interfaces.contract.DOMAIN_IDS`); None:
+        a free one of 1..100.
     changes : tuple of Change
         Parameter changes (:class:`~stepper_interfaces.live.Change`) applied at their
         steps, in every mode (``--set-at``, ``--changes-from``); checked when the record
@@ -74,6 +77,7 @@ class RunSpec:
     localhost_only: bool = True
     stall_timeout_s: float = 30.0
     input_timeout_s: float = 10.0
+    domain_id: int | None = None
     changes: tuple = ()
 
     def __post_init__(self):

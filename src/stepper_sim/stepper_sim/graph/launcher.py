@@ -75,6 +75,7 @@ class DomainLease:
     """A ROS_DOMAIN_ID no other stepper run on this machine holds (a locked file per id)."""
 
     def __init__(self, first: int = 1, last: int = 100):
+        """A free id of first..last (one chosen at random), or :class:`RunError`."""
         DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
         ids = list(range(first, last + 1))
         start = random.randrange(len(ids))
@@ -87,7 +88,9 @@ class DomainLease:
                 continue
             self.domain_id, self._file = d, f
             return
-        raise RunError("no free ROS_DOMAIN_ID in 1..100")
+        if first == last:
+            raise RunError(f"ROS_DOMAIN_ID {first} is held by another stepper run on this machine")
+        raise RunError(f"no free ROS_DOMAIN_ID in {first}..{last}")
 
     def release(self):
         self._file.close()
@@ -273,7 +276,8 @@ def write_run_params(path: Path, spec: RunSpec, info_file) -> Path:
 def run_workspace(spec: RunSpec):
     """A leased ROS domain and a scratch folder with the run's parameter file, both
     given back when the run ends, however it ends. Yields (domain id, run.yaml)."""
-    lease = DomainLease()
+    d = spec.domain_id
+    lease = DomainLease() if d is None else DomainLease(d, d)
     work = Path(tempfile.mkdtemp(prefix="stepper-run-"))
     try:
         info_file = work / "run_info.json"
@@ -284,22 +288,23 @@ def run_workspace(spec: RunSpec):
         shutil.rmtree(work, ignore_errors=True)
 
 
-def run_graph(spec: RunSpec, progress=None) -> dict:
+def run_graph(spec: RunSpec, progress=None, on_step0=None) -> dict:
     """Run the node graph of ``spec`` until its duration of simulated time is recorded:
     one process per node (pinned to CPUs by :func:`placement` ``spec.cpu_placement``), or
     in composed mode every node and the recorder in this process.
 
-    ``progress(simulated s)`` is called as the run goes. Returns a summary dict;
+    ``progress(simulated s)`` is called as the run goes, ``on_step0(domain id)`` once step 0
+    is recorded. Returns a summary dict;
     raises :class:`RunError` if a node dies or the run stalls, and re-raises
     KeyboardInterrupt after stopping everything.
     """
     if spec.mode == "composed":
-        return _run_composed(spec, progress)
+        return _run_composed(spec, progress, on_step0)
     from .engine import warm  # the blocks: not for replay or the bag tools
 
     warm(spec.params)  # compile the blocks here if their cache is stale, not in every node
     with run_workspace(spec) as (domain, run_file):
-        return _run_processes(spec, domain, run_file, progress)
+        return _run_processes(spec, domain, run_file, progress, on_step0)
 
 
 STARTUP_LIMIT_S = 90.0
@@ -394,13 +399,13 @@ def _check_children(children: list[Child], watch: _Watch, bag) -> None:
         )
 
 
-def _run_processes(spec: RunSpec, domain: int, run_file: Path, progress, fork=True) -> dict:
+def _run_processes(spec: RunSpec, domain: int, run_file: Path, progress, on_step0=None) -> dict:
     """One process per node, watched until the recorder has closed the bag."""
     children: list[Child] = []
     t0 = time.monotonic()
     watch = _Watch(t0)
     nodes = (c.RECORDER,) + c.CONTROL_NODES + (c.PLANT,)
-    fork = fork and can_fork()
+    fork = can_fork()
     mains = preload(EXECUTABLES[n][1] for n in nodes) if fork else {}
     env = ros_env(domain, spec.localhost_only)
     try:
@@ -414,6 +419,9 @@ def _run_processes(spec: RunSpec, domain: int, run_file: Path, progress, fork=Tr
                 break
             if time.monotonic() - watch.changed > _stall_limit(spec.stall_timeout_s, watch.step0):
                 raise _stalled(watch.sim_t, spec.stall_timeout_s, watch.step0)
+            if on_step0 and watch.step0 is not None:
+                on_step0(domain)
+                on_step0 = None
             if progress:
                 progress(watch.sim_t)
         return run_summary(
@@ -429,7 +437,7 @@ def _run_processes(spec: RunSpec, domain: int, run_file: Path, progress, fork=Tr
         stop_all(children)
 
 
-def _run_composed(spec: RunSpec, progress) -> dict:
+def _run_composed(spec: RunSpec, progress, on_step0=None) -> dict:
     """Every node and the recorder in this process under one EventsExecutor, real DDS topics."""
     with run_workspace(spec) as (domain, run_file):
         keys = ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_LOCALHOST_ONLY")
@@ -438,7 +446,7 @@ def _run_composed(spec: RunSpec, progress) -> dict:
         env = ros_env(domain, spec.localhost_only)
         os.environ.update({k: v for k, v in env.items() if k in keys})
         try:
-            return _run_in_process(spec, domain, run_file, progress)
+            return _run_in_process(spec, domain, run_file, progress, on_step0)
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -447,7 +455,7 @@ def _run_composed(spec: RunSpec, progress) -> dict:
                     os.environ[k] = v
 
 
-def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress) -> dict:
+def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_step0=None) -> dict:
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
@@ -477,6 +485,8 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress) -> dic
         step0 = []  # wall times of the first and of the latest progress report
 
         def on_progress(t_sim):  # called by the recorder as the run goes
+            if not step0 and on_step0:
+                on_step0(domain)
             step0[1:] = [time.monotonic()]
             if progress:
                 progress(t_sim)

@@ -24,14 +24,15 @@ from .launcher import run_graph, run_summary
 __all__ = ["MODES", "execute"]
 
 
-def execute(spec: RunSpec, progress=None, trace=None, window=None):
+def execute(spec: RunSpec, progress=None, trace=None, window=None, on_step0=None):
     """Run ``spec`` in its mode; returns (summary, figures).
 
     The figures (:class:`~stepper_sim.analysis.metrics.Figures`) are those of ``window``
     (None: :func:`~stepper_sim.analysis.metrics.default_window`), streamed as the run goes
     in engine mode, from the bag after a graph run; ``trace``, a
     :class:`~stepper_sim.analysis.plots.Trace`, is fed the same columns.
-    ``progress(simulated s)`` is called as the run goes.
+    ``progress(simulated s)`` is called as the run goes; ``on_step0(domain id)`` once a
+    graph run has recorded step 0.
     """
     period = spec.params[c.POSITION_CONTROLLER]["period_s"]
     note = ""
@@ -56,7 +57,7 @@ def execute(spec: RunSpec, progress=None, trace=None, window=None):
         r["controller_set"] = spec.name
         r["changes"] = [change_record(ch) for ch in spec.changes if ch.step < spec.steps]
     else:
-        summary = run_graph(spec, progress)
+        summary = run_graph(spec, progress, on_step0)
         r = analyze(spec.bag, window, period, sinks=extra)
     if note:
         r["note"] = note
