@@ -23,6 +23,7 @@ TIERS = {
     "test_check_code": "unit",
     "test_docstrings": "unit",
     "test_law_interface": "unit",
+    "test_live": "unit",
     "test_ahead_of_time": "loop",
     "test_closed_loop": "loop",
     "test_plain_python": "loop",

@@ -460,6 +460,7 @@ class RunBag:
     def __init__(self, bag, compress=True, run_info=None):
         self.writer = BagWriter(bag, c.TOPICS, compress, run_info)
         self.steps = 0
+        self.changes = []
 
     def add(self, step0, M, P, C, T):
         def t_of(a, b):
@@ -472,14 +473,18 @@ class RunBag:
         self.steps = step0 + len(P)
 
     def add_change(self, change):
-        """A parameter change (:class:`~stepper_interfaces.live.Change`) on
-        ``/parameter_events`` at its step, as the node that applies it publishes it."""
-        from stepper_interfaces.live import event_bytes
-
-        self.writer.write(c.PARAMETER_EVENTS.name, change.t_ns, event_bytes(change))
+        """A parameter change (:class:`~stepper_interfaces.live.Change`) for
+        ``/parameter_events`` at its step, as the node that applies it publishes it; written
+        when the bag closes, by stamp and, of one stamp, by node, as the recorder orders
+        them."""
+        self.changes.append(change)
 
     def close(self, trip=None):
+        from stepper_interfaces.live import event_bytes
+
         try:
+            for ch in sorted(self.changes, key=lambda ch: (ch.step, ch.node)):
+                self.writer.write(c.PARAMETER_EVENTS.name, ch.t_ns, event_bytes(ch))
             if trip is not None:
                 t_ns = c.step_to_ns(self.steps)
                 self.writer.write(c.FAULT.name, t_ns, _fault_bytes(t_ns, trip))

@@ -1,0 +1,188 @@
+"""Parameters of a running graph: tunable ones applied at a step and recorded, structural
+ones and bad values refused, and a tuned run replayed bit for bit.
+
+A test client, as ``ros2 param set`` is, calls the nodes' standard parameter services
+over DDS during a processes-mode run; an engine run with ``--changes-from`` that bag
+must give the same bag, topic by topic and payload by payload.
+"""
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from stepper_interfaces import contract as c
+from stepper_sim.bags.reader import bag_changes
+from stepper_sim.config import load_run
+from stepper_sim.graph.launcher import DomainLease
+from stepper_sim.specs import RunSpec
+
+from conftest import CONFIG, ROOT
+
+STEPPER = Path(sys.executable).parent / "stepper"
+
+
+def test_the_gains_and_the_plant_constants_are_tunable_and_the_sizes_not():
+    from stepper_sim.config import NODE_SPECS
+
+    params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
+    tunable = {
+        node: {s.name for s in NODE_SPECS[node](params[node], "") if s.tunable}
+        for node in c.GRAPH_NODES
+    }
+    assert {"k_theta", "k_omega", "k_v", "mu_q", "bound_q"} <= tunable[c.POSITION_CONTROLLER]
+    assert {"k_id", "k_iq", "r_d", "r_q", "mu_alpha", "mu_delta"} <= tunable[c.CURRENT_CONTROLLER]
+    assert tunable[c.SPEED_FILTER] == {"bandwidth_hz"}
+    assert {"resistance_ohm", "ball_mass_kg", "bus_voltage_V"} <= tunable[c.PLANT]
+    for node, names in (
+        (c.POSITION_CONTROLLER, {"algorithm", "n_fourier", "period_s", "rotor_teeth"}),
+        (c.PLANT, {"rotor_teeth", "pwm_mode", "seed", "encoder_ppr", "initial_theta_rad"}),
+    ):
+        assert not names & tunable[node], node
+
+
+@pytest.mark.parametrize("node", c.GRAPH_NODES)
+def test_every_tunable_parameter_changes_its_block(node):
+    """A tunable parameter is never accepted and ignored: changing it changes the record
+    the node's block runs on."""
+    import numpy as np
+
+    from stepper_interfaces.live import Change
+    from stepper_sim.config import NODE_SPECS, RECORDS, changed_values
+
+    cfg = {
+        c.POSITION_CONTROLLER: "adaptive_learning_n15",
+        c.CURRENT_CONTROLLER: "repetitive_pade_m7",
+    }.get(node, "pi_baseline")
+    params = load_run(CONFIG / f"{cfg}.yaml", CONFIG / "motor.yaml")
+
+    def same(a, b):
+        if isinstance(a, tuple):
+            return all(same(x, y) for x, y in zip(a, b))
+        if isinstance(a, np.ndarray):
+            return a.shape == b.shape and np.array_equal(a, b)
+        return a == b
+
+    before = RECORDS[node](params[node])
+    checked = 0
+    for spec in NODE_SPECS[node](params[node], ""):
+        if not spec.tunable:
+            continue
+        v = params[node][spec.name]
+        new = [x * 0.9 + (0.0 if x else 0.01) for x in v] if isinstance(v, list) else v * 0.9
+        if isinstance(v, list) and spec.name == "flux_harmonic_ratios":
+            new[0] = 1.0  # L_m1 stays the unit
+        values = changed_values(params, Change(1, node, ((spec.name, new),)))
+        assert not same(RECORDS[node](values), before), spec.name
+        checked += 1
+    assert checked >= 1
+
+
+@pytest.mark.graph
+def test_a_gain_set_on_a_running_graph_is_applied_recorded_and_replayed(tmp_path, procs):
+    import rclpy
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
+    from rclpy.qos import qos_profile_sensor_data
+    from rosgraph_msgs.msg import Clock
+
+    lease = DomainLease()
+    domain = lease.domain_id
+    lease.release()  # the run takes it
+    bag = tmp_path / "tuned"
+    cfg = CONFIG / "adaptive_learning_n15.yaml"
+    run = procs(
+        [STEPPER, "run", "--config", cfg, "--duration", "3", "--bag", bag]
+        + ["--domain-id", domain, "--stall-timeout", "60"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    try:
+        node = rclpy.create_node("tuner", context=ctx)
+        sim = {"t": -1.0}
+
+        def on_clock(m):
+            sim["t"] = m.clock.sec + m.clock.nanosec * 1e-9
+
+        node.create_subscription(Clock, "/clock", on_clock, qos_profile_sensor_data)
+        ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+
+        def service(node_name, kind, srv):
+            cli = node.create_client(srv, f"/{node_name}/{kind}")
+            end = time.monotonic() + 120
+            while not cli.wait_for_service(timeout_sec=0.5):
+                assert time.monotonic() < end, f"no {node_name}/{kind}"
+                assert run.poll() is None, run.communicate()
+            return cli
+
+        def ask(cli, req):
+            fut = cli.call_async(req)
+            ex.spin_until_future_complete(fut, timeout_sec=30)
+            assert fut.done()
+            return fut.result()
+
+        def value(v):
+            if isinstance(v, str):
+                return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
+            return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+
+        def set_(cli, name, v):
+            req = SetParameters.Request(parameters=[Parameter(name=name, value=value(v))])
+            return ask(cli, req).results[0]
+
+        pos = service(c.POSITION_CONTROLLER, "set_parameters", SetParameters)
+        plant = service(c.PLANT, "set_parameters", SetParameters)
+        describe = service(c.POSITION_CONTROLLER, "describe_parameters", DescribeParameters)
+        d = ask(describe, DescribeParameters.Request(names=["k_theta", "algorithm"]))
+        assert [x.read_only for x in d.descriptors] == [False, True]
+        end = time.monotonic() + 120
+        while sim["t"] < 0.8:  # mid-run
+            ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() < end and run.poll() is None
+        refused = {
+            "algorithm": set_(pos, "algorithm", "repetitive_pade"),
+            "range": set_(pos, "k_theta", -1.0),
+            "type": set_(pos, "k_theta", "fast"),
+        }
+        for why, r in refused.items():
+            assert not r.successful, why
+        assert "read-only" in refused["algorithm"].reason
+        assert "k_theta" in refused["range"].reason and "-1.0" in refused["range"].reason
+        assert set_(pos, "k_theta", 20.0).successful
+        assert set_(plant, "ball_mass_kg", 0.2).successful
+        t_set = sim["t"]
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    out, err = run.communicate(timeout=300)
+    assert run.returncode == 0, err
+    changes = bag_changes(bag)
+    assert sorted((ch.node, ch.values) for ch in changes) == [  # each at its own step
+        (c.PLANT, (("ball_mass_kg", 0.2),)),
+        (c.POSITION_CONTROLLER, (("k_theta", 20.0),)),
+    ]
+    assert all(t_set - 0.5 < ch.t_ns * 1e-9 < 3.0 for ch in changes)  # after the set, in the run
+    assert "parameter changes" in out and "k_theta = 20.0" in out
+    from stepper_sim.graph.modes import execute
+
+    from test_modes_and_replay import payloads
+
+    replay = tmp_path / "replayed"
+    execute(RunSpec(cfg, CONFIG / "motor.yaml", 3.0, "engine", replay, changes=changes))
+    a, b = payloads(bag), payloads(replay)
+    assert set(a) == set(b) and len(a[c.PARAMETER_EVENTS.name]) == 2
+    for topic in a:
+        assert a[topic] == b[topic], topic
+    untuned = tmp_path / "untuned"
+    execute(RunSpec(cfg, CONFIG / "motor.yaml", 3.0, "engine", untuned))
+    step = min(ch.step for ch in changes)
+    u = payloads(untuned)[c.POSITION_OUTPUT.name]
+    assert u[:step] == a[c.POSITION_OUTPUT.name][:step]  # the same run up to the change
+    assert u[step + 1 :] != a[c.POSITION_OUTPUT.name][step + 1 :]  # and it acted
