@@ -186,3 +186,132 @@ def test_a_gain_set_on_a_running_graph_is_applied_recorded_and_replayed(tmp_path
     u = payloads(untuned)[c.POSITION_OUTPUT.name]
     assert u[:step] == a[c.POSITION_OUTPUT.name][:step]  # the same run up to the change
     assert u[step + 1 :] != a[c.POSITION_OUTPUT.name][step + 1 :]  # and it acted
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.graph
+def test_the_live_view_serves_the_graph_and_its_parameters_as_foxglove_does(tmp_path, procs):
+    """A client over a real socket with the foxglove.sdk.v1 subprotocol: serverInfo,
+    advertise with the ros2msg schemas, subscribe, message frames equal to the bag's at
+    the same stamps, the server's time, a parameter set through the socket applied and
+    recorded, and a second client that never reads while the run still finishes."""
+    import asyncio
+    import json
+    import struct
+
+    import websockets
+
+    from test_modes_and_replay import payloads
+
+    port, bag = _free_port(), tmp_path / "live"
+    run = procs(
+        [STEPPER, "run", "--config", CONFIG / "adaptive_learning_n15.yaml", "--duration", "4"]
+        + ["--bag", bag, "--live", f"127.0.0.1:{port}", "--live-rate", "50"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    seen = {"info": None, "channels": {}, "frames": [], "times": [], "status": [], "params": []}
+
+    async def connect():
+        for _ in range(600):
+            try:
+                return await websockets.connect(
+                    f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_size=None
+                )
+            except OSError:
+                assert run.poll() is None, run.communicate()
+                await asyncio.sleep(0.2)
+        raise AssertionError("no live view")
+
+    async def client():
+        ws = await connect()
+        stalled = await connect()  # subscribes to everything, then never reads
+        subs, sent_set = {}, False
+        try:
+            while True:
+                msg = await asyncio.wait_for(ws.recv(), 60)
+                if isinstance(msg, str):
+                    d = json.loads(msg)
+                    if d["op"] == "serverInfo":
+                        seen["info"] = d
+                    elif d["op"] == "advertise":
+                        for ch in d["channels"]:
+                            seen["channels"][ch["id"]] = ch
+                        wanted = [
+                            cid
+                            for cid, ch in seen["channels"].items()
+                            if ch["topic"] in (c.ENCODER.name, c.POSITION_OUTPUT.name)
+                        ]
+                        subs = {i: seen["channels"][cid]["topic"] for i, cid in enumerate(wanted)}
+                        req = [{"id": i, "channelId": cid} for i, cid in enumerate(wanted)]
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": req}))
+                        every = [
+                            {"id": i, "channelId": cid} for i, cid in enumerate(seen["channels"])
+                        ]
+                        await stalled.send(json.dumps({"op": "subscribe", "subscriptions": every}))
+                    elif d["op"] == "status":
+                        seen["status"].append(d["message"])
+                    elif d["op"] == "parameterValues":
+                        seen["params"].append(d)
+                elif msg[0] == 1:  # message data: subscription, log time, payload
+                    sub, t = struct.unpack_from("<IQ", msg, 1)
+                    seen["frames"].append((subs[sub], t, bytes(msg[13:])))
+                    if len(seen["frames"]) == 100 and not sent_set:
+                        sent_set = True
+                        p = [
+                            {
+                                "name": "/position_controller.k_theta",
+                                "value": 15.0,
+                                "type": "float64",
+                            },
+                            {
+                                "name": "/position_controller.k_omega",
+                                "value": -1.0,
+                                "type": "float64",
+                            },
+                        ]
+                        await ws.send(
+                            json.dumps({"op": "setParameters", "parameters": p, "id": "s"})
+                        )
+                elif msg[0] == 2:  # time
+                    seen["times"].append(struct.unpack_from("<Q", msg, 1)[0])
+        except (websockets.ConnectionClosed, asyncio.TimeoutError):
+            pass
+        finally:
+            await ws.close()
+            stalled.transport.abort()
+
+    asyncio.run(client())
+    out, err = run.communicate(timeout=300)
+    assert run.returncode == 0, err
+    assert {"parameters", "time"} <= set(seen["info"]["capabilities"])
+    enc = next(ch for ch in seen["channels"].values() if ch["topic"] == c.ENCODER.name)
+    assert (enc["schemaName"], enc["encoding"], enc["schemaEncoding"]) == (
+        "sensor_msgs/msg/JointState",
+        "cdr",
+        "ros2msg",
+    )
+    assert {ch["topic"] for ch in seen["channels"].values()} == {t.name for t in c.TOPICS}
+    recorded = payloads(bag)
+    by_stamp = {topic: dict(msgs) for topic, msgs in recorded.items()}
+    assert len(seen["frames"]) >= 50
+    for topic, t, raw in seen["frames"]:
+        assert by_stamp[topic][t] == raw, (topic, t)
+    stamps = sorted(t for topic, t, _ in seen["frames"] if topic == c.ENCODER.name)
+    assert min(b - a for a, b in zip(stamps, stamps[1:])) >= 20_000_000  # 50 Hz a topic
+    assert seen["times"] and seen["times"] == sorted(seen["times"])
+    assert seen["times"][-1] <= 4_000_000_000  # simulated time, not the wall clock
+    assert any("k_omega" in s and "-1.0" in s for s in seen["status"]), seen["status"]
+    changes = bag_changes(bag)
+    assert [(ch.node, ch.values) for ch in changes] == [
+        (c.POSITION_CONTROLLER, (("k_theta", 15.0),))
+    ]

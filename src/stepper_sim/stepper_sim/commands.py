@@ -106,6 +106,19 @@ def add_run(sub):
         "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)",
     )
     r.add_argument(
+        "--live",
+        metavar="[HOST:]PORT",
+        help="graph modes: serve every topic to Foxglove (foxglove-sdk WebSocket, "
+        "127.0.0.1 unless a host is named), with the nodes' parameters",
+    )
+    r.add_argument(
+        "--live-rate",
+        type=float,
+        default=100.0,
+        metavar="HZ",
+        help="messages a second of each topic in the live view (default %(default)s)",
+    )
+    r.add_argument(
         "--domain-id",
         type=domain_id,
         help="graph modes: the ROS_DOMAIN_ID of the graph, so that ROS tools can attach "
@@ -125,8 +138,18 @@ def run_spec(a) -> RunSpec:
     folder made ready (an existing one replaced only with ``--overwrite``)."""
     if a.no_bag and a.mode != "engine":
         raise UsageError("--no-bag needs --mode engine (the node graph is always recorded)")
-    if a.domain_id is not None and a.mode == "engine":
-        raise UsageError("--domain-id needs a graph mode (--mode processes or composed)")
+    for given, option in ((a.domain_id is not None, "--domain-id"), (a.live, "--live")):
+        if given and a.mode == "engine":
+            raise UsageError(f"{option} needs a graph mode (--mode processes or composed)")
+    if a.live:
+        from .liveview import parse_address
+
+        try:
+            parse_address(a.live)
+        except ValueError as exc:
+            raise UsageError(f"--live {exc}") from None
+    if not 0.01 <= a.live_rate <= 4000.0:
+        raise UsageError(f"--live-rate {a.live_rate:g}: must be in [0.01, 4000] Hz")
     from .config import set_at_changes
 
     changes = set_at_changes(a.set_at)
@@ -144,6 +167,8 @@ def run_spec(a) -> RunSpec:
         stall_timeout_s=a.stall_timeout,
         input_timeout_s=a.input_timeout,
         domain_id=a.domain_id,
+        live=a.live or "",
+        live_rate_hz=a.live_rate,
     )
     if a.no_bag:
         return spec

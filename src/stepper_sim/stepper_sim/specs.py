@@ -59,6 +59,11 @@ class RunSpec:
     domain_id : int or None
         The graph's ROS_DOMAIN_ID (:data:`~stepper_interfaces.contract.DOMAIN_IDS`); None:
         a free one of 1..100.
+    live : str
+        Graph modes: ``[HOST:]PORT`` of the Foxglove live view the recorder serves
+        (:mod:`stepper_sim.liveview`); empty: none.
+    live_rate_hz : float
+        Messages a second of each topic in the live view.
     changes : tuple of Change
         Parameter changes (:class:`~stepper_interfaces.live.Change`) applied at their
         steps, in every mode (``--set-at``, ``--changes-from``); checked when the record
@@ -78,6 +83,8 @@ class RunSpec:
     stall_timeout_s: float = 30.0
     input_timeout_s: float = 10.0
     domain_id: int | None = None
+    live: str = ""
+    live_rate_hz: float = 100.0
     changes: tuple = ()
 
     def __post_init__(self):

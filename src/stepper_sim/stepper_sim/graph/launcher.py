@@ -255,6 +255,8 @@ def run_params(spec: RunSpec, info_file) -> dict:
         "stop_after_s": spec.duration_s,
         "compress": bool(spec.compress),
         "run_info_file": str(info_file),
+        "live": spec.live,
+        "live_rate_hz": float(spec.live_rate_hz),
     }
     for node, values in spec.node_overrides().items():
         out.setdefault(node, {}).update(values)

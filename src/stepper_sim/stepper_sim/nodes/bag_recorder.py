@@ -22,6 +22,18 @@ from stepper_interfaces.live import applied_change
 from stepper_interfaces.node_utils import DRAIN_S, Finishable, main_for, subscribe_inboxes
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.writer import BagWriter
+from stepper_sim.liveview import DEFAULT_RATE_HZ, LiveView, parse_address
+
+
+def _address_check(v):
+    if not v:
+        return None
+    try:
+        parse_address(v)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
 
 RECORDER_PARAMS = (
     ParamSpec(
@@ -47,6 +59,20 @@ RECORDER_PARAMS = (
     ),
     ParamSpec("topics", [""], "topics to record (empty: every topic of the graph)"),
     ParamSpec("progress_interval_s", 0.5, "simulated time between progress lines [s]", 1e-3, 1e6),
+    ParamSpec(
+        "live",
+        "",
+        "serve every recorded topic to Foxglove at [HOST:]PORT (foxglove-sdk WebSocket "
+        "server, 127.0.0.1 unless a host is named); empty: no live view",
+        check=_address_check,
+    ),
+    ParamSpec(
+        "live_rate_hz",
+        DEFAULT_RATE_HZ,
+        "messages a second of each topic served to the live view [Hz]",
+        0.01,
+        4000.0,
+    ),
 )
 
 
@@ -102,6 +128,9 @@ class BagRecorderNode(Finishable, Node):
         self.inbox = subscribe_inboxes(self, topics)
         self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)
         self.timer = self.create_timer(DRAIN_S, self.drain)
+        self.live = LiveView(self, topics, p["live"], p["live_rate_hz"]) if p["live"] else None
+        if self.live is not None:
+            self.get_logger().info(f"live view on port {self.live.port} (foxglove.sdk.v1)")
         self.get_logger().info(f"recording {len(topics)} topics into {p['bag_path']}")
 
     def drain(self, closing: bool = False):
@@ -131,6 +160,9 @@ class BagRecorderNode(Finishable, Node):
         if self.done or not batches:
             return
         self.bag.write_many(batches)
+        if self.live is not None:
+            for batch in batches:
+                self.live.forward(*batch)
         for name, t, _, _ in batches:
             if name in self.last:
                 self.last[name] = max(self.last[name], int(t.max()))
@@ -157,6 +189,9 @@ class BagRecorderNode(Finishable, Node):
         return c.PARAMETER_EVENTS.name, np.array([e[0] for e in ready], np.int64), payload, lengths
 
     def close(self):
+        if self.live is not None:
+            self.live.stop()
+            self.live = None
         if not self.bag.closed:
             self.drain(closing=True)
             self.bag.close()
