@@ -119,6 +119,17 @@ def add_run(sub):
         help="messages a second of each topic in the live view (default %(default)s)",
     )
     r.add_argument(
+        "--realtime",
+        nargs="?",
+        type=float,
+        const=1.0,
+        default=0.0,
+        metavar="FACTOR",
+        help="graph modes: start step k no earlier than t0 + k Ts / FACTOR of wall time "
+        "(default FACTOR 1: the 250 us of the paper's DSP) and report each step's lateness "
+        "against its deadline",
+    )
+    r.add_argument(
         "--domain-id",
         type=domain_id,
         help="graph modes: the ROS_DOMAIN_ID of the graph, so that ROS tools can attach "
@@ -138,7 +149,14 @@ def run_spec(a) -> RunSpec:
     folder made ready (an existing one replaced only with ``--overwrite``)."""
     if a.no_bag and a.mode != "engine":
         raise UsageError("--no-bag needs --mode engine (the node graph is always recorded)")
-    for given, option in ((a.domain_id is not None, "--domain-id"), (a.live, "--live")):
+    graph_only = (
+        (a.domain_id is not None, "--domain-id"),
+        (a.live, "--live"),
+        (a.realtime, "--realtime"),
+    )
+    if not 0.0 <= a.realtime <= 100.0:
+        raise UsageError(f"--realtime {a.realtime:g}: the factor must be in (0, 100]")
+    for given, option in graph_only:
         if given and a.mode == "engine":
             raise UsageError(f"{option} needs a graph mode (--mode processes or composed)")
     if a.live:
@@ -169,6 +187,7 @@ def run_spec(a) -> RunSpec:
         domain_id=a.domain_id,
         live=a.live or "",
         live_rate_hz=a.live_rate,
+        realtime=a.realtime,
     )
     if a.no_bag:
         return spec

@@ -64,6 +64,9 @@ class RunSpec:
         (:mod:`stepper_sim.liveview`); empty: none.
     live_rate_hz : float
         Messages a second of each topic in the live view.
+    realtime : float
+        Graph modes: pace the run to the wall clock at this real-time factor
+        (:mod:`stepper_sim.pacing`; 1: real time); 0: as fast as the graph goes.
     changes : tuple of Change
         Parameter changes (:class:`~stepper_interfaces.live.Change`) applied at their
         steps, in every mode (``--set-at``, ``--changes-from``); checked when the record
@@ -85,6 +88,7 @@ class RunSpec:
     domain_id: int | None = None
     live: str = ""
     live_rate_hz: float = 100.0
+    realtime: float = 0.0
     changes: tuple = ()
 
     def __post_init__(self):

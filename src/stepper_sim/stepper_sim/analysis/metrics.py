@@ -24,6 +24,7 @@ over the chunks, so a run of any length is analysed in flat memory.
 from __future__ import annotations
 
 import collections
+import json
 import math
 
 import numpy as np
@@ -288,6 +289,8 @@ def analyze(path, window=None, period_s: float | None = None, periods: int = 4, 
     r = fig.result()
     r["controller_set"] = info.get("stepper.controller_set", "?")
     r["changes"] = [change_record(ch) for ch in bag_changes(path)]
+    if "stepper.realtime" in info:
+        r["realtime"] = json.loads(info["stepper.realtime"])
     if note:
         r["note"] = note
     return r

@@ -2,7 +2,18 @@
 
 from __future__ import annotations
 
-__all__ = ["format_report", "format_info"]
+__all__ = ["format_report", "format_info", "format_deadlines"]
+
+
+def format_deadlines(d: dict) -> str:
+    """The deadline figures of a paced run (:func:`stepper_sim.pacing.lateness_figures`)."""
+    return (
+        f"paced at real-time factor {d['realtime_factor']:g} ({d['step_period_us']:.0f} us a "
+        f"step): {d['deadline_misses']} of {d['steps']} steps missed their deadline "
+        f"({100 * d['miss_share']:.2f} %), lateness p50 {d['lateness_p50_us']:.0f} us, p99 "
+        f"{d['lateness_p99_us']:.0f} us, max {d['lateness_max_us']:.0f} us, longest run of "
+        f"misses {d['longest_miss_run']} steps"
+    )
 
 
 def format_report(r: dict) -> str:
@@ -30,6 +41,8 @@ def format_report(r: dict) -> str:
             f"{tr['trial']:5d}  [{tr['t0_s']:5.1f}, {tr['t1_s']:5.1f})  "
             f"{tr['rms_e_theta_rad']:.4e}"
         )
+    if r.get("realtime"):
+        lines += ["", format_deadlines(r["realtime"])]
     if r.get("changes"):
         lines += ["", "parameter changes (/parameter_events), at the step each took effect:"]
         for ch in r["changes"]:

@@ -250,6 +250,9 @@ def run_params(spec: RunSpec, info_file) -> dict:
     out = {n: {} for n in c.GRAPH_NODES}
     out[c.PLANT]["duration_s"] = spec.duration_s
     out[c.PLANT]["input_timeout_s"] = float(spec.input_timeout_s)
+    if spec.realtime > 0:
+        out[c.PLANT]["realtime_factor"] = float(spec.realtime)
+        out[c.PLANT]["timing_file"] = str(Path(info_file).with_name(TIMING_FILE))
     out[c.RECORDER] = {
         "bag_path": str(spec.bag),
         "stop_after_s": spec.duration_s,
@@ -265,6 +268,32 @@ def run_params(spec: RunSpec, info_file) -> dict:
         if entries:
             out[node][CHANGES.name] = entries
     return out
+
+
+STOP_WAIT_S = 10.0
+"""Wall seconds the launcher waits for the plant of a paced run to end after the bag."""
+
+TIMING_FILE = "timing.json"
+"""The file of the run's workspace where the plant of a paced run writes its deadline
+figures (:func:`stepper_sim.pacing.lateness_figures`)."""
+
+
+def paced_figures(spec: RunSpec, work: Path) -> dict | None:
+    """The deadline figures of a paced run, also stored in its bag's metadata
+    (``stepper.realtime``); None for a free-running run."""
+    f = work / TIMING_FILE
+    if spec.realtime <= 0 or not f.exists():
+        return None
+    figures = {"realtime_factor": spec.realtime, **json.loads(f.read_text())}
+    meta = Path(spec.bag) / "metadata.yaml"
+    doc = yaml.safe_load(meta.read_text())
+    info = doc["rosbag2_bagfile_information"]
+    info["custom_data"] = {
+        **(info.get("custom_data") or {}),
+        "stepper.realtime": json.dumps(figures),
+    }
+    meta.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return figures
 
 
 def write_run_params(path: Path, spec: RunSpec, info_file) -> Path:
@@ -426,9 +455,13 @@ def _run_processes(spec: RunSpec, domain: int, run_file: Path, progress, on_step
                 on_step0 = None
             if progress:
                 progress(watch.sim_t)
-        return run_summary(
+        summary = run_summary(
             t0, spec.duration_s, domain, "\n".join(children[0].lines), watch.step0, watch.last
         )
+        if spec.realtime > 0:  # the plant writes its deadline figures as it ends
+            children[-1].proc.wait(STOP_WAIT_S)
+        summary["realtime"] = paced_figures(spec, run_file.parent)
+        return summary
     except RunError as exc:
         stop_all(children)
         logs = Path(spec.bag).with_name(Path(spec.bag).name + ".logs")
@@ -517,7 +550,7 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
                 last_t, changed = recorder.sim_t, now
             elif now - changed > _stall_limit(spec.stall_timeout_s, step0):
                 raise _stalled(recorder.sim_t, spec.stall_timeout_s, step0)
-        return run_summary(
+        summary = run_summary(
             t0,
             spec.duration_s,
             domain,
@@ -525,6 +558,8 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
             step0[0] if step0 else None,
             step0[-1] if step0 else None,
         )
+        summary["realtime"] = paced_figures(spec, run_file.parent)
+        return summary
     finally:
         for n in reversed(nodes):  # the recorder last: it closes the bag
             n.destroy_node()

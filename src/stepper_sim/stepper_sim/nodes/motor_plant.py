@@ -7,6 +7,7 @@ publishes step k+1. The physics is in :class:`stepper_sim.model.plant.MotorPlant
 
 from __future__ import annotations
 
+import json
 import time
 
 from rclpy.duration import Duration
@@ -28,6 +29,7 @@ from stepper_interfaces.node_utils import (
 from stepper_interfaces.params import ParamSpec, declare
 from stepper_sim.errors import TRIP_EXIT, PlantTrip
 from stepper_sim.model.plant import PLANT_PARAMS, SAMPLED, SENSORS, MotorPlant
+from stepper_sim.pacing import Pacer
 
 RUN_PARAMS = (
     ParamSpec("duration_s", 0.0, "simulated time to run [s]; 0: until stopped", 0.0, 1e6),
@@ -46,6 +48,19 @@ RUN_PARAMS = (
         "before it starts without one [s]",
         0.0,
         3600.0,
+    ),
+    ParamSpec(
+        "realtime_factor",
+        0.0,
+        "pace the run to the wall clock: step k starts no earlier than t0 + k Ts / factor "
+        "(1: real time, 0.5: half speed); 0: as fast as the graph goes",
+        0.0,
+        100.0,
+    ),
+    ParamSpec(
+        "timing_file",
+        "",
+        "JSON file the plant writes its deadline figures into when a paced run ends",
     ),
 ) + startup_param_specs()
 
@@ -79,6 +94,8 @@ class MotorPlantNode(Finishable, Node):
         self.exit_status = 0
         self.error_text = ""
         self.started = time.monotonic()
+        self.pacer = Pacer(p["realtime_factor"]) if p["realtime_factor"] > 0 else None
+        self.timing_file = p["timing_file"]
         self.waiting_since = None
         self.timer = self.create_timer(0.01, self.on_timer)
 
@@ -127,6 +144,8 @@ class MotorPlantNode(Finishable, Node):
     def publish_step(self, sample=None):
         """Publish step k: ``sample`` from :meth:`MotorPlant.step_measured`, or measured here."""
         self.t_ns = t_ns = c.step_to_ns(self.plant.k)
+        if self.pacer is not None:
+            self.pacer.start(self.plant.k)
         if sample is None:
             sample = self.plant.measure() + self.plant.true_state()
         encoder, currents, clock, true = self.outputs
@@ -140,6 +159,8 @@ class MotorPlantNode(Finishable, Node):
         t_ns, data = self.voltages.read(raw)
         if t_ns != self.t_ns or self.done:  # not this step's
             return
+        if self.pacer is not None:
+            self.pacer.done(self.plant.k)
         if self.last_step is not None and self.plant.k >= self.last_step:
             self.finish()
             return
@@ -165,6 +186,12 @@ class MotorPlantNode(Finishable, Node):
         for pub, _ in self.pubs.values():
             pub.wait_for_all_acked(Duration(seconds=10.0))
         self.get_logger().info(f"finished at t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s")
+        if self.pacer is not None:
+            timing = self.pacer.figures()
+            self.get_logger().info(f"deadlines: {timing}")
+            if self.timing_file:
+                with open(self.timing_file, "w") as f:
+                    json.dump(timing, f)
         self.done = True
 
 
