@@ -170,6 +170,8 @@ def test_a_gain_set_on_a_running_graph_is_applied_recorded_and_replayed(tmp_path
     ]
     assert all(t_set - 0.5 < ch.t_ns * 1e-9 < 3.0 for ch in changes)  # after the set, in the run
     assert "parameter changes" in out and "k_theta = 20.0" in out
+    assert f"  export ROS_DOMAIN_ID={domain}\n" in out  # printed at step 0, to attach
+    assert "  export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST\n" in out
     from stepper_sim.graph.modes import execute
 
     from test_modes_and_replay import payloads
@@ -186,6 +188,34 @@ def test_a_gain_set_on_a_running_graph_is_applied_recorded_and_replayed(tmp_path
     u = payloads(untuned)[c.POSITION_OUTPUT.name]
     assert u[:step] == a[c.POSITION_OUTPUT.name][:step]  # the same run up to the change
     assert u[step + 1 :] != a[c.POSITION_OUTPUT.name][step + 1 :]  # and it acted
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--domain-id", "233"], "--domain-id: 233: must be in 0..232"),
+        (["--mode", "engine", "--domain-id", "5"], "--domain-id needs a graph mode"),
+        (["--mode", "engine", "--live", "8765"], "--live needs a graph mode"),
+        (["--mode", "engine", "--realtime"], "--realtime needs a graph mode"),
+        (["--live", "host:0"], "--live 'host:0': expected [HOST:]PORT"),
+        (["--set-at", "1", "position_controller.n_fourier=5"], "n_fourier = 5: structural"),
+        (["--set-at", "1", "position_controller.k_theta=-1"], "k_theta = -1.0: must be in"),
+        (["--set-at", "x", "position_controller.k_theta=1"], "'x' is not a time"),
+    ],
+)
+def test_bad_live_options_are_refused_before_anything_starts(args, words, capsys, tmp_path):
+    from stepper_sim.cli import main
+
+    cfg = str(CONFIG / "adaptive_learning_n15.yaml")
+    try:
+        status = main(
+            ["run", "--config", cfg, "--duration", "1", "--bag", str(tmp_path / "b"), *args]
+        )
+    except SystemExit as exc:  # argparse's own refusals
+        status = exc.code
+    assert status == 2
+    assert words in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
 
 
 def _free_port() -> int:
