@@ -126,7 +126,8 @@ def test_readme_commands_complete_a_run_in_any_order(tmp_path, graph, order):
         assert wait_exit(started["bag_recorder"], 30) == 0
         counts = {t["topic"]: t["count"] for t in bag_info(bag)["topics"]}
         assert {t: n for t, n in counts.items() if t != c.FAULT.name} == {
-            t.name: STEPS for t in c.TOPICS if t.per_step
+            **{t.name: STEPS for t in c.TOPICS if t.per_step},
+            c.PARAMETER_EVENTS.name: 0,  # no change: the nodes' start-up declarations are not kept
         }
     # the controllers keep running after the plant finished, as ROS nodes do; Ctrl-C stops them
     for name in c.CONTROL_NODES:
