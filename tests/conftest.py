@@ -25,6 +25,7 @@ TIERS = {
     "test_law_interface": "unit",
     "test_live": "unit",
     "test_pacing": "unit",
+    "test_envelope": "loop",
     "test_ahead_of_time": "loop",
     "test_closed_loop": "loop",
     "test_plain_python": "loop",

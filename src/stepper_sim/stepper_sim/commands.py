@@ -467,7 +467,16 @@ def add_robustness(sub):
         help="controller sets on perturbed plants (+/-30 %% cases or drawn variants), "
         "controllers unchanged",
     )
-    rb.add_argument("--out", default="out/robustness", help="report folder (default %(default)s)")
+    rb.add_argument(
+        "--out", help="report folder (default out/robustness, with --boundary out/envelope)"
+    )
+    rb.add_argument(
+        "--boundary",
+        action="store_true",
+        help="find, for every set and uncertain plant parameter, the factors below and above "
+        "nominal where the set first trips and where its RMS first exceeds 2x nominal "
+        "(bisection on a log scale in [0.1, 10] to 2 %%): OUT/envelope.md|csv|json|png",
+    )
     rb.add_argument(
         "--variants",
         metavar="FILE.yaml",
@@ -494,6 +503,15 @@ def robustness_study(a) -> int:
     """``stepper robustness``: controller sets on perturbed plants; 1 if a case failed."""
     if a.variants is None and (a.samples is not None or a.seed is not None):
         raise UsageError("--samples and --seed need --variants (the default cases are fixed)")
+    if a.boundary:
+        if a.variants is not None:
+            raise UsageError("--boundary searches each parameter alone: no --variants")
+        from .studies.envelope import envelope
+
+        a.out = a.out or "out/envelope"
+        envelope(study_spec(a), configs=a.config)
+        return 0
+    a.out = a.out or "out/robustness"
     from .studies.robustness import Variants, robustness
 
     variants = Variants(a.variants, a.samples, a.seed) if a.variants else None

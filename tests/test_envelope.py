@@ -1,0 +1,77 @@
+"""The stability envelope: the bisection against boundaries set by construction, and a
+small study end to end."""
+
+import json
+import math
+
+import pytest
+
+from stepper_sim.specs import StudySpec
+from stepper_sim.studies.envelope import CHECKS, RESOLUTION, Search, envelope
+
+from conftest import CONFIG
+
+
+def search(far, fails):
+    s, runs = Search(far), []
+    while True:
+        fs = s.next()
+        if not fs:
+            return s, runs
+        runs += fs
+        s.update({f: fails(f) for f in fs})
+
+
+@pytest.mark.parametrize("far, edge", [(0.1, 0.37), (10.0, 4.1), (0.1, 0.95), (10.0, 1.03)])
+def test_the_bisection_brackets_a_boundary_to_two_percent(far, edge):
+    fails = (lambda f: f < edge) if far < 1 else (lambda f: f > edge)
+    s, runs = search(far, fails)
+    r = s.record()
+    assert not r["beyond_range"] and r["non_monotonic"] == []
+    lo, hi = sorted((r["boundary"], r["last_passing"]))
+    assert lo <= edge <= hi and hi / lo <= RESOLUTION  # the boundary within 2 %
+    assert fails(r["boundary"]) and not fails(r["last_passing"])
+    # log-scale bisection: far, then about log2(ln(far) / ln(1.02)) midpoints, then the checks
+    assert (
+        len(runs) <= 1 + math.ceil(math.log2(abs(math.log(far)) / math.log(RESOLUTION))) + CHECKS
+    )
+
+
+def test_a_boundary_beyond_the_range_is_said_so():
+    s, runs = search(0.1, lambda f: False)
+    assert s.record() == {
+        "boundary": None,
+        "last_passing": 0.1,
+        "beyond_range": True,
+        "non_monotonic": [],
+    }
+    assert len(runs) == 1 + CHECKS
+
+
+def test_a_failure_inside_the_passing_interval_is_reported_as_non_monotonic():
+    # fails below 0.2, and also in a window around 0.45 that the bisection steps over
+    s, _ = search(0.1, lambda f: f < 0.2 or 0.42 < f < 0.47)
+    r = s.record()
+    assert r["boundary"] is not None and r["non_monotonic"]
+    assert all(0.42 < f < 0.47 for f in r["non_monotonic"])
+
+
+def test_a_small_envelope_study_end_to_end(tmp_path):
+    study = StudySpec(tmp_path, CONFIG / "motor.yaml", 1.0, workers=2, echo=None)
+    doc = envelope(study, configs=[CONFIG / "pi_baseline.yaml"], labels=["bus voltage"])
+    b = doc["pi_baseline"]["boundaries"]["bus voltage"]
+    assert doc["pi_baseline"]["nominal_rms_e_theta_rad"] > 0
+    for side in ("below", "above"):
+        for crit in ("trip", "2x"):
+            r = b[side][crit]
+            assert r["beyond_range"] or (
+                r["boundary"] < 1 if side == "below" else r["boundary"] > 1
+            )
+    # a set that trips has failed the 2x criterion too, no later
+    lo2, lot = b["below"]["2x"], b["below"]["trip"]
+    if not lot["beyond_range"]:
+        assert not lo2["beyond_range"] and lo2["boundary"] >= lot["boundary"] / RESOLUTION
+    assert json.loads((tmp_path / "envelope.json").read_text()) == doc
+    assert "| bus voltage |" in (tmp_path / "envelope.md").read_text()
+    assert (tmp_path / "envelope.png").stat().st_size > 10_000
+    assert len((tmp_path / "envelope.csv").read_text().splitlines()) == 1 + 4
