@@ -75,3 +75,28 @@ def test_a_small_envelope_study_end_to_end(tmp_path):
     assert "| bus voltage |" in (tmp_path / "envelope.md").read_text()
     assert (tmp_path / "envelope.png").stat().st_size > 10_000
     assert len((tmp_path / "envelope.csv").read_text().splitlines()) == 1 + 4
+
+
+def test_the_widest_passing_load_range_is_contiguous_around_nominal():
+    from stepper_sim.studies.filtermap import widest_range
+
+    passes = {0.25: True, 0.35: False, 0.5: True, 0.7: True, 1.0: True, 1.4: True, 2.0: False}
+    assert widest_range(passes) == (0.5, 1.4)  # 0.25 passes but is cut off by 0.35
+    assert widest_range({**passes, 1.0: False}) is None
+    assert widest_range(dict.fromkeys(passes, True)) == (0.25, 2.0)
+
+
+def test_a_small_filter_map_end_to_end(tmp_path):
+    from stepper_sim.studies.filtermap import filter_map
+
+    study = StudySpec(tmp_path, CONFIG / "motor.yaml", 1.0, workers=2, echo=None)
+    doc = filter_map(
+        study, configs=[CONFIG / "pi_baseline.yaml"], loads=(0.5, 1.0, 2.0), cutoffs=(30.0, 60.0)
+    )
+    cells = doc["cells"]["pi_baseline"]
+    assert set(cells) == {"30", "60"} and all(set(v) == {"0.5", "1", "2"} for v in cells.values())
+    assert doc["chosen_hz"] in (30.0, 60.0)
+    # more speed-filter bandwidth lets more encoder noise through to i_q*
+    assert cells["60"]["1"]["rms_e_iq_A"] > cells["30"]["1"]["rms_e_iq_A"]
+    assert (tmp_path / "filter_map.png").stat().st_size > 10_000
+    assert len((tmp_path / "filter_map.csv").read_text().splitlines()) == 1 + 6

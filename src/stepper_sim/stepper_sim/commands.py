@@ -471,6 +471,13 @@ def add_robustness(sub):
         "--out", help="report folder (default out/robustness, with --boundary out/envelope)"
     )
     rb.add_argument(
+        "--filter-map",
+        action="store_true",
+        help="map every set over load-mass factors 0.25-2 and speed-filter cut-offs 20-160 Hz "
+        "(trip, RMS e_theta, RMS e_iq), and choose the cut-off of the widest passing load "
+        "range: OUT/filter_map.md|csv|json|png",
+    )
+    rb.add_argument(
         "--boundary",
         action="store_true",
         help="find, for every set and uncertain plant parameter, the factors below and above "
@@ -503,6 +510,14 @@ def robustness_study(a) -> int:
     """``stepper robustness``: controller sets on perturbed plants; 1 if a case failed."""
     if a.variants is None and (a.samples is not None or a.seed is not None):
         raise UsageError("--samples and --seed need --variants (the default cases are fixed)")
+    if a.filter_map:
+        if a.variants is not None or a.boundary:
+            raise UsageError("--filter-map runs its own grid: no --variants, no --boundary")
+        from .studies.filtermap import filter_map
+
+        a.out = a.out or "out/filter_map"
+        filter_map(study_spec(a), configs=a.config)
+        return 0
     if a.boundary:
         if a.variants is not None:
             raise UsageError("--boundary searches each parameter alone: no --variants")

@@ -1,0 +1,234 @@
+"""``stepper robustness --filter-map``: the load inertia against the speed filter's cut-off.
+
+The paper leaves the speed filter's cut-off open (its ref. [21] used 20 Hz); the
+controller gains stay the paper's. This study runs every set on a grid of load-mass
+factors (J and m g l together) and cut-offs, and records in each cell whether the drive
+tripped, the RMS of e_theta (21) and the RMS of e_iq. A cell passes without a trip and
+within 2x of the same set's RMS on the nominal load at the same cut-off.
+
+The cut-off it recommends is the one whose passing load range, for every set at once,
+is the widest: the contiguous run of load factors around nominal where every set
+passes, measured as the ratio of its ends (the lowest cut-off of the widest, which lets
+the least encoder noise into i_q*). Next to it the table gives, on the default plant,
+the RMS of e_theta and of e_iq at each cut-off: the price of a wider filter in current
+noise.
+
+The results go to ``OUT/filter_map.md``, ``.csv``, ``.json`` and ``filter_map.png``
+(heat maps: one column per set, RMS of e_theta and of e_iq, trips marked).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+from stepper_interfaces import contract as c
+
+from ..config import load_param_file
+from ..specs import StudySpec
+from .jobs import make_job, run_jobs
+from .results import write_csv
+from .robustness import SCALED, SETS, _scaled
+
+__all__ = ["LOADS", "CUTOFFS_HZ", "widest_range", "filter_map"]
+
+LOADS = (0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0)
+"""Factors on the load masses (J and m g l of the load together)."""
+CUTOFFS_HZ = (20.0, 25.0, 30.0, 35.0, 40.0, 50.0, 60.0, 80.0, 100.0, 120.0, 160.0)
+"""Speed-filter cut-offs f_c [Hz] (the radius of its Butterworth pole pattern)."""
+LIMIT = 2.0
+"""A cell passes within LIMIT x the set's RMS on the nominal load at its cut-off."""
+
+
+def widest_range(passes: dict[float, bool]) -> tuple[float, float] | None:
+    """The contiguous run of load factors around nominal (1) where ``passes`` holds:
+    (lowest, highest), or None if nominal itself fails."""
+    loads = sorted(passes)
+    if not passes.get(1.0):
+        return None
+    i = j = loads.index(1.0)
+    while i > 0 and passes[loads[i - 1]]:
+        i -= 1
+    while j < len(loads) - 1 and passes[loads[j + 1]]:
+        j += 1
+    return loads[i], loads[j]
+
+
+def filter_map(
+    study: StudySpec,
+    configs=None,
+    sets=SETS,
+    config_dir=Path("config"),
+    loads=LOADS,
+    cutoffs=CUTOFFS_HZ,
+) -> dict:
+    """Run every set on every (load factor, cut-off) cell; ``study.out/filter_map.*``.
+    Returns ``{"cells": {set: {cutoff: {load: figures}}}, "ranges": {cutoff: (lo, hi) or
+    None}, "chosen_hz": cutoff}``."""
+    out, echo = study.out, study.echo
+    study = replace(study, mode="engine")
+    files = (
+        {Path(f).stem: Path(f) for f in configs}
+        if configs
+        else {s: Path(config_dir) / f"{s}.yaml" for s in sets}
+    )
+    nominal = load_param_file(study.motor, (c.PLANT,))[c.PLANT]
+    jobs, where = [], {}
+    for s, path in files.items():
+        for fc in cutoffs:
+            for load in loads:
+                name = f"{s}|{fc:g} Hz|load {load:g}"
+                ov = {
+                    **_scaled(nominal, SCALED["load masses"], load),
+                    f"{c.SPEED_FILTER}.bandwidth_hz": fc,
+                }
+                jobs.append(make_job(name, study, path, None, ov))
+                where[name] = (s, fc, load)
+    res = run_jobs(jobs, study, keep_going=True, desc="stepper filter map: ")
+    cells: dict = {s: {fc: {} for fc in cutoffs} for s in files}
+    for name, r in res.items():
+        s, fc, load = where[name]
+        cells[s][fc][load] = r
+    ranges, rows = {}, []
+    for fc in cutoffs:
+        every = {load: True for load in loads}
+        for s in files:
+            base = cells[s][fc][1.0].get("rms_e_theta_rad") if 1.0 in cells[s][fc] else None
+            for load in loads:
+                r = cells[s][fc][load]
+                ok = "error" not in r and base is not None and r["rms_e_theta_rad"] <= LIMIT * base
+                every[load] &= ok
+                rows.append(
+                    {
+                        "set": s,
+                        "cutoff_hz": fc,
+                        "load_factor": load,
+                        "trip": "error" in r and bool(r.get("trip")),
+                        "rms_e_theta_rad": r.get("rms_e_theta_rad"),
+                        "rms_e_iq_A": r.get("rms_e_iq_A"),
+                        "ratio_to_nominal_load": r["rms_e_theta_rad"] / base
+                        if "error" not in r and base
+                        else None,
+                        "passed": ok,
+                        "error": r.get("error"),
+                    }
+                )
+        ranges[fc] = widest_range(every)
+    width = {fc: (rng[1] / rng[0] if rng else 0.0) for fc, rng in ranges.items()}
+    chosen = min((fc for fc in cutoffs if width[fc] == max(width.values())), default=None)
+    doc = {
+        "loads": list(loads),
+        "cutoffs_hz": list(cutoffs),
+        "cells": {
+            s: {f"{fc:g}": {f"{ld:g}": r for ld, r in v.items()} for fc, v in m.items()}
+            for s, m in cells.items()
+        },
+        "ranges": {f"{fc:g}": ranges[fc] for fc in cutoffs},
+        "chosen_hz": chosen,
+    }
+    _write(out, doc, rows, files, loads, cutoffs, cells, ranges, chosen)
+    if echo:
+        echo((out / "filter_map.md").read_text())
+    return doc
+
+
+def _fmt(x):
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3g}"
+
+
+def _write(out, doc, rows, files, loads, cutoffs, cells, ranges, chosen):
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "filter_map.json").write_text(json.dumps(doc, indent=2))
+    write_csv(
+        out / "filter_map.csv",
+        rows,
+        [
+            "set",
+            "cutoff_hz",
+            "load_factor",
+            "trip",
+            "rms_e_theta_rad",
+            "rms_e_iq_A",
+            "ratio_to_nominal_load",
+            "passed",
+            "error",
+        ],
+    )
+    names = list(files)
+    lines = [
+        "# Load masses against the speed filter's cut-off",
+        "",
+        f"Every set on load factors {', '.join(f'{x:g}' for x in loads)} and cut-offs "
+        f"{', '.join(f'{x:g}' for x in cutoffs)} Hz; the controller gains are the paper's. "
+        f"A cell passes without a trip and within {LIMIT:g}x of the set's RMS of e_theta on "
+        "the nominal load at the same cut-off.",
+        "",
+        "| cut-off [Hz] | load range where every set passes | width (hi / lo) | "
+        + " | ".join(f"{s}: e_theta [rad] / e_iq [A] at load 1" for s in names)
+        + " |",
+        "|---" * (3 + len(names)) + "|",
+    ]
+    for fc in cutoffs:
+        rng = ranges[fc]
+        span = f"{rng[0]:g} .. {rng[1]:g}" if rng else "none"
+        wid = f"{rng[1] / rng[0]:.2f}" if rng else "0"
+        nom = []
+        for s in names:
+            r = cells[s][fc][1.0]
+            nom.append(f"{_fmt(r.get('rms_e_theta_rad'))} / {_fmt(r.get('rms_e_iq_A'))}")
+        mark = " **(chosen)**" if fc == chosen else ""
+        lines.append(f"| {fc:g}{mark} | {span} | {wid} | " + " | ".join(nom) + " |")
+    lines += [
+        "",
+        f"Chosen: {chosen:g} Hz, the lowest cut-off of the widest load range."
+        if chosen is not None
+        else "No cut-off keeps every set passing on the nominal load.",
+    ]
+    (out / "filter_map.md").write_text("\n".join(lines) + "\n")
+    _plot(out / "filter_map.png", names, loads, cutoffs, cells)
+
+
+def _plot(path, names, loads, cutoffs, cells):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, axes = plt.subplots(2, len(names), figsize=(2.6 * len(names) + 1, 6.5), squeeze=False)
+    for j, s in enumerate(names):
+        for i, (key, label) in enumerate(
+            (("rms_e_theta_rad", "RMS e_theta [rad]"), ("rms_e_iq_A", "RMS e_iq [A]"))
+        ):
+            grid = np.full((len(cutoffs), len(loads)), np.nan)
+            trips = []
+            for a, fc in enumerate(cutoffs):
+                for b, load in enumerate(loads):
+                    r = cells[s][fc][load]
+                    if "error" in r:
+                        trips.append((b, a))
+                    else:
+                        grid[a, b] = r[key]
+            ax = axes[i, j]
+            im = ax.imshow(np.log10(grid), origin="lower", aspect="auto", cmap="viridis")
+            for b, a in trips:
+                ax.text(b, a, "x", ha="center", va="center", color="red", fontsize=8)
+            ax.set_xticks(range(len(loads)), [f"{x:g}" for x in loads], fontsize=7)
+            ax.set_yticks(range(len(cutoffs)), [f"{x:g}" for x in cutoffs], fontsize=7)
+            ax.axvline(list(loads).index(1.0), color="w", lw=0.6, ls="--")
+            if i == 1:
+                ax.set_xlabel("load-mass factor [-]", fontsize=8)
+            if j == 0:
+                ax.set_ylabel("cut-off [Hz]", fontsize=8)
+            ax.set_title(f"{s}\nlog10 {label}", fontsize=8)
+            fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.suptitle(
+        "speed-filter cut-off against load masses (x: drive trip; dashed: nominal load)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
