@@ -50,27 +50,9 @@ class UsageError(ValueError):
     """A combination of arguments that cannot be used (exit status 2)."""
 
 
-def add_run(sub):
-    """The parser of ``stepper run``."""
-    r = sub.add_parser("run", help="run the graph and record a bag")
-    r.add_argument("--config", required=True, help="controller set, e.g. config/pi_baseline.yaml")
-    add_run_args(r)
-    r.add_argument("--bag", help="bag folder to write (default bags/<set>_<duration>s)")
-    r.add_argument(
-        "--mode",
-        choices=MODES,
-        default="processes",
-        help="processes: one OS process per node (default); composed: every node in one "
-        "process, real DDS; engine: the blocks in lockstep, no DDS",
-    )
-    r.add_argument(
-        "--no-bag", action="store_true", help="engine mode only: no bag, figures from memory"
-    )
-    r.add_argument("--overwrite", action="store_true", help="replace an existing bag")
-    r.add_argument(
-        "--no-compress", action="store_true", help="write the MCAP file without zstd chunks"
-    )
-    r.add_argument("--plots", metavar="DIR", help="also write the paper's figures as PNG into DIR")
+def _add_live_args(r):
+    """The options of ``stepper run`` for a run that is tuned, attached to, watched and
+    paced: parameter changes, live view, wall-clock pacing, domain."""
     r.add_argument(
         "--set-at",
         nargs=2,
@@ -85,25 +67,6 @@ def add_run(sub):
         metavar="BAG",
         help="apply the parameter changes recorded in BAG at the same steps (a tuned run "
         "replayed exactly, in any mode)",
-    )
-    r.add_argument(
-        "--stall-timeout",
-        type=float,
-        default=30.0,
-        help="wall seconds without progress before the run is stopped (default %(default)s)",
-    )
-    r.add_argument(
-        "--input-timeout",
-        type=float,
-        default=10.0,
-        help="wall seconds the plant waits for a step's voltages before it stops the run "
-        "naming the missing topic (default %(default)s)",
-    )
-    r.add_argument(
-        "--network",
-        action="store_true",
-        help="let DDS discovery leave this machine (default: "
-        "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)",
     )
     r.add_argument(
         "--live",
@@ -135,6 +98,49 @@ def add_run(sub):
         help="graph modes: the ROS_DOMAIN_ID of the graph, so that ROS tools can attach "
         "(default: a free one of 1..100, printed at step 0)",
     )
+
+
+def add_run(sub):
+    """The parser of ``stepper run``."""
+    r = sub.add_parser("run", help="run the graph and record a bag")
+    r.add_argument("--config", required=True, help="controller set, e.g. config/pi_baseline.yaml")
+    add_run_args(r)
+    r.add_argument("--bag", help="bag folder to write (default bags/<set>_<duration>s)")
+    r.add_argument(
+        "--mode",
+        choices=MODES,
+        default="processes",
+        help="processes: one OS process per node (default); composed: every node in one "
+        "process, real DDS; engine: the blocks in lockstep, no DDS",
+    )
+    r.add_argument(
+        "--no-bag", action="store_true", help="engine mode only: no bag, figures from memory"
+    )
+    r.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    r.add_argument(
+        "--no-compress", action="store_true", help="write the MCAP file without zstd chunks"
+    )
+    r.add_argument("--plots", metavar="DIR", help="also write the paper's figures as PNG into DIR")
+    r.add_argument(
+        "--stall-timeout",
+        type=float,
+        default=30.0,
+        help="wall seconds without progress before the run is stopped (default %(default)s)",
+    )
+    r.add_argument(
+        "--input-timeout",
+        type=float,
+        default=10.0,
+        help="wall seconds the plant waits for a step's voltages before it stops the run "
+        "naming the missing topic (default %(default)s)",
+    )
+    r.add_argument(
+        "--network",
+        action="store_true",
+        help="let DDS discovery leave this machine (default: "
+        "ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)",
+    )
+    _add_live_args(r)
     add_placement(
         r,
         "processes mode: 'split' runs the four nodes of the loop on one CPU and the recorder "

@@ -91,13 +91,38 @@ def filter_map(
     for name, r in res.items():
         s, fc, load = where[name]
         cells[s][fc][load] = r
+    rows, ranges = _judge(cells, loads, cutoffs)
+    width = {fc: (rng[1] / rng[0] if rng else 0.0) for fc, rng in ranges.items()}
+    chosen = min((fc for fc in cutoffs if width[fc] == max(width.values())), default=None)
+    doc = {
+        "loads": list(loads),
+        "cutoffs_hz": list(cutoffs),
+        "cells": {
+            s: {_k(fc): {_k(ld): r for ld, r in v.items()} for fc, v in m.items()}
+            for s, m in cells.items()
+        },
+        "ranges": {_k(fc): ranges[fc] for fc in cutoffs},
+        "chosen_hz": chosen,
+    }
+    _write(out, doc, rows)
+    if echo:
+        echo((out / "filter_map.md").read_text())
+    return doc
+
+
+def _k(x: float) -> str:
+    return f"{x:g}"
+
+
+def _judge(cells: dict, loads, cutoffs):
+    """One row a cell, and for each cut-off the load range where every set passes."""
     ranges, rows = {}, []
     for fc in cutoffs:
-        every = {load: True for load in loads}
-        for s in files:
-            base = cells[s][fc][1.0].get("rms_e_theta_rad") if 1.0 in cells[s][fc] else None
+        every = dict.fromkeys(loads, True)
+        for s, by_fc in cells.items():
+            base = by_fc[fc].get(1.0, {}).get("rms_e_theta_rad")
             for load in loads:
-                r = cells[s][fc][load]
+                r = by_fc[fc][load]
                 ok = "error" not in r and base is not None and r["rms_e_theta_rad"] <= LIMIT * base
                 every[load] &= ok
                 rows.append(
@@ -116,54 +141,27 @@ def filter_map(
                     }
                 )
         ranges[fc] = widest_range(every)
-    width = {fc: (rng[1] / rng[0] if rng else 0.0) for fc, rng in ranges.items()}
-    chosen = min((fc for fc in cutoffs if width[fc] == max(width.values())), default=None)
-    doc = {
-        "loads": list(loads),
-        "cutoffs_hz": list(cutoffs),
-        "cells": {
-            s: {f"{fc:g}": {f"{ld:g}": r for ld, r in v.items()} for fc, v in m.items()}
-            for s, m in cells.items()
-        },
-        "ranges": {f"{fc:g}": ranges[fc] for fc in cutoffs},
-        "chosen_hz": chosen,
-    }
-    _write(out, doc, rows, files, loads, cutoffs, cells, ranges, chosen)
-    if echo:
-        echo((out / "filter_map.md").read_text())
-    return doc
+    return rows, ranges
 
 
 def _fmt(x):
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3g}"
 
 
-def _write(out, doc, rows, files, loads, cutoffs, cells, ranges, chosen):
+def _write(out: Path, doc: dict, rows: list):
     out.mkdir(parents=True, exist_ok=True)
     (out / "filter_map.json").write_text(json.dumps(doc, indent=2))
-    write_csv(
-        out / "filter_map.csv",
-        rows,
-        [
-            "set",
-            "cutoff_hz",
-            "load_factor",
-            "trip",
-            "rms_e_theta_rad",
-            "rms_e_iq_A",
-            "ratio_to_nominal_load",
-            "passed",
-            "error",
-        ],
-    )
-    names = list(files)
+    columns = ["set", "cutoff_hz", "load_factor", "trip", "rms_e_theta_rad", "rms_e_iq_A"]
+    write_csv(out / "filter_map.csv", rows, columns + ["ratio_to_nominal_load", "passed", "error"])
+    cells, loads, cutoffs, chosen = doc["cells"], doc["loads"], doc["cutoffs_hz"], doc["chosen_hz"]
+    names = list(cells)
     lines = [
         "# Load masses against the speed filter's cut-off",
         "",
-        f"Every set on load factors {', '.join(f'{x:g}' for x in loads)} and cut-offs "
-        f"{', '.join(f'{x:g}' for x in cutoffs)} Hz; the controller gains are the paper's. "
-        f"A cell passes without a trip and within {LIMIT:g}x of the set's RMS of e_theta on "
-        "the nominal load at the same cut-off.",
+        f"Every set on load factors {', '.join(map(_k, loads))} and cut-offs "
+        f"{', '.join(map(_k, cutoffs))} Hz; the controller gains are the paper's. A cell "
+        f"passes without a trip and within {LIMIT:g}x of the set's RMS of e_theta on the "
+        "nominal load at the same cut-off.",
         "",
         "| cut-off [Hz] | load range where every set passes | width (hi / lo) | "
         + " | ".join(f"{s}: e_theta [rad] / e_iq [A] at load 1" for s in names)
@@ -171,13 +169,13 @@ def _write(out, doc, rows, files, loads, cutoffs, cells, ranges, chosen):
         "|---" * (3 + len(names)) + "|",
     ]
     for fc in cutoffs:
-        rng = ranges[fc]
+        rng = doc["ranges"][_k(fc)]
         span = f"{rng[0]:g} .. {rng[1]:g}" if rng else "none"
         wid = f"{rng[1] / rng[0]:.2f}" if rng else "0"
-        nom = []
-        for s in names:
-            r = cells[s][fc][1.0]
-            nom.append(f"{_fmt(r.get('rms_e_theta_rad'))} / {_fmt(r.get('rms_e_iq_A'))}")
+        nom = [
+            f"{_fmt(r.get('rms_e_theta_rad'))} / {_fmt(r.get('rms_e_iq_A'))}"
+            for r in (cells[s][_k(fc)]["1"] for s in names)
+        ]
         mark = " **(chosen)**" if fc == chosen else ""
         lines.append(f"| {fc:g}{mark} | {span} | {wid} | " + " | ".join(nom) + " |")
     lines += [
@@ -187,16 +185,18 @@ def _write(out, doc, rows, files, loads, cutoffs, cells, ranges, chosen):
         else "No cut-off keeps every set passing on the nominal load.",
     ]
     (out / "filter_map.md").write_text("\n".join(lines) + "\n")
-    _plot(out / "filter_map.png", names, loads, cutoffs, cells)
+    _plot(out / "filter_map.png", doc)
 
 
-def _plot(path, names, loads, cutoffs, cells):
+def _plot(path, doc: dict):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
+    cells, loads, cutoffs = doc["cells"], doc["loads"], doc["cutoffs_hz"]
+    names = list(cells)
     fig, axes = plt.subplots(2, len(names), figsize=(2.6 * len(names) + 1, 6.5), squeeze=False)
     for j, s in enumerate(names):
         for i, (key, label) in enumerate(
@@ -206,7 +206,7 @@ def _plot(path, names, loads, cutoffs, cells):
             trips = []
             for a, fc in enumerate(cutoffs):
                 for b, load in enumerate(loads):
-                    r = cells[s][fc][load]
+                    r = cells[s][_k(fc)][_k(load)]
                     if "error" in r:
                         trips.append((b, a))
                     else:
