@@ -5,7 +5,7 @@
 speed_filter:
   ros__parameters:
     model: constant_acceleration       # 3-state steady-state Kalman filter of ref. [21]
-    bandwidth_hz: 40.0                 # cut-off = Butterworth pole radius [Hz]; paper 20 Hz: unstable here (README)
+    bandwidth_hz: 80.0                 # cut-off = Butterworth pole radius [Hz]: the widest stable load range (stepper robustness --filter-map); paper 20 Hz
     encoder_ppr: 1000                  # quantum 2 pi / 4000 rad; R = quantum^2 / 12
 
 position_controller:

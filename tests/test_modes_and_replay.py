@@ -118,7 +118,8 @@ def test_replaying_the_encoder_into_a_fresh_filter_reproduces_it(tmp_path):
     bag = tmp_path / "run"
     execute(RunSpec(cfg, motor, 1.0, "engine", bag))
     recorded = [cdr.decode_joint_state(raw)[1:] for _, raw in payloads(bag)[c.SPEED_ESTIMATE.name]]
-    same = run_refilter(bag, tmp_path / "same", 40.0)  # the set's own cut-off
+    own = load_run(cfg, motor)[c.SPEED_FILTER]["bandwidth_hz"]
+    same = run_refilter(bag, tmp_path / "same", own)  # the set's own cut-off
     assert same == recorded  # exactly, every sample
     other = run_refilter(bag, tmp_path / "other", 20.0)
     assert len(other) == len(recorded)

@@ -132,7 +132,7 @@ def test_three_state_filter_lags_a_fifth_of_the_two_state_filter_or_less():
     for fr in (0.25, 0.5, 1.0, 1.75):
         assert group_delay(cv, fr) == pytest.approx(11.2e-3, rel=0.02)
         assert 0.0 < group_delay(ca, fr) <= group_delay(cv, fr) / 5
-    default = gain(SpeedFilter())  # the paper sets' filter (40 Hz)
+    default = gain(SpeedFilter())  # the sets' filter (the default cut-off)
     assert max(group_delay(default, fr) for fr in (0.25, 1.0, 1.75)) < 0.1e-3
 
 

@@ -23,13 +23,16 @@ the reference's harmonics (0.25-1.75 Hz) is a few tenths of a millisecond
 against the 2-state filter's 11 ms, at the price of a resonance (x1.7 near
 f_c) that lets more quantisation noise through.
 
-Why 40 Hz, where the paper says 20 Hz: the speed loop of (10) crosses over
-near k_omega K_m / J, 13.8 Hz on the default plant and up to 25.7 Hz on the
-robustness study's plants (K_m +30 %, load -30 %). A 3-state filter of
-radius 20 Hz lags too much there: with section VI's gains the Padé m = 7
-set trips at t = 4.6 s on the default plant and every set trips within
-0.8 s at K_m +30 % or load -30 %; at 35 Hz one case of 138 still trips; at
-40 Hz all pass (``stepper robustness``). The 2-state filter keeps the
+Why 80 Hz, where the paper says 20 Hz: the speed loop of (10) crosses over
+near k_omega K_m / J, 13.8 Hz on the default plant, and higher on a lighter
+load or a stronger motor. A 3-state filter of radius 20 Hz lags too much
+there: with section VI's gains the Padé m = 7 set trips on the default plant.
+The default is the cut-off of the widest load range over which every set of
+the paper (and the delay-line set and the PI baseline) runs without a trip
+and within 2x of its RMS of e_theta on the nominal load, in the map of load
+masses against cut-offs of ``stepper robustness --filter-map``; the price is
+the encoder noise let into i_q*, which the same map gives as the RMS of e_iq
+at each cut-off (README, docs/performance.md). The 2-state filter keeps the
 paper's 20 Hz as an option (``model: constant_velocity``).
 """
 
@@ -66,9 +69,9 @@ SPEED_FILTER_PARAMS = (
     ),
     ParamSpec(
         "bandwidth_hz",
-        40.0,
+        80.0,
         "cut-off f_c [Hz]: radius of the filter's Butterworth pole pattern (paper: 20 Hz; "
-        "40 Hz keeps the loop stable on every plant of the robustness study)",
+        "80 Hz: the widest stable load range of stepper robustness --filter-map)",
         0.1,
         1000.0,
         tunable=True,
