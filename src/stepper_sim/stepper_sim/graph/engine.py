@@ -85,31 +85,15 @@ class Rows(NamedTuple):
     T: np.ndarray  # the plant's true state: its layout's slots (TS)
 
 
-class Blocks(NamedTuple):
-    """The four blocks of a run: each a record and its state, and the sensor noise."""
+Blocks = NamedTuple("Blocks", [*LoopBlocks.__annotations__.items(), ("noise", SensorNoise)])
+Blocks.__doc__ = (
+    """The four blocks of a run (the fields of :class:`LoopBlocks`) and the sensor noise."""
+)
 
-    plant: object
-    plant_state: object
-    noise: SensorNoise
-    speed_filter: object
-    speed_filter_state: object
-    position: object
-    position_state: object
-    current: object
-    current_state: object
 
-    def for_loop(self) -> LoopBlocks:
-        """What :func:`loop` takes of them: the records and states."""
-        return LoopBlocks(
-            self.plant,
-            self.plant_state,
-            self.speed_filter,
-            self.speed_filter_state,
-            self.position,
-            self.position_state,
-            self.current,
-            self.current_state,
-        )
+def for_loop(b: Blocks) -> LoopBlocks:
+    """What :func:`loop` takes of the blocks: the records and states."""
+    return LoopBlocks(*b[: len(LoopBlocks._fields)])
 
 
 def build_blocks(params: dict) -> Blocks:
@@ -119,15 +103,15 @@ def build_blocks(params: dict) -> Blocks:
     pos, pos_s = position_params(params[c.POSITION_CONTROLLER])
     cur, cur_s = current_params(params[c.CURRENT_CONTROLLER])
     return Blocks(
-        plant,
-        plant_state(plant, pv),
-        SensorNoise(pv["current_noise_std_A"], pv["seed"]),
-        speed_filter_params(params[c.SPEED_FILTER]),
-        speed_filter_state(),
-        pos,
-        pos_s,
-        cur,
-        cur_s,
+        plant=plant,
+        plant_state=plant_state(plant, pv),
+        speed_filter=speed_filter_params(params[c.SPEED_FILTER]),
+        speed_filter_state=speed_filter_state(),
+        position=pos,
+        position_state=pos_s,
+        current=cur,
+        current_state=cur_s,
+        noise=SensorNoise(pv["current_noise_std_A"], pv["seed"]),
     )
 
 
@@ -261,7 +245,7 @@ def _advance_fn(b: Blocks):
 
 def _loop_args(b: Blocks, noise, M, P, C, T, last: bool) -> tuple:
     """The arguments of :func:`loop` for the blocks ``b`` and the rows of a chunk."""
-    return b.for_loop(), noise, Rows(M, P, C, T), last
+    return for_loop(b), noise, Rows(M, P, C, T), last
 
 
 def loop_for(b: Blocks, args):
