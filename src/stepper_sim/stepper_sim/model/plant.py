@@ -765,12 +765,12 @@ class SensorNoise:
         self.std = std_A
         self._rng = np.random.default_rng(seed)
         self._buf = np.empty((0, 2))
-        self._pairs = []  # the rows of _buf as Python floats, for next()
+        self._pairs = None  # the rows of _buf as Python floats, for next()
         self._i = 0
 
     def _refill(self):
         self._buf = self._rng.standard_normal((self.BLOCK, 2)) * self.std
-        self._pairs = self._buf.tolist()
+        self._pairs = None  # the rows as Python floats: made by next() only, which needs them
         self._i = 0
 
     def rows(self, n: int) -> np.ndarray:
@@ -790,8 +790,10 @@ class SensorNoise:
         """The next sample [a, b]."""
         if self.std == 0.0:
             return [0.0, 0.0]
-        if self._i >= len(self._pairs):
+        if self._i >= len(self._buf):
             self._refill()
+        if self._pairs is None:
+            self._pairs = self._buf.tolist()
         self._i += 1
         return self._pairs[self._i - 1]
 
