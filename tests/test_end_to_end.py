@@ -107,7 +107,9 @@ def test_the_loop_tracked(bag):
     assert res["samples"] == STEPS
     assert res["max_abs_e_theta_rad"] < 0.05  # bounded tracking error
     assert 1e-4 < res["rms_e_theta_rad"] < 0.02
-    assert res["rms_e_iq_A"] < 0.2
+    # the encoder noise the 80 Hz speed filter lets into i_q*: 0.33 A on the default plant
+    # (0.10 A at 40 Hz; docs/envelope.md)
+    assert res["rms_e_iq_A"] < 0.5
     assert not res["bus_voltage_limit_hit"]
 
 
