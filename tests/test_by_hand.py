@@ -1,6 +1,6 @@
-"""The README's by-hand commands, as written there, in any start order; controllers on a bag.
+"""The user guide's by-hand commands (docs/guide.md), as written there, in any start order; controllers on a bag.
 
-The five commands are read from the README block under "Running each node on
+The five commands are read from the guide's block under "Running each node on
 its own" (so the two cannot drift apart); only the bag path and the 10 s
 duration are replaced, by a temporary folder and 1 s.
 """
@@ -29,8 +29,8 @@ STEPS = 4001  # 1 s at 4 kHz, stamps 0 .. 1 s
 
 
 def readme_commands(bag: Path) -> dict[str, list[str]]:
-    """Executable name -> argv of the README's five by-hand commands."""
-    text = (ROOT / "README.md").read_text()
+    """Executable name -> argv of the guide's five by-hand commands."""
+    text = (ROOT / "docs/guide.md").read_text()
     block = text.split("## Running each node on its own", 1)[1].split("\n\n")
     lines = next(b for b in block if "bag_recorder --ros-args" in b).strip().splitlines()
     out = {}
@@ -53,7 +53,7 @@ def readme_commands(bag: Path) -> dict[str, list[str]]:
 
 @pytest.fixture
 def graph(tmp_path):
-    """Starts README commands in a domain of its own; stops by PID whatever it started."""
+    """Starts the guide's commands in a domain of its own; stops by PID whatever it started."""
     lease = DomainLease()
     env = ros_env(lease.domain_id)
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env["PATH"]
@@ -140,9 +140,9 @@ def test_readme_commands_complete_a_run_in_any_order(tmp_path, graph, order):
 
 
 def replay(tmp_path, graph, source_bag, config, out):
-    """The README recipe "Try a controller on recorded sensor data"."""
+    """The guide's recipe "Try a controller on recorded sensor data"."""
     start, started = graph
-    text = (ROOT / "README.md").read_text().split("### Try a controller on recorded sensor data")
+    text = (ROOT / "docs/guide.md").read_text().split("### Try a controller on recorded sensor data")
     block = next(b for b in text[1].split("\n\n") if "bag_player --ros-args" in b)
     argv = {}
     for line in block.strip().splitlines():

@@ -1,6 +1,6 @@
 """A control law defined here, in the test module, registered and run in every mode.
 
-This is the recipe of the README's "Add your own control law": one file with
+This is the recipe of the user guide's "Add your own control law" (docs/guide.md): one file with
 the law's parameters, its record and state, a compiled step function and a
 register call; a controller set that names its module in ``law_modules``.
 """

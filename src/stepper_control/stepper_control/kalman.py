@@ -32,7 +32,7 @@ the paper (and the delay-line set and the PI baseline) runs without a trip
 and within 2x of its RMS of e_theta on the nominal load, in the map of load
 masses against cut-offs of ``stepper robustness --filter-map``; the price is
 the encoder noise let into i_q*, which the same map gives as the RMS of e_iq
-at each cut-off (README, docs/performance.md). The 2-state filter keeps the
+at each cut-off (docs/envelope.md). The 2-state filter keeps the
 paper's 20 Hz as an option (``model: constant_velocity``).
 """
 
