@@ -48,7 +48,7 @@ def execute(spec: RunSpec, progress=None, trace=None, window=None, on_step0=None
             spec.duration_s,
             bag=spec.bag,
             compress=spec.compress,
-            run_info=spec.run_info(),
+            run_info=spec.run_info() if spec.bag is not None else None,  # a bag's metadata
             sinks=(fig, *extra),
             progress=(lambda k: progress(k * c.SAMPLE_TIME_S)) if progress else None,
             changes=spec.changes,
