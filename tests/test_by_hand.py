@@ -1,4 +1,5 @@
-"""The user guide's by-hand commands (docs/guide.md), as written there, in any start order; controllers on a bag.
+"""The user guide's by-hand commands (docs/guide.md), as written there, in any start
+order; controllers on a bag.
 
 The five commands are read from the guide's block under "Running each node on
 its own" (so the two cannot drift apart); only the bag path and the 10 s
@@ -142,7 +143,9 @@ def test_readme_commands_complete_a_run_in_any_order(tmp_path, graph, order):
 def replay(tmp_path, graph, source_bag, config, out):
     """The guide's recipe "Try a controller on recorded sensor data"."""
     start, started = graph
-    text = (ROOT / "docs/guide.md").read_text().split("### Try a controller on recorded sensor data")
+    text = (
+        (ROOT / "docs/guide.md").read_text().split("### Try a controller on recorded sensor data")
+    )
     block = next(b for b in text[1].split("\n\n") if "bag_player --ros-args" in b)
     argv = {}
     for line in block.strip().splitlines():
