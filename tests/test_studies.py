@@ -171,6 +171,70 @@ def test_a_study_on_a_real_cluster_equals_the_local_cluster_and_single_runs(
     assert runs["remote"]["factors"]["variant000"] != runs["remote"]["factors"]["variant001"]
 
 
+def _plant_jobs(study, n, cfg=CONFIG / "pi_baseline.yaml"):
+    from stepper_sim.studies.jobs import make_job
+    from stepper_sim.studies.robustness import Variants, plant_cases
+
+    variants = Variants(CONFIG / "robustness/uniform_30.yaml", samples=n - 1, seed=3)
+    _, _, cases_, _ = plant_cases(study, variants)
+    return [make_job(name, study, cfg, None, ov) for name, ov in cases_.items()]
+
+
+def _without_wall(r):
+    return {k: v for k, v in r.items() if k != "wall_s"}
+
+
+def test_a_batch_gives_the_runs_one_by_one_bit_for_bit():
+    """Plants run one after the other in one task (a trip among them) give the figures of
+    the same plants run alone, in the opposite order: nothing of a run leaks into the
+    next."""
+    from stepper_sim.studies.jobs import batch_size, make_job, run_batch, run_one
+
+    study = StudySpec(None, CONFIG / "motor.yaml", 1.0)
+    jobs = _plant_jobs(study, 4)
+    trip = {"motor_plant.trip_current_A": 0.5}
+    jobs.insert(2, make_job("trips", study, CONFIG / "pi_baseline.yaml", None, trip))
+    batch = run_batch(jobs, keep_going=True)
+    assert [name for name, _ in batch] == [j[0] for j in jobs]
+    alone = {j[0]: run_one(j, keep_going=True)[1] for j in reversed(jobs)}
+    assert "overcurrent" in dict(batch)["trips"]["error"]
+    for name, r in batch:
+        assert _without_wall(r) == _without_wall(alone[name]), name
+    rms = [r["rms_e_theta_rad"] for name, r in batch if name != "trips"]
+    assert len(set(rms)) == 4  # four different plants
+    assert [batch_size(n, 2) for n in (1, 13, 100, 10000)] == [1, 1, 12, 32]
+
+
+def test_a_robustness_study_in_batches_resumes_to_the_same_report(tmp_path):
+    """A study of 12 plants on one worker goes in batches of 3; cut short after 5 plants
+    and resumed, it runs the other 7 and writes the same report; the report keeps a few
+    figures a plant while points.jsonl has all of them."""
+    from stepper_sim.studies.jobs import run_one
+    from stepper_sim.studies.robustness import KEPT, Variants
+
+    variants = Variants(CONFIG / "robustness/uniform_30.yaml", samples=11, seed=3)
+    study = lambda out, **kw: StudySpec(
+        out, CONFIG / "motor.yaml", 1.0, workers=1, echo=None, **kw
+    )
+    kw = dict(configs=[CONFIG / "pi_baseline.yaml"], variants=variants)
+    full = robustness(study(tmp_path / "a"), **kw)
+    first = full["results"]["pi_baseline"]
+    assert len(first) == 12 and all(set(r) <= set(KEPT) for r in first.values())
+    lines = (tmp_path / "a" / "points.jsonl").read_text().splitlines()
+    recs = [json.loads(x) for x in lines]
+    assert len(recs) == 12 and all("trials" in r["result"] for r in recs)
+    job = recs[4]["job"]
+    _, alone = run_one(tuple(job))
+    assert _without_wall(alone) == _without_wall(recs[4]["result"])  # batch = single run
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "points.jsonl").write_text("\n".join(lines[:5]) + "\n")
+    again = robustness(study(tmp_path / "b", resume=True), **kw)
+    assert again["results"] == full["results"]
+    after = (tmp_path / "b" / "points.jsonl").read_text().splitlines()
+    assert after[:5] == lines[:5] and len(after) == 12
+    assert {json.loads(x)["name"] for x in after} == {r["name"] for r in recs}
+
+
 def test_a_sweep_resumes_where_it_stopped_and_records_its_failures(tmp_path):
     from stepper_sim.studies.sweep import sweep
 

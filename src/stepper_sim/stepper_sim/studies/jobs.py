@@ -1,13 +1,18 @@
 """Runs of many configurations: on a Dask cluster in engine mode, one by one in the graph modes.
 
-A study (``compare``, ``sweep``, ``robustness``) is a list of jobs; each job runs
-in a Dask worker process (:func:`run_one`) on a ``LocalCluster`` of this
-machine's cores by default, or on an existing cluster given by its scheduler
-address (``tcp://HOST:PORT``; the workers need this package installed and the
-same paths to the parameter files and bag folders). A job that trips or fails
-is recorded with its error and the rest go on. Each result is appended to
-``points.jsonl`` in the output folder as it arrives, so that ``resume`` can
-skip the jobs already done.
+A study (``compare``, ``sweep``, ``robustness``) is a list of jobs. They run in
+Dask worker processes on a ``LocalCluster`` of this machine's cores by default,
+or on an existing cluster given by its scheduler address (``tcp://HOST:PORT``;
+the workers need this package installed and the same paths to the parameter
+files and bag folders). A Dask task is a batch of consecutive jobs
+(:func:`run_batch`, :func:`batch_size`), so that the scheduler's round trip and
+the task's transfer are paid once a batch, not once a run; at most
+:data:`IN_FLIGHT` batches a worker are submitted at a time, so that the client's
+memory does not grow with the study. A job that trips or fails is recorded with
+its error and the rest go on. Each result is appended to ``points.jsonl`` in
+the output folder as it arrives, so that ``resume`` can skip the jobs already
+done; what the client keeps of each can be cut down (``keep``) while the file
+keeps all of it.
 
 dask.distributed is imported when a study starts, not before.
 """
@@ -24,10 +29,17 @@ from ..graph.modes import execute
 from ..progress import Progress
 from ..specs import RunSpec, StudySpec
 
-__all__ = ["make_job", "job_spec", "run_one", "run_jobs", "POINTS"]
+__all__ = ["make_job", "job_spec", "run_one", "run_batch", "batch_size", "run_jobs", "POINTS"]
 
 POINTS = "points.jsonl"
 """The file of a study's output folder that holds one finished job per line."""
+
+MAX_BATCH = 32
+"""The most jobs in one Dask task: about 10 s of a worker's time for runs of 36 s, so
+that the progress line still moves every few seconds."""
+
+IN_FLIGHT = 2
+"""Batches submitted ahead per worker: one running, one waiting."""
 
 
 def make_job(name: str, study: StudySpec, config, bag=None, overrides=None) -> tuple:
@@ -73,7 +85,21 @@ def run_one(job, keep_going: bool = False):
     return name, r
 
 
-def _done_before(out: Path, jobs) -> dict:
+def run_batch(jobs, keep_going: bool = False) -> list:
+    """The jobs of one Dask task, one after the other in this process: ``[(name, figures),
+    ...]`` in their order. Each is :func:`run_one`, so a batch gives the same numbers, bit
+    for bit, as the runs one by one: every run builds its blocks and states from its own
+    parameters, and only the compiled code is shared."""
+    return [run_one(job, keep_going) for job in jobs]
+
+
+def batch_size(jobs: int, slots: int) -> int:
+    """Jobs per Dask task: about 4 batches per worker slot so that the last ones balance,
+    at most :data:`MAX_BATCH`, at least 1."""
+    return max(1, min(MAX_BATCH, jobs // (4 * max(1, slots))))
+
+
+def _done_before(out: Path, jobs, keep=None) -> dict:
     """The results in ``out/points.jsonl`` of jobs that are the same as in ``jobs``."""
     f = out / POINTS
     if not f.exists():
@@ -87,21 +113,24 @@ def _done_before(out: Path, jobs) -> dict:
             continue  # a line cut by an interrupted study
         job = want.get(rec.get("name"))
         if job is not None and rec.get("job") == json.loads(json.dumps(job)):
-            done[job[0]] = rec["result"]
+            done[job[0]] = keep(rec["result"]) if keep is not None else rec["result"]
     return done
 
 
-def run_jobs(jobs, study: StudySpec, keep_going: bool = False, desc: str = ""):
+def run_jobs(jobs, study: StudySpec, keep_going: bool = False, desc: str = "", keep=None):
     """``{name: figures}`` of every job (see :func:`run_one` for ``keep_going``).
 
     Engine mode runs on Dask: a ``LocalCluster`` of ``study.workers`` processes (None:
-    every core), or the cluster of ``study.scheduler``. The graph modes run here, one job
-    at a time (each is a DDS graph of its own). Each result is appended to
-    ``study.out/points.jsonl`` as it comes, and ``study.resume`` takes the results already
-    there for the same jobs instead of running them again. A progress line counts the jobs.
+    every core), or the cluster of ``study.scheduler``, in batches (:func:`run_batch`).
+    The graph modes run here, one job at a time (each is a DDS graph of its own). Each
+    result is appended to ``study.out/points.jsonl`` as it comes, and ``study.resume``
+    takes the results already there for the same jobs instead of running them again. A
+    progress line counts the jobs. ``keep(figures)``, if given, is what is kept and
+    returned of each result (the file has all of it): a study of many plants then holds
+    a few numbers a plant, not its figures.
     """
     out, resume = study.out, study.resume
-    done = _done_before(out, jobs) if (out is not None and resume) else {}
+    done = _done_before(out, jobs, keep) if (out is not None and resume) else {}
     todo = [j for j in jobs if j[0] not in done]
     log = None
     if out is not None:
@@ -114,11 +143,11 @@ def run_jobs(jobs, study: StudySpec, keep_going: bool = False, desc: str = ""):
 
     def record(job, name, r):
         nonlocal failed
-        results[name] = r
         failed += "error" in r
         if log is not None:
             log.write(json.dumps({"name": name, "job": job, "result": r}) + "\n")
             log.flush()
+        results[name] = keep(r) if keep is not None else r
         bar.update_to(len(results), f"{failed} failed" if failed else "")
 
     try:
@@ -151,20 +180,34 @@ def _on_dask(jobs, workers, scheduler, keep_going, record):
         )
         client = Client(cluster)
     try:
+        slots = max(1, sum(client.nthreads().values()))
+        size = batch_size(len(jobs), slots)
+        batches = iter([jobs[i : i + size] for i in range(0, len(jobs), size)])
         by_key = {}
-        futures = []
-        for job in jobs:
-            f = client.submit(run_one, job, keep_going, pure=False)
-            by_key[f.key] = job
-            futures.append(f)
-        for f in as_completed(futures):
-            job = by_key[f.key]
-            if f.status == "error" and keep_going:
+
+        def submit():
+            batch = next(batches, None)
+            if batch is None:
+                return None
+            f = client.submit(run_batch, batch, keep_going, pure=False)
+            by_key[f.key] = batch
+            return f
+
+        running = as_completed([f for f in (submit() for _ in range(IN_FLIGHT * slots)) if f])
+        for f in running:
+            batch = by_key.pop(f.key)
+            if f.status == "error" and keep_going:  # the worker itself failed: each job's error
                 exc = f.exception()
-                r = {"set": job[0], "error": " ".join(str(exc).split()) or type(exc).__name__}
-                record(job, job[0], r)
-                continue
-            record(job, *f.result())
+                text = " ".join(str(exc).split()) or type(exc).__name__
+                done = [(job[0], {"set": job[0], "error": text}) for job in batch]
+            else:
+                done = f.result()
+            f.release()
+            for job, (name, r) in zip(batch, done):
+                record(job, name, r)
+            nxt = submit()
+            if nxt is not None:
+                running.add(nxt)
     finally:
         client.close()
         if cluster is not None:

@@ -13,7 +13,9 @@ within 2x of the same set's nominal value.
 
 The results go to ``OUT/robustness.md``, ``.csv``, ``.json`` and
 ``robustness.png`` (each case's ratio to nominal against each varied factor,
-failures marked).
+failures marked). ``robustness.json`` holds the figures of :data:`KEPT` of each
+case, so that a study of 10,000 plants holds a few numbers a plant in memory;
+``OUT/points.jsonl`` has every figure of every case.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ __all__ = [
     "SETS",
     "LIMIT",
     "SCALED",
+    "KEPT",
     "Variants",
     "cases",
     "load_variants",
@@ -53,6 +56,21 @@ SETS = [s for s in compare.SETS if not s.endswith("_pi_current")]
 """The paper's four sets, the delay-line set and the PI baseline."""
 LIMIT = 2.0
 """A case passes when its RMS is at most LIMIT x the nominal one."""
+
+KEPT = (
+    "rms_e_theta_rad",
+    "max_abs_e_theta_rad",
+    "rms_e_iq_A",
+    "peak_phase_current_A",
+    "error",
+    "trip",
+)
+"""The figures of a case kept for the report (all of them are in ``points.jsonl``)."""
+
+
+def _kept(r: dict) -> dict:
+    return {k: r[k] for k in KEPT if k in r}
+
 
 SCALED = {
     "R": ("resistance_ohm",),
@@ -291,7 +309,7 @@ def robustness(
         for s, path in files.items()
         for case, ov in cases.items()
     ]
-    res = run_jobs(job_list, study, keep_going=True, desc="stepper robustness: ")
+    res = run_jobs(job_list, study, keep_going=True, desc="stepper robustness: ", keep=_kept)
     names = list(files)
     table = {s: {case: res[f"{s}|{case}"] for case in cases} for s in names}
     lines, rows, passed = _table(table, names, cases, factors)
