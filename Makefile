@@ -1,11 +1,12 @@
 # Two commands on a fresh machine: `make run` (the main job) and `make test`.
 VENV ?= .venv
+PYTHON ?= python3
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PKGS := src/stepper_interfaces src/stepper_control src/stepper_sim
 SETUP := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg)
 
-.PHONY: run paper test test-fast bench clean
+.PHONY: run paper test test-fast bench docs clean
 
 # the block modules whose docstring examples make test runs
 DOCTESTED := src/stepper_control/stepper_control/frames.py \
@@ -19,7 +20,7 @@ DOCTESTED := src/stepper_control/stepper_control/frames.py \
 AOT := $(PY) -m stepper_sim.graph.engine --missing
 
 $(STAMP): requirements.txt $(SETUP)
-	test -x $(PY) || python3 -m venv $(VENV)
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --disable-pip-version-check -r requirements.txt
 	$(PY) -m pip install -q --disable-pip-version-check --no-deps $(foreach p,$(PKGS),-e $(p))
 	$(PY) -m stepper_sim.graph.engine    # compile the blocks once (numba cache, ahead-of-time module)
@@ -36,8 +37,8 @@ paper: $(STAMP)
 
 test: $(STAMP)
 	$(AOT)
-	$(VENV)/bin/ruff check src tests scripts
-	$(VENV)/bin/ruff format --check -q src tests scripts
+	$(VENV)/bin/ruff check src tests scripts examples docs
+	$(VENV)/bin/ruff format --check -q src tests scripts examples docs
 	$(PY) scripts/check_code.py
 	$(PY) -m pytest -q --doctest-modules $(DOCTESTED)
 	$(PY) -m pytest -q tests
@@ -52,5 +53,15 @@ bench: $(STAMP)
 	$(PY) scripts/bench_run.py
 	$(VENV)/bin/stepper bench
 
+DOCS_STAMP := $(VENV)/.docs-installed
+
+$(DOCS_STAMP): requirements-docs.txt $(STAMP)
+	$(PY) -m pip install -q --disable-pip-version-check -r requirements-docs.txt
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)    # the site, its gallery executed, warnings as errors: docs/_build/html
+	$(AOT)
+	$(PY) -m sphinx -W --keep-going -q -b html docs docs/_build/html
+
 clean:
-	rm -rf $(VENV) build install log
+	rm -rf $(VENV) build install log docs/_build docs/gallery

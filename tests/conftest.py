@@ -35,6 +35,10 @@ TIERS = {
     "test_modes_and_replay": "graph",
     "test_by_hand": "graph",
     "test_custom_law": "graph",
+    "test_write_failures": "loop",
+    "test_fallbacks": "loop",
+    "test_package": "unit",
+    "test_doc_commands": "unit",
 }
 """The tier of each test module (pytest.ini); a test marked itself keeps its own."""
 

@@ -1,7 +1,7 @@
-"""The user guide's by-hand commands (docs/guide.md), as written there, in any start
+"""The how-to's by-hand commands (docs/howto/nodes-by-hand.md), as written there, in any start
 order; controllers on a bag.
 
-The five commands are read from the guide's block under "Running each node on
+The five commands are read from the how-to's block under "Running each node on
 its own" (so the two cannot drift apart); only the bag path and the 10 s
 duration are replaced, by a temporary folder and 1 s.
 """
@@ -30,9 +30,8 @@ STEPS = 4001  # 1 s at 4 kHz, stamps 0 .. 1 s
 
 
 def readme_commands(bag: Path) -> dict[str, list[str]]:
-    """Executable name -> argv of the guide's five by-hand commands."""
-    text = (ROOT / "docs/guide.md").read_text()
-    block = text.split("## Running each node on its own", 1)[1].split("\n\n")
+    """Executable name -> argv of the how-to's five by-hand commands."""
+    block = (ROOT / "docs/howto/nodes-by-hand.md").read_text().split("\n\n")
     lines = next(b for b in block if "bag_recorder --ros-args" in b).strip().splitlines()
     out = {}
     for line in lines:
@@ -54,7 +53,7 @@ def readme_commands(bag: Path) -> dict[str, list[str]]:
 
 @pytest.fixture
 def graph(tmp_path):
-    """Starts the guide's commands in a domain of its own; stops by PID whatever it started."""
+    """Starts the how-to's commands in a domain of its own; stops by PID whatever it started."""
     lease = DomainLease()
     env = ros_env(lease.domain_id)
     env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env["PATH"]
@@ -144,7 +143,9 @@ def replay(tmp_path, graph, source_bag, config, out):
     """The guide's recipe "Try a controller on recorded sensor data"."""
     start, started = graph
     text = (
-        (ROOT / "docs/guide.md").read_text().split("### Try a controller on recorded sensor data")
+        (ROOT / "docs/howto/nodes-by-hand.md")
+        .read_text()
+        .split("## Try a controller on recorded sensor data")
     )
     block = next(b for b in text[1].split("\n\n") if "bag_player --ros-args" in b)
     argv = {}

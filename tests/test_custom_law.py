@@ -1,8 +1,8 @@
 """A control law defined here, in the test module, registered and run in every mode.
 
-This is the recipe of the user guide's "Add your own control law" (docs/guide.md): one file with
-the law's parameters, its record and state, a compiled step function and a
-register call; a controller set that names its module in ``law_modules``.
+This is the recipe of docs/howto/add-a-law.md: one file with the law's parameters, its
+record and state, a compiled step function and a register call; a controller set that
+names its module in ``law_modules``.
 """
 
 from typing import NamedTuple

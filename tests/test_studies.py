@@ -206,9 +206,9 @@ def test_a_batch_gives_the_runs_one_by_one_bit_for_bit():
 
 
 def test_a_robustness_study_in_batches_resumes_to_the_same_report(tmp_path):
-    """A study of 12 plants on one worker goes in batches of 3; cut short after 5 plants
-    and resumed, it runs the other 7 and writes the same report; the report keeps a few
-    figures a plant while points.jsonl has all of them."""
+    """A study of 12 plants on one worker goes in batches (3 plants, then fewer); cut short
+    after 5 plants and resumed, it runs the other 7 and writes the same report; the report
+    keeps a few figures a plant while points.jsonl has all of them."""
     from stepper_sim.studies.jobs import run_one
     from stepper_sim.studies.robustness import KEPT, Variants
 

@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <!-- pip only (no rosdep key): numba, see setup.py -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

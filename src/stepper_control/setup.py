@@ -12,8 +12,9 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools", "numpy", "scipy"],
+    install_requires=["setuptools", "numpy", "scipy", "numba>=0.68,<0.69"],
     zip_safe=True,
+    extras_require={"test": ["pytest"]},
     description="Kalman speed filter, reference generator, position/learning controller and "
     "current loop of the learning position controls for hybrid step motors.",
     license="Apache-2.0",

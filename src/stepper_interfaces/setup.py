@@ -12,8 +12,9 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    install_requires=["setuptools"],
+    install_requires=["setuptools", "numpy"],
     zip_safe=True,
+    extras_require={"test": ["pytest"]},
     description="Topic contract of the stepper learning-control graph: topic names, QoS, "
     "Float64MultiArray layouts, parameter declarations and node helpers.",
     license="Apache-2.0",

@@ -10,9 +10,13 @@
   <exec_depend>stepper_control</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-setproctitle</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <!-- pip only (no rosdep key): rosbags, mcap, dask/distributed, foxglove-sdk; see setup.py -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

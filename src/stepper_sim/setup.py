@@ -1,8 +1,20 @@
 """ament_python package setup (colcon, or pip on a machine without ROS)."""
 
+import os
+from glob import glob
+from pathlib import Path
+
 from setuptools import find_packages, setup
 
 package_name = "stepper_sim"
+HERE = Path(__file__).resolve().parent
+CONFIG = HERE.parents[1] / "config"  # the repository's top-level config/, as its layout requires
+
+
+def config_files(sub: str = "") -> list[str]:
+    """The parameter files of ``config/SUB``, relative to this file (setuptools' rule)."""
+    return sorted(os.path.relpath(f, HERE) for f in glob(str(CONFIG / sub / "*.yaml")))
+
 
 setup(
     name=package_name,
@@ -11,18 +23,25 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/launch", ["launch/stepper_graph.launch.py"]),
+        ("share/" + package_name + "/config", config_files()),
+        ("share/" + package_name + "/config/robustness", config_files("robustness")),
     ],
     install_requires=[
         "setuptools",
         "numpy",
-        "scipy",
         "pyyaml",
         "rosbags",
         "mcap",
-        "mcap-ros2-support",
+        "zstandard",
         "matplotlib",
+        "distributed",
+        "tqdm",
+        "setproctitle",
+        "foxglove-sdk",
     ],
     zip_safe=True,
+    extras_require={"test": ["pytest"]},
     description="Full-order voltage-fed hybrid step motor plant with H-bridges, encoder, Hall "
     "sensors and single-link load; bag recorder, launcher, analysis and CLI.",
     license="Apache-2.0",

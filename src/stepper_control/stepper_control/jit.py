@@ -13,12 +13,31 @@ only functions compiled ahead of time (:func:`aot_find`) never imports it
 
 numba's disk cache does not notice when a function that a cached function
 calls changes in another file, nor when a module-level value it froze in (a
-slot of the contract's layouts) changes. The cache therefore lives in a folder
-named after a digest of the source files of this workspace's compiled functions
-and of every module of ``stepper_interfaces``
-(``$XDG_CACHE_HOME/stepper/numba/<digest>``, unless ``NUMBA_CACHE_DIR`` is
-set): an edit of any block or of the contract starts a fresh cache. The ahead-of-time modules
-live in its ``aot`` folder, for the same reason.
+slot of the contract's layouts) changes. The cache is therefore keyed on the
+source: it lives in a folder named after :data:`SOURCE_DIGEST`, the SHA-256 of
+every ``.py`` file of the three packages ``stepper_interfaces``,
+``stepper_control`` and ``stepper_sim`` (their paths within the package and
+their bytes), of the Python version and of numba's and numpy's versions:
+``$XDG_CACHE_HOME/stepper/numba/<digest>``, or ``$NUMBA_CACHE_DIR/<digest>``
+when ``NUMBA_CACHE_DIR`` is set. An edit of any file of the packages starts a
+fresh cache, so that no compiled code, ahead-of-time module (the ``aot``
+folder) or stored record (:func:`stored`, the ``records`` folder) of another
+source is ever found. The price: after an edit of any file, even one that
+compiled code does not read, the first run compiles again (1-2 min for the
+ahead-of-time module, ``make`` does it).
+
+The ahead-of-time module is built with ``numba.pycc`` (:func:`aot_build`),
+pending deprecation since numba 0.57 and kept here with numba pinned in
+``requirements.txt`` (0.68.1) and bounded to 0.68 in ``setup.py``, and with
+setuptools pinned beside it (pycc's build needs it; Python 3.12's ``venv`` no
+longer ships it). pycc's wrapper holds the GIL, so the build
+subclasses its ``Flags`` to release it. When pycc goes away, or its build
+fails, the blocks run as numba's just-in-time functions from the same disk
+cache: the same machine code, the same numbers, and each process then imports
+numba and loads the cache (about 1.5 s more at start-up per process,
+docs/performance.md, import costs) -- a warning says so
+(:func:`fallback`). The replacement path is numba's cache alone, or an
+extension built from the same functions by another ahead-of-time compiler.
 """
 
 from __future__ import annotations
@@ -50,27 +69,68 @@ __all__ = [
     "aot_path",
     "aot_built",
     "stored",
+    "fallback",
+    "building",
+    "plain_warning",
+    "aot_listing",
+    "SOURCE_DIGEST",
+    "PACKAGES",
+    "package_roots",
+    "source_digest",
 ]
 
 
-def _cache_dir() -> str:
-    roots = [Path(__file__).resolve().parent]
-    for name in ("stepper_sim", "stepper_interfaces"):
-        spec = importlib.util.find_spec(name)  # found, not imported
+PACKAGES = ("stepper_interfaces", "stepper_control", "stepper_sim")
+"""The packages whose sources the compiled code's cache is keyed on."""
+
+
+def package_roots() -> list[Path]:
+    """The folders of :data:`PACKAGES` as they would be imported (found, not imported)."""
+    roots = []
+    for name in PACKAGES:
+        spec = importlib.util.find_spec(name)
         if spec is not None and spec.submodule_search_locations:
             roots += [Path(p) for p in spec.submodule_search_locations]
+    return roots
+
+
+def _version(dist: str) -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(dist)
+    except PackageNotFoundError:
+        return ""
+
+
+def source_digest(roots) -> str:
+    """The digest of the sources under ``roots`` (every ``.py`` file, by its path within
+    its root and its bytes), of the Python version and of numba's and numpy's versions."""
     digest = hashlib.sha256()
+    digest.update(f"{sys.version_info[:3]} {_version('numba')} {np.__version__}".encode())
     for root in roots:
+        root = Path(root)
         for f in sorted(root.rglob("*.py")) if root.is_dir() else ():
-            text = f.read_bytes()
-            # the files of compiled functions, and the contract whose slots they read
-            if b"@njit" in text or root.name == "stepper_interfaces":
-                digest.update(text)
+            digest.update(f"{root.name}/{f.relative_to(root).as_posix()}\0".encode())
+            digest.update(f.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+SOURCE_DIGEST = source_digest(package_roots())
+"""The digest of this workspace's sources that names the compiled code's cache."""
+
+
+def _cache_dir() -> str:
+    given = os.environ.get("NUMBA_CACHE_DIR")
+    if given and Path(given).name == SOURCE_DIGEST:  # set by this module in a parent
+        return given
+    if given:
+        return str(Path(given) / SOURCE_DIGEST)
     base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return str(base / "stepper" / "numba" / digest.hexdigest()[:16])
+    return str(base / "stepper" / "numba" / SOURCE_DIGEST)
 
 
-os.environ.setdefault("NUMBA_CACHE_DIR", _cache_dir())
+os.environ["NUMBA_CACHE_DIR"] = _cache_dir()
 
 enabled = (
     importlib.util.find_spec("numba") is not None
@@ -145,6 +205,54 @@ def njit(*args, **kwargs):
     return lambda f: Lazy(f, kwargs)
 
 
+_warned: set[str] = set()
+_building = False
+
+
+@contextlib.contextmanager
+def building():
+    """The install step: the ahead-of-time module is missing because it is being built,
+    which is not a fallback to warn of."""
+    global _building
+    outer, _building = _building, True
+    try:
+        yield
+    finally:
+        _building = outer
+
+
+def fallback(cause: str, cost: str) -> None:
+    """One warning line on stderr, once per process and cause, where a slower path is
+    taken: what caused it and what it costs. A fallback that changes the speed by 1.5x or
+    more must never be silent."""
+    if cause not in _warned:
+        _warned.add(cause)
+        print(f"stepper: warning: {cause}; {cost}", file=sys.stderr, flush=True)
+
+
+PLAIN_COST = (
+    "the blocks run as plain Python, about 100x slower than compiled (a run of 36 s "
+    "simulated takes minutes)"
+)
+
+
+def plain_warning() -> None:
+    """:func:`fallback` for plain-Python mode (numba missing or ``NUMBA_DISABLE_JIT``)."""
+    why = (
+        "numba is not installed"
+        if importlib.util.find_spec("numba") is None
+        else ("NUMBA_DISABLE_JIT is set")
+    )
+    fallback(f"{why}: plain-Python mode", PLAIN_COST)
+
+
+JIT_COST = (
+    "numba's just-in-time code runs instead: numba and its target context are imported "
+    "(about 0.6 s more a process) and the code is loaded from numba's cache, or compiled "
+    "(30-60 s) where it is empty; `python -m stepper_sim.graph.engine` builds the module"
+)
+
+
 def bind(fn, *args):
     """``fn`` compiled (or loaded) for the types of ``args``, callable without numba's
     per-call type dispatch, which costs microseconds per NamedTuple argument; ``fn`` itself
@@ -154,6 +262,7 @@ def bind(fn, *args):
     (:func:`aot_find`), that function is returned and numba is not imported.
     """
     if not enabled:
+        plain_warning()
         return fn
     if _recorded is not None:
         _recorded.append((fn, args))
@@ -321,13 +430,47 @@ def aot_find(fn, args, module: str = AOT_MODULE):
     or None (then numba's just-in-time function must run)."""
     mod, table = _aot_module(module)
     if mod is None:
+        if enabled and not aot_built(module) and not _building:
+            fallback(
+                f"the ahead-of-time module of this source is not built ({aot_path(module)})",
+                JIT_COST,
+            )
         return None
     try:
         key = _entry_key(fn, args)
     except (TypeError, AttributeError):
         return None
     export = table.get(key)
-    return None if export is None else getattr(mod, export)
+    if export is None:
+        name = json.loads(key)[0]
+        built = [k for k in table if json.loads(k)[0] == name]
+        if built:  # built for other argument types: a miss
+            where = _first_difference(json.loads(key)[1], json.loads(built[0])[1])
+            fallback(
+                f"{name} was built ahead of time for other argument types ({where})", JIT_COST
+            )
+        return None
+    return getattr(mod, export)
+
+
+def _first_difference(a, b, path="arguments") -> str:
+    """Where two :func:`type_key` trees first differ, as text."""
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b)):
+            if x != y:
+                return _first_difference(x, y, f"{path}[{i}]")
+    return f"{path}: {a} where {b} was built"
+
+
+def aot_listing(module: str = AOT_MODULE) -> dict:
+    """``{export: [function, argument type keys]}`` of the built ahead-of-time module, or
+    {} where it is not built."""
+    if not aot_built(module):
+        return {}
+    try:
+        return {k: json.loads(v) for k, v in json.loads(_listing(module).read_text()).items()}
+    except (OSError, ValueError):
+        return {}
 
 
 def _scipy_version() -> str:
@@ -342,19 +485,17 @@ def _scipy_version() -> str:
 
 def stored(fn):
     """``fn(*scalars) -> ndarray`` kept on disk, in the compiled code's cache, by its
-    arguments, its code and scipy's version: for the builders of parameter records that call
-    scipy (a Riccati equation, a matrix exponential), so that a run whose records were built
-    before does not import scipy. The array is the one ``fn`` returned, bit for bit.
+    arguments, its name, :data:`SOURCE_DIGEST` (so every function it calls in the packages)
+    and scipy's version: for the builders of parameter records that call scipy (a Riccati
+    equation, a matrix exponential), so that a run whose records were built before does
+    not import scipy. The array is the one ``fn`` returned, bit for bit.
     """
 
     @functools.wraps(fn)
     def wrapper(*args):
         if any(not isinstance(a, (int, float)) for a in args):
             raise TypeError(f"{fn.__qualname__}: stored() takes scalar arguments only")
-        code = fn.__code__
-        key = repr(
-            (fn.__module__, fn.__qualname__, code.co_code, code.co_consts, fn.__defaults__, args)
-        )
+        key = repr((SOURCE_DIGEST, fn.__module__, fn.__qualname__, fn.__defaults__, args))
         digest = hashlib.sha256((key + _scipy_version()).encode()).hexdigest()[:32]
         path = _cache("records") / f"{digest}.npy"
         try:

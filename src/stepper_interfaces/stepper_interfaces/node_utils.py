@@ -354,7 +354,7 @@ def run(node_factory, args=None) -> int:
         status = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 130
-    except TimeoutError as exc:
+    except (TimeoutError, OSError) as exc:  # an output that cannot be opened or written
         print(f"error: {exc}", file=sys.stderr)
         status = 1
     finally:

@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 
@@ -29,13 +30,20 @@ from .errors import (
     ParameterError,
     RunError,
     TripError,
+    write_error_line,
 )
 
 __all__ = ["EXIT_CODES", "build_parser", "main"]
 
 
 def _fail(text: str, status: int = 1) -> int:
-    """The error in one line on stderr; results stay on stdout."""
+    """The error in one line on stderr; results stay on stdout. Standard output that cannot
+    be written (a full disk under a redirection) is pointed at /dev/null first, so that the
+    interpreter's last flush does not print a second error."""
+    try:
+        sys.stdout.flush()
+    except OSError:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     print("stepper: error: " + " ".join(str(text).split()), file=sys.stderr)
     return status
 
@@ -111,6 +119,8 @@ def main(argv=None) -> int:
         return _fail(str(exc), TRIP_EXIT)
     except (RunError, BagError) as exc:
         return _fail(str(exc), 1)
+    except OSError as exc:  # an output not wrapped by errors.writing: still one line
+        return _fail(write_error_line("an output", exc.filename or "?", exc), 1)
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         print(f"stepper: interrupted by {signal.Signals(signum).name}", file=sys.stderr)

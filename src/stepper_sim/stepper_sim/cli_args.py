@@ -31,7 +31,8 @@ __all__ = [
 
 EXIT_CODES = """exit status:
   0    done
-  1    the run, or a point of a study, failed (a node died, a stall, a bad bag)
+  1    the run, or a point of a study, failed (a node died, a stall, a bad bag,
+       an output that cannot be written)
   2    bad input (an option, a parameter file, a variants file), nothing started
   3    the drive tripped (overcurrent, overspeed, a non-finite state)
   130  interrupted by Ctrl-C (143 SIGTERM, 129 SIGHUP): every child stopped, bag closed"""

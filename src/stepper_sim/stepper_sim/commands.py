@@ -25,7 +25,7 @@ from .analysis.report import format_info, format_report
 from .bags.reader import bag_changes, bag_end_s, bag_info, open_bag
 from .bags.repair import repair
 from .cli_args import add_cluster_args, add_placement, add_run_args, count, domain_id, seed
-from .errors import BagError
+from .errors import BagError, writing
 from .graph import MODES
 from .graph.launcher import node_command, ros_env
 from .progress import Progress
@@ -258,8 +258,9 @@ def run(a) -> int:
         print(summary["recorder"])
     print(format_report(r))
     if trace is not None:
-        for f in write_plots(a.plots, trace, r, spec.name):
-            print(f"plot: {f}")
+        with writing("the plots", a.plots):
+            for f in write_plots(a.plots, trace, r, spec.name):
+                print(f"plot: {f}")
     if spec.bag is not None:
         bag = spec.bag
         print(
@@ -303,10 +304,12 @@ def analyze_bag(a) -> int:
     trace = Trace(round(bag_end_s(a.bag) / SAMPLE_TIME_S) + 1) if a.plots else None
     window = tuple(a.window) if a.window else None
     r = analyze(a.bag, window, a.period, a.periods, sinks=(trace,) if trace else ())
-    files = write_plots(a.plots, trace, r, r["controller_set"]) if a.plots else []
+    with writing("the plots", a.plots):
+        files = write_plots(a.plots, trace, r, r["controller_set"]) if a.plots else []
     if a.json:
         r["plots"] = [str(f) for f in files]
-        print(json.dumps(r, indent=2))
+        with writing("the figures as JSON", "standard output"):
+            print(json.dumps(r, indent=2), flush=True)
     else:
         print(format_report(r))
         for f in files:
@@ -411,11 +414,12 @@ def add_bag(sub):
 
 def bag_repair(a) -> int:
     """``stepper bag repair``: recover a bag whose recorder died."""
-    try:
-        counts = repair(a.bag, a.out)
-    except (OSError, ValueError) as exc:
-        raise BagError(str(exc)) from None
     out = a.out or Path(a.bag).with_name(Path(a.bag).name + "_repaired")
+    try:
+        with writing("the repaired bag", out):
+            counts = repair(a.bag, a.out)
+    except ValueError as exc:
+        raise BagError(str(exc)) from None
     print(f"repaired bag: {out}")
     for topic, n in counts.items():
         print(f"  {topic:32s} {n:8d}")
@@ -462,7 +466,8 @@ def compare_sets(a) -> int:
     """``stepper compare``: the paper's sets, Tables II and III."""
     from .studies.compare import compare
 
-    compare(study_spec(a), bags=a.bags)
+    with writing("the study's outputs", a.out):
+        compare(study_spec(a), bags=a.bags)
     return 0
 
 
@@ -522,7 +527,8 @@ def robustness_study(a) -> int:
         from .studies.filtermap import filter_map
 
         a.out = a.out or "out/filter_map"
-        filter_map(study_spec(a), configs=a.config)
+        with writing("the study's outputs", a.out):
+            filter_map(study_spec(a), configs=a.config)
         return 0
     if a.boundary:
         if a.variants is not None:
@@ -530,13 +536,15 @@ def robustness_study(a) -> int:
         from .studies.envelope import envelope
 
         a.out = a.out or "out/envelope"
-        envelope(study_spec(a), configs=a.config)
+        with writing("the study's outputs", a.out):
+            envelope(study_spec(a), configs=a.config)
         return 0
     a.out = a.out or "out/robustness"
     from .studies.robustness import Variants, robustness
 
     variants = Variants(a.variants, a.samples, a.seed) if a.variants else None
-    doc = robustness(study_spec(a), configs=a.config, variants=variants)
+    with writing("the study's outputs", a.out):
+        doc = robustness(study_spec(a), configs=a.config, variants=variants)
     return 0 if doc["passed"] else 1
 
 
@@ -571,7 +579,8 @@ def sweep_grid(a) -> int:
     """``stepper sweep``: a grid of parameter values; 1 if a point failed."""
     from .studies.sweep import sweep
 
-    res = sweep(study_spec(a), a.config, a.set, bags=not a.no_bag)
+    with writing("the study's outputs", a.out):
+        res = sweep(study_spec(a), a.config, a.set, bags=not a.no_bag)
     return 1 if any("error" in r for r in res.values()) else 0
 
 
@@ -616,6 +625,24 @@ def bench_modes(a) -> int:
     return 0
 
 
+def add_doctor(sub):
+    """The parser of ``stepper doctor``."""
+    d = sub.add_parser(
+        "doctor",
+        help="what this machine will run: compiled or plain, the ahead-of-time module and its "
+        "laws, forked or console-script nodes, CPU placement, DDS environment, cache folder",
+    )
+    d.set_defaults(func=doctor)
+
+
+def doctor(a) -> int:
+    from .doctor import report
+
+    for line in report():
+        print(line)
+    return 0
+
+
 PARSERS = (
     add_run,
     add_analyze,
@@ -626,5 +653,6 @@ PARSERS = (
     add_robustness,
     add_sweep,
     add_bench,
+    add_doctor,
 )
 """The parser of every subcommand, in the order of ``stepper --help``."""

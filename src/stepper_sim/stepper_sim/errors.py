@@ -5,6 +5,12 @@ Each says what went wrong in one line; the CLI maps them to exit codes.
 
 from __future__ import annotations
 
+import errno as _errno
+import os
+import re
+import shutil
+from contextlib import contextmanager
+
 from stepper_interfaces.params import ParameterError
 
 __all__ = [
@@ -12,6 +18,9 @@ __all__ = [
     "ConfigError",
     "RunError",
     "TripError",
+    "WriteError",
+    "write_error_line",
+    "writing",
     "TRIP_EXIT",
     "BagError",
     "PlantTrip",
@@ -32,6 +41,48 @@ class RunError(RuntimeError):
 
 class TripError(RunError):
     """A run the drive tripped: the message gives the fault, the time and the values."""
+
+
+class WriteError(RunError):
+    """An output that could not be written (a full disk, a read-only or missing folder, no
+    permission): the message names what, the path and the errno, in one line."""
+
+
+def _copy_errno(exc: OSError) -> int:
+    """The errno of ``shutil.copytree``'s first failed file (its reason's ``[Errno N]``),
+    0 for any other error without one."""
+    entries = exc.args[0] if isinstance(exc, shutil.Error) and exc.args else None
+    if not isinstance(entries, list) or not entries:
+        return 0
+    m = re.search(r"\[Errno (\d+)\]", str(entries[0][-1]))
+    return int(m.group(1)) if m else 0
+
+
+def write_error_line(what: str, path, exc: OSError, hint: str = "") -> str:
+    """``cannot write WHAT to PATH: STRERROR (ERRNO)[; HINT]``, the path being the one the
+    operating system named, where it named one."""
+    code = exc.errno or _copy_errno(exc)
+    where = exc.filename or path
+    name = _errno.errorcode.get(code, "") if code else ""
+    text = (os.strerror(code) if code else "") or exc.strerror or str(exc)
+    text = text or type(exc).__name__
+    return (
+        f"cannot write {what} to {where}: {text}"
+        + (f" ({name})" if name else "")
+        + (f"; {hint}" if hint else "")
+    )
+
+
+@contextmanager
+def writing(what: str, path, hint: str = ""):
+    """Turn an ``OSError`` raised inside into a :class:`WriteError` of one line
+    (:func:`write_error_line`)."""
+    try:
+        yield
+    except WriteError:
+        raise
+    except OSError as exc:
+        raise WriteError(write_error_line(what, path, exc, hint)) from None
 
 
 class BagError(ValueError):

@@ -308,10 +308,11 @@ def load_columns(path, topics=tuple(PREFIXES)) -> dict[str, np.ndarray]:
 
 
 def bag_end_s(path) -> float:
-    """The last log time of a bag [s] (its simulated length)."""
+    """The last log time of a bag [s] (its simulated length). rosbags' ``end_time`` is one
+    nanosecond past the last message."""
     reader = open_bag(path)
     try:
-        return reader.end_time * 1e-9 if reader.message_count else 0.0
+        return (reader.end_time - 1) * 1e-9 if reader.message_count else 0.0
     finally:
         reader.close()
 

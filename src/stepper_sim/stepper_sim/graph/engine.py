@@ -13,6 +13,8 @@ it comes, so a run of any length takes flat memory. ``stepper compare``,
 
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 from typing import NamedTuple
 
@@ -26,13 +28,22 @@ from stepper_control.controllers import (
     position_params,
     position_step,
 )
-from stepper_control.jit import aot_build, aot_built, aot_find, bind, njit, recording
+from stepper_control.jit import (
+    aot_build,
+    aot_built,
+    aot_find,
+    bind,
+    enabled,
+    njit,
+    plain_warning,
+    recording,
+)
 from stepper_control.kalman import speed_filter_params, speed_filter_state, speed_filter_step
 from stepper_control.laws import compiled_for, is_builtin
 from stepper_interfaces import contract as c
 
 from ..config import RECORDS, changed_values, validate_section
-from ..errors import TripError
+from ..errors import TripError, writing
 from ..model.plant import (
     NOISE,
     SensorNoise,
@@ -257,6 +268,8 @@ def loop_for(b: Blocks, args):
     (:func:`stepper_control.jit.type_key`); otherwise numba's just-in-time loop runs.
     """
     pos, cur = b.position.law, b.current.law
+    if not enabled:
+        plain_warning()
     ahead = aot_find(loop, args) if is_builtin(pos) and is_builtin(cur) else None
     if ahead is not None:
         return ahead
@@ -299,15 +312,18 @@ def run_engine(
     (after the fault is recorded).
     """
     writer = queue = None
+    hint = f"the partial bag is left for `stepper bag repair {bag}`"
     if bag is not None:
         from ..bags.writer import OrderedWork, RunBag
 
-        writer = RunBag(bag, compress, run_info)
+        with writing("the bag", bag):
+            writer = RunBag(bag, compress, run_info)
         queue = OrderedWork(1, 2, "bag-writer")
 
     def sink(step0, M, P, C, T):
         if writer is not None:  # written in a thread while the loop runs the next chunk
-            queue.submit(None, writer.add, step0, *(x.copy() for x in (M, P, C, T)))
+            with writing("the bag", bag, hint):
+                queue.submit(None, writer.add, step0, *(x.copy() for x in (M, P, C, T)))
         if sinks:
             cols = columns(P, C, T, step0)
             for s in sinks:
@@ -317,7 +333,8 @@ def run_engine(
 
     def on_change(ch):
         if writer is not None:  # after the rows of the chunks before, in the same thread
-            queue.submit(None, writer.add_change, ch)
+            with writing("the bag", bag, hint):
+                queue.submit(None, writer.add_change, ch)
 
     trip = None
     try:
@@ -325,13 +342,22 @@ def run_engine(
         done, trip = run_steps(params, n, sink, changes=changes, on_change=on_change)
     finally:
         if writer is not None:
-            try:
-                queue.close()
-            finally:
-                writer.close(trip)
+            _close_bag(queue, writer, trip, bag, hint)
     if trip is not None:
         raise TripError(f"{c.PLANT} stopped the run: {trip}")
     return done
+
+
+def _close_bag(queue, writer, trip, bag, hint):
+    """Write what is left and close the bag; the first write error is the one named."""
+    with writing("the bag", bag, hint):
+        try:
+            queue.close()
+        except OSError:
+            with contextlib.suppress(OSError):
+                writer.close(trip)  # what it can still write
+            raise
+        writer.close(trip)
 
 
 class Columns:
@@ -432,21 +458,45 @@ def _row_widths():
     )
 
 
-def main(argv=None):
-    """The install step: :func:`warm`, then :func:`build_ahead` where a C compiler is found.
-    With ``--missing``: only if this source's ahead-of-time module was not built yet (after
-    an edit of a block, whose digest names a new cache)."""
+AOT_OPTIONAL = "STEPPER_AOT_OPTIONAL"
+"""Set to 1, the install step goes on without the ahead-of-time module where it cannot be
+built (no C compiler, no numba.pycc): a warning instead of exit status 1."""
+
+
+def main(argv=None) -> int:
+    """The install step: :func:`warm`, then :func:`build_ahead`. With ``--missing``: only
+    if this source's ahead-of-time module was not built yet (after an edit, whose digest
+    names a new cache). A failed build is one line on stderr and exit status 1 (``make``
+    stops), or with ``STEPPER_AOT_OPTIONAL=1`` a warning and 0."""
     argv = sys.argv[1:] if argv is None else argv
     if "--missing" in argv and aot_built():
-        return
-    warm()
+        return 0
+    if not enabled:
+        plain_warning()
+        return 0
+    from stepper_control.jit import building
+
     try:
-        print(f"ahead of time: {build_ahead()}")
-    except Exception as exc:  # no C compiler: the just-in-time functions run instead
-        print(f"not compiled ahead of time ({exc}); numba's functions run", file=sys.stderr)
+        with building():
+            warm()
+            print(f"ahead of time: {build_ahead()}")
+    except Exception as exc:  # noqa: BLE001 - pycc raises what its toolchain raises
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        if os.environ.get(AOT_OPTIONAL) == "1":
+            from stepper_control.jit import JIT_COST, fallback
+
+            fallback(f"the ahead-of-time build failed ({text})", JIT_COST)
+            return 0
+        print(
+            f"stepper: the ahead-of-time build failed: {text}; a C compiler (gcc) and "
+            f"numba.pycc are needed, or set {AOT_OPTIONAL}=1 to go on without it",
+            file=sys.stderr,
+        )
+        return 1
+    return 0
 
 
 if __name__ == "__main__":
     from stepper_sim.graph.engine import main as installed_main  # the module by its own name
 
-    installed_main()
+    sys.exit(installed_main())

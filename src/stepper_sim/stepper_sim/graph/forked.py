@@ -37,7 +37,7 @@ import time
 import traceback
 from pathlib import Path
 
-__all__ = ["can_fork", "preload", "ForkedNode"]
+__all__ = ["can_fork", "may_fork", "preload", "ForkedNode"]
 
 
 def can_fork() -> bool:
@@ -51,6 +51,21 @@ def can_fork() -> bool:
     except OSError:  # pragma: no cover - not Linux
         return False
     return not any(n.startswith("dds.") for n in names)
+
+
+def may_fork() -> bool:
+    """:func:`can_fork`, with one warning line (once a process) where it refuses."""
+    ok = can_fork()
+    if not ok:
+        from stepper_control.jit import fallback
+
+        fallback(
+            "this process has threads besides the main one, so its nodes are started as new "
+            "interpreters, not forked",
+            "each imports rclpy and the blocks again: about 3 s more for five nodes on two "
+            "cores to reach step 0, and the loop up to 1.6x slower (docs/performance.md)",
+        )
+    return ok
 
 
 def preload(modules):

@@ -31,9 +31,9 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.live import CHANGES, change_entries
 from stepper_interfaces.node_utils import spin_until
 
-from ..errors import TRIP_EXIT, RunError, TripError
+from ..errors import TRIP_EXIT, RunError, TripError, WriteError, write_error_line, writing
 from ..specs import RunSpec
-from .forked import ForkedNode, can_fork, preload
+from .forked import ForkedNode, may_fork, preload
 
 EXECUTABLES = {
     c.RECORDER: ("bag_recorder", "stepper_sim.nodes.bag_recorder"),
@@ -169,6 +169,14 @@ def placed_command(cmd: list[str], how: str = "split") -> list[str]:
     addresses.
     """
     setarch = shutil.which("setarch") if how == "split" else None
+    if how == "split" and setarch is None:
+        from stepper_control.jit import fallback
+
+        fallback(
+            "setarch (util-linux) is not on PATH, so node processes start at random address "
+            "layouts",
+            "the loop ran 1.6x slower in nodes so started (docs/performance.md)",
+        )
     return [setarch, "-R", *cmd] if setarch else list(cmd)
 
 
@@ -310,13 +318,20 @@ def run_workspace(spec: RunSpec):
     d = spec.domain_id
     lease = DomainLease() if d is None else DomainLease(d, d)
     work = Path(tempfile.mkdtemp(prefix="stepper-run-"))
+    keep = False
     try:
-        info_file = work / "run_info.json"
-        info_file.write_text(json.dumps(spec.run_info()))
-        yield lease.domain_id, write_run_params(work / "run.yaml", spec, info_file)
+        with writing("the run's parameter file", work):
+            info_file = work / "run_info.json"
+            info_file.write_text(json.dumps(spec.run_info()))
+            run_file = write_run_params(work / "run.yaml", spec, info_file)
+        yield lease.domain_id, run_file
+    except LogsKept:
+        keep = True
+        raise
     finally:
         lease.release()
-        shutil.rmtree(work, ignore_errors=True)
+        if not keep:
+            shutil.rmtree(work, ignore_errors=True)
 
 
 def run_graph(spec: RunSpec, progress=None, on_step0=None) -> dict:
@@ -418,6 +433,12 @@ def _check_children(children: list[Child], watch: _Watch, bag) -> None:
                 f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}"
             )
         if ch.name == c.RECORDER:
+            said = _last_error(ch)
+            if said.startswith("error: "):  # the recorder's own line (a write that failed)
+                raise WriteError(
+                    f"node {c.RECORDER} stopped at t = {watch.sim_t:.3f} s simulated: "
+                    + said.removeprefix("error: ")
+                )
             raise RunError(
                 f"node {c.RECORDER} died (exit status {rc}) at t = {watch.sim_t:.3f} s "
                 f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
@@ -436,7 +457,7 @@ def _run_processes(spec: RunSpec, domain: int, run_file: Path, progress, on_step
     t0 = time.monotonic()
     watch = _Watch(t0)
     nodes = (c.RECORDER,) + c.CONTROL_NODES + (c.PLANT,)
-    fork = can_fork()
+    fork = may_fork()
     mains = preload(EXECUTABLES[n][1] for n in nodes) if fork else {}
     env = ros_env(domain, spec.localhost_only)
     try:
@@ -464,12 +485,28 @@ def _run_processes(spec: RunSpec, domain: int, run_file: Path, progress, on_step
         return summary
     except RunError as exc:
         stop_all(children)
-        logs = Path(spec.bag).with_name(Path(spec.bag).name + ".logs")
-        shutil.rmtree(logs, ignore_errors=True)
-        shutil.copytree(run_file.parent, logs, ignore=shutil.ignore_patterns("*.yaml", "*.json"))
-        raise type(exc)(f"{exc}; every node's log: {logs}") from None
+        raise _with_logs(exc, run_file.parent, Path(spec.bag)) from None
     finally:
         stop_all(children)
+
+
+class LogsKept(RunError):
+    """A failed run whose node logs could not be copied next to the bag: they stay in the
+    run's scratch folder, which is then not deleted; the message names it."""
+
+
+def _with_logs(exc: RunError, work: Path, bag: Path) -> RunError:
+    """``exc`` with where every node's log is: copied to ``BAG.logs``, or, where that
+    fails (a full disk, say), left in ``work`` (:class:`LogsKept`)."""
+    logs = bag.with_name(bag.name + ".logs")
+    try:
+        shutil.rmtree(logs, ignore_errors=True)
+        shutil.copytree(work, logs, ignore=shutil.ignore_patterns("*.yaml", "*.json"))
+    except OSError as copy_exc:  # shutil.Error too
+        shutil.rmtree(logs, ignore_errors=True)
+        why = write_error_line("the node logs", logs, copy_exc)
+        return LogsKept(f"{exc}; {why}; every node's log stays in {work}")
+    return type(exc)(f"{exc}; every node's log: {logs}")
 
 
 def _run_composed(spec: RunSpec, progress, on_step0=None) -> dict:
@@ -528,6 +565,7 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
 
         recorder.on_progress = on_progress
         recorder.on_closed = closed.append
+        recorder.on_error = lambda _text: None  # raised below as this command's one line
         finished = Future()  # the recorder closed the bag, or the plant stopped
         recorder.finished = plant.finished = finished
         ex = EventsExecutor()
@@ -550,6 +588,8 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
                 last_t, changed = recorder.sim_t, now
             elif now - changed > _stall_limit(spec.stall_timeout_s, step0):
                 raise _stalled(recorder.sim_t, spec.stall_timeout_s, step0)
+        if recorder.exit_status:
+            raise WriteError(recorder.error_text)
         summary = run_summary(
             t0,
             spec.duration_s,

@@ -11,7 +11,9 @@ Progress (simulated seconds) is printed on stdout as ``progress <t>`` lines.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
 
 import numpy as np
 from rclpy.node import Node
@@ -22,6 +24,7 @@ from stepper_interfaces.live import applied_change
 from stepper_interfaces.node_utils import DRAIN_S, Finishable, main_for, subscribe_inboxes
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.writer import BagWriter
+from stepper_sim.errors import write_error_line
 from stepper_sim.liveview import DEFAULT_RATE_HZ, LiveView, parse_address
 
 
@@ -116,8 +119,10 @@ class BagRecorderNode(Finishable, Node):
         self.sim_t = 0.0
         self.on_progress = lambda t: print(f"progress {t:.3f}", flush=True)
         self.on_closed = lambda text: print(text, flush=True)
+        self.on_error = lambda text: print(f"error: {text}", file=sys.stderr, flush=True)
         self.done = False
         self.exit_status = 0
+        self.error_text = ""
         # each message is appended to its topic's inbox as it comes (the callback is the
         # list's append: no Python runs per message), and written every DRAIN_S. The
         # subscriptions come first, with the node: the other nodes take the recorder's
@@ -127,11 +132,33 @@ class BagRecorderNode(Finishable, Node):
         self.topics = topics
         self.inbox = subscribe_inboxes(self, topics)
         self.bag = BagWriter(p["bag_path"], topics, p["compress"], info)
-        self.timer = self.create_timer(DRAIN_S, self.drain)
+        self.timer = self.create_timer(DRAIN_S, self._drain_or_fail)
         self.live = LiveView(self, topics, p["live"], p["live_rate_hz"]) if p["live"] else None
         if self.live is not None:
             self.get_logger().info(f"live view on port {self.live.port} (foxglove.sdk.v1)")
         self.get_logger().info(f"recording {len(topics)} topics into {p['bag_path']}")
+
+    def _fail(self, exc: OSError):
+        """A write that failed: one line on stderr, the bag closed as far as it goes (left
+        for ``stepper bag repair``), exit status 1."""
+        path = self.bag.path
+        hint = f"the partial bag is left for `stepper bag repair {path}`"
+        self.error_text = write_error_line("the bag", path, exc, hint)
+        self.on_error(self.error_text)
+        if self.live is not None:
+            self.live.stop()
+            self.live = None
+        with contextlib.suppress(OSError):
+            self.bag.close()
+        self.bag.closed = True
+        self.exit_status = 1
+        self.done = True
+
+    def _drain_or_fail(self):
+        try:
+            self.drain()
+        except OSError as exc:
+            self._fail(exc)
 
     def drain(self, closing: bool = False):
         """Write the messages that came since the last call, then the progress line and,
@@ -193,8 +220,12 @@ class BagRecorderNode(Finishable, Node):
             self.live.stop()
             self.live = None
         if not self.bag.closed:
-            self.drain(closing=True)
-            self.bag.close()
+            try:
+                self.drain(closing=True)
+                self.bag.close()
+            except OSError as exc:
+                self._fail(exc)
+                return
             counts = ", ".join(f"{k} {v}" for k, v in self.bag.counts.items())
             self.on_closed(f"closed {self.bag.path}: {counts}")
         self.done = True

@@ -333,24 +333,46 @@ def _convergence(res: dict, names, out: Path) -> list[str]:
     return lines
 
 
+COLOURS = dict(zip(SETS, ("C0", "C1", "C2", "C3", "C4", "0.35", "C5", "C6", "C8")))
+"""Each set's colour in the figures (matplotlib's cycle, grey for the PI baseline); its
+rig-like variant is drawn dashed in the same colour."""
+
+
 def _convergence_plot(res, sets, path):
     import matplotlib  # only when the report is drawn
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(9, 5))
+    fig, ax = plt.subplots(figsize=(9, 5.5))
     for n in sets:
+        if n not in res or "trials" not in res[n]:
+            continue
+        base = n.removesuffix("_rig")
+        rig = base != n
+        tr = res[n]["trials"]
+        ax.semilogy(
+            [t["trial"] for t in tr],
+            [t["rms_e_theta_rad"] for t in tr],
+            color=COLOURS.get(base, "k"),
+            ls="--" if rig else "-",
+            marker="o",
+            mfc="none" if rig else None,
+            lw=1.2,
+            label=n,
+        )
+    last = max((len(r["trials"]) for r in res.values() if "trials" in r), default=9)
+    for n, value in PAPER.items():  # the paper's Tables II and III: RMS over [32, 36] s
         if n in res:
-            tr = res[n]["trials"]
-            ax.semilogy(
-                [t["trial"] for t in tr], [t["rms_e_theta_rad"] for t in tr], marker="o", label=n
-            )
-    ax.set_xlabel("trial (period T* = 4 s)")
-    ax.set_ylabel("RMS e_theta per trial [rad]")
-    ax.set_title("Per-trial convergence of every controller set")
+            ax.plot(last, value, marker="*", ms=13, color=COLOURS[n], mec="k", ls="none")
+    ax.plot(
+        [], [], marker="*", ms=11, color="w", mec="k", ls="none", label="paper (Tables II, III)"
+    )
+    ax.set_xlabel("trial (period T* = 4 s); the last is the window [32, 36] s of (21)")
+    ax.set_ylabel("RMS of e_theta over the trial [rad]")
+    ax.set_title("Per-trial convergence of every controller set; dashed: rig-like")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, ncol=2, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -153,11 +153,11 @@ def _run_ring_processes(steps: int, env: dict, cpu_placement: str) -> dict:
     the graph is no floor. Returns the marks they print."""
     import tempfile
 
-    from ..graph.forked import ForkedNode, can_fork, preload
+    from ..graph.forked import ForkedNode, may_fork, preload
     from ..graph.launcher import place, placed_command
 
     nodes = (c.RECORDER, *c.CONTROL_NODES, c.PLANT)
-    fork = can_fork()
+    fork = may_fork()
     if fork:
         preload(())
     marks, procs = {}, []

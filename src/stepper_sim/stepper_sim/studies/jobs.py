@@ -5,8 +5,9 @@ Dask worker processes on a ``LocalCluster`` of this machine's cores by default,
 or on an existing cluster given by its scheduler address (``tcp://HOST:PORT``;
 the workers need this package installed and the same paths to the parameter
 files and bag folders). A Dask task is a batch of consecutive jobs
-(:func:`run_batch`, :func:`batch_size`), so that the scheduler's round trip and
-the task's transfer are paid once a batch, not once a run; at most
+(:func:`run_batch`, :func:`batch_size`, smaller as the jobs run out), so that
+the scheduler's round trip and the task's transfer are paid once a batch, not
+once a run; at most
 :data:`IN_FLIGHT` batches a worker are submitted at a time, so that the client's
 memory does not grow with the study. A job that trips or fails is recorded with
 its error and the rest go on. Each result is appended to ``points.jsonl`` in
@@ -94,8 +95,9 @@ def run_batch(jobs, keep_going: bool = False) -> list:
 
 
 def batch_size(jobs: int, slots: int) -> int:
-    """Jobs per Dask task: about 4 batches per worker slot so that the last ones balance,
-    at most :data:`MAX_BATCH`, at least 1."""
+    """Jobs in the next Dask task when ``jobs`` are left for ``slots`` worker threads: a
+    quarter of a slot's share, at most :data:`MAX_BATCH`, at least 1 -- batches that shrink
+    as the study nears its end, so that no worker waits long for the last one."""
     return max(1, min(MAX_BATCH, jobs // (4 * max(1, slots))))
 
 
@@ -181,14 +183,13 @@ def _on_dask(jobs, workers, scheduler, keep_going, record):
         client = Client(cluster)
     try:
         slots = max(1, sum(client.nthreads().values()))
-        size = batch_size(len(jobs), slots)
-        batches = iter([jobs[i : i + size] for i in range(0, len(jobs), size)])
+        todo = list(reversed(jobs))  # popped from the end: in their order
         by_key = {}
 
-        def submit():
-            batch = next(batches, None)
-            if batch is None:
+        def submit():  # guided: the batches shrink as the jobs run out, so the last balance
+            if not todo:
                 return None
+            batch = [todo.pop() for _ in range(min(len(todo), batch_size(len(todo), slots)))]
             f = client.submit(run_batch, batch, keep_going, pure=False)
             by_key[f.key] = batch
             return f

@@ -49,12 +49,17 @@ def plot_against(
     ylabel: str,
     group=None,
     xlabel="{}",
+    nominal=None,
+    colours=None,
+    hline=None,
 ) -> Path | None:
     """One panel per key of ``keys``: ``y`` of each row against the row's value of that
-    key, on a log scale, a colour per ``group`` value; a row with an ``"error"`` (a trip, a
-    failure) is drawn as a red cross at the top of the panel. ``xlabel`` formats a key
-    into its axis label. Keys whose values are not numbers are left out; None when none
-    is left."""
+    key, on a log scale, a colour per ``group`` value (``colours``: group -> colour, else
+    matplotlib's cycle); a row with an ``"error"`` (a trip, a failure) is drawn as a red
+    cross at the top of the panel. ``xlabel`` formats a key into its axis label;
+    ``nominal`` (key -> value) marks each panel's nominal value with a dotted line, and
+    ``hline`` = (value, label) a horizontal line (a pass limit). Keys whose values are not
+    numbers are left out; None when none is left."""
     keys = [k for k in keys if all(isinstance(r.get(k), (int, float)) for r in rows)]
     if not keys or not rows:
         return None
@@ -76,12 +81,24 @@ def plot_against(
         for g in groups:
             sel = [r for r in rows if not group or r.get(group, "") == g]
             ok = [r for r in sel if "error" not in r]
-            ax.plot([r[key] for r in ok], [r[y] for r in ok], "o", ms=3.5, label=g or None)
+            colour = (colours or {}).get(g)
+            ax.plot(
+                [r[key] for r in ok],
+                [r[y] for r in ok],
+                "o",
+                ms=3.5,
+                color=colour,
+                label=g or None,
+            )
         bad = [r for r in rows if "error" in r]
         if bad:
             ax.plot(
                 [r[key] for r in bad], [top] * len(bad), "x", color="red", ms=7, label="failed"
             )
+        if nominal and key in nominal:
+            ax.axvline(nominal[key], color="k", ls=":", lw=1.0, label="nominal")
+        if hline is not None:
+            ax.axhline(hline[0], color="red", ls="--", lw=0.8, label=hline[1])
         ax.set_yscale("log")
         ax.set_xlabel(xlabel.format(key))
         ax.set_ylabel(ylabel)

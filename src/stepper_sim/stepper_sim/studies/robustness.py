@@ -358,7 +358,10 @@ def _write_rows(out: Path, rows: list, labels: list, n_cases: int):
         rows,
         labels,
         "ratio_to_nominal",
-        "RMS / nominal",
+        "RMS of e_theta (21) / nominal [-]",
         group="set",
-        xlabel="factor on {}",
+        xlabel="factor on {} [-]",
+        nominal=dict.fromkeys(labels, 1.0),
+        colours=compare.COLOURS,
+        hline=(LIMIT, f"pass limit {LIMIT:g}x"),
     )

@@ -47,6 +47,12 @@ FIGURES = ("rms_e_theta_rad", "rms_e_theta_true_rad", "rms_e_id_A", "rms_e_iq_A"
 """The figures of each point in the table and the CSV."""
 
 
+def _number(base: dict, key: str) -> bool:
+    node, _, param = key.partition(".")
+    v = base.get(node, {}).get(param)
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def sweep(study: StudySpec, config, sets, bags=True) -> dict:
     """Run every point of the grid of ``sets`` (``NODE.PARAM=V1,V2,...``) from ``config`` in
     engine mode; ``study.out/sweep.*``. Returns ``{point name: figures or {"error": ...}}``."""
@@ -97,7 +103,9 @@ def sweep(study: StudySpec, config, sets, bags=True) -> dict:
         rows,
         keys,
         "rms_e_theta_rad",
-        "RMS e_theta [rad]",
+        f"RMS e_theta (21){span} [rad]",
+        xlabel="{} (its unit: the name's suffix)",
+        nominal={k: base[k.split(".")[0]][k.split(".", 1)[1]] for k in keys if _number(base, k)},
     )
     if echo:
         echo("\n".join(lines + ["", verdict]))
