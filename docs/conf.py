@@ -32,6 +32,7 @@ autodoc_typehints = "none"
 napoleon_google_docstring = False
 napoleon_numpy_docstring = True
 napoleon_use_rtype = False
+napoleon_use_ivar = True  # Attributes as fields: autodoc documents dataclass fields once
 
 sphinx_gallery_conf = {
     "examples_dirs": str(ROOT / "examples"),

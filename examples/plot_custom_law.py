@@ -21,7 +21,8 @@ from stepper_interfaces.params import ParamSpec
 from stepper_sim.config import load_run, with_overrides
 from stepper_sim.graph.engine import run_columns
 
-ROOT = Path.cwd() if (Path.cwd() / "config").is_dir() else Path(__file__).resolve().parents[1]
+# the repository: the example runs from it or from examples/ (as the docs build runs it)
+ROOT = next(p for p in (Path.cwd(), *Path.cwd().parents) if (p / "config/motor.yaml").exists())
 CONFIG = ROOT / "config"
 
 

@@ -20,7 +20,8 @@ from stepper_interfaces import contract as c
 from stepper_sim.config import load_run
 from stepper_sim.graph.engine import run_engine
 
-ROOT = Path.cwd() if (Path.cwd() / "config").is_dir() else Path(__file__).resolve().parents[1]
+# the repository: the example runs from it or from examples/ (as the docs build runs it)
+ROOT = next(p for p in (Path.cwd(), *Path.cwd().parents) if (p / "config/motor.yaml").exists())
 CONFIG = ROOT / "config"
 
 bag = Path(tempfile.mkdtemp(prefix="gallery-")) / "pi_2s"

@@ -17,7 +17,8 @@ import matplotlib.pyplot as plt
 from stepper_sim.specs import StudySpec
 from stepper_sim.studies.robustness import Variants, robustness
 
-ROOT = Path.cwd() if (Path.cwd() / "config").is_dir() else Path(__file__).resolve().parents[1]
+# the repository: the example runs from it or from examples/ (as the docs build runs it)
+ROOT = next(p for p in (Path.cwd(), *Path.cwd().parents) if (p / "config/motor.yaml").exists())
 CONFIG = ROOT / "config"
 
 if __name__ == "__main__":  # the Dask workers import this file: the study runs once

@@ -8,6 +8,7 @@ exist. A stale option, file or parameter fails here.
 
 import re
 import shlex
+import sys
 from pathlib import Path
 
 import pytest
@@ -160,3 +161,26 @@ def test_a_documented_command_is_current(path, line, cmd, refused):
             assert topic is None or topic in c.TOPIC_BY_NAME or topic.startswith("/bags")
         else:
             raise AssertionError(f"an unchecked ros2 verb: {verb}")
+
+
+def test_the_generated_reference_covers_every_node_law_and_command(tmp_path):
+    sys.path.insert(0, str(ROOT / "docs" / "_ext"))
+    try:
+        import stepper_reference
+    finally:
+        sys.path.pop(0)
+    from stepper_control.laws import CURRENT_LAWS, POSITION_LAWS
+    from stepper_sim.cli import _subparsers
+
+    pages = {p.name: p.read_text() for p in stepper_reference.write_pages(tmp_path)}
+    params = pages["parameters.md"]
+    for node in (c.PLANT, c.SPEED_FILTER, c.POSITION_CONTROLLER, c.CURRENT_CONTROLLER):
+        assert f"## {node}" in params
+    for law in [*POSITION_LAWS, *CURRENT_LAWS]:
+        assert f"law `{law}`" in params
+    for spec in RECORDER_PARAMS:
+        assert f"| `{spec.name}` |" in params
+    assert all(f"| `{t.name}` |" in pages["topics.md"] for t in c.TOPICS)
+    for sub in _subparsers(build_parser()):
+        assert f"## `stepper {sub.prog.split()[-1]}`" in pages["cli.md"]
+    assert "| 3 | the drive tripped" in pages["exit-codes.md"]

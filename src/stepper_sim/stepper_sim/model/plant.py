@@ -1,7 +1,7 @@
 """Full-order voltage-fed hybrid step motor with drive, sensors and load.
 
 The motor is model (1) of the paper, written in the fixed (a, b) phase
-frame, where the H-bridges act and the Hall sensors measure:
+frame, where the H-bridges act and the Hall sensors measure::
 
     dtheta/dt = omega
     J domega/dt = eta_q(theta) i_q + eta_d(theta) i_d - T_cog(theta)
@@ -14,7 +14,7 @@ Dividing the torque equation by eta_q ... gives exactly the normalised form
 (1) of the paper: ``h_p = J / (i_f N_r sum j L_mj cos((1-j) N_r theta))``,
 ``c_p h_p^-1 J = eta_d``, and the (d, q) current equations of (1) follow from
 differentiating the Park transform. With ``K_m = N_r i_f L_m1`` and
-``r_j = L_mj / L_m1``:
+``r_j = L_mj / L_m1``::
 
     eta_q(theta) =  K_m sum_{j=1..n} j r_j cos((j-1) N_r theta)      (1)
     eta_d(theta) = -K_m sum_{j=2..n} j r_j sin((j-1) N_r theta)      (1)
@@ -801,15 +801,15 @@ class SensorNoise:
 class MotorPlant:
     """The plant with its state, for the node: measure at t_k, then step to t_k+1.
 
+    A step that ends in a tripped state raises :class:`PlantTrip`, after
+    which the drive stays off (voltages zero) and every step raises again.
+
     Parameters
     ----------
     values : dict
         Validated :data:`PLANT_PARAMS` values.
     ts : float
         Sample time [s].
-
-    A step that ends in a tripped state raises :class:`PlantTrip`, after
-    which the drive stays off (voltages zero) and every step raises again.
     """
 
     def __init__(self, values: dict, ts: float = SAMPLE_TIME_S):
