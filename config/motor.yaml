@@ -16,6 +16,15 @@ motor_plant:
     inductance_H: 0.0035               # L0 [H]: NEMA 34, 5.5 A datasheet class
     rotor_inertia_kg_m2: 0.00014       # J_rotor [kg m^2]: datasheet class
     viscous_friction_Nm_s_rad: 0.002   # D [N m s/rad]: assumed
+    # friction of a bench (off here; config/motor_bench.yaml turns it on)
+    coulomb_friction_Nm: 0.0           # T_C [N m]: 0 = none; bench class 0.02 (two ball bearings and a seal, ~1 % of stall)
+    stribeck_friction_Nm: 0.0          # T_S [N m]: static friction above T_C; breakaway at T_C + T_S
+    stribeck_speed_rad_s: 0.05         # omega_S [rad/s]: T_S exp(-(omega/omega_S)^2)
+    stick_band_rad_s: 0.001            # |omega| [rad/s] below which the rotor sticks under breakaway (Karnopp)
+    # winding temperature: R(T) = R (1 + alpha dT), C_th dT/dt = R(T) (i_a^2 + i_b^2) - dT / R_th
+    resistance_temp_coeff_1_K: 0.0     # alpha [1/K]: 0 = R constant; copper 0.00393
+    thermal_resistance_K_W: 1.5        # R_th [K/W]: winding to ambient, NEMA 34 class
+    thermal_time_constant_s: 900.0     # tau_th = R_th C_th [s]: NEMA 34 class, 10-20 min
     # --- load: T_L = m g l sin(theta), theta = pi is the link vertical ----------
     # DESIGN.md's first guess (57 g bar, 120 g ball: J_L = 6.9e-3 kg m^2) makes the
     # paper's gains (k_omega = 5 A s/rad) with the paper's 20 Hz speed filter
@@ -33,10 +42,18 @@ motor_plant:
     supply_current_limit_A: 10.0       # paper: supply current limit 10 A
     pwm_mode: averaged                 # 'averaged' duty cycle, or 'switched' 4 kHz unipolar PWM
     computation_delay_samples: 0       # 1: voltages applied one sample late (DSP register update)
+    dead_time_s: 0.0                   # t_d [s] per switching edge: 0 = none; gate-driver class 1-2 us
+    dead_time_compensation: false      # the drive adds 2 t_d / Ts sign(i) to each duty cycle
     # --- sensors ---------------------------------------------------------------
     encoder_ppr: 1000                  # paper: 1000 ppr, x4 quadrature decoding = 4000 counts/rev
+    encoder_eccentricity_rad: 0.0      # once-per-rev error e sin(theta + phase) [rad]: 0 = none; class 1e-3 (~3 arc-min)
+    encoder_eccentricity_phase_rad: 0.0  # its phase [rad]
+    encoder_line_error_rad: 0.0        # std of each line's position error [rad], drawn from the seed: 0 = none; class 2e-4
     current_noise_std_A: 0.005         # Hall sensor noise [A] (assumed; 0 for ideal runs)
     current_offset_A: [0.0, 0.0]       # Hall sensor offsets, phases a and b [A]
+    current_gain_error: [0.0, 0.0]     # relative gain errors of the Hall channels [-]: 0 = none; class +/-0.01
+    current_offset_drift_A: [0.0, 0.0] # offset drift as the sensors warm up [A]: 0 = none; class +/-0.02
+    current_offset_drift_time_s: 60.0  # time constant of that drift [s]
     current_adc_bits: 12               # 12-bit ADC of the TMS320F28335 (paper's DSP)
     current_sensor_range_A: 10.0       # +/- full scale of the current channels [A] (assumed)
     seed: 1                            # seed of the sensor noise

@@ -39,6 +39,7 @@ TIERS = {
     "test_fallbacks": "loop",
     "test_package": "unit",
     "test_doc_commands": "unit",
+    "test_bench_effects": "unit",
 }
 """The tier of each test module (pytest.ini); a test marked itself keeps its own."""
 

@@ -27,9 +27,16 @@ def payloads(bag):
     return out
 
 
-@pytest.mark.parametrize("name", ["adaptive_learning_n15", "repetitive_pade_m7"])
-def test_three_modes_write_bit_identical_payloads(tmp_path, name):
-    cfg, motor = CONFIG / f"{name}.yaml", CONFIG / "motor.yaml"
+@pytest.mark.parametrize(
+    "name,motor",
+    [
+        ("adaptive_learning_n15", "motor.yaml"),
+        ("repetitive_pade_m7", "motor.yaml"),
+        ("adaptive_learning_n15", "motor_bench.yaml"),  # every bench effect on
+    ],
+)
+def test_three_modes_write_bit_identical_payloads(tmp_path, name, motor):
+    cfg, motor = CONFIG / f"{name}.yaml", CONFIG / motor
     params = load_run(cfg, motor)
     bags = {}
     for mode in ("engine", "composed", "processes"):
@@ -211,12 +218,21 @@ def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
         "| adaptive_learning_n15_rig |",
         "Targets on the default plant",
         "periodic e_iq",
+        "## What a bench adds",
+        "| all together | adaptive_learning_n15 |",
+        "| dead-time | repetitive_pade_m7 |",
+        "with every effect together",
     ):
         assert words in report, words
     assert (tmp_path / "convergence.png").stat().st_size > 10_000
     import json
 
     res = json.loads((tmp_path / "results.json").read_text())
+    from stepper_sim.studies.compare import BENCH_EFFECTS, PAPER
+
+    for effect in [*BENCH_EFFECTS, "all together"]:  # each effect, each paper set, no trip
+        for n in PAPER:
+            assert res[f"{n}@{effect.replace(' ', '_')}"]["rms_e_theta_rad"] > 0, (n, effect)
     # the paper's orderings, as measured by the compiled kernel
     assert (
         res["adaptive_learning_n15"]["rms_e_theta_rad"]

@@ -23,7 +23,7 @@ def f(p, x, u_a=0.0, u_b=0.0):
     """dx/dt of the block at state x (tuple) for voltages u_a, u_b."""
     h = max(len(p.eta), 4 + len(p.cog)) + 1
     out = np.zeros(4)
-    derivative(p, np.array(x, float), u_a, u_b, np.zeros(h), np.zeros(h), out)
+    derivative(p, np.array(x, float), u_a, u_b, np.zeros(h), np.zeros(h), out, p.R, 0.0)
     return out
 
 

@@ -51,6 +51,11 @@ def _run(args, tmp: Path, fsize: int | None = None, stdout=subprocess.PIPE, time
     )
 
 
+def _engine(duration: float = 0.5, *extra) -> list:
+    """``stepper run`` of the PI baseline in engine mode, then ``extra``."""
+    return ["run", "--mode", "engine", "--config", PI, "--duration", duration, *extra]
+
+
 def _one_line(r, what: str, code: str) -> str:
     """The command's one error line, which names ``what`` and the errno ``code``."""
     assert r.returncode == 1, r.stderr
@@ -95,11 +100,7 @@ def read_only(tmp_path):
 
 def test_an_engine_bag_past_the_file_size_limit_is_one_line_and_left_for_repair(tmp_path):
     bag = tmp_path / "bag"
-    r = _run(
-        ["run", "--mode", "engine", "--config", PI, "--duration", 4, "--bag", bag],
-        tmp_path / "tmp",
-        fsize=200_000,
-    )
+    r = _run(_engine(4, "--bag", bag), tmp_path / "tmp", fsize=200_000)
     line = _one_line(r, "the bag", "EFBIG")
     assert f"stepper bag repair {bag}" in line
     assert (bag / "bag.mcap").stat().st_size == 200_000  # what was written is left
@@ -108,10 +109,7 @@ def test_an_engine_bag_past_the_file_size_limit_is_one_line_and_left_for_repair(
 
 def test_an_engine_bag_on_a_full_disk(tmp_path, full_disk):
     bag = full_disk / "bag"
-    r = _run(
-        ["run", "--mode", "engine", "--config", PI, "--duration", 6, "--bag", bag],
-        tmp_path / "tmp",
-    )
+    r = _run(_engine(6, "--bag", bag), tmp_path / "tmp")
     assert f"stepper bag repair {bag}" in _one_line(r, "the bag", "ENOSPC")
     assert (bag / "bag.mcap").stat().st_size > 500_000
     assert _left_in(tmp_path / "tmp") == []
@@ -144,26 +142,9 @@ def test_a_graph_bag_on_a_full_disk_keeps_the_node_logs(tmp_path, full_disk, mod
 def test_outputs_in_a_read_only_folder(tmp_path, read_only):
     """The bag, the plots, a study's outputs and a repaired bag: each its own line."""
     tmp = tmp_path / "tmp"
-    r = _run(
-        ["run", "--mode", "engine", "--config", PI, "--duration", 0.5, "--bag", read_only / "bag"],
-        tmp,
-    )
+    r = _run(_engine(0.5, "--bag", read_only / "bag"), tmp)
     _one_line(r, "the bag", "EROFS")
-    r = _run(
-        [
-            "run",
-            "--mode",
-            "engine",
-            "--config",
-            PI,
-            "--duration",
-            0.5,
-            "--plots",
-            read_only / "plots",
-            "--no-bag",
-        ],
-        tmp,
-    )
+    r = _run(_engine(0.5, "--plots", read_only / "plots", "--no-bag"), tmp)
     _one_line(r, "the plots", "EROFS")
     for study in (
         ["compare", "--duration", 0.5],
@@ -182,12 +163,7 @@ def test_outputs_in_a_read_only_folder(tmp_path, read_only):
         r = _run([*study, "--jobs", 1, "--out", read_only / study[0]], tmp)
         _one_line(r, "the study's outputs", "EROFS")
     good = tmp_path / "good"
-    assert (
-        _run(
-            ["run", "--mode", "engine", "--config", PI, "--duration", 0.5, "--bag", good], tmp
-        ).returncode
-        == 0
-    )
+    assert _run(_engine(0.5, "--bag", good), tmp).returncode == 0
     r = _run(["bag", "repair", good, "--out", read_only / "repaired"], tmp)
     _one_line(r, "the repaired bag", "EROFS")
     assert _left_in(tmp) == []
@@ -195,30 +171,10 @@ def test_outputs_in_a_read_only_folder(tmp_path, read_only):
 
 def test_the_plots_and_the_json_figures_past_the_file_size_limit(tmp_path):
     tmp = tmp_path / "tmp"
-    r = _run(
-        [
-            "run",
-            "--mode",
-            "engine",
-            "--config",
-            PI,
-            "--duration",
-            0.5,
-            "--plots",
-            tmp_path / "plots",
-            "--no-bag",
-        ],
-        tmp,
-        fsize=20_000,
-    )
+    r = _run(_engine(0.5, "--plots", tmp_path / "plots", "--no-bag"), tmp, fsize=20_000)
     _one_line(r, "the plots", "EFBIG")
     bag = tmp_path / "bag"
-    assert (
-        _run(
-            ["run", "--mode", "engine", "--config", PI, "--duration", 0.5, "--bag", bag], tmp
-        ).returncode
-        == 0
-    )
+    assert _run(_engine(0.5, "--bag", bag), tmp).returncode == 0
     with open(tmp_path / "figures.json", "w") as out:
         r = _run(["analyze", bag, "--json"], tmp, fsize=200, stdout=out)
     _one_line(r, "the figures as JSON", "EFBIG")
@@ -230,8 +186,5 @@ def test_the_plots_and_the_json_figures_past_the_file_size_limit(tmp_path):
 def test_a_bag_in_a_folder_without_permission(tmp_path):
     locked = tmp_path / "locked"
     locked.mkdir(mode=0o500)
-    r = _run(
-        ["run", "--mode", "engine", "--config", PI, "--duration", 0.5, "--bag", locked / "bag"],
-        tmp_path / "tmp",
-    )
+    r = _run(_engine(0.5, "--bag", locked / "bag"), tmp_path / "tmp")
     _one_line(r, "the bag", "EACCES")

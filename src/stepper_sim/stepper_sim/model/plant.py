@@ -151,6 +151,64 @@ PLANT_PARAMS = (
         10.0,
         tunable=True,
     ),
+    ParamSpec(
+        "coulomb_friction_Nm",
+        0.0,
+        "T_C, Coulomb friction of bearings and seal [N m] (0: none; bench class 0.02, "
+        "about 1 % of stall)",
+        0.0,
+        10.0,
+        tunable=True,
+    ),
+    ParamSpec(
+        "stribeck_friction_Nm",
+        0.0,
+        "T_S, static friction above Coulomb at rest: breakaway at T_C + T_S [N m] (0: none)",
+        0.0,
+        10.0,
+        tunable=True,
+    ),
+    ParamSpec(
+        "stribeck_speed_rad_s",
+        0.05,
+        "omega_S, Stribeck speed: T_S exp(-(omega/omega_S)^2) [rad/s]",
+        1e-6,
+        100.0,
+        tunable=True,
+    ),
+    ParamSpec(
+        "stick_band_rad_s",
+        1e-3,
+        "|omega| below which the rotor sticks while the torque is below breakaway [rad/s] "
+        "(Karnopp's band)",
+        1e-9,
+        1.0,
+        tunable=True,
+    ),
+    ParamSpec(
+        "resistance_temp_coeff_1_K",
+        0.0,
+        "alpha of R(T) = R (1 + alpha dT) [1/K] (0: R constant; copper 0.00393)",
+        0.0,
+        0.1,
+        tunable=True,
+    ),
+    ParamSpec(
+        "thermal_resistance_K_W",
+        1.5,
+        "R_th, winding to ambient [K/W]: dT = R_th P_cu at steady state (NEMA 34 class)",
+        1e-3,
+        100.0,
+        tunable=True,
+    ),
+    ParamSpec(
+        "thermal_time_constant_s",
+        900.0,
+        "tau_th = R_th C_th of the winding temperature [s] (NEMA 34 class, 10-20 min)",
+        1e-3,
+        1e6,
+        tunable=True,
+    ),
     # single-link load: 21 cm bar with a brass ball at the end
     ParamSpec(
         "bar_mass_kg",
@@ -208,6 +266,21 @@ PLANT_PARAMS = (
         choices=("averaged", "switched"),
     ),
     ParamSpec(
+        "dead_time_s",
+        0.0,
+        "t_d, H-bridge dead-time per switching edge [s] (0: none; gate-driver datasheet "
+        "class 1-2 us)",
+        0.0,
+        2e-5,
+        tunable=True,
+    ),
+    ParamSpec(
+        "dead_time_compensation",
+        False,
+        "the drive adds 2 t_d / Ts sign(i) to each duty cycle, as real drives do",
+        tunable=True,
+    ),
+    ParamSpec(
         "computation_delay_samples",
         0,
         "0: voltages of step k applied over "
@@ -225,6 +298,25 @@ PLANT_PARAMS = (
         10**7,
     ),
     ParamSpec(
+        "encoder_eccentricity_rad",
+        0.0,
+        "once-per-revolution angle error e sin(theta + phase) of an eccentric disc [rad] "
+        "(0: none; 1000 ppr modular encoder class 1e-3, about 3 arc-min)",
+        0.0,
+        0.1,
+    ),
+    ParamSpec(
+        "encoder_eccentricity_phase_rad", 0.0, "phase of the eccentricity error [rad]", -10.0, 10.0
+    ),
+    ParamSpec(
+        "encoder_line_error_rad",
+        0.0,
+        "standard deviation of each line's position error, drawn once per plant from the "
+        "seed [rad] (0: none; class 2e-4, 3 % of a line pitch)",
+        0.0,
+        0.01,
+    ),
+    ParamSpec(
         "current_noise_std_A",
         0.005,
         "Hall sensor white noise, standard deviation [A] (0: ideal)",
@@ -238,6 +330,33 @@ PLANT_PARAMS = (
         -10.0,
         10.0,
         check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)",
+        tunable=True,
+    ),
+    ParamSpec(
+        "current_gain_error",
+        [0.0, 0.0],
+        "relative gain errors of the Hall channels a, b [-] (0: none; class +/-0.01)",
+        -0.5,
+        0.5,
+        check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)",
+        tunable=True,
+    ),
+    ParamSpec(
+        "current_offset_drift_A",
+        [0.0, 0.0],
+        "offset drift of the Hall channels a, b as they warm up, reached with the drift "
+        "time constant [A] (0: none; class +/-0.02)",
+        -10.0,
+        10.0,
+        check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)",
+        tunable=True,
+    ),
+    ParamSpec(
+        "current_offset_drift_time_s",
+        60.0,
+        "time constant of the offset drift [s]",
+        1e-3,
+        1e6,
         tunable=True,
     ),
     ParamSpec(
@@ -310,7 +429,31 @@ class PlantParams(NamedTuple):
     offset_b: float  # Hall offset of phase b [A]
     trip_current: float  # Phase current trip level [A]
     trip_speed: float  # Overspeed trip level [rad/s]
+    T_c: float  # Coulomb friction [N m]
+    T_s: float  # Static friction above Coulomb [N m]
+    T_brk: float  # Breakaway torque T_c + T_s [N m]
+    w_s: float  # Stribeck speed [rad/s]
+    w_band: float  # Stick band [rad/s]
+    alpha: float  # Temperature coefficient of R [1/K]
+    R_th: float  # Thermal resistance [K/W]
+    th_decay: float  # exp(-Ts / tau_th) [-]
+    dead: float  # Dead-time duty error 2 t_d / Ts [-]
+    dead_comp: bool  # The drive compensates the dead-time
+    ecc: float  # Encoder eccentricity error amplitude [rad]
+    ecc_phase: float  # Its phase [rad]
+    line_err: np.ndarray  # Each encoder line's position error [rad] (empty: none)
+    lines_per_rad: float  # Encoder lines per radian, ppr / (2 pi)
+    gain_a: float  # Relative gain error of Hall channel a [-]
+    gain_b: float  # Relative gain error of Hall channel b [-]
+    drift_a: float  # Offset drift of channel a [A]
+    drift_b: float  # Offset drift of channel b [A]
+    tau_drift: float  # Time constant of the offset drift [s]
     ts: float  # Sample time [s]
+
+
+AUX = slots("PlantAux", ["t_s", "dT_K", "stuck"])
+"""The slow states of :attr:`PlantState.aux`: time since the start [s], winding temperature
+rise [K], and 1.0 while the rotor sticks (static friction holds it), else 0.0."""
 
 
 class PlantState(NamedTuple):
@@ -322,6 +465,7 @@ class PlantState(NamedTuple):
     """Last interval's (bus current [A], bus voltage [V], saturated, current-limited)."""
     pending: np.ndarray  # The command held back by the computation delay (u_a, u_b) [V]
     work: np.ndarray  # Scratch: harmonics, RK4 slopes and stage state
+    aux: np.ndarray  # Slow states, slots AUX: time [s], temperature rise [K], stuck
 
 
 def load_inertia(v: dict) -> float:
@@ -358,8 +502,42 @@ def plant_params(v: dict, ts: float = SAMPLE_TIME_S) -> PlantParams:
         offset_b=v["current_offset_A"][1],
         trip_current=v["trip_current_A"],
         trip_speed=v["trip_speed_rad_s"],
+        T_c=v["coulomb_friction_Nm"],
+        T_s=v["stribeck_friction_Nm"],
+        T_brk=v["coulomb_friction_Nm"] + v["stribeck_friction_Nm"],
+        w_s=v["stribeck_speed_rad_s"],
+        w_band=v["stick_band_rad_s"],
+        alpha=v["resistance_temp_coeff_1_K"],
+        R_th=v["thermal_resistance_K_W"],
+        th_decay=math.exp(-ts / v["thermal_time_constant_s"]),
+        dead=2.0 * v["dead_time_s"] / ts,
+        dead_comp=bool(v["dead_time_compensation"]),
+        ecc=v["encoder_eccentricity_rad"],
+        ecc_phase=v["encoder_eccentricity_phase_rad"],
+        line_err=line_errors(v),
+        lines_per_rad=v["encoder_ppr"] / (2 * math.pi),
+        gain_a=v["current_gain_error"][0],
+        gain_b=v["current_gain_error"][1],
+        drift_a=v["current_offset_drift_A"][0],
+        drift_b=v["current_offset_drift_A"][1],
+        tau_drift=v["current_offset_drift_time_s"],
         ts=ts,
     )
+
+
+LINE_ERROR_STREAM = 7
+"""The stream of numpy's generator, seeded ``(seed, LINE_ERROR_STREAM)``, that draws the
+encoder's line errors: independent of the Hall noise's stream, the same for the same seed."""
+
+
+def line_errors(v: dict) -> np.ndarray:
+    """Each encoder line's position error [rad], ``encoder_ppr`` draws of a normal of
+    standard deviation ``encoder_line_error_rad`` (empty when it is 0), seeded."""
+    std = v["encoder_line_error_rad"]
+    if std == 0.0:
+        return np.zeros(0)
+    rng = np.random.default_rng((v["seed"], LINE_ERROR_STREAM))
+    return rng.standard_normal(v["encoder_ppr"]) * std
 
 
 def plant_at_start(values: dict | None = None, ts: float = SAMPLE_TIME_S):
@@ -381,52 +559,23 @@ def plant_state(p: PlantParams, v: dict) -> PlantState:
     """The state at t = 0 (``v``: the validated values with the initial conditions)."""
     h = _harmonics(p) + 1
     x = np.array([v["initial_theta_rad"], v["initial_omega_rad_s"], 0.0, 0.0])
+    stuck = 1.0 if p.T_brk > 0.0 and x[X.omega_rad_s] == 0.0 else 0.0
     return PlantState(
-        x, np.zeros(2), np.array([0.0, p.V_bus, 0.0, 0.0]), np.zeros(2), np.zeros(2 * h + 20)
+        x,
+        np.zeros(2),
+        np.array([0.0, p.V_bus, 0.0, 0.0]),
+        np.zeros(2),
+        np.zeros(2 * h + 20),
+        np.array([0.0, 0.0, stuck]),
     )
 
 
 @njit(cache=True)
-def derivative(p, x, u_a, u_b, cs, ss, out):
-    r"""dx/dt of model (1) into ``out``, for phase voltages applied at the terminals.
-
-    .. math::
-
-        \dot\theta = \omega, \quad
-        J \dot\omega = \eta_q i_q + \eta_d i_d - T_{cog} - m g l \sin\theta - D \omega,
-
-        L_0 \dot i_a = u_a - R i_a - e_a, \quad L_0 \dot i_b = u_b - R i_b - e_b   \qquad (1)
-
-    with (i_d, i_q) the Park transform of (i_a, i_b) at N_r theta and (e_a, e_b) the
-    inverse Park transform of (omega eta_d, omega eta_q).
-
-    Parameters
-    ----------
-    p : PlantParams
-        The record.
-    x : ndarray, shape (4,)
-        The state, slots :data:`X`: theta [rad], omega [rad/s], i_a, i_b [A].
-    u_a, u_b : float
-        Phase voltages [V].
-    cs, ss : ndarray, shape (n + 1,)
-        Scratch for cos(j N_r theta), sin(j N_r theta), j = 0..n.
-    out : ndarray, shape (4,)
-        Out: dx/dt, slots :data:`X` ([rad/s], [rad/s^2], [A/s], [A/s]).
-
-    Returns
-    -------
-    eta_q, eta_d : float
-        The torque functions of (1) at theta [N m/A].
-
-    Examples
-    --------
-    >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
-    >>> dx, h = np.zeros(4), np.zeros(len(p.eta) + len(p.cog) + 5)
-    >>> _ = derivative(p, s.x, 1.0, 0.0, h, h.copy(), dx)
-    >>> round(float(dx[X.i_a_A]) * p.L0, 12)  # at rest, no current: L0 di_a/dt = u_a
-    1.0
-    """
-    theta, omega, i_a, i_b = x[X.theta_rad], x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
+def _torques(p, x, cs, ss):
+    """(eta_q, eta_d, i_d, i_q, T_ext) at state ``x``: the torque functions of (1), the
+    Park currents and the torque on the rotor before friction, T_e - T_cog - T_L [N m];
+    ``cs``, ``ss`` get cos(j N_r theta), sin(j N_r theta)."""
+    theta, i_a, i_b = x[X.theta_rad], x[X.i_a_A], x[X.i_b_A]
     a = p.N_r * theta
     c1, s1 = math.cos(a), math.sin(a)
     cs[0], ss[0], cs[1], ss[1] = 1.0, 0.0, c1, s1
@@ -444,12 +593,90 @@ def derivative(p, x, u_a, u_b, cs, ss, out):
         t_cog += p.cog[j] * ss[j + 4]  # cogging, sin(j N_r theta), j >= 4
     i_d, i_q = park(c1, s1, i_a, i_b)
     torque = eta_q * i_q + eta_d * i_d
+    return eta_q, eta_d, i_d, i_q, torque - t_cog - p.mgl * math.sin(theta)
+
+
+@njit(cache=True)
+def friction(p, omega, t_ext, stuck):
+    r"""The friction torque [N m] on the rotor, Coulomb and Stribeck, at speed ``omega``
+    [rad/s] under the torque ``t_ext`` [N m] of everything else (viscous D omega apart).
+
+    .. math::
+
+        T_f = \mathrm{sign}(\omega) \left(T_C + T_S e^{-(\omega/\omega_S)^2}\right),
+        \quad \omega \ne 0; \qquad
+        T_f = \mathrm{clip}(T_{ext}, \pm (T_C + T_S)), \quad \omega = 0 \text{ or stuck}
+
+    At rest (or ``stuck``, see :data:`AUX`) it balances ``t_ext`` up to the breakaway
+    torque T_C + T_S, so that the rotor stays at rest below it (Karnopp's model): no
+    sign that flips from step to step, no chattering.
+
+    Examples
+    --------
+    >>> p, _ = plant_at_start({"coulomb_friction_Nm": 0.02, "stribeck_friction_Nm": 0.01})
+    >>> friction(p, 0.0, 0.025, 0.0), friction(p, 0.0, 0.5, 1.0), friction(p, -1.0, 0.0, 0.0)
+    (0.025, 0.03, -0.02)
+    """
+    if stuck != 0.0 or omega == 0.0:
+        return max(-p.T_brk, min(p.T_brk, t_ext))
+    return math.copysign(p.T_c + p.T_s * math.exp(-((omega / p.w_s) ** 2)), omega)
+
+
+@njit(cache=True)
+def derivative(p, x, u_a, u_b, cs, ss, out, r_ohm, stuck):
+    r"""dx/dt of model (1) into ``out``, for phase voltages applied at the terminals.
+
+    .. math::
+
+        \dot\theta = \omega, \quad
+        J \dot\omega = \eta_q i_q + \eta_d i_d - T_{cog} - m g l \sin\theta - T_f - D \omega,
+
+        L_0 \dot i_a = u_a - R i_a - e_a, \quad L_0 \dot i_b = u_b - R i_b - e_b   \qquad (1)
+
+    with (i_d, i_q) the Park transform of (i_a, i_b) at N_r theta, (e_a, e_b) the
+    inverse Park transform of (omega eta_d, omega eta_q) and T_f the Coulomb and Stribeck
+    friction (:func:`friction`, 0 when both are 0: model (1) as the paper writes it).
+
+    Parameters
+    ----------
+    p : PlantParams
+        The record.
+    x : ndarray, shape (4,)
+        The state, slots :data:`X`: theta [rad], omega [rad/s], i_a, i_b [A].
+    u_a, u_b : float
+        Phase voltages [V].
+    cs, ss : ndarray, shape (n + 1,)
+        Scratch for cos(j N_r theta), sin(j N_r theta), j = 0..n.
+    out : ndarray, shape (4,)
+        Out: dx/dt, slots :data:`X` ([rad/s], [rad/s^2], [A/s], [A/s]).
+    r_ohm : float
+        The phase resistance R at the winding's temperature [ohm].
+    stuck : float
+        1.0 while static friction holds the rotor (:data:`AUX`), else 0.0.
+
+    Returns
+    -------
+    eta_q, eta_d : float
+        The torque functions of (1) at theta [N m/A].
+
+    Examples
+    --------
+    >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
+    >>> dx, h = np.zeros(4), np.zeros(len(p.eta) + len(p.cog) + 5)
+    >>> _ = derivative(p, s.x, 1.0, 0.0, h, h.copy(), dx, p.R, 0.0)
+    >>> round(float(dx[X.i_a_A]) * p.L0, 12)  # at rest, no current: L0 di_a/dt = u_a
+    1.0
+    """
+    omega, i_a, i_b = x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
+    eta_q, eta_d, _, _, t_ext = _torques(p, x, cs, ss)
+    t_f = friction(p, omega, t_ext, stuck) if p.T_brk != 0.0 else 0.0
     out[X.theta_rad] = omega
-    out[X.omega_rad_s] = (torque - t_cog - p.mgl * math.sin(theta) - p.D * omega) / p.J  # (1)
+    out[X.omega_rad_s] = (t_ext - t_f - p.D * omega) / p.J  # (1)
+    c1, s1 = cs[1], ss[1]
     e_a, e_b = inv_park(c1, s1, omega * eta_d, omega * eta_q)  # back-EMF
     inv_l = 1.0 / p.L0
-    out[X.i_a_A] = (u_a - p.R * i_a - e_a) * inv_l  # (1)
-    out[X.i_b_A] = (u_b - p.R * i_b - e_b) * inv_l
+    out[X.i_a_A] = (u_a - r_ohm * i_a - e_a) * inv_l  # (1)
+    out[X.i_b_A] = (u_b - r_ohm * i_b - e_b) * inv_l
     return eta_q, eta_d
 
 
@@ -469,22 +696,37 @@ def _scratch(p, work):
 
 
 @njit(cache=True)
-def _rk4(p, x, u_a, u_b, h, n, work):
-    """``n`` classical RK4 steps of length ``h`` [s] of (1) at constant voltages, in place."""
+def _rk4(p, x, aux, u_a, u_b, h, n, work):
+    """``n`` classical RK4 steps of length ``h`` [s] of (1) at constant voltages, in place.
+
+    With static friction (T_C + T_S > 0) the rotor sticks after a step that ends within
+    the stick band or crosses omega = 0 while the torque on it is below breakaway (omega
+    is then set to 0), and breaks away after a step that ends above it (:data:`AUX`)."""
     cs, ss, k1, k2, k3, k4, xt = _scratch(p, work)
+    r = p.R * (1.0 + p.alpha * aux[AUX.dT_K])  # R(T) = R0 (1 + alpha dT)
     for _ in range(n):
-        derivative(p, x, u_a, u_b, cs, ss, k1)
+        stuck = aux[AUX.stuck]
+        w0 = x[X.omega_rad_s]
+        derivative(p, x, u_a, u_b, cs, ss, k1, r, stuck)
         for i in range(4):
             xt[i] = x[i] + 0.5 * h * k1[i]
-        derivative(p, xt, u_a, u_b, cs, ss, k2)
+        derivative(p, xt, u_a, u_b, cs, ss, k2, r, stuck)
         for i in range(4):
             xt[i] = x[i] + 0.5 * h * k2[i]
-        derivative(p, xt, u_a, u_b, cs, ss, k3)
+        derivative(p, xt, u_a, u_b, cs, ss, k3, r, stuck)
         for i in range(4):
             xt[i] = x[i] + h * k3[i]
-        derivative(p, xt, u_a, u_b, cs, ss, k4)
+        derivative(p, xt, u_a, u_b, cs, ss, k4, r, stuck)
         for i in range(4):
             x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        if p.T_brk != 0.0:  # stick or slip (Karnopp)
+            w1 = x[X.omega_rad_s]
+            t_ext = _torques(p, x, cs, ss)[4]
+            if abs(t_ext) > p.T_brk:
+                aux[AUX.stuck] = 0.0
+            elif stuck != 0.0 or w0 * w1 < 0.0 or abs(w1) < p.w_band:
+                aux[AUX.stuck] = 1.0
+                x[X.omega_rad_s] = 0.0
 
 
 @njit(cache=True)
@@ -520,9 +762,16 @@ def plant_measure(p, s, noise_a, noise_b):
     (True, 0.0, 0.0)
     """
     x = s.x
-    counts = math.floor(x[X.theta_rad] * p.counts_per_rad + 1e-9)
-    i_a = max(-p.sensor_range, min(p.sensor_range, x[X.i_a_A] + p.offset_a + noise_a))
-    i_b = max(-p.sensor_range, min(p.sensor_range, x[X.i_b_A] + p.offset_b + noise_b))
+    theta = x[X.theta_rad]
+    err = p.ecc * math.sin(theta + p.ecc_phase) if p.ecc != 0.0 else 0.0
+    if len(p.line_err):  # the error of the line the disc is at
+        err += p.line_err[int(math.floor(theta * p.lines_per_rad)) % len(p.line_err)]
+    counts = math.floor((theta + err) * p.counts_per_rad + 1e-9)
+    drift = 1.0 - math.exp(-s.aux[AUX.t_s] / p.tau_drift)  # the sensors warming up
+    i_a = (1.0 + p.gain_a) * x[X.i_a_A] + p.offset_a + p.drift_a * drift + noise_a
+    i_b = (1.0 + p.gain_b) * x[X.i_b_A] + p.offset_b + p.drift_b * drift + noise_b
+    i_a = max(-p.sensor_range, min(p.sensor_range, i_a))
+    i_b = max(-p.sensor_range, min(p.sensor_range, i_b))
     if p.adc_lsb != 0.0:
         i_a = np.rint(i_a / p.adc_lsb) * p.adc_lsb
         i_b = np.rint(i_b / p.adc_lsb) * p.adc_lsb
@@ -558,7 +807,7 @@ def plant_true_state(p, s, out):
     theta, omega, i_a, i_b = x[X.theta_rad], x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
     a = p.N_r * theta
     i_d, i_q = park(math.cos(a), math.sin(a), i_a, i_b)
-    eta_q, eta_d = derivative(p, x, 0.0, 0.0, cs, ss, k1)
+    eta_q, eta_d = derivative(p, x, 0.0, 0.0, cs, ss, k1, p.R, s.aux[AUX.stuck])
     out[TS.theta_rad], out[TS.omega_rad_s], out[TS.i_a_A], out[TS.i_b_A] = theta, omega, i_a, i_b
     out[TS.i_d_A], out[TS.i_q_A] = i_d, i_q
     out[TS.u_a_V], out[TS.u_b_V] = s.u[0], s.u[1]
@@ -594,7 +843,7 @@ def _switched_interval(p, s, d_a, d_b, v):
         u_a = math.copysign(v, d_a) if abs(mid - ts / 2) < abs(d_a) * ts / 2 else 0.0
         u_b = math.copysign(v, d_b) if abs(mid - ts / 2) < abs(d_b) * ts / 2 else 0.0
         n = max(1, math.ceil(p.substeps * (t1 - t0) / ts))
-        _rk4(p, s.x, u_a, u_b, (t1 - t0) / n, n, s.work)
+        _rk4(p, s.x, s.aux, u_a, u_b, (t1 - t0) / n, n, s.work)
 
 
 @njit(cache=True)
@@ -640,6 +889,8 @@ def plant_advance(p, s, u_a, u_b):
         lim = i_bus > p.I_supply
         if lim:
             v = v * p.I_supply / i_bus
+    if p.dead != 0.0:  # dead-time: each leg's edges lose t_d against the current's sign
+        d_a, d_b = _dead_time(p, d_a, i_a), _dead_time(p, d_b, i_b)
     s.u[0], s.u[1] = d_a * v, d_b * v
     s.bus[0], s.bus[1] = d_a * i_a + d_b * i_b, v
     s.bus[2] = 1.0 if sat else 0.0
@@ -647,7 +898,36 @@ def plant_advance(p, s, u_a, u_b):
     if p.switched:
         _switched_interval(p, s, d_a, d_b, v)
     else:
-        _rk4(p, s.x, s.u[0], s.u[1], p.ts / p.substeps, p.substeps, s.work)
+        _rk4(p, s.x, s.aux, s.u[0], s.u[1], p.ts / p.substeps, p.substeps, s.work)
+    r = p.R * (1.0 + p.alpha * s.aux[AUX.dT_K])
+    p_cu = r * (i_a * i_a + i_b * i_b)  # copper loss over the interval [W]
+    dT = s.aux[AUX.dT_K]
+    s.aux[AUX.dT_K] = dT * p.th_decay + p.R_th * p_cu * (
+        1.0 - p.th_decay
+    )  # C_th dT' = P - dT/R_th
+    s.aux[AUX.t_s] += p.ts
+
+
+@njit(cache=True)
+def _dead_time(p, d, i):
+    r"""The duty cycle the bridge applies for the commanded ``d`` with dead-time, against
+    the phase current ``i`` [A] at the start of the period.
+
+    .. math:: d_{applied} = d + c \, rac{2 t_d}{T_s} \mathrm{sign}(i) -
+              rac{2 t_d}{T_s} \mathrm{sign}(i), \qquad |d| < 1
+
+    In a full bridge each of the two legs loses t_d at one of its two edges a period, on
+    the side the current's freewheeling diode takes: the average error is
+    -2 t_d / Ts V_bus sign(i) (:data:`PlantParams.dead`). A leg that does not switch
+    (|d| = 1) has none. ``c`` = 1 with ``dead_time_compensation``: the drive adds the
+    error back to the command, clipped to [-1, 1].
+    """
+    if abs(d) >= 1.0 or i == 0.0:
+        return d
+    e = math.copysign(p.dead, i)
+    if p.dead_comp:
+        d = max(-1.0, min(1.0, d + e))
+    return max(-1.0, min(1.0, d - e))
 
 
 FAULTS = ("", "non-finite state", "overcurrent", "overspeed")

@@ -6,7 +6,11 @@ effect of learning in the current loops) for 36 s each, analyses every bag
 and writes ``report.md``: Tables II and III side by side with the paper,
 the per-trial convergence of every set, current-error RMS, and each
 qualitative finding of section VII with the numbers that confirm or
-contradict it.
+contradict it. Its section "What a bench adds" runs the paper's four sets again
+with each effect of ``config/motor_bench.yaml`` alone (dead-time, friction,
+encoder errors, Hall sensor errors, winding temperature) and all together, and
+says how much of the gap between this simulation and the paper's rig each one
+explains.
 """
 
 from __future__ import annotations
@@ -16,10 +20,22 @@ import math
 import time
 from pathlib import Path
 
+from stepper_interfaces import contract as c
+
+from ..config import load_param_file
 from ..specs import StudySpec
 from .jobs import make_job, run_jobs
 
-__all__ = ["PAPER", "SETS", "RIG", "findings", "targets", "compare"]
+__all__ = [
+    "PAPER",
+    "SETS",
+    "RIG",
+    "BENCH_EFFECTS",
+    "bench_overrides",
+    "findings",
+    "targets",
+    "compare",
+]
 
 CONFIG_DIR = Path("config")
 PAPER = {  # Tables II and III: RMS of e_theta over [32, 36] s [rad]
@@ -148,6 +164,75 @@ def findings(res: dict) -> list[str]:
     return out
 
 
+BENCH_EFFECTS = {
+    "dead-time": ("dead_time_s",),
+    "friction": ("coulomb_friction_Nm", "stribeck_friction_Nm"),
+    "encoder errors": ("encoder_eccentricity_rad", "encoder_line_error_rad"),
+    "Hall sensor errors": ("current_gain_error", "current_offset_drift_A"),
+    "winding temperature": ("resistance_temp_coeff_1_K",),
+}
+"""Each effect of a bench and the plant parameters that switch it on."""
+
+
+def bench_overrides(bench_file: Path) -> dict[str, dict]:
+    """Effect -> plant overrides (``motor_plant.NAME``) with ``bench_file``'s values: each
+    effect of :data:`BENCH_EFFECTS` alone, then ``"all together"``."""
+    bench = load_param_file(bench_file, (c.PLANT,))[c.PLANT]
+    out = {
+        effect: {f"{c.PLANT}.{n}": bench[n] for n in names}
+        for effect, names in BENCH_EFFECTS.items()
+    }
+    out["all together"] = {k: v for ov in list(out.values()) for k, v in ov.items()}
+    return out
+
+
+def _bench_name(set_name: str, effect: str) -> str:
+    return f"{set_name}@{effect.replace(' ', '_')}"
+
+
+def _bench_section(res: dict, effects) -> list[str]:
+    """For each bench effect: Tables II and III, the ratio to the paper, the share of the
+    gap to the paper it closes, and the per-trial convergence."""
+    lines = [
+        "",
+        "## What a bench adds",
+        "",
+        "The paper's four sets on the default plant with each effect of "
+        "`config/motor_bench.yaml` alone, at its datasheet-class value, then all together "
+        "(never tuned to the paper's figures). *Gap closed*: (RMS with the effect - RMS "
+        "without) / (paper - RMS without), the share of the difference to the paper's rig "
+        "this effect explains; negative: it moves away from the rig.",
+        "",
+        "| effect | set | RMS e_theta [rad] | / paper | / without | gap closed | per-trial rise |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for effect in effects:
+        for n, paper in PAPER.items():
+            r, base = res.get(_bench_name(n, effect)), res.get(n)
+            if r is None or base is None or "rms_e_theta_rad" not in r:
+                lines.append(f"| {effect} | {n} | {r.get('error', '--') if r else '--'} | | | | |")
+                continue
+            m, m0 = r["rms_e_theta_rad"], base["rms_e_theta_rad"]
+            gap = (m - m0) / (paper - m0) if paper != m0 else math.nan
+            rise = rising([t["rms_e_theta_rad"] for t in r["trials"]])
+            lines.append(
+                f"| {effect} | {n} | {m:.3e} | {m / paper:.2f} | {m / m0:.3f} | "
+                f"{gap:+.1%} | {rise:.1%} |"
+            )
+    lines += ["", "Per-trial RMS of e_theta [rad] with every effect together:", ""]
+    n_tr = max((len(res[n]["trials"]) for n in PAPER if n in res), default=0)
+    lines += [
+        "| set | " + " | ".join(f"trial {i + 1}" for i in range(n_tr)) + " |",
+        "|---|" + "---|" * n_tr,
+    ]
+    for n in PAPER:
+        r = res.get(_bench_name(n, "all together"))
+        if r and "trials" in r:
+            cells = " | ".join(_fmt(t["rms_e_theta_rad"]) for t in r["trials"])
+            lines.append(f"| {n} | {cells} |")
+    return lines
+
+
 def rising(trials: list[float]) -> float:
     """How far the per-trial RMS rises after its minimum, relative to it (0: never)."""
     k = min(range(len(trials)), key=lambda i: trials[i])
@@ -195,11 +280,18 @@ def targets(res: dict) -> list[tuple[str, str, bool]]:
 
 
 def compare(
-    study: StudySpec, sets=SETS, config_dir: Path = CONFIG_DIR, bags: bool = False, rig=True
+    study: StudySpec,
+    sets=SETS,
+    config_dir: Path = CONFIG_DIR,
+    bags: bool = False,
+    rig=True,
+    bench=True,
 ) -> dict:
     """Run ``sets`` for ``study.duration_s`` each (and, with ``rig``, the rig-like variant
-    of the paper's sets); Tables II and III, the findings and the targets in
-    ``study.out/report.md``, the figures in ``study.out/results.json``."""
+    of the paper's sets; with ``bench``, the paper's sets with each effect of
+    ``config_dir/motor_bench.yaml`` and all together); Tables II and III, the findings,
+    the targets and what a bench adds in ``study.out/report.md``, the figures in
+    ``study.out/results.json``."""
     out, mode, duration, echo = study.out, study.mode, study.duration_s, study.echo
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
@@ -207,6 +299,14 @@ def compare(
     variants = [(n, n, None) for n in sets]
     if rig:
         variants += [(f"{n}_rig", n, RIG) for n in RIG_SETS if n in sets]
+    bench_file = Path(config_dir) / "motor_bench.yaml"
+    effects = bench_overrides(bench_file) if bench and bench_file.exists() else {}
+    variants += [
+        (_bench_name(n, effect), n, ov)
+        for effect, ov in effects.items()
+        for n in PAPER
+        if n in sets
+    ]
     job_list = [
         make_job(name, study, config_dir / f"{n}.yaml", out / "bags" / name if bags else None, ov)
         for name, n, ov in variants
@@ -214,7 +314,7 @@ def compare(
     if bags:
         (out / "bags").mkdir(exist_ok=True)
     res = run_jobs(job_list, study, desc="stepper compare: ")
-    names = [name for name, _, _ in variants]
+    names = [name for name, _, _ in variants if "@" not in name]
     wall = time.monotonic() - t0
     tables = _tables(res)
     found, goals = findings(res), targets(res)
@@ -227,6 +327,7 @@ def compare(
         *tables,
         *_every_set(res, names),
         *_convergence(res, names, out),
+        *(_bench_section(res, effects) if effects else []),
         "",
         "## Section VII, finding by finding",
         "",
