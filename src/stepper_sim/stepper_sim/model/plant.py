@@ -85,6 +85,10 @@ G = 9.80665
 """Standard gravity [m/s^2]."""
 
 
+def _per_phase(v):
+    return None if len(v) == 2 else "needs 2 values (phase a, phase b)"
+
+
 def _ratios_check(v):
     return None if len(v) >= 4 and v[0] == 1.0 else "needs n >= 4 values, the first 1.0"
 
@@ -329,7 +333,7 @@ PLANT_PARAMS = (
         "Hall sensor offsets of phases a, b [A]",
         -10.0,
         10.0,
-        check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)",
+        check=_per_phase,
         tunable=True,
     ),
     ParamSpec(
@@ -338,7 +342,7 @@ PLANT_PARAMS = (
         "relative gain errors of the Hall channels a, b [-] (0: none; class +/-0.01)",
         -0.5,
         0.5,
-        check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)",
+        check=_per_phase,
         tunable=True,
     ),
     ParamSpec(
@@ -348,7 +352,7 @@ PLANT_PARAMS = (
         "time constant [A] (0: none; class +/-0.02)",
         -10.0,
         10.0,
-        check=lambda v: None if len(v) == 2 else "needs 2 values (phase a, phase b)",
+        check=_per_phase,
         tunable=True,
     ),
     ParamSpec(
