@@ -421,7 +421,16 @@ def _start_node(node: str, spec: RunSpec, run_file: Path, env: dict, mains: dict
 
 
 def _check_children(children: list[Child], watch: _Watch, bag) -> None:
-    """Raise the error of the first child that ended before its time."""
+    """Raise the error of the first child that ended before its time; a recorder that
+    could not write the bag first, since the others then fail for want of it (the plant's
+    reliable publisher fills up once the recorder stops reading)."""
+    if any(ch.proc.poll() not in (None, 0) for ch in children):
+        said = _last_error(children[0])
+        if said.startswith("error: cannot write"):
+            raise WriteError(
+                f"node {c.RECORDER} stopped at t = {watch.sim_t:.3f} s simulated: "
+                + said.removeprefix("error: ")
+            )
     for ch in children:
         rc = ch.proc.poll()
         if rc is None or (rc == 0 and ch.name == c.PLANT):  # the plant ends with the run
@@ -433,12 +442,6 @@ def _check_children(children: list[Child], watch: _Watch, bag) -> None:
                 f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}"
             )
         if ch.name == c.RECORDER:
-            said = _last_error(ch)
-            if said.startswith("error: "):  # the recorder's own line (a write that failed)
-                raise WriteError(
-                    f"node {c.RECORDER} stopped at t = {watch.sim_t:.3f} s simulated: "
-                    + said.removeprefix("error: ")
-                )
             raise RunError(
                 f"node {c.RECORDER} died (exit status {rc}) at t = {watch.sim_t:.3f} s "
                 f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
