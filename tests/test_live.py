@@ -71,7 +71,13 @@ def test_every_tunable_parameter_changes_its_block(node):
         if not spec.tunable:
             continue
         v = params[node][spec.name]
-        new = [x * 0.9 + (0.0 if x else 0.01) for x in v] if isinstance(v, list) else v * 0.9
+        small = 0.01 * (spec.hi if spec.hi is not None else 1.0)  # for a value that is 0
+        if isinstance(v, bool):
+            new = not v
+        elif isinstance(v, list):
+            new = [x * 0.9 + (0.0 if x else 0.01) for x in v]
+        else:
+            new = v * 0.9 if v else small
         if isinstance(v, list) and spec.name == "flux_harmonic_ratios":
             new[0] = 1.0  # L_m1 stays the unit
         values = changed_values(params, Change(1, node, ((spec.name, new),)))

@@ -21,7 +21,6 @@ from conftest import CONFIG, ROOT
 
 STEPPER = Path(sys.executable).parent / "stepper"
 PI = str(CONFIG / "pi_baseline.yaml")
-LEASES = "stepper-ros-domains"  # the domain leases' lock files: shared by every run, kept
 
 
 def _run(args, tmp: Path, fsize: int | None = None, stdout=subprocess.PIPE, timeout=300):
@@ -67,7 +66,7 @@ def _one_line(r, what: str, code: str) -> str:
 
 
 def _left_in(tmp: Path, kept=()) -> list[str]:
-    return sorted(p.name for p in tmp.iterdir() if p.name != LEASES and p not in kept)
+    return sorted(p.name for p in tmp.iterdir() if p not in kept)
 
 
 def _mount(where: Path, options: str) -> Path:

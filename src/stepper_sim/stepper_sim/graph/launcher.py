@@ -43,7 +43,9 @@ EXECUTABLES = {
     c.PLANT: ("motor_plant", "stepper_sim.nodes.motor_plant"),
     "bag_player": ("bag_player", "stepper_sim.nodes.bag_player"),
 }
-DOMAIN_LOCK_DIR = Path(tempfile.gettempdir()) / "stepper-ros-domains"
+DOMAIN_LOCK_DIR = Path("/tmp/stepper-ros-domains")
+"""The lock files of the leased ROS_DOMAIN_IDs: one folder for every run on this machine,
+whatever its TMPDIR, so that two runs never share a domain."""
 
 
 def node_command(node: str) -> list[str]:
