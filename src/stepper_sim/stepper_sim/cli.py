@@ -109,6 +109,9 @@ def main(argv=None) -> int:
     Exit status: :data:`EXIT_CODES`.
     """
     a = build_parser().parse_args(argv)
+    # Ctrl-C raises KeyboardInterrupt even where SIGINT came ignored (a job a shell without
+    # job control started with &, as CI runners do): the run's children stop, its bag closes
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     for s in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(s, _on_signal)
     try:
