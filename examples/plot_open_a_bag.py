@@ -24,18 +24,18 @@ from stepper_sim.graph.engine import run_engine
 ROOT = next(p for p in (Path.cwd(), *Path.cwd().parents) if (p / "config/motor.yaml").exists())
 CONFIG = ROOT / "config"
 
-bag = Path(tempfile.mkdtemp(prefix="gallery-")) / "pi_2s"
-run_engine(load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"), 2.0, bag=bag)
-
 t, theta = [], []
-with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-    for conn in reader.connections:
-        print(f"{conn.topic:28s} {conn.msgtype:40s} {conn.msgcount:6d} messages")
-    encoder = [x for x in reader.connections if x.topic == c.ENCODER.name]
-    for conn, stamp, raw in reader.messages(connections=encoder):
-        msg = reader.deserialize(raw, conn.msgtype)
-        t.append(stamp * 1e-9)
-        theta.append(msg.position[0])
+with tempfile.TemporaryDirectory(prefix="gallery-") as folder:  # removed afterwards
+    bag = Path(folder) / "pi_2s"
+    run_engine(load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"), 2.0, bag=bag)
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn in reader.connections:
+            print(f"{conn.topic:28s} {conn.msgtype:40s} {conn.msgcount:6d} messages")
+        encoder = [x for x in reader.connections if x.topic == c.ENCODER.name]
+        for conn, stamp, raw in reader.messages(connections=encoder):
+            msg = reader.deserialize(raw, conn.msgtype)
+            t.append(stamp * 1e-9)
+            theta.append(msg.position[0])
 
 fig, ax = plt.subplots(figsize=(7, 3.5), layout="constrained")
 ax.plot(t, theta, lw=0.8, color="tab:green")

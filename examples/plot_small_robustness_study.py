@@ -22,10 +22,10 @@ ROOT = next(p for p in (Path.cwd(), *Path.cwd().parents) if (p / "config/motor.y
 CONFIG = ROOT / "config"
 
 if __name__ == "__main__":  # the Dask workers import this file: the study runs once
-    out = Path(tempfile.mkdtemp(prefix="gallery-robustness-"))
-    study = StudySpec(out, CONFIG / "motor.yaml", 8.0, workers=1, echo=None)
     variants = Variants(CONFIG / "robustness/uniform_30.yaml", samples=8, seed=1)
-    doc = robustness(study, configs=[CONFIG / "pi_baseline.yaml"], variants=variants)
+    with tempfile.TemporaryDirectory(prefix="gallery-robustness-") as out:  # the report
+        study = StudySpec(Path(out), CONFIG / "motor.yaml", 8.0, workers=1, echo=None)
+        doc = robustness(study, configs=[CONFIG / "pi_baseline.yaml"], variants=variants)
     results = doc["results"]["pi_baseline"]
     nominal = results["nominal"]["rms_e_theta_rad"]
     names = list(results)
