@@ -34,8 +34,8 @@ longer ships it). pycc's wrapper holds the GIL, so the build
 subclasses its ``Flags`` to release it. When pycc goes away, or its build
 fails, the blocks run as numba's just-in-time functions from the same disk
 cache: the same machine code, the same numbers, and each process then imports
-numba and loads the cache (about 1.5 s more at start-up per process,
-docs/performance.md, import costs) -- a warning says so
+numba and its target context and loads the cache (about 0.6 s more at start-up
+per process, docs/performance.md, import costs) -- a warning says so
 (:func:`fallback`). The replacement path is numba's cache alone, or an
 extension built from the same functions by another ahead-of-time compiler.
 """
@@ -94,12 +94,15 @@ def package_roots() -> list[Path]:
     return roots
 
 
-def _version(dist: str) -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
+def _version_file(package: str, name: str) -> str:
+    """The text of ``package``'s version file ``name`` (found, not imported; "" if none):
+    cheaper at start-up than importlib.metadata, which every process would import."""
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        return ""
     try:
-        return version(dist)
-    except PackageNotFoundError:
+        return (Path(spec.submodule_search_locations[0]) / name).read_text()
+    except OSError:
         return ""
 
 
@@ -107,7 +110,8 @@ def source_digest(roots) -> str:
     """The digest of the sources under ``roots`` (every ``.py`` file, by its path within
     its root and its bytes), of the Python version and of numba's and numpy's versions."""
     digest = hashlib.sha256()
-    digest.update(f"{sys.version_info[:3]} {_version('numba')} {np.__version__}".encode())
+    numba_version = _version_file("numba", "_version.py")
+    digest.update(f"{sys.version_info[:3]} {numba_version} {np.__version__}".encode())
     for root in roots:
         root = Path(root)
         for f in sorted(root.rglob("*.py")) if root.is_dir() else ():
@@ -473,16 +477,6 @@ def aot_listing(module: str = AOT_MODULE) -> dict:
         return {}
 
 
-def _scipy_version() -> str:
-    spec = importlib.util.find_spec("scipy")  # found, not imported
-    if spec is None or not spec.submodule_search_locations:
-        return ""
-    try:
-        return (Path(spec.submodule_search_locations[0]) / "version.py").read_text()
-    except OSError:
-        return ""
-
-
 def stored(fn):
     """``fn(*scalars) -> ndarray`` kept on disk, in the compiled code's cache, by its
     arguments, its name, :data:`SOURCE_DIGEST` (so every function it calls in the packages)
@@ -496,7 +490,9 @@ def stored(fn):
         if any(not isinstance(a, (int, float)) for a in args):
             raise TypeError(f"{fn.__qualname__}: stored() takes scalar arguments only")
         key = repr((SOURCE_DIGEST, fn.__module__, fn.__qualname__, fn.__defaults__, args))
-        digest = hashlib.sha256((key + _scipy_version()).encode()).hexdigest()[:32]
+        digest = hashlib.sha256((key + _version_file("scipy", "version.py")).encode()).hexdigest()[
+            :32
+        ]
         path = _cache("records") / f"{digest}.npy"
         try:
             return np.load(path)

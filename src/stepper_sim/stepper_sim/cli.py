@@ -30,7 +30,7 @@ from .errors import (
     ParameterError,
     RunError,
     TripError,
-    write_error_line,
+    os_error_reason,
 )
 
 __all__ = ["EXIT_CODES", "build_parser", "main"]
@@ -122,8 +122,8 @@ def main(argv=None) -> int:
         return _fail(str(exc), TRIP_EXIT)
     except (RunError, BagError) as exc:
         return _fail(str(exc), 1)
-    except OSError as exc:  # an output not wrapped by errors.writing: still one line
-        return _fail(write_error_line("an output", exc.filename or "?", exc), 1)
+    except OSError as exc:  # a file not wrapped by errors.writing (a read, say): one line
+        return _fail(f"{exc.filename or 'a file'}: {os_error_reason(exc)}", 1)
     except KeyboardInterrupt as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         print(f"stepper: interrupted by {signal.Signals(signum).name}", file=sys.stderr)

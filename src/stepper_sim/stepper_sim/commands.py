@@ -521,29 +521,26 @@ def robustness_study(a) -> int:
     """``stepper robustness``: controller sets on perturbed plants; 1 if a case failed."""
     if a.variants is None and (a.samples is not None or a.seed is not None):
         raise UsageError("--samples and --seed need --variants (the default cases are fixed)")
-    if a.filter_map:
-        if a.variants is not None or a.boundary:
-            raise UsageError("--filter-map runs its own grid: no --variants, no --boundary")
-        from .studies.filtermap import filter_map
-
-        a.out = a.out or "out/filter_map"
-        with writing("the study's outputs", a.out):
-            filter_map(study_spec(a), configs=a.config)
-        return 0
-    if a.boundary:
-        if a.variants is not None:
-            raise UsageError("--boundary searches each parameter alone: no --variants")
-        from .studies.envelope import envelope
-
-        a.out = a.out or "out/envelope"
-        with writing("the study's outputs", a.out):
-            envelope(study_spec(a), configs=a.config)
-        return 0
-    a.out = a.out or "out/robustness"
-    from .studies.robustness import Variants, robustness
-
-    variants = Variants(a.variants, a.samples, a.seed) if a.variants else None
+    if a.filter_map and (a.variants is not None or a.boundary):
+        raise UsageError("--filter-map runs its own grid: no --variants, no --boundary")
+    if a.boundary and a.variants is not None:
+        raise UsageError("--boundary searches each parameter alone: no --variants")
+    kind = "filter_map" if a.filter_map else "envelope" if a.boundary else "robustness"
+    a.out = a.out or f"out/{kind}"
     with writing("the study's outputs", a.out):
+        if a.filter_map:
+            from .studies.filtermap import filter_map
+
+            filter_map(study_spec(a), configs=a.config)
+            return 0
+        if a.boundary:
+            from .studies.envelope import envelope
+
+            envelope(study_spec(a), configs=a.config)
+            return 0
+        from .studies.robustness import Variants, robustness
+
+        variants = Variants(a.variants, a.samples, a.seed) if a.variants else None
         doc = robustness(study_spec(a), configs=a.config, variants=variants)
     return 0 if doc["passed"] else 1
 

@@ -20,6 +20,7 @@ __all__ = [
     "TripError",
     "WriteError",
     "write_error_line",
+    "os_error_reason",
     "writing",
     "TRIP_EXIT",
     "BagError",
@@ -58,18 +59,20 @@ def _copy_errno(exc: OSError) -> int:
     return int(m.group(1)) if m else 0
 
 
+def os_error_reason(exc: OSError) -> str:
+    """``STRERROR (ERRNO)`` of ``exc``, e.g. ``No space left on device (ENOSPC)``."""
+    code = exc.errno or _copy_errno(exc)
+    name = _errno.errorcode.get(code, "") if code else ""
+    text = (os.strerror(code) if code else "") or exc.strerror or str(exc)
+    return (text or type(exc).__name__) + (f" ({name})" if name else "")
+
+
 def write_error_line(what: str, path, exc: OSError, hint: str = "") -> str:
     """``cannot write WHAT to PATH: STRERROR (ERRNO)[; HINT]``, the path being the one the
     operating system named, where it named one."""
-    code = exc.errno or _copy_errno(exc)
     where = exc.filename or path
-    name = _errno.errorcode.get(code, "") if code else ""
-    text = (os.strerror(code) if code else "") or exc.strerror or str(exc)
-    text = text or type(exc).__name__
-    return (
-        f"cannot write {what} to {where}: {text}"
-        + (f" ({name})" if name else "")
-        + (f"; {hint}" if hint else "")
+    return f"cannot write {what} to {where}: {os_error_reason(exc)}" + (
+        f"; {hint}" if hint else ""
     )
 
 
@@ -79,8 +82,6 @@ def writing(what: str, path, hint: str = ""):
     (:func:`write_error_line`)."""
     try:
         yield
-    except WriteError:
-        raise
     except OSError as exc:
         raise WriteError(write_error_line(what, path, exc, hint)) from None
 

@@ -29,11 +29,14 @@ from stepper_control.controllers import (
     position_step,
 )
 from stepper_control.jit import (
+    JIT_COST,
     aot_build,
     aot_built,
     aot_find,
     bind,
+    building,
     enabled,
+    fallback,
     njit,
     plain_warning,
     recording,
@@ -474,8 +477,6 @@ def main(argv=None) -> int:
     if not enabled:
         plain_warning()
         return 0
-    from stepper_control.jit import building
-
     try:
         with building():
             warm()
@@ -483,8 +484,6 @@ def main(argv=None) -> int:
     except Exception as exc:  # noqa: BLE001 - pycc raises what its toolchain raises
         text = " ".join(str(exc).split()) or type(exc).__name__
         if os.environ.get(AOT_OPTIONAL) == "1":
-            from stepper_control.jit import JIT_COST, fallback
-
             fallback(f"the ahead-of-time build failed ({text})", JIT_COST)
             return 0
         print(

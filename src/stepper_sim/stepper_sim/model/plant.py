@@ -771,9 +771,12 @@ def plant_measure(p, s, noise_a, noise_b):
     if len(p.line_err):  # the error of the line the disc is at
         err += p.line_err[int(math.floor(theta * p.lines_per_rad)) % len(p.line_err)]
     counts = math.floor((theta + err) * p.counts_per_rad + 1e-9)
-    drift = 1.0 - math.exp(-s.aux[AUX.t_s] / p.tau_drift)  # the sensors warming up
-    i_a = (1.0 + p.gain_a) * x[X.i_a_A] + p.offset_a + p.drift_a * drift + noise_a
-    i_b = (1.0 + p.gain_b) * x[X.i_b_A] + p.offset_b + p.drift_b * drift + noise_b
+    i_a = (1.0 + p.gain_a) * x[X.i_a_A] + p.offset_a
+    i_b = (1.0 + p.gain_b) * x[X.i_b_A] + p.offset_b
+    if p.drift_a != 0.0 or p.drift_b != 0.0:  # the sensors warming up
+        drift = 1.0 - math.exp(-s.aux[AUX.t_s] / p.tau_drift)
+        i_a, i_b = i_a + p.drift_a * drift, i_b + p.drift_b * drift
+    i_a, i_b = i_a + noise_a, i_b + noise_b
     i_a = max(-p.sensor_range, min(p.sensor_range, i_a))
     i_b = max(-p.sensor_range, min(p.sensor_range, i_b))
     if p.adc_lsb != 0.0:
@@ -806,12 +809,10 @@ def plant_true_state(p, s, out):
     >>> out[[TS.theta_rad, TS.torque_Nm, TS.bus_voltage_V]].tolist() == [np.pi, 0.0, 80.0]
     True
     """
-    cs, ss, k1, _, _, _, _ = _scratch(p, s.work)
+    cs, ss, _, _, _, _, _ = _scratch(p, s.work)
     x = s.x
     theta, omega, i_a, i_b = x[X.theta_rad], x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
-    a = p.N_r * theta
-    i_d, i_q = park(math.cos(a), math.sin(a), i_a, i_b)
-    eta_q, eta_d = derivative(p, x, 0.0, 0.0, cs, ss, k1, p.R, s.aux[AUX.stuck])
+    eta_q, eta_d, i_d, i_q, _ = _torques(p, x, cs, ss)
     out[TS.theta_rad], out[TS.omega_rad_s], out[TS.i_a_A], out[TS.i_b_A] = theta, omega, i_a, i_b
     out[TS.i_d_A], out[TS.i_q_A] = i_d, i_q
     out[TS.u_a_V], out[TS.u_b_V] = s.u[0], s.u[1]

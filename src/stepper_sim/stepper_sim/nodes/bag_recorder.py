@@ -145,9 +145,7 @@ class BagRecorderNode(Finishable, Node):
         hint = f"the partial bag is left for `stepper bag repair {path}`"
         self.error_text = write_error_line("the bag", path, exc, hint)
         self.on_error(self.error_text)
-        if self.live is not None:
-            self.live.stop()
-            self.live = None
+        self._stop_live()
         with contextlib.suppress(OSError):
             self.bag.close()
         self.bag.closed = True
@@ -215,10 +213,13 @@ class BagRecorderNode(Finishable, Node):
         payload, lengths = joined([e[2] for e in ready])
         return c.PARAMETER_EVENTS.name, np.array([e[0] for e in ready], np.int64), payload, lengths
 
-    def close(self):
+    def _stop_live(self):
         if self.live is not None:
             self.live.stop()
             self.live = None
+
+    def close(self):
+        self._stop_live()
         if not self.bag.closed:
             try:
                 self.drain(closing=True)

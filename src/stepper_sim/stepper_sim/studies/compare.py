@@ -219,17 +219,22 @@ def _bench_section(res: dict, effects) -> list[str]:
                 f"| {effect} | {n} | {m:.3e} | {m / paper:.2f} | {m / m0:.3f} | "
                 f"{gap:+.1%} | {rise:.1%} |"
             )
+    together = {n: res.get(_bench_name(n, "all together")) for n in PAPER}
     lines += ["", "Per-trial RMS of e_theta [rad] with every effect together:", ""]
-    n_tr = max((len(res[n]["trials"]) for n in PAPER if n in res), default=0)
-    lines += [
+    return lines + _trial_table({n: r for n, r in together.items() if r and "trials" in r})
+
+
+def _trial_table(rows: dict) -> list[str]:
+    """The markdown table of the per-trial RMS of e_theta of ``rows`` (label -> figures)."""
+    n_tr = max((len(r["trials"]) for r in rows.values()), default=0)
+    lines = [
         "| set | " + " | ".join(f"trial {i + 1}" for i in range(n_tr)) + " |",
         "|---|" + "---|" * n_tr,
     ]
-    for n in PAPER:
-        r = res.get(_bench_name(n, "all together"))
-        if r and "trials" in r:
-            cells = " | ".join(_fmt(t["rms_e_theta_rad"]) for t in r["trials"])
-            lines.append(f"| {n} | {cells} |")
+    for n, r in rows.items():
+        lines.append(
+            f"| {n} | " + " | ".join(_fmt(t["rms_e_theta_rad"]) for t in r["trials"]) + " |"
+        )
     return lines
 
 
@@ -417,21 +422,8 @@ def _every_set(res: dict, names) -> list[str]:
 def _convergence(res: dict, names, out: Path) -> list[str]:
     """The per-trial RMS of every set: ``convergence.png`` and its table."""
     plot = _convergence_plot(res, names, out / "convergence.png")
-    n_tr = max(len(r["trials"]) for r in res.values())
-    lines = [
-        "",
-        "## Per-trial convergence",
-        "",
-        f"![per-trial RMS]({plot.name})",
-        "",
-        "| set | " + " | ".join(f"trial {i + 1}" for i in range(n_tr)) + " |",
-        "|---|" + "---|" * n_tr,
-    ]
-    for n in names:
-        lines.append(
-            f"| {n} | " + " | ".join(_fmt(t["rms_e_theta_rad"]) for t in res[n]["trials"]) + " |"
-        )
-    return lines
+    head = ["", "## Per-trial convergence", "", f"![per-trial RMS]({plot.name})", ""]
+    return head + _trial_table({n: res[n] for n in names})
 
 
 COLOURS = dict(zip(SETS, ("C0", "C1", "C2", "C3", "C4", "0.35", "C5", "C6", "C8")))

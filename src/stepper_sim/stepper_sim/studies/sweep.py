@@ -47,10 +47,11 @@ FIGURES = ("rms_e_theta_rad", "rms_e_theta_true_rad", "rms_e_id_A", "rms_e_iq_A"
 """The figures of each point in the table and the CSV."""
 
 
-def _number(base: dict, key: str) -> bool:
+def _nominal(base: dict, key: str):
+    """The value of ``NODE.PARAM`` in the parameters ``base`` if it is a number, else None."""
     node, _, param = key.partition(".")
     v = base.get(node, {}).get(param)
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
+    return v if isinstance(v, (int, float)) and not isinstance(v, bool) else None
 
 
 def sweep(study: StudySpec, config, sets, bags=True) -> dict:
@@ -105,7 +106,7 @@ def sweep(study: StudySpec, config, sets, bags=True) -> dict:
         "rms_e_theta_rad",
         f"RMS e_theta (21){span} [rad]",
         xlabel="{} (its unit: the name's suffix)",
-        nominal={k: base[k.split(".")[0]][k.split(".", 1)[1]] for k in keys if _number(base, k)},
+        nominal={k: _nominal(base, k) for k in keys if _nominal(base, k) is not None},
     )
     if echo:
         echo("\n".join(lines + ["", verdict]))
