@@ -40,6 +40,8 @@ TIERS = {
     "test_package": "unit",
     "test_doc_commands": "unit",
     "test_bench_effects": "unit",
+    "test_ros_tools": "ros_tools",
+    "test_readme_figures": "loop",
 }
 """The tier of each test module (pytest.ini); a test marked itself keeps its own."""
 
@@ -47,7 +49,9 @@ TIERS = {
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(items):
     for item in items:
-        if not any(item.get_closest_marker(name) for name in ("unit", "loop", "graph")):
+        if not any(
+            item.get_closest_marker(name) for name in ("unit", "loop", "graph", "ros_tools")
+        ):
             item.add_marker(getattr(pytest.mark, TIERS[item.module.__name__]))
 
 

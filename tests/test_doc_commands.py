@@ -17,6 +17,7 @@ from stepper_interfaces import contract as c
 from stepper_sim.cli import build_parser
 from stepper_sim.config import NODE_SPECS
 from stepper_sim.graph.launcher import EXECUTABLES
+from stepper_sim.graph.ros_launch import ARGUMENTS
 from stepper_sim.nodes.bag_recorder import RECORDER_PARAMS
 
 from conftest import ROOT
@@ -62,7 +63,11 @@ def commands(path: Path) -> list[tuple[int, str]]:
         if first in {"stepper", "make", "ros2", "python", *NODES, *SKIPPED} and not (
             len(words) > 1 and words[1].endswith(":")  # program output ("stepper run: ...")
         ):
-            refused = "refused" in text.partition("#")[2]  # shown as refused on purpose
+            # shown as refused on purpose: its quoted answer (tests/test_ros_tools.py)
+            refused = text.partition("#")[2].strip().partition(":")[2].strip()
+            refused = (
+                refused.strip('"') if text.partition("#")[2].strip().startswith("refused") else ""
+            )
             out.append((start + 1, " ".join(shlex.quote(w) for w in words), refused))
     return out
 
@@ -150,12 +155,19 @@ def test_a_documented_command_is_current(path, line, cmd, refused):
             _check_ros_args(NODES[exe], words[4:])
         elif verb == "launch":
             assert words[2:4] == ["stepper_sim", "stepper_graph.launch.py"], words
-            declared = {"config", "motor", "bag", "duration", "live"}
-            assert {w.split(":=")[0] for w in words[4:]} <= declared
+            declared = {name for name, _, _ in ARGUMENTS}
+            assert {w.split(":=")[0] for w in words[4:] if not w.startswith("-")} <= declared
+            assert {w for w in words[4:] if w.startswith("-")} <= {"--show-args"}
         elif verb == "param":
             node, name = words[3].lstrip("/"), words[4]
             assert name in _specs(node), f"{node} declares no parameter {name!r}"
-            assert _specs(node)[name].tunable != refused, f"{node}.{name}: tunable?"
+            read_only = refused.startswith("Trying to set a read-only parameter")
+            assert _specs(node)[name].tunable != read_only, f"{node}.{name}: tunable?"
+            if refused and not read_only:  # a tunable one refused: by its type or range
+                spec = _specs(node)[name]
+                assert name in refused or "Wrong parameter type" in refused, refused
+                if "out of range" in refused:
+                    assert f"Min: {spec.lo}" in refused, (refused, spec.rule())
         elif verb in ("topic", "bag"):
             topic = next((w for w in words[2:] if w.startswith("/")), None)
             assert topic is None or topic in c.TOPIC_BY_NAME or topic.startswith("/bags")

@@ -232,6 +232,50 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def test_the_live_views_listener_has_every_callback_of_foxglove_sdk():
+    """foxglove-sdk calls each ``ServerListener`` method it knows; one missing is an
+    ``AttributeError`` in the log at every subscription (``on_subscribe``, ...)."""
+    import inspect
+
+    from foxglove.websocket import ServerListener
+
+    from stepper_sim.liveview import _Parameters
+
+    wanted = {n for n, _ in inspect.getmembers(ServerListener) if n.startswith("on_")}
+    assert {"on_subscribe", "on_parameters_subscribe"} <= wanted
+    for name in sorted(wanted):
+        ours = getattr(_Parameters, name, None)
+        assert callable(ours), f"_Parameters.{name} is missing"
+        want = list(inspect.signature(getattr(ServerListener, name)).parameters)
+        got = list(inspect.signature(ours).parameters)
+        assert got[: len(want)] == want, (name, got, want)
+
+
+class _Server:
+    def __init__(self):
+        self.pushed = []
+
+    def publish_parameter_values(self, params):
+        self.pushed.append([(p.name, p.get_value()) for p in params])
+
+
+def test_applied_changes_are_pushed_to_the_clients_that_follow_them():
+    from stepper_sim.liveview import _Parameters
+
+    listener = _Parameters.__new__(_Parameters)  # no node: the services are not called
+    listener.subscribed, listener.server = set(), _Server()
+    listener.on_parameters_subscribe(["/position_controller.k_theta", "/motor_plant.ball_mass_kg"])
+    listener.changed([(c.POSITION_CONTROLLER, (("k_theta", 20.0), ("k_v", -1.0)))])
+    listener.changed([(c.SPEED_FILTER, (("bandwidth_hz", 60.0),))])  # followed by none
+    listener.on_parameters_unsubscribe(["/position_controller.k_theta"])
+    listener.changed([(c.POSITION_CONTROLLER, (("k_theta", 21.0),))])
+    listener.changed([(c.PLANT, (("ball_mass_kg", 0.2),))])
+    assert listener.server.pushed == [
+        [("/position_controller.k_theta", 20.0)],
+        [("/motor_plant.ball_mass_kg", 0.2)],
+    ]
+
+
 @pytest.mark.graph
 def test_the_live_view_serves_the_graph_and_its_parameters_as_foxglove_does(tmp_path, procs):
     """A client over a real socket with the foxglove.sdk.v1 subprotocol: serverInfo,
@@ -249,7 +293,8 @@ def test_the_live_view_serves_the_graph_and_its_parameters_as_foxglove_does(tmp_
     port, bag = _free_port(), tmp_path / "live"
     run = procs(
         [STEPPER, "run", "--config", CONFIG / "adaptive_learning_n15.yaml", "--duration", "4"]
-        + ["--bag", bag, "--live", f"127.0.0.1:{port}", "--live-rate", "50"],
+        + ["--bag", bag, "--live", f"127.0.0.1:{port}", "--live-rate", "50"]
+        + ["--set-at", "2.0", "position_controller.k_omega=6.0"],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -271,6 +316,8 @@ def test_the_live_view_serves_the_graph_and_its_parameters_as_foxglove_does(tmp_
     async def client():
         ws = await connect()
         stalled = await connect()  # subscribes to everything, then never reads
+        follow = ["/position_controller.k_omega", "/position_controller.k_theta"]
+        await ws.send(json.dumps({"op": "subscribeParameterUpdates", "parameterNames": follow}))
         subs, sent_set = {}, False
         try:
             while True:
@@ -348,6 +395,12 @@ def test_the_live_view_serves_the_graph_and_its_parameters_as_foxglove_does(tmp_
     assert seen["times"][-1] <= 4_000_000_000  # simulated time, not the wall clock
     assert any("k_omega" in s and "-1.0" in s for s in seen["status"]), seen["status"]
     changes = bag_changes(bag)
-    assert [(ch.node, ch.values) for ch in changes] == [
-        (c.POSITION_CONTROLLER, (("k_theta", 15.0),))
+    assert sorted((ch.node, ch.values) for ch in changes) == [
+        (c.POSITION_CONTROLLER, (("k_omega", 6.0),)),
+        (c.POSITION_CONTROLLER, (("k_theta", 15.0),)),
     ]
+    # the change of --set-at, made by no client, is pushed to the client that follows it
+    pushed = [
+        (p["name"], p["value"]) for d in seen["params"] if "id" not in d for p in d["parameters"]
+    ]
+    assert ("/position_controller.k_omega", 6.0) in pushed, seen["params"]

@@ -2,25 +2,22 @@
 import, the launch file against the topic contract and the installed parameter files, and
 ``colcon build`` / ``colcon test`` of the workspace.
 
-``launch_ros`` is not on PyPI here: the launch file runs against a stub of the launch API
-that records what it builds (every action, its arguments), and the test resolves the
-parameter files it names against ``setup.py``'s installed files.
+The launch file under the real ``ros2 launch`` is tests/test_ros_tools.py's; here, what it
+computes before any node starts (:mod:`stepper_sim.graph.ros_launch`).
 """
 
 import ast
 import os
+import re
 import shutil
 import subprocess
 import sys
-import types
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-import yaml
 
 from stepper_interfaces import contract as c
-from stepper_sim.graph.launcher import EXECUTABLES
 
 from conftest import ROOT
 
@@ -49,7 +46,16 @@ ROSDEP = {  # import name -> its rosdep key, where one exists
     "zstandard": "python3-zstandard",
     "setproctitle": "python3-setproctitle",
 }
-ROS = {"rclpy", "std_msgs", "sensor_msgs", "rosgraph_msgs", "rcl_interfaces", "diagnostic_msgs"}
+ROS = {
+    "rclpy",
+    "std_msgs",
+    "sensor_msgs",
+    "rosgraph_msgs",
+    "rcl_interfaces",
+    "diagnostic_msgs",
+    "launch",
+    "launch_ros",
+}
 """Packages of the ROS distribution: package.xml names them; pip installs them as wheels."""
 
 
@@ -126,85 +132,68 @@ def test_the_installed_files_are_the_launch_file_and_every_parameter_file():
     assert installed == {p.resolve() for p in (ROOT / "config").rglob("*.yaml")}
 
 
-class _Recorded:
-    """A stub launch object: its class name and the arguments it was built with."""
+def test_a_relative_parameter_file_is_the_current_directorys_first_then_shares(tmp_path):
+    from stepper_sim.errors import ConfigError
+    from stepper_sim.graph.ros_launch import find_param_file
 
-    def __init__(self, *args, **kwargs):
-        self.args, self.kwargs = args, kwargs
-
-
-def _stub_launch_api(monkeypatch):
-    def module(name, **classes):
-        m = types.ModuleType(name)
-        for cls in classes:
-            setattr(m, cls, type(cls, (_Recorded,), {}))
-        monkeypatch.setitem(sys.modules, name, m)
-        return m
-
-    module("launch", LaunchDescription=1)
-    module("launch.actions", DeclareLaunchArgument=1, SetEnvironmentVariable=1)
-    module(
-        "launch.substitutions",
-        EnvironmentVariable=1,
-        LaunchConfiguration=1,
-        PathJoinSubstitution=1,
+    here, share = tmp_path / "here", tmp_path / "share"
+    for d in (here / "config", share / "config", share):
+        d.mkdir(parents=True, exist_ok=True)
+    (here / "config" / "a.yaml").write_text("x")
+    (share / "config" / "a.yaml").write_text("x")  # share/config/config/a.yaml's mistake
+    (share / "b.yaml").write_text("x")
+    (here / "b.yaml").write_text("x")
+    assert find_param_file("config", "config/a.yaml", share, here) == here / "config" / "a.yaml"
+    assert find_param_file("config", "b.yaml", share, here) == here / "b.yaml"
+    (here / "b.yaml").unlink()
+    assert find_param_file("config", "b.yaml", share, here) == share / "b.yaml"
+    absolute = share / "config" / "a.yaml"
+    assert find_param_file("motor", str(absolute), tmp_path / "no", here) == absolute
+    with pytest.raises(ConfigError) as e:
+        find_param_file("motor", "c.yaml", share, here)
+    assert str(e.value) == (
+        f"motor:=c.yaml: no such parameter file; tried {here / 'c.yaml'}, {share / 'c.yaml'}"
     )
-    module("launch_ros")
-    module("launch_ros.actions", Node=1)
-    module("launch_ros.substitutions", FindPackageShare=1)
 
 
-def _resolve(x, args: dict, share: dict):
-    """A stub substitution's value with the launch arguments' defaults."""
-    kind = type(x).__name__
-    if kind == "LaunchConfiguration":
-        return args[x.args[0]]
-    if kind == "FindPackageShare":
-        return share[x.args[0]]
-    if kind == "PathJoinSubstitution":
-        return str(Path(*(_resolve(p, args, share) for p in x.args[0])))
-    if isinstance(x, dict):
-        return {k: _resolve(v, args, share) for k, v in x.items()}
-    return x
+def test_the_launch_checks_its_arguments_and_gives_the_nodes_what_stepper_run_does(tmp_path):
+    import json
+
+    from stepper_sim.errors import ConfigError
+    from stepper_sim.graph.launcher import run_params
+    from stepper_sim.graph.ros_launch import ARGUMENTS, LAUNCH_ORDER, launch_spec
+
+    args = {name: default for name, default, _ in ARGUMENTS}
+    args["bag"] = str(tmp_path / "bag")
+    spec = launch_spec(dict(args, live="8765"), ROOT / "config", tmp_path)
+    assert spec.config == ROOT / "config" / "adaptive_learning_n15.yaml"
+    assert spec.duration_s == float(args["duration"]) and spec.live == "8765"
+    params = run_params(spec)
+    assert set(params) == set(LAUNCH_ORDER) and LAUNCH_ORDER[0] == c.RECORDER
+    assert params[c.PLANT]["require_recorder"] is True
+    info = json.loads(params[c.RECORDER]["run_info"])
+    assert info["stepper.controller_set"] == "adaptive_learning_n15"
+    assert json.loads(info["stepper.params"]) == spec.params
+    for bad, words in [
+        ({"duration": "soon"}, "duration:=soon: expected seconds"),
+        ({"duration": "-1"}, "must be in [0, 1e6] s"),
+        ({"live": "host:port"}, "live:='host:port': expected [HOST:]PORT"),
+        ({"bag": str(tmp_path)}, "exists already"),
+        ({"config": "nope.yaml"}, "config:=nope.yaml: no such parameter file"),
+    ]:
+        with pytest.raises(ConfigError, match=re.escape(words)):
+            launch_spec(dict(args, **bad), ROOT / "config", tmp_path)
 
 
-def test_the_launch_file_starts_the_contracts_nodes_with_the_installed_files(monkeypatch):
-    _stub_launch_api(monkeypatch)
-    import runpy
+def test_a_node_that_ends_the_run_is_named_with_its_reason():
+    from stepper_sim.graph.ros_launch import _exit_text
 
-    path = ROOT / "src" / "stepper_sim" / "launch" / "stepper_graph.launch.py"
-    ld = runpy.run_path(str(path))["generate_launch_description"]()
-    actions = ld.args[0]
-    declared = {
-        a.args[0]: a.kwargs["default_value"]
-        for a in actions
-        if type(a).__name__ == "DeclareLaunchArgument"
-    }
-    assert set(declared) == {"config", "motor", "bag", "duration", "live"}
-    env = [a for a in actions if type(a).__name__ == "SetEnvironmentVariable"]
-    assert [e.args[0] for e in env] == ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
-    assert env[0].args[1].kwargs == {"default_value": "LOCALHOST"}
-    nodes = [a.kwargs for a in actions if type(a).__name__ == "Node"]
-    assert [n["name"] for n in nodes] == [c.RECORDER, *c.CONTROL_NODES, c.PLANT]
-    scripts = {
-        pkg: {e.split(" = ")[0] for e in _setup_kwargs(pkg)["entry_points"]["console_scripts"]}
-        for pkg in ("stepper_control", "stepper_sim")
-    }
-    share = {"stepper_sim": str(ROOT)}  # share/stepper_sim/config/X is the repository's config/X
-    for n in nodes:
-        assert n["executable"] == EXECUTABLES[n["name"]][0]
-        assert EXECUTABLES[n["name"]][1].startswith(n["package"] + ".")
-        assert n["executable"] in scripts[n["package"]]
-        for p in n["parameters"]:
-            value = _resolve(p, declared, share)
-            if isinstance(value, dict):
-                continue
-            doc = yaml.safe_load(Path(value).read_text())  # the file exists, installed
-            assert "ros__parameters" in doc[n["name"]], (value, n["name"])
-    recorder, plant = nodes[0]["parameters"][0], nodes[-1]["parameters"][1]
-    assert set(recorder) == {"bag_path", "stop_after_s", "live"}
-    assert plant["duration_s"].args == ("duration",)
-    assert float(declared["duration"]) > 0
+    assert _exit_text(c.POSITION_CONTROLLER, -9) == (
+        "node position_controller was killed by SIGKILL: the run is stopped"
+    )
+    assert "drive tripped (exit status 3" in _exit_text(c.PLANT, 3)
+    assert _exit_text(c.RECORDER, 2).startswith("node bag_recorder failed (exit status 2")
+    assert "stopped before the run ended" in _exit_text(c.SPEED_FILTER, 0)
 
 
 COLCON = Path(sys.executable).parent / "colcon"

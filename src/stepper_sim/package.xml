@@ -16,6 +16,8 @@
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-setproctitle</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <!-- pip only (no rosdep key): rosbags, mcap, dask/distributed, foxglove-sdk; see setup.py -->
   <test_depend>python3-pytest</test_depend>
   <export>

@@ -174,6 +174,12 @@ def declare(node, specs) -> dict:
                 from rclpy.parameter import Parameter
 
                 overrides[s.name] = Parameter(s.name, Parameter.Type.DOUBLE, float(raw))
+            elif s.kind is str and isinstance(raw, int) and not isinstance(raw, bool):
+                # a YAML 8765 (``-p live:=8765``, a launch argument) for a string parameter:
+                # ROS types it as an integer; taken as the text "8765"
+                from rclpy.parameter import Parameter
+
+                overrides[s.name] = Parameter(s.name, Parameter.Type.STRING, str(raw))
             # validate first: our message names the value and the range
             s.validate(overrides[s.name].value, where)
         try:

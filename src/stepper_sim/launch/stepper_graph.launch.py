@@ -5,53 +5,36 @@
 
 Arguments (``ros2 launch stepper_sim stepper_graph.launch.py --show-args``):
 
-- ``config``: a controller set of ``share/stepper_sim/config/`` (one section per
-  controller node), or a path;
-- ``motor``: the plant's parameter file, ``share/stepper_sim/config/motor.yaml``;
+- ``config``: the controller set (one section per controller node): a path, relative to
+  the current directory, or a file of ``share/stepper_sim/config/``;
+- ``motor``: the plant's parameter file, found the same way (``motor.yaml``);
 - ``bag``: the folder of the MCAP bag to record (must not exist);
 - ``duration``: simulated time to run [s], after which the recorder closes the bag and
-  the plant stops (0: until stopped);
+  the launch ends (0: until stopped);
 - ``live``: ``[HOST:]PORT`` of a Foxglove live view of every topic (empty: none).
 
-Every process runs with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the
-environment sets it. The node names, executables and parameter sections are those of
-``stepper_interfaces.contract`` (``stepper_sim.graph.launcher.EXECUTABLES``); the same
-graph without ``ros2 launch`` is ``stepper run --mode processes``.
+The files, the bag and the address are checked before any node starts, and every node
+gets the parameters ``stepper run --mode processes`` gives it, so the bag is the same,
+its run info included. The launch ends with the run: exit 0 once the bag is closed, 1
+with the node named when a node dies or the drive trips
+(:mod:`stepper_sim.graph.ros_launch`). Every process runs with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` unless the environment sets it.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, SetEnvironmentVariable
-from launch.substitutions import EnvironmentVariable, LaunchConfiguration, PathJoinSubstitution
-from launch_ros.actions import Node
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
+from launch.substitutions import EnvironmentVariable
 from launch_ros.substitutions import FindPackageShare
 
-ARGUMENTS = (
-    ("config", "adaptive_learning_n15.yaml", "controller set: a file of share/stepper_sim/config"),
-    ("motor", "motor.yaml", "plant parameter file: a file of share/stepper_sim/config"),
-    ("bag", "bags/stepper_graph", "folder of the MCAP bag to record (must not exist)"),
-    ("duration", "36.0", "simulated time to run [s]; 0: until stopped"),
-    ("live", "", "[HOST:]PORT of a Foxglove live view of every topic; empty: none"),
-)
-"""Each launch argument: name, default, description."""
+from stepper_sim.graph.ros_launch import ARGUMENTS, graph_actions
 
 
 def generate_launch_description():
-    """The recorder first (the other nodes wait for its subscriptions), then the speed
-    filter, the position and current controllers, and the plant, which owns /clock."""
-    arg = LaunchConfiguration
-    share = PathJoinSubstitution([FindPackageShare("stepper_sim"), "config"])
-    config = PathJoinSubstitution([share, arg("config")])
-    motor = PathJoinSubstitution([share, arg("motor")])
-    duration = arg("duration")
+    """The arguments, the DDS range, then the graph (resolved once the arguments are)."""
 
-    def node(package, executable, parameters):
-        return Node(
-            package=package,
-            executable=executable,
-            name=executable,
-            parameters=parameters,
-            output="screen",
-        )
+    def graph(context):
+        share = FindPackageShare("stepper_sim").perform(context)
+        return graph_actions(context, f"{share}/config")
 
     return LaunchDescription(
         [DeclareLaunchArgument(n, default_value=d, description=t) for n, d, t in ARGUMENTS]
@@ -60,14 +43,6 @@ def generate_launch_description():
                 "ROS_AUTOMATIC_DISCOVERY_RANGE",
                 EnvironmentVariable("ROS_AUTOMATIC_DISCOVERY_RANGE", default_value="LOCALHOST"),
             ),
-            node(
-                "stepper_sim",
-                "bag_recorder",
-                [{"bag_path": arg("bag"), "stop_after_s": duration, "live": arg("live")}],
-            ),
-            node("stepper_control", "speed_filter", [config]),
-            node("stepper_control", "position_controller", [config]),
-            node("stepper_control", "current_controller", [config]),
-            node("stepper_sim", "motor_plant", [motor, {"duration_s": duration}]),
+            OpaqueFunction(function=graph),
         ]
     )

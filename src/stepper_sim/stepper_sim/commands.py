@@ -54,6 +54,14 @@ def _add_live_args(r):
     """The options of ``stepper run`` for a run that is tuned, attached to, watched and
     paced: parameter changes, live view, wall-clock pacing, domain."""
     r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NODE.PARAM=VALUE",
+        help="override one parameter of the files for this run (repeatable; VALUE is "
+        "YAML), checked as the files are, in every mode",
+    )
+    r.add_argument(
         "--set-at",
         nargs=2,
         action="append",
@@ -174,7 +182,7 @@ def run_spec(a) -> RunSpec:
             raise UsageError(f"--live {exc}") from None
     if not 0.01 <= a.live_rate <= 4000.0:
         raise UsageError(f"--live-rate {a.live_rate:g}: must be in [0.01, 4000] Hz")
-    from .config import set_at_changes
+    from .config import set_at_changes, set_overrides
 
     changes = set_at_changes(a.set_at)
     if a.changes_from:
@@ -184,6 +192,7 @@ def run_spec(a) -> RunSpec:
         a.motor,
         a.duration,
         a.mode,
+        overrides=set_overrides(a.set),
         changes=tuple(changes),
         compress=not a.no_compress,
         cpu_placement=a.cpu_placement,

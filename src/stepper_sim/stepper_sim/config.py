@@ -9,6 +9,7 @@ declarations, so a bad file is refused with the file, key and value named.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import yaml
@@ -36,6 +37,7 @@ __all__ = [
     "load_run",
     "with_overrides",
     "changed_values",
+    "set_overrides",
     "check_changes",
 ]
 
@@ -129,7 +131,7 @@ def with_overrides(params: dict[str, dict], overrides: dict) -> dict[str, dict]:
         out[node][param] = value
     for node in {k.partition(".")[0] for k in overrides or {}}:
         try:
-            out[node] = validate_section(node, out[node], f"override {node}.")
+            out[node] = validate_section(node, out[node], f"override of {node}: ")
         except ParameterError as exc:
             raise ConfigError(str(exc)) from None
     return out
@@ -168,6 +170,33 @@ def check_changes(params: dict[str, dict], changes) -> tuple:
     return tuple(out)
 
 
+def _assignment(item: str, where: str, form: str) -> tuple[str, str, object]:
+    """``NODE.PARAM=VALUE`` -> (node, param, VALUE read as YAML); :class:`ConfigError`
+    naming ``where`` and the expected ``form`` otherwise."""
+    key, eq, value = item.partition("=")
+    node, _, param = key.partition(".")
+    if not eq or not node or not param or not value.strip():
+        raise ConfigError(f"{where}: expected {form}")
+    try:
+        v = yaml.safe_load(value)
+    except yaml.YAMLError:
+        raise ConfigError(f"{where}: {value!r} is not YAML") from None
+    if isinstance(v, str) and re.fullmatch(r"[-+]?\d+(\.\d*)?[eE][-+]?\d+", v.strip()):
+        v = float(v)  # 1e12, which YAML 1.1 reads as text and ROS as a double
+    return node, param, v
+
+
+def set_overrides(items) -> dict:
+    """The overrides of ``--set NODE.PARAM=VALUE`` items, ``{"node.param": value}`` with
+    VALUE read as YAML (the last of one parameter wins); :class:`RunSpec` validates them
+    as it validates the files."""
+    out = {}
+    for item in items:
+        node, param, v = _assignment(item, f"--set {item}", "NODE.PARAM=VALUE")
+        out[f"{node}.{param}"] = v
+    return out
+
+
 def set_at_changes(items) -> list:
     """The changes of ``--set-at T NODE.PARAM=VALUE`` pairs ``(T, text)``: each at the first
     step with t >= T [s], VALUE read as YAML (:class:`~stepper_interfaces.live.Change`, in
@@ -181,16 +210,9 @@ def set_at_changes(items) -> list:
             t_s = float(t_text)
         except ValueError:
             raise ConfigError(f"{where}: {t_text!r} is not a time in seconds") from None
-        key, eq, value = item.partition("=")
-        node, _, param = key.partition(".")
-        if not eq or not node or not param or not value.strip():
-            raise ConfigError(f"{where}: expected T NODE.PARAM=VALUE")
+        node, param, v = _assignment(item, where, "T NODE.PARAM=VALUE")
         if not (0.0 <= t_s <= 1e6):
             raise ConfigError(f"{where}: the time must be in [0, 1e6] s")
-        try:
-            v = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise ConfigError(f"{where}: {value!r} is not YAML") from None
         step = -(-round(t_s * 1e9) // c.SAMPLE_TIME_NS)  # the first step with t_k >= T
         out.append(Change(step, node, ((param, v),)))
     return out

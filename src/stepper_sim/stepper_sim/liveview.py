@@ -120,18 +120,27 @@ class LiveView:
             self.time_ns = int(stamps[-1])
             self.server.broadcast_time(self.time_ns)
 
+    def changed(self, changes):
+        """Push applied parameter changes to the clients subscribed to them
+        (:meth:`_Parameters.changed`)."""
+        self.parameters.changed(changes)
+
     def stop(self):
         self.server.stop()
 
 
 class _Parameters:
-    """foxglove-sdk's server listener: the loop nodes' parameters through their services."""
+    """foxglove-sdk's server listener (every method of ``foxglove.websocket.ServerListener``):
+    the loop nodes' parameters through their services, and the parameters and channels
+    its clients subscribe to."""
 
     def __init__(self, node):
         from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 
         self.server = None
         self.node = node
+        self.subscribed: set[str] = set()  # parameter names some client follows
+        self.channels: dict[int, int] = {}  # channel id -> clients subscribed to it
         self.clients = {
             n: (
                 node.create_client(ListParameters, f"/{n}/list_parameters"),
@@ -154,7 +163,6 @@ class _Parameters:
         return fut.result()
 
     def _values(self, node: str, names=None) -> list:
-        import foxglove
         from rcl_interfaces.srv import GetParameters, ListParameters
         from rclpy.parameter import parameter_value_to_python
 
@@ -163,18 +171,58 @@ class _Parameters:
             listed = self._call(lister, ListParameters.Request())
             names = list(listed.result.names) if listed else []
         got = self._call(getter, GetParameters.Request(names=names)) if names else None
-        out = []
-        for name, v in zip(names, got.values if got else []):
-            value = parameter_value_to_python(v)
-            if not isinstance(value, (bool, int, float, str)):
-                value = list(value)
-            kind = None
-            if isinstance(value, float):
-                kind = foxglove.ParameterType.Float64
-            elif isinstance(value, list) and value and isinstance(value[0], float):
-                kind = foxglove.ParameterType.Float64Array
-            out.append(foxglove.Parameter(f"/{node}.{name}", value=value, type=kind))
-        return out
+        return [
+            _parameter(f"/{node}.{name}", parameter_value_to_python(v))
+            for name, v in zip(names, got.values if got else [])
+        ]
+
+    def changed(self, changes):
+        """Tell the clients that follow them of applied changes, ``[(node, ((name, value),
+        ...)), ...]``: made by ``ros2 param set``, ``--set-at`` or this view alike."""
+        out = [
+            _parameter(full, value)
+            for node, values in changes
+            for name, value in values
+            if (full := f"/{node}.{name}") in self.subscribed
+        ]
+        if out and self.server is not None:
+            self.server.publish_parameter_values(out)
+
+    def on_parameters_subscribe(self, param_names):
+        self.subscribed |= set(param_names)
+
+    def on_parameters_unsubscribe(self, param_names):
+        self.subscribed -= set(param_names)
+
+    def on_subscribe(self, client, channel):
+        self.channels[channel.id] = self.channels.get(channel.id, 0) + 1
+
+    def on_unsubscribe(self, client, channel):
+        left = self.channels.get(channel.id, 0) - 1
+        if left > 0:
+            self.channels[channel.id] = left
+        else:
+            self.channels.pop(channel.id, None)
+
+    # The capabilities the server does not advertise (clients publishing, the connection
+    # graph, playback control): nothing to do, as foxglove-sdk's own defaults do.
+    def on_client_advertise(self, client, channel):
+        return None
+
+    def on_client_unadvertise(self, client, client_channel_id):
+        return None
+
+    def on_message_data(self, client, client_channel_id, data):
+        return None
+
+    def on_connection_graph_subscribe(self):
+        return None
+
+    def on_connection_graph_unsubscribe(self):
+        return None
+
+    def on_playback_control_request(self, playback_control_request):
+        return None
 
     @staticmethod
     def _split(full: str):
@@ -221,6 +269,21 @@ class _Parameters:
                 )
             out += self._values(node, [n for n, _ in pairs])
         return out
+
+
+def _parameter(full: str, value):
+    """A foxglove ``Parameter`` of a ROS parameter's value (a float or a float array typed
+    as such, so that a whole number is not taken for an integer)."""
+    import foxglove
+
+    if not isinstance(value, (bool, int, float, str)):
+        value = list(value)
+    kind = None
+    if isinstance(value, float):
+        kind = foxglove.ParameterType.Float64
+    elif isinstance(value, list) and value and isinstance(value[0], float):
+        kind = foxglove.ParameterType.Float64Array
+    return foxglove.Parameter(full, value=value, type=kind)
 
 
 def _floats(current: dict, node: str, name: str) -> bool:

@@ -254,20 +254,24 @@ def stop_all(children, grace_s: float = 5.0):
             ch.proc.wait()
 
 
-def run_params(spec: RunSpec, info_file) -> dict:
+def run_params(spec: RunSpec, work: Path | None = None) -> dict:
     """The parameters a run adds to the parameter files, by node: the run's own (duration,
-    timeouts, the recorder's bag) and the spec's overrides."""
+    timeouts, the recorder's bag and the run's description) and the spec's overrides.
+    ``work``: the run's scratch folder, where a paced run's plant writes its figures
+    (:data:`TIMING_FILE`)."""
     out = {n: {} for n in c.GRAPH_NODES}
     out[c.PLANT]["duration_s"] = spec.duration_s
     out[c.PLANT]["input_timeout_s"] = float(spec.input_timeout_s)
+    out[c.PLANT]["require_recorder"] = True  # the graph stops if its recorder dies
     if spec.realtime > 0:
         out[c.PLANT]["realtime_factor"] = float(spec.realtime)
-        out[c.PLANT]["timing_file"] = str(Path(info_file).with_name(TIMING_FILE))
+        if work is not None:
+            out[c.PLANT]["timing_file"] = str(Path(work) / TIMING_FILE)
     out[c.RECORDER] = {
         "bag_path": str(spec.bag),
         "stop_after_s": spec.duration_s,
         "compress": bool(spec.compress),
-        "run_info_file": str(info_file),
+        "run_info": json.dumps(spec.run_info()),
         "live": spec.live,
         "live_rate_hz": float(spec.live_rate_hz),
     }
@@ -306,9 +310,10 @@ def paced_figures(spec: RunSpec, work: Path) -> dict | None:
     return figures
 
 
-def write_run_params(path: Path, spec: RunSpec, info_file) -> Path:
-    """A ROS 2 parameter file with :func:`run_params` (one section per node)."""
-    doc = {n: {"ros__parameters": v} for n, v in run_params(spec, info_file).items()}
+def write_run_params(path: Path, spec: RunSpec) -> Path:
+    """A ROS 2 parameter file with :func:`run_params` (one section per node), in the run's
+    scratch folder ``path.parent``."""
+    doc = {n: {"ros__parameters": v} for n, v in run_params(spec, path.parent).items()}
     path.write_text(yaml.safe_dump(doc))
     return path
 
@@ -323,9 +328,7 @@ def run_workspace(spec: RunSpec):
     keep = False
     try:
         with writing("the run's parameter file", work):
-            info_file = work / "run_info.json"
-            info_file.write_text(json.dumps(spec.run_info()))
-            run_file = write_run_params(work / "run.yaml", spec, info_file)
+            run_file = write_run_params(work / "run.yaml", spec)
         yield lease.domain_id, run_file
     except LogsKept:
         keep = True

@@ -38,6 +38,16 @@ def _address_check(v):
     return None
 
 
+def _run_info_check(v):
+    if not v:
+        return None
+    try:
+        doc = json.loads(v)
+    except ValueError as exc:
+        return f"not JSON: {exc}"
+    return None if isinstance(doc, dict) else "must be a JSON object"
+
+
 RECORDER_PARAMS = (
     ParamSpec(
         "bag_path",
@@ -55,10 +65,12 @@ RECORDER_PARAMS = (
     ),
     ParamSpec("compress", True, "zstd chunk compression of the MCAP file"),
     ParamSpec(
-        "run_info_file",
+        "run_info",
         "",
-        "JSON file of strings stored in the bag's metadata "
-        "(custom_data): parameter files and command of the run",
+        "JSON object of strings stored in the bag's metadata (custom_data): the command, "
+        "the controller set, the parameter files and every node's parameters "
+        "(stepper_sim.specs.RunSpec.run_info); empty: none",
+        check=_run_info_check,
     ),
     ParamSpec("topics", [""], "topics to record (empty: every topic of the graph)"),
     ParamSpec("progress_interval_s", 0.5, "simulated time between progress lines [s]", 1e-3, 1e6),
@@ -79,10 +91,10 @@ RECORDER_PARAMS = (
 )
 
 
-def applied_events(raws) -> list[tuple[int, str, bytes]]:
+def applied_events(raws) -> list[tuple[int, str, bytes, tuple]]:
     """Of the ``/parameter_events`` messages that came, the changes the graph's nodes
     applied (not their start-up declarations, nor another node's events): (stamp [ns],
-    node, CDR bytes) each."""
+    node, CDR bytes, the (name, value) pairs) each."""
     from rcl_interfaces.msg import ParameterEvent
     from rclpy.serialization import deserialize_message
 
@@ -90,7 +102,7 @@ def applied_events(raws) -> list[tuple[int, str, bytes]]:
     for raw in raws:
         ch = applied_change(deserialize_message(raw, ParameterEvent), c.GRAPH_NODES)
         if ch is not None:
-            out.append((ch.t_ns, ch.node, raw))
+            out.append((ch.t_ns, ch.node, raw, ch.values))
     return out
 
 
@@ -100,10 +112,7 @@ class BagRecorderNode(Finishable, Node):
     def __init__(self):
         super().__init__(c.RECORDER)
         p = declare(self, RECORDER_PARAMS)
-        info = {}
-        if p["run_info_file"]:
-            with open(p["run_info_file"]) as f:
-                info = {str(k): str(v) for k, v in json.load(f).items()}
+        info = {str(k): str(v) for k, v in json.loads(p["run_info"] or "{}").items()}
         names = p["topics"]
         unknown = sorted(set(names) - set(c.TOPIC_BY_NAME))
         if unknown:
@@ -166,8 +175,11 @@ class BagRecorderNode(Finishable, Node):
         for topic in self.topics:
             box = self.inbox[topic.name]
             if topic is c.PARAMETER_EVENTS:  # held until every node has passed its step
-                self.held += applied_events(box)
+                applied = applied_events(box)
                 box.clear()
+                self.held += applied
+                if self.live is not None and applied:  # its subscribed clients are told
+                    self.live.changed([(e[1], e[3]) for e in applied])
                 events = self._ready_events(closing)
                 if events:
                     batches.append(events)

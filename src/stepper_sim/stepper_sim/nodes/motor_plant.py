@@ -50,6 +50,13 @@ RUN_PARAMS = (
         3600.0,
     ),
     ParamSpec(
+        "require_recorder",
+        False,
+        "the run records a bag: wait for the bag recorder at start-up (up to "
+        "startup_timeout_s, never starting without it), and stop the run with an error if "
+        "it leaves the graph",
+    ),
+    ParamSpec(
         "realtime_factor",
         0.0,
         "pace the run to the wall clock: step k starts no earlier than t0 + k Ts / factor "
@@ -65,6 +72,10 @@ RUN_PARAMS = (
 ) + startup_param_specs()
 
 
+RECORDER_LOOK_S = 1.0
+"""Wall time between two looks for the bag recorder of a run that needs one [s]."""
+
+
 class MotorPlantNode(Finishable, Node):
     """The plant node: owns /clock, publishes the measurements, applies the voltages."""
 
@@ -78,6 +89,9 @@ class MotorPlantNode(Finishable, Node):
         self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_consumers"])
         self.gate = StartupGate(self, self.pubs, p["startup_timeout_s"])
         self.recorder_grace = p["recorder_grace_s"]
+        self.require_recorder = p["require_recorder"]
+        self.next_look = 0.0  # when a run that needs the recorder looks for it next
+        self.recorder_missing = 0  # looks in a row that did not find it
         # whether the consumers were ready before any recorder came, and when one came
         self.checked, self.recorder_late = False, None
         self.outputs = tuple(raw_publish(self.pubs[t.name][0]) for t in c.PLANT_PUBLISH_ORDER)
@@ -104,7 +118,9 @@ class MotorPlantNode(Finishable, Node):
         if self.waiting_since is None:  # start-up: step 0 once the graph is there
             present = recorder_present(self)  # one look, for the check and the grace
             reasons, extra = self.gate.pending(present), ""
-            if not present and now - self.started < self.recorder_grace:
+            if not present and self.require_recorder:
+                reasons.append(f"no {c.RECORDER} in the graph yet (require_recorder)")
+            elif not present and now - self.started < self.recorder_grace:
                 extra = (
                     f"; no {c.RECORDER} in the graph: starting without one in "
                     f"{self.recorder_grace - (now - self.started):.1f} s"
@@ -125,7 +141,19 @@ class MotorPlantNode(Finishable, Node):
                 self.gate.log(reasons or ["consumers ready"], extra)
             except TimeoutError as exc:
                 self.fail(str(exc))
-        elif self.input_timeout:
+            return
+        if self.require_recorder and now >= self.next_look:
+            self.next_look = now + RECORDER_LOOK_S
+            # missing at two looks in a row: at the end of a run the recorder may close
+            # its bag and leave just before the plant takes its last step's voltages
+            self.recorder_missing = 0 if recorder_present(self) else self.recorder_missing + 1
+            if self.recorder_missing >= 2:
+                self.fail(
+                    f"{c.RECORDER} left the graph at t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s: "
+                    "stopping the run, whose bag is no longer recorded"
+                )
+                return
+        if self.input_timeout:
             # step 0's voltages come after every controller's first messages, which wait
             # for their own subscribers: that wait has the start-up timeout
             limit = self.input_timeout if self.plant.k else self.gate.timeout
