@@ -188,3 +188,38 @@ def test_controllers_on_a_recorded_bag_reproduce_it_or_show_another_set(tmp_path
     for topic in OUTPUTS:
         assert [t for t, _ in other[topic]] == [t for t, _ in recorded[topic]]  # none lost
     assert other[c.POSITION_OUTPUT.name] != recorded[c.POSITION_OUTPUT.name]
+
+
+def test_a_plant_that_needs_its_recorder_stops_when_the_recorder_dies(tmp_path, graph):
+    """``require_recorder:=true`` (what ``stepper run`` and the launch file set): the plant
+    waits for the recorder, and once the recorder is killed mid-run it stops the run with
+    an error naming it, instead of running on with no bag."""
+    start, started = graph
+    cmds = readme_commands(tmp_path / "by_hand")
+    cmds["motor_plant"] = [
+        *(w.replace("duration_s:=1.0", "duration_s:=600.0") for w in cmds["motor_plant"]),
+        "-p",
+        "require_recorder:=true",
+    ]
+    cmds["bag_recorder"] = [w.replace(":=1.0", ":=600.0") for w in cmds["bag_recorder"]]
+    for name in ("motor_plant", *c.CONTROL_NODES):
+        start(name, cmds[name])
+    time.sleep(8.0)  # longer than the plant's recorder_grace_s: it still waits
+    log = (tmp_path / "motor_plant.log").read_text()
+    assert started["motor_plant"].poll() is None and "step 0" not in log, log
+    assert "no bag_recorder in the graph yet (require_recorder)" in log, log
+    start("bag_recorder", cmds["bag_recorder"])
+    end = time.monotonic() + 90
+    while "step 0, with bag_recorder" not in (tmp_path / "motor_plant.log").read_text():
+        assert time.monotonic() < end and started["motor_plant"].poll() is None
+        time.sleep(0.2)
+    time.sleep(2.0)
+    started["bag_recorder"].kill()
+    assert wait_exit(started["motor_plant"], 30) == 1
+    log = (tmp_path / "motor_plant.log").read_text()
+    # DDS drops a killed participant only at its lease's end: the plant's reliable writers
+    # fill first, and it stops then, in one line naming the topic
+    said = re.search(r"bag_recorder left the graph at t = [\d.]+ s: stopping the run", log) or (
+        re.search(r"stopping the run at t = [\d.]+ s: cannot publish on /\S+: .*bag_recorder", log)
+    )
+    assert said and "Traceback" not in log, log

@@ -207,6 +207,11 @@ def test_a_gain_set_on_a_running_graph_is_applied_recorded_and_replayed(tmp_path
         (["--set-at", "1", "position_controller.n_fourier=5"], "n_fourier = 5: structural"),
         (["--set-at", "1", "position_controller.k_theta=-1"], "k_theta = -1.0: must be in"),
         (["--set-at", "x", "position_controller.k_theta=1"], "'x' is not a time"),
+        (["--set", "position_controller.k_thet=1"], "unknown parameter 'k_thet' = 1"),
+        (["--set", "position_controller.k_theta=fast"], "k_theta = 'fast': expected float"),
+        (["--set", "position_controller.k_theta=1e7"], "k_theta = 10000000.0: must be in"),
+        (["--set", "plant.k_theta=1"], "override 'plant.k_theta': expected NODE.PARAM"),
+        (["--set", "motor_plant.ball_mass_kg"], "expected NODE.PARAM=VALUE"),
     ],
 )
 def test_bad_live_options_are_refused_before_anything_starts(args, words, capsys, tmp_path):
@@ -222,6 +227,20 @@ def test_bad_live_options_are_refused_before_anything_starts(args, words, capsys
     assert status == 2
     assert words in capsys.readouterr().err
     assert not (tmp_path / "b").exists()
+
+
+def test_a_one_off_override_is_the_value_run_and_recorded(tmp_path):
+    from stepper_sim.bags.reader import run_info
+    from stepper_sim.cli import main
+
+    cfg, bag = str(CONFIG / "adaptive_learning_n15.yaml"), tmp_path / "b"
+    args = ["run", "--config", cfg, "--duration", "0.5", "--mode", "engine", "--bag", str(bag)]
+    over = ["--set", "position_controller.k_theta=20", "--set", "speed_filter.bandwidth_hz=40"]
+    assert main(args + over) == 0
+    params = run_info(bag)["params"]
+    assert params[c.POSITION_CONTROLLER]["k_theta"] == 20.0
+    assert params[c.SPEED_FILTER]["bandwidth_hz"] == 40.0
+    assert params[c.CURRENT_CONTROLLER]["k_iq"] == 9.0  # the file's, untouched
 
 
 def _free_port() -> int:

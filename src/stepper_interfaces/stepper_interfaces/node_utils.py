@@ -74,10 +74,39 @@ STOP = threading.Event()
 """Set when the process got SIGINT or SIGTERM; long loops inside a callback check it."""
 
 
-def raw_publish(publisher):
+class PublishError(RuntimeError):
+    """A message that could not be published, in one line naming the topic and its
+    subscribers: a reliable keep-all writer whose history is full of messages a
+    subscriber has not acknowledged (one that died, or stalled) gives up after its
+    blocking time."""
+
+
+def raw_publish(publisher, node=None):
     """``publisher.publish`` for CDR bytes, without its per-call type checks (half its
-    cost, on the hot path of every node)."""
-    return publisher.handle.publish_raw
+    cost, on the hot path of every node); a failed publish raises :class:`PublishError`
+    (naming the subscribers ``node`` sees on the topic)."""
+    raw = publisher.handle.publish_raw
+
+    def publish(data: bytes):
+        try:
+            raw(data)
+        except Exception as exc:  # rclpy's RCLError ("cannot publish data")
+            raise PublishError(_publish_failed(publisher, node, exc)) from None
+
+    return publish
+
+
+def _publish_failed(publisher, node, exc) -> str:
+    topic = publisher.topic_name
+    try:
+        subs = sorted({i.node_name for i in node.get_subscriptions_info_by_topic(topic)})
+    except Exception:  # no node given, or the graph cannot be read now
+        subs = []
+    who = ", ".join(subs) if subs else "none left"
+    return (
+        f"cannot publish on {topic}: a reliable subscriber has stopped taking its messages "
+        f"(subscribers: {who}; {str(exc).splitlines()[0]})"
+    )
 
 
 def recorder_present(node) -> bool:
@@ -225,7 +254,7 @@ class OutputPublisher:
     def __init__(self, node, topic, p: dict):
         pubs = make_publishers(node, (topic,), p["wait_for_consumers"])
         self.pub = pubs[topic.name][0]
-        self._publish = raw_publish(self.pub)
+        self._publish = raw_publish(self.pub, node)
         self.gate = StartupGate(node, pubs, p["startup_timeout_s"])
 
     def publish(self, raw: bytes):
@@ -354,7 +383,7 @@ def run(node_factory, args=None) -> int:
         status = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         status = 130
-    except (TimeoutError, OSError) as exc:  # an output that cannot be opened or written
+    except (TimeoutError, OSError, PublishError) as exc:  # an output that cannot be written
         print(f"error: {exc}", file=sys.stderr)
         status = 1
     finally:
@@ -378,6 +407,7 @@ __all__ = [
     "Finishable",
     "spin_until",
     "StampMatcher",
+    "PublishError",
     "raw_publish",
     "recorder_present",
     "recorded_topics",

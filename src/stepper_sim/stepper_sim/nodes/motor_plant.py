@@ -18,6 +18,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.live import live_block
 from stepper_interfaces.node_utils import (
     Finishable,
+    PublishError,
     StartupGate,
     main_for,
     make_publishers,
@@ -94,7 +95,9 @@ class MotorPlantNode(Finishable, Node):
         self.recorder_missing = 0  # looks in a row that did not find it
         # whether the consumers were ready before any recorder came, and when one came
         self.checked, self.recorder_late = False, None
-        self.outputs = tuple(raw_publish(self.pubs[t.name][0]) for t in c.PLANT_PUBLISH_ORDER)
+        self.outputs = tuple(
+            raw_publish(self.pubs[t.name][0], self) for t in c.PLANT_PUBLISH_ORDER
+        )
         self.t_ns = None  # the stamp of the step published last [ns]
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
         self.currents = cdr.CODECS[c.PHASE_CURRENTS.name]
@@ -199,7 +202,12 @@ class MotorPlantNode(Finishable, Node):
         except PlantTrip as trip:
             self.trip(trip)
             return
-        self.publish_step(sample)
+        try:
+            self.publish_step(sample)
+        except PublishError as exc:
+            t = self.plant.k * c.SAMPLE_TIME_S
+            gone = f"; {c.RECORDER} died or stalled" if self.require_recorder else ""
+            self.fail(f"stopping the run at t = {t:.4f} s: {exc}{gone}")
 
     def trip(self, trip):
         """Publish the fault (recorded), then end the run with a non-zero status."""
