@@ -81,6 +81,18 @@ def ros_env():
     lease.release()
 
 
+def ament_env() -> dict:
+    """This environment for colcon and the ROS tools: DDS kept on this machine, and the
+    venv on ``AMENT_PREFIX_PATH`` so that ``ament_index_python`` finds its packages."""
+    import sys
+
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env["AMENT_PREFIX_PATH"] = os.pathsep.join(
+        [sys.prefix, *filter(None, [os.environ.get("AMENT_PREFIX_PATH")])]
+    )
+    return env
+
+
 def ideal_plant(**over):
     """Validated plant parameters without sensor noise, ADC quantisation or drive trips."""
     from stepper_sim.config import validate_section

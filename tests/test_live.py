@@ -243,6 +243,24 @@ def test_a_one_off_override_is_the_value_run_and_recorded(tmp_path):
     assert params[c.CURRENT_CONTROLLER]["k_iq"] == 9.0  # the file's, untouched
 
 
+async def connect_live(port: int, proc, tries: int = 600, pause_s: float = 0.2):
+    """A ``foxglove.sdk.v1`` client of the live view on ``port`` once it listens (``proc``,
+    the run serving it, must still be running while it does not)."""
+    import asyncio
+
+    import websockets
+
+    for _ in range(tries):
+        try:
+            return await websockets.connect(
+                f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_size=None
+            )
+        except OSError:
+            assert proc.poll() is None, proc.communicate()
+            await asyncio.sleep(pause_s)
+    raise AssertionError("no live view")
+
+
 def _free_port() -> int:
     import socket
 
@@ -321,16 +339,8 @@ def test_the_live_view_serves_the_graph_and_its_parameters_as_foxglove_does(tmp_
     )
     seen = {"info": None, "channels": {}, "frames": [], "times": [], "status": [], "params": []}
 
-    async def connect():
-        for _ in range(600):
-            try:
-                return await websockets.connect(
-                    f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_size=None
-                )
-            except OSError:
-                assert run.poll() is None, run.communicate()
-                await asyncio.sleep(0.2)
-        raise AssertionError("no live view")
+    def connect():
+        return connect_live(port, run)
 
     async def client():
         ws = await connect()

@@ -19,7 +19,7 @@ import pytest
 
 from stepper_interfaces import contract as c
 
-from conftest import ROOT
+from conftest import ROOT, ament_env
 
 PACKAGES = ("stepper_interfaces", "stepper_control", "stepper_sim")
 
@@ -204,10 +204,7 @@ COLCON = Path(sys.executable).parent / "colcon"
 def test_colcon_builds_installs_and_tests_the_workspace(tmp_path):
     """``colcon build`` installs the launch file and the parameter files to share/, and
     ``colcon test`` runs each package's test/ folder."""
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(
-        [str(Path(sys.prefix)), *filter(None, [os.environ.get("AMENT_PREFIX_PATH")])]
-    )
+    env = ament_env()
     ws = ["--base-paths", str(ROOT / "src"), "--build-base", str(tmp_path / "build")]
     ws += ["--install-base", str(tmp_path / "install")]
     run = lambda *a: subprocess.run(  # noqa: E731

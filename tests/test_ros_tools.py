@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
+from test_live import _free_port, connect_live
 
 from stepper_interfaces import contract as c
 from stepper_sim.bags.reader import bag_changes, run_info
@@ -27,7 +28,7 @@ from stepper_sim.graph.modes import execute
 from stepper_sim.graph.ros_launch import ARGUMENTS
 from stepper_sim.specs import RunSpec
 
-from conftest import CONFIG, ROOT
+from conftest import CONFIG, ROOT, ament_env
 from test_modes_and_replay import payloads
 
 BIN = Path(sys.executable).parent
@@ -74,10 +75,7 @@ def workspace(tmp_path_factory):
     """``colcon build`` of ``src/`` into a fresh workspace; the environment a user has
     after ``. install/setup.sh`` (install prefixes and the venv on AMENT_PREFIX_PATH)."""
     ws = tmp_path_factory.mktemp("ws")
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    env["AMENT_PREFIX_PATH"] = os.pathsep.join(
-        [str(Path(sys.prefix)), *filter(None, [os.environ.get("AMENT_PREFIX_PATH")])]
-    )
+    env = ament_env()
     r = subprocess.run(
         [_which("colcon"), "build"] + ["--base-paths", str(ROOT / "src")],
         cwd=ws,
@@ -206,18 +204,7 @@ def _live_client(port: int, proc, follow: str) -> dict:
     seen = {"channels": 0, "frames": 0}
 
     async def client():
-        for _ in range(900):
-            try:
-                ws = await websockets.connect(
-                    f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_size=None
-                )
-                break
-            except OSError:
-                if proc.poll() is not None:
-                    return
-                await asyncio.sleep(0.1)
-        else:
-            raise AssertionError("no live view")
+        ws = await connect_live(port, proc, tries=900, pause_s=0.1)
         await ws.send(json.dumps({"op": "subscribeParameterUpdates", "parameterNames": [follow]}))
         try:
             while True:
@@ -246,8 +233,6 @@ def test_ros2_launch_with_a_bare_live_port_and_a_config_relative_to_the_current_
     """``live:=PORT`` (an integer to ROS) serves the live view, with no callback error in
     the log while a client subscribes to channels and parameters; ``config:=config/...``
     is the current directory's file, not share/'s ``config/config/...``."""
-    from test_live import _free_port
-
     port, bag = _free_port(), tmp_path / "live"
     proc = ros(
         [*LAUNCH, "config:=config/pi_baseline.yaml", f"live:={port}"]

@@ -132,7 +132,7 @@ class LiveView:
 class _Parameters:
     """foxglove-sdk's server listener (every method of ``foxglove.websocket.ServerListener``):
     the loop nodes' parameters through their services, and the parameters and channels
-    its clients subscribe to."""
+    its clients follow."""
 
     def __init__(self, node):
         from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
@@ -140,7 +140,6 @@ class _Parameters:
         self.server = None
         self.node = node
         self.subscribed: set[str] = set()  # parameter names some client follows
-        self.channels: dict[int, int] = {}  # channel id -> clients subscribed to it
         self.clients = {
             n: (
                 node.create_client(ListParameters, f"/{n}/list_parameters"),
@@ -194,18 +193,15 @@ class _Parameters:
     def on_parameters_unsubscribe(self, param_names):
         self.subscribed -= set(param_names)
 
+    # The server itself keeps who subscribes to which channel, and the capabilities it does
+    # not advertise (clients publishing, the connection graph, playback control) never
+    # call these: nothing to do, as foxglove-sdk's own defaults do.
     def on_subscribe(self, client, channel):
-        self.channels[channel.id] = self.channels.get(channel.id, 0) + 1
+        return None
 
     def on_unsubscribe(self, client, channel):
-        left = self.channels.get(channel.id, 0) - 1
-        if left > 0:
-            self.channels[channel.id] = left
-        else:
-            self.channels.pop(channel.id, None)
+        return None
 
-    # The capabilities the server does not advertise (clients publishing, the connection
-    # graph, playback control): nothing to do, as foxglove-sdk's own defaults do.
     def on_client_advertise(self, client, channel):
         return None
 
