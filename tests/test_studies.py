@@ -2,6 +2,8 @@
 
 import json
 import math
+import os
+import shlex
 import socket
 import subprocess
 import sys
@@ -97,32 +99,86 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def cluster_commands(port: int, dashboard_port: int) -> list[list[str]]:
+    """The how-to's ``dask scheduler`` and ``dask worker`` lines, as written there but for
+    the ports: 8786 and 8787 become free ones (parallel runs of the tests)."""
+    text = (ROOT / "docs/howto/studies-on-dask.md").read_text()
+    lines = [x.strip() for x in text.splitlines() if x.startswith("    dask ")]
+    assert [x.split()[1] for x in lines] == ["scheduler", "worker"], lines
+    return [
+        shlex.split(x.replace("8786", str(port)).replace("8787", str(dashboard_port)), True)
+        for x in lines
+    ]
+
+
+def listening(pids) -> list[str]:
+    """The local addresses (``ip:port``) of the TCP sockets that ``pids`` listen on, from
+    /proc: each socket inode a process holds, matched in /proc/net/tcp and tcp6."""
+    inodes = set()
+    for pid in pids:
+        fd_dir = Path(f"/proc/{pid}/fd")
+        for fd in fd_dir.iterdir() if fd_dir.exists() else ():
+            try:
+                target = os.readlink(fd)
+            except OSError:  # closed meanwhile
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    out = []
+    for table, width in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
+        for row in Path(table).read_text().splitlines()[1:]:
+            f = row.split()
+            if f[3] == "0A" and f[9] in inodes:  # state LISTEN
+                ip, port = f[1].split(":")
+                raw = bytes.fromhex(ip)
+                # the kernel writes each 32-bit word in host (little-endian) order
+                words = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))
+                host = socket.inet_ntop(socket.AF_INET if width == 8 else socket.AF_INET6, words)
+                out.append(f"{host}:{int(port, 16)}")
+    return out
+
+
 @pytest.fixture
 def dask_cluster(procs, tmp_path):
-    """``dask scheduler`` and two ``dask worker`` processes on localhost, free port; stopped
-    by PID at the end (the ``procs`` fixture)."""
+    """The how-to's ``dask scheduler`` and two of its ``dask worker`` on free ports; stopped
+    by PID at the end (the ``procs`` fixture). Yields (address, the processes' PIDs)."""
     port, bin_dir = _free_port(), Path(sys.executable).parent
     address = f"tcp://127.0.0.1:{port}"
+    scheduler, worker = cluster_commands(port, _free_port())
     logs = tmp_path / "dask"
     logs.mkdir()
     out = lambda name: open(logs / f"{name}.log", "w")  # noqa: E731
-    procs(
-        [bin_dir / "dask", "scheduler", "--host", "127.0.0.1", "--port", port, "--no-dashboard"],
-        stdout=out("scheduler"),
-        stderr=subprocess.STDOUT,
-    )
+    started = [
+        procs([bin_dir / "dask", *scheduler[1:]], stdout=out("scheduler"), stderr=subprocess.STDOUT)
+    ]
     for i in range(2):
-        procs(
-            [bin_dir / "dask", "worker", address, "--nthreads", "1", "--no-nanny"]
-            + ["--no-dashboard", "--host", "127.0.0.1", "--local-directory", logs / f"w{i}"],
-            stdout=out(f"worker{i}"),
-            stderr=subprocess.STDOUT,
+        started.append(
+            procs(
+                [bin_dir / "dask", *worker[1:]],
+                stdout=out(f"worker{i}"),
+                stderr=subprocess.STDOUT,
+                cwd=logs,  # the workers' scratch folders
+            )
         )
     from distributed import Client
 
     with Client(address, timeout="60s") as client:
         client.wait_for_workers(2, timeout=60)
-    yield address
+    yield address, [p.pid for p in started]
+
+
+@pytest.mark.graph
+def test_the_documented_cluster_listens_on_localhost_only(dask_cluster):
+    """Before the fix, the how-to's scheduler listened on 0.0.0.0, and each worker's
+    dashboard did even with --host 127.0.0.1."""
+    from conftest import descendants
+
+    _, pids = dask_cluster
+    every = [q for p in pids for q in (p, *descendants(p))]
+    addresses = listening(every)
+    # the scheduler and its dashboard; per worker its nanny, the worker and its dashboard
+    assert len(addresses) >= 2 + 2 * 3, addresses
+    assert all(a.startswith("127.0.0.1:") for a in addresses), addresses
 
 
 def _rms(doc):
@@ -147,7 +203,8 @@ def test_a_study_on_a_real_cluster_equals_the_local_cluster_and_single_runs(
     common = ["robustness", "--variants", variants, "--config", cfg, "--duration", "1"]
     stepper = Path(sys.executable).parent / "stepper"
     runs = {}
-    for how, extra in (("remote", ["--scheduler", dask_cluster]), ("local", ["--jobs", "2"])):
+    address, _ = dask_cluster
+    for how, extra in (("remote", ["--scheduler", address]), ("local", ["--jobs", "2"])):
         r = subprocess.run(
             [str(x) for x in [stepper, *common, "--out", tmp_path / how, *extra]],
             capture_output=True,
@@ -157,7 +214,7 @@ def test_a_study_on_a_real_cluster_equals_the_local_cluster_and_single_runs(
         )
         assert r.returncode == 0, r.stderr
         runs[how] = json.loads((tmp_path / how / "robustness.json").read_text())
-    with Client(dask_cluster, timeout="20s") as client:
+    with Client(address, timeout="20s") as client:
         ran = client.run(lambda: "stepper_sim.graph.engine" in sys.modules)
     assert len(ran) == 2 and any(ran.values())  # the cluster's workers ran the jobs
     remote, local = _rms(runs["remote"]), _rms(runs["local"])

@@ -47,11 +47,21 @@ class StampMatcher:
 
 
 class Finishable:
-    """Mixin of the nodes that end by themselves: setting ``done`` also completes
-    ``finished`` (a ``rclpy.task.Future`` that :func:`run` spins on), if one is set."""
+    """Mixin of the nodes that end by themselves, or with an error: setting ``done`` also
+    completes ``finished`` (a ``rclpy.task.Future`` that :func:`run` spins on), if one is
+    set; :meth:`fail` ends the node with one line and a non-zero exit status."""
 
     _done = False
     finished = None
+    exit_status = 0
+    error_text = ""
+
+    def fail(self, text: str, status: int = 1):
+        """End with ``text`` (logged as one error line) and exit status ``status``."""
+        self.error_text = text
+        self.get_logger().error(text)
+        self.exit_status = status
+        self.done = True
 
     @property
     def done(self) -> bool:
@@ -70,43 +80,114 @@ def spin_until(executor, future, poll_s: float = 0.05):
     executor.spin_until_future_complete(future, timeout_sec=poll_s)
 
 
+def close(executor, nodes):
+    """Shut ``executor`` down, then destroy ``nodes`` in their order.
+
+    In this order the executor clears the DDS callbacks it set on the nodes' entities while
+    they exist; destroyed first, the entities were torn down again when the executor was
+    freed, which could hang a process on its way out (busy, holding the GIL, in an event
+    handler's exit) after a clean stop."""
+    if executor is not None:
+        executor.shutdown()
+    for n in nodes:
+        n.destroy_node()
+
+
 STOP = threading.Event()
 """Set when the process got SIGINT or SIGTERM; long loops inside a callback check it."""
 
 
+class Stopped(Exception):
+    """SIGINT or SIGTERM came while a node waited inside a callback (:data:`STOP`)."""
+
+
 class PublishError(RuntimeError):
     """A message that could not be published, in one line naming the topic and its
-    subscribers: a reliable keep-all writer whose history is full of messages a
-    subscriber has not acknowledged (one that died, or stalled) gives up after its
-    blocking time."""
+    subscribers (:func:`raw_publish`)."""
 
 
-def raw_publish(publisher, node=None):
+PUBLISH_TIMEOUT_S = 30.0
+"""Default wall time a message may wait for a subscriber that takes none [s]."""
+
+BLOCKED_LOG_S = 3.0
+"""Wall time between two lines of a publisher that waits for a subscriber [s]."""
+
+
+def raw_publish(publisher, node=None, timeout_s: float = PUBLISH_TIMEOUT_S):
     """``publisher.publish`` for CDR bytes, without its per-call type checks (half its
-    cost, on the hot path of every node); a failed publish raises :class:`PublishError`
-    (naming the subscribers ``node`` sees on the topic)."""
+    cost, on the hot path of every node), that waits for a subscriber which is behind.
+
+    A reliable keep-all writer keeps every message until each subscriber has acknowledged
+    it; a subscriber whose callback does not return (one waiting at start-up, or a slow
+    one) stops acknowledging once its own history is full, the writer's history fills in
+    turn, and Fast DDS then gives up a write after its blocking time (100 ms) with
+    "cannot publish data". That is back-pressure, not a fault: the write is tried again
+    until it goes through, for up to ``timeout_s`` of wall time, saying every
+    :data:`BLOCKED_LOG_S` whom it waits for; then :class:`PublishError`, one line naming the
+    topic and the subscribers ``node`` sees on it. A signal meanwhile raises
+    :class:`Stopped`."""
     raw = publisher.handle.publish_raw
 
     def publish(data: bytes):
         try:
             raw(data)
-        except Exception as exc:  # rclpy's RCLError ("cannot publish data")
-            raise PublishError(_publish_failed(publisher, node, exc)) from None
+        except Exception as exc:  # rclpy's RCLError
+            _publish_blocked(raw, data, publisher, node, exc, timeout_s)
 
     return publish
 
 
-def _publish_failed(publisher, node, exc) -> str:
-    topic = publisher.topic_name
+def _publish_blocked(raw, data, publisher, node, exc, timeout_s):
+    start = last_log = time.monotonic()
+    while "cannot publish data" in str(exc):  # the writer's history is full
+        if STOP.is_set():
+            raise Stopped(publisher.topic_name) from None
+        now = time.monotonic()
+        if now - start > timeout_s:
+            break
+        if node is not None and now - last_log >= BLOCKED_LOG_S:
+            last_log = now
+            node.get_logger().warning(
+                f"{publisher.topic_name}: waiting {now - start:.0f} s for "
+                f"{_subscribers(publisher, node)} to take its messages"
+            )
+        try:
+            raw(data)
+            return
+        except Exception as again:
+            exc = again
+    raise PublishError(
+        f"cannot publish on {publisher.topic_name}: no subscriber took a message for "
+        f"{time.monotonic() - start:.1f} s (subscribers: {_subscribers(publisher, node)}; "
+        f"{str(exc).splitlines()[0]})"
+    ) from None
+
+
+def _subscribers(publisher, node) -> str:
     try:
-        subs = sorted({i.node_name for i in node.get_subscriptions_info_by_topic(topic)})
+        infos = node.get_subscriptions_info_by_topic(publisher.topic_name)
+        subs = sorted({i.node_name for i in infos})
     except Exception:  # no node given, or the graph cannot be read now
         subs = []
-    who = ", ".join(subs) if subs else "none left"
-    return (
-        f"cannot publish on {topic}: a reliable subscriber has stopped taking its messages "
-        f"(subscribers: {who}; {str(exc).splitlines()[0]})"
-    )
+    return ", ".join(subs) if subs else "none left"
+
+
+def guarded(node, callback):
+    """``callback`` for a subscription or a timer of ``node`` (a :class:`Finishable`): a
+    :class:`PublishError` or a start-up :class:`TimeoutError` ends the node with its one line
+    (:meth:`Finishable.fail`) instead of leaving the executor, which would log it as a
+    fatal error with a traceback; :class:`Stopped` returns (the signal stops the node)."""
+
+    def call(*args):
+        try:
+            return callback(*args)
+        except Stopped:
+            return None
+        except (PublishError, TimeoutError) as exc:
+            node.fail(str(exc))
+            return None
+
+    return call
 
 
 def recorder_present(node) -> bool:
@@ -199,7 +280,7 @@ class StartupGate:
         now = time.monotonic()
         if now - self.started > self.timeout:
             raise TimeoutError(
-                f"{self.node.get_name()}: not ready after {self.timeout} s: " + "; ".join(reasons)
+                f"not ready after {self.timeout} s (startup_timeout_s): " + "; ".join(reasons)
             )
         if now - self.last_log >= self.every:
             self.last_log = now
@@ -225,6 +306,8 @@ class StartupGate:
             if not reasons and (present or not young):
                 self.open = True
                 return
+            if STOP.is_set():
+                raise Stopped("start-up")
             self.log(
                 reasons
                 or [
@@ -254,7 +337,7 @@ class OutputPublisher:
     def __init__(self, node, topic, p: dict):
         pubs = make_publishers(node, (topic,), p["wait_for_consumers"])
         self.pub = pubs[topic.name][0]
-        self._publish = raw_publish(self.pub, node)
+        self._publish = raw_publish(self.pub, node, p["publish_timeout_s"])
         self.gate = StartupGate(node, pubs, p["startup_timeout_s"])
 
     def publish(self, raw: bytes):
@@ -282,8 +365,10 @@ def declare_with_algorithm(node, specs_for):
 
 def subscribe_raw(node, topic, callback, gate: StartupGate | None = None):
     """Subscribe to a contract topic; ``callback(raw)`` gets the CDR bytes
-    (decoded with :mod:`stepper_interfaces.cdr`, no Python message is built). With ``gate``,
-    the time of the first message is kept in ``gate.first_input`` (:meth:`StartupGate.wait`)."""
+    (decoded with :mod:`stepper_interfaces.cdr`, no Python message is built), and is
+    :func:`guarded`. With ``gate``, the time of the first message is kept in
+    ``gate.first_input`` (:meth:`StartupGate.wait`)."""
+    callback = guarded(node, callback)
     if gate is not None:
         inner = callback
 
@@ -333,7 +418,18 @@ def startup_param_specs():
             0.1,
             3600.0,
         ),
+        PUBLISH_TIMEOUT,
     )
+
+
+PUBLISH_TIMEOUT = ParamSpec(
+    "publish_timeout_s",
+    PUBLISH_TIMEOUT_S,
+    "wall time a message may wait for a subscriber that takes none, before the node "
+    "stops with an error naming the topic and the subscribers [s]",
+    0.1,
+    3600.0,
+)
 
 
 def _complete(future, value):
@@ -365,7 +461,7 @@ def run(node_factory, args=None) -> int:
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    node = None
+    node = ex = None
     status = 0
     try:
         node = node_factory()
@@ -387,8 +483,7 @@ def run(node_factory, args=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         status = 1
     finally:
-        if node is not None:
-            node.destroy_node()
+        close(ex, [node] if node is not None else [])
         if rclpy.ok():
             rclpy.shutdown()
     return status
@@ -406,9 +501,14 @@ def main_for(node_factory):
 __all__ = [
     "Finishable",
     "spin_until",
+    "close",
     "StampMatcher",
+    "Stopped",
     "PublishError",
+    "PUBLISH_TIMEOUT_S",
+    "PUBLISH_TIMEOUT",
     "raw_publish",
+    "guarded",
     "recorder_present",
     "recorded_topics",
     "not_ready",

@@ -18,6 +18,7 @@ from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.live import live_block
 from stepper_interfaces.node_utils import (
+    Finishable,
     OutputPublisher,
     StampMatcher,
     declare_with_algorithm,
@@ -34,7 +35,7 @@ _INPUTS = operator.itemgetter(
 )
 
 
-class CurrentControllerNode(Node):
+class CurrentControllerNode(Finishable, Node):
     """The current controller node: phase currents and i_q* in, phase voltages out."""
 
     def __init__(self):

@@ -15,6 +15,7 @@ from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.live import live_block
 from stepper_interfaces.node_utils import (
+    Finishable,
     OutputPublisher,
     StampMatcher,
     declare_with_algorithm,
@@ -23,7 +24,7 @@ from stepper_interfaces.node_utils import (
 )
 
 
-class PositionControllerNode(Node):
+class PositionControllerNode(Finishable, Node):
     """The position controller node: angle, speed and currents in, i_q* out."""
 
     def __init__(self):

@@ -14,6 +14,7 @@ from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 from stepper_interfaces.live import live_block
 from stepper_interfaces.node_utils import (
+    Finishable,
     OutputPublisher,
     main_for,
     startup_param_specs,
@@ -22,7 +23,7 @@ from stepper_interfaces.node_utils import (
 from stepper_interfaces.params import declare
 
 
-class SpeedFilterNode(Node):
+class SpeedFilterNode(Finishable, Node):
     """The speed filter node: encoder angle in, filtered angle and speed out."""
 
     def __init__(self):

@@ -29,7 +29,7 @@ import yaml
 
 from stepper_interfaces import contract as c
 from stepper_interfaces.live import CHANGES, change_entries
-from stepper_interfaces.node_utils import spin_until
+from stepper_interfaces.node_utils import close, spin_until
 
 from ..errors import TRIP_EXIT, RunError, TripError, WriteError, write_error_line, writing
 from ..specs import RunSpec
@@ -549,7 +549,7 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
     files = list(dict.fromkeys(str(f) for f in spec.files().values())) + [str(run_file)]
     args = ["stepper", "--ros-args"] + [a for f in files for a in ("--params-file", f)]
     rclpy.init(args=args, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    nodes = []
+    nodes, ex = [], None
     t0 = time.monotonic()
     try:
         for cls in (
@@ -574,8 +574,9 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
         recorder.on_progress = on_progress
         recorder.on_closed = closed.append
         recorder.on_error = lambda _text: None  # raised below as this command's one line
-        finished = Future()  # the recorder closed the bag, or the plant stopped
-        recorder.finished = plant.finished = finished
+        finished = Future()  # the recorder closed the bag, or a node stopped
+        for n in nodes:
+            n.finished = finished
         ex = EventsExecutor()
         for n in nodes:
             ex.add_node(n)
@@ -592,6 +593,9 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
                     while not recorder.bag.counts.get(c.FAULT.name) and time.monotonic() < end:
                         spin_until(ex, Future(), 0.01)
                 raise err(f"{c.PLANT} stopped the run: {plant.error_text}")
+            failed = [n for n in nodes[1:-1] if n.exit_status]
+            if failed:
+                raise RunError(f"{failed[0].get_name()} stopped the run: {failed[0].error_text}")
             if recorder.sim_t != last_t:
                 last_t, changed = recorder.sim_t, now
             elif now - changed > _stall_limit(spec.stall_timeout_s, step0):
@@ -609,7 +613,6 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
         summary["realtime"] = paced_figures(spec, run_file.parent)
         return summary
     finally:
-        for n in reversed(nodes):  # the recorder last: it closes the bag
-            n.destroy_node()
+        close(ex, reversed(nodes))  # the recorder last: it closes the bag
         if rclpy.ok():
             rclpy.shutdown()

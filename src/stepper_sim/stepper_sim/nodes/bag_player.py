@@ -14,7 +14,15 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
-from stepper_interfaces.node_utils import STOP, Finishable, StartupGate, main_for
+from stepper_interfaces.node_utils import (
+    PUBLISH_TIMEOUT,
+    STOP,
+    Finishable,
+    StartupGate,
+    guarded,
+    main_for,
+    raw_publish,
+)
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.reader import open_bag
 
@@ -44,6 +52,7 @@ PLAYER_PARAMS = (
     ParamSpec(
         "startup_timeout_s", 60.0, "wall time to wait for those subscribers [s]", 0.1, 3600.0
     ),
+    PUBLISH_TIMEOUT,
 )
 
 
@@ -59,20 +68,20 @@ class BagPlayerNode(Finishable, Node):
         unknown = set(topics) - {x.topic for x in conns}
         if unknown:
             raise ParameterError(f"bag_player: topics = {sorted(unknown)}: not in {p['bag_path']}")
-        self.pubs, gated = {}, {}
+        self.pubs, self.publish, gated = {}, {}, {}
         for x in conns:
             topic = c.TOPIC_BY_NAME.get(x.topic)
             msg_class = topic.msg_class if topic else _msg_class(x.msgtype)
-            self.pubs[x.topic] = self.create_publisher(msg_class, x.topic, c.qos())
+            pub = self.pubs[x.topic] = self.create_publisher(msg_class, x.topic, c.qos())
+            # a subscriber that is behind is waited for; one that takes nothing ends the play
+            self.publish[x.topic] = raw_publish(pub, self, p["publish_timeout_s"])
             consumers = topic.consumers if topic and p["wait_for_consumers"] else ()
-            gated[x.topic] = (self.pubs[x.topic], consumers)
+            gated[x.topic] = (pub, consumers)
         self.gate = StartupGate(self, gated, p["startup_timeout_s"])
         self.conns = conns
         self.p = p
         self.count = 0
-        self.done = False
-        self.exit_status = 0
-        self.timer = self.create_timer(0.01, self.start)
+        self.timer = self.create_timer(0.01, guarded(self, self.start))
 
     def start(self):
         p = self.p
@@ -98,7 +107,7 @@ class BagPlayerNode(Finishable, Node):
                 delay = t_wall0 + (t_ns - first) * 1e-9 / rate - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-            self.pubs[conn.topic].publish(raw)
+            self.publish[conn.topic](raw)
             self.count += 1
             if STOP.is_set():
                 break

@@ -96,7 +96,8 @@ class MotorPlantNode(Finishable, Node):
         # whether the consumers were ready before any recorder came, and when one came
         self.checked, self.recorder_late = False, None
         self.outputs = tuple(
-            raw_publish(self.pubs[t.name][0], self) for t in c.PLANT_PUBLISH_ORDER
+            raw_publish(self.pubs[t.name][0], self, p["publish_timeout_s"])
+            for t in c.PLANT_PUBLISH_ORDER
         )
         self.t_ns = None  # the stamp of the step published last [ns]
         self.fault_pub = self.create_publisher(c.FAULT.msg_class, c.FAULT.name, c.qos())
@@ -165,12 +166,6 @@ class MotorPlantNode(Finishable, Node):
                     f"no {c.CURRENT_OUTPUT.name} for step {self.plant.k} "
                     f"(t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s) after {limit} s"
                 )
-
-    def fail(self, text):
-        self.error_text = text
-        self.get_logger().error(text)
-        self.exit_status = 1
-        self.done = True
 
     def publish_step(self, sample=None):
         """Publish step k: ``sample`` from :meth:`MotorPlant.step_measured`, or measured here."""

@@ -129,7 +129,7 @@ def _spin(nodes):
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
 
-    from stepper_interfaces.node_utils import spin_until
+    from stepper_interfaces.node_utils import close, spin_until
 
     finished = Future()
     ex = EventsExecutor()
@@ -142,8 +142,7 @@ def _spin(nodes):
             for pub in n.publishers:
                 pub.wait_for_all_acked(Duration(seconds=10.0))
     finally:
-        for n in nodes:
-            n.destroy_node()
+        close(ex, nodes)
 
 
 def _run_ring_processes(steps: int, env: dict, cpu_placement: str) -> dict:
