@@ -26,7 +26,7 @@ motor_plant:
     thermal_resistance_K_W: 1.5        # R_th [K/W]: winding to ambient, NEMA 34 class
     thermal_time_constant_s: 900.0     # tau_th = R_th C_th [s]: NEMA 34 class, 10-20 min
     # --- load: T_L = m g l sin(theta), theta = pi is the link vertical ----------
-    # DESIGN.md's first guess (57 g bar, 120 g ball: J_L = 6.9e-3 kg m^2) makes the
+    # The project's first guess (57 g bar, 120 g ball: J_L = 6.9e-3 kg m^2) makes the
     # paper's gains (k_omega = 5 A s/rad) with the paper's 20 Hz speed filter
     # unstable: the speed loop's pole k_omega K_m / J = 220 rad/s sits beyond the
     # filter's 126 rad/s (measured: unstable below ~27 Hz of filter bandwidth).
@@ -44,6 +44,8 @@ motor_plant:
     computation_delay_samples: 0       # 1: voltages applied one sample late (DSP register update)
     dead_time_s: 0.0                   # t_d [s] per switching edge: 0 = none; gate-driver class 1-2 us
     dead_time_compensation: false      # the drive adds 2 t_d / Ts sign(i) to each duty cycle
+    trip_current_A: 12.0               # phase current trip of the drive [A]: 2x the rated 6 A (assumed; drives of the class trip at 1.5-2.5x)
+    trip_speed_rad_s: 60.0             # overspeed trip [rad/s] (~570 rpm): 30x the reference's 1.9 rad/s peak (assumed)
     # --- sensors ---------------------------------------------------------------
     encoder_ppr: 1000                  # paper: 1000 ppr, x4 quadrature decoding = 4000 counts/rev
     encoder_eccentricity_rad: 0.0      # once-per-rev error e sin(theta + phase) [rad]: 0 = none; class 1e-3 (~3 arc-min)

@@ -31,6 +31,8 @@ motor_plant:
     computation_delay_samples: 0
     dead_time_s: 1.5e-6                # MOSFET gate drivers for 80-100 V bridges, datasheet class 1-2 us
     dead_time_compensation: false      # as the paper's DSP code is not known to compensate
+    trip_current_A: 12.0
+    trip_speed_rad_s: 60.0
     encoder_ppr: 1000
     encoder_eccentricity_rad: 0.001    # modular 1000 ppr encoder, accuracy class +/-3 arc-min
     encoder_eccentricity_phase_rad: 0.0

@@ -70,4 +70,7 @@ fig, ax = plt.subplots(figsize=(7, 3.5), layout="constrained")
 ax.plot(cols["t"], cols["pos.e_theta_rad"], lw=0.8, color="tab:purple")
 ax.set(xlabel="t [s]", ylabel="e_theta [rad]", title="the proportional law's position error")
 ax.grid(alpha=0.3)
+(ROOT / "out").mkdir(exist_ok=True)  # shown below on a desktop; written for any machine
+fig.savefig(ROOT / "out" / "custom_law.png", dpi=120)
+print(f"figure: {ROOT / 'out' / 'custom_law.png'}")
 plt.show()

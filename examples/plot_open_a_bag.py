@@ -41,5 +41,8 @@ fig, ax = plt.subplots(figsize=(7, 3.5), layout="constrained")
 ax.plot(t, theta, lw=0.8, color="tab:green")
 ax.set(xlabel="t [s]", ylabel="theta [rad]", title=f"{c.ENCODER.name}: the measured rotor angle")
 ax.grid(alpha=0.3)
+(ROOT / "out").mkdir(exist_ok=True)  # shown below on a desktop; written for any machine
+fig.savefig(ROOT / "out" / "open_a_bag.png", dpi=120)
+print(f"figure: {ROOT / 'out' / 'open_a_bag.png'}")
 plt.show()
 assert len(t) == 8001 and np.all(np.diff(t) > 0)

@@ -38,5 +38,8 @@ ax.set(xlabel="t [s]", ylabel="e_theta [rad]", title="position error, RMS over [
 ax.set_ylim(-0.05, 0.05)
 ax.legend(loc="upper right")
 ax.grid(alpha=0.3)
+(ROOT / "out").mkdir(exist_ok=True)  # shown below on a desktop; written for any machine
+fig.savefig(ROOT / "out" / "pi_against_n15.png", dpi=120)
+print(f"figure: {ROOT / 'out' / 'pi_against_n15.png'}")
 plt.show()
 assert np.isfinite(rms)

@@ -37,4 +37,7 @@ if __name__ == "__main__":  # the Dask workers import this file: the study runs 
     ax.axhline(1.0, color="k", lw=0.8)
     ax.set(ylabel="RMS e_theta / nominal", title="PI baseline on drawn plants, 8 s each")
     ax.tick_params(axis="x", rotation=45)
+    (ROOT / "out").mkdir(exist_ok=True)  # shown below on a desktop; written for any machine
+    fig.savefig(ROOT / "out" / "small_robustness_study.png", dpi=120)
+    print(f"figure: {ROOT / 'out' / 'small_robustness_study.png'}")
     plt.show()

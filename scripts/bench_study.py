@@ -72,7 +72,7 @@ def _free_port() -> int:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     ap.add_argument("plants", type=int)
     ap.add_argument("--scheduler", action="store_true", help="a real dask scheduler")
     ap.add_argument("--workers", type=int, default=2)

@@ -161,7 +161,7 @@ def score(
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
     ap.add_argument("modules", nargs="*", default=list(TARGETS), choices=list(TARGETS))
     ap.add_argument("--out", default="out/mutation", help="folder of the survivors' diffs")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="modules at once")

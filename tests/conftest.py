@@ -12,6 +12,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
 
+# A run takes an exported ROS_DOMAIN_ID as its own: the tests' runs lease their own domains
+# (one shell's domain for every test would make parallel runs refuse each other).
+os.environ.pop("ROS_DOMAIN_ID", None)
+
 TIERS = {
     "test_cdr": "unit",
     "test_contract_and_params": "unit",

@@ -73,6 +73,52 @@ def test_shipped_parameter_files_are_valid():
     assert params[c.POSITION_CONTROLLER]["k_theta"] == 13.0
 
 
+@pytest.mark.parametrize("motor", ["motor.yaml", "motor_bench.yaml"])
+def test_every_plant_parameter_is_in_the_motor_files(motor):
+    """A copy of a motor file shows every parameter the plant has (the trip levels were
+    missing, so a user's copy never showed them); the default's each with its provenance."""
+    import yaml
+
+    from stepper_sim.model.plant import PLANT_PARAMS
+
+    text = (CONFIG / motor).read_text()
+    values = yaml.safe_load(text)[c.PLANT]["ros__parameters"]
+    assert sorted(values) == sorted(s.name for s in PLANT_PARAMS)
+    if motor == "motor.yaml":
+        for line in text.splitlines():
+            name = line.strip().partition(":")[0]
+            if name in values:
+                assert "#" in line and line.partition("#")[2].strip(), line
+
+
+def test_a_run_says_once_when_the_sets_known_values_differ_from_the_motor(tmp_path, capsys):
+    from stepper_sim.cli import main
+    from stepper_sim.config import known_value_differences
+
+    small = tmp_path / "small_motor.yaml"
+    small.write_text(
+        (CONFIG / "motor.yaml").read_text().replace("inductance_H: 0.0035", "inductance_H: 0.0025")
+    )
+    cfg = CONFIG / "pi_baseline.yaml"
+    assert known_value_differences(load_run(cfg, CONFIG / "motor.yaml")) == []
+    differ = known_value_differences(load_run(cfg, small))
+    assert differ == [
+        f"{node}.{name} = 0.0035 (motor inductance_H = 0.0025)"
+        for node, name in [
+            (c.POSITION_CONTROLLER, "inductance_H"),
+            (c.CURRENT_CONTROLLER, "inductance_H"),
+            (c.CURRENT_CONTROLLER, "r_d"),
+            (c.CURRENT_CONTROLLER, "r_q"),
+        ]
+    ]
+    args = ["run", "--config", str(cfg), "--mode", "engine", "--no-bag", "--duration", "0.01"]
+    assert main(args + ["--motor", str(small)]) == 0
+    notes = [x for x in capsys.readouterr().out.splitlines() if "known motor values" in x]
+    assert len(notes) == 1 and "; ".join(differ) in notes[0] and str(small) in notes[0]
+    assert main(args) == 0
+    assert "known motor values" not in capsys.readouterr().out
+
+
 @pytest.mark.parametrize(
     "text, words",
     [
@@ -82,7 +128,7 @@ def test_shipped_parameter_files_are_valid():
         ),
         (
             "motor_plant: {ros__parameters: {resistanse_ohm: 1.0}}",
-            ["unknown parameter", "resistanse_ohm"],
+            ["unknown parameter", "resistanse_ohm", "did you mean 'resistance_ohm'?"],
         ),
         ("motor_plant: {ros__parameters: {pwm_mode: fast}}", ["pwm_mode", "fast", "averaged"]),
         ("motor_plant: {ros__parameters: {encoder_ppr: 10.5}}", ["encoder_ppr", "10.5", "int"]),
@@ -287,9 +333,21 @@ def test_every_option_of_every_command_has_a_help_text_and_the_exit_codes():
             assert a.help and a.help != argparse.SUPPRESS, (p.prog, a.option_strings or a.dest)
             seen += 1
         assert p.format_help().rstrip().endswith(EXIT_CODES.splitlines()[-1]), p.prog
+        assert "``" not in p.format_help(), p.prog  # no reST markup in plain-text help
+        assert not p.allow_abbrev, p.prog
     assert seen > 50
     for code in ("0 ", "1 ", "2 ", "3 ", "130 "):
         assert f"\n  {code}" in EXIT_CODES
+
+
+def test_an_abbreviated_option_is_refused_not_taken_for_a_longer_one(capsys):
+    """``--set`` was read as ``--set-at`` (argparse's abbreviations), before ``--set`` existed."""
+    from stepper_sim.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["run", "--config", str(CONFIG / "pi_baseline.yaml"), "--set-a", "1", "x=2"])
+    assert e.value.code == 2
+    assert "unrecognized arguments: --set-a" in capsys.readouterr().err
 
 
 def test_version(capsys):
@@ -322,15 +380,33 @@ def test_progress_is_one_line_in_place_on_a_terminal_and_plain_lines_otherwise(m
     last = text.rstrip("\n").rsplit("\r", 1)[-1]
     assert last.startswith("stepper run: 100%|") and "36/36 s simulated" in last
     assert "real-time factor" in last
+    import types
+
+    import stepper_sim.progress as progress
+
+    now = [0.0]  # a wall clock of the test's own
+    monkeypatch.setattr(progress, "time", types.SimpleNamespace(monotonic=lambda: now[0]))
     log = io.StringIO()
     plain = Progress(4, unit="points", rate="points/s", stream=log, every_s=0.0)
     for k in range(1, 5):
+        now[0] += 1.0
         plain.update_to(k, "1 failed" if k > 2 else "")
     plain.close()
     lines = log.getvalue().splitlines()
     assert len(lines) == 4 and "\r" not in log.getvalue()
-    assert lines[-1].startswith("4/4 points,") and "points/s" in lines[-1]
-    assert "ETA 0 s, 1 failed" in lines[-1]
+    assert lines[0] == "1/4 points, 1 s wall, points/s ?, ETA ?"  # no rate measured yet
+    assert lines[-1] == "4/4 points, 4 s wall, points/s 1.00, ETA 0 s, 1 failed"
+    # the rate counts from the first progress: a 10 s start-up does not inflate the ETA
+    log = io.StringIO()
+    now[0] = 0.0
+    run = Progress(36.0, stream=log, every_s=0.0)
+    for t, done in ((10.0, 0.1), (12.0, 2.1)):
+        now[0] = t
+        run.update_to(done)
+    assert log.getvalue().splitlines() == [
+        "0.1/36 s simulated, 10 s wall, real-time factor ?, ETA ?",
+        "2.1/36 s simulated, 12 s wall, real-time factor 1.00, ETA 34 s",  # not 194 s
+    ]
 
 
 def test_samples_without_a_variants_file_is_refused(tmp_path, capsys):

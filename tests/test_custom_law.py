@@ -83,3 +83,31 @@ def test_a_law_from_one_file_runs_bit_identically_in_every_mode(tmp_path, custom
 
     cols = load_columns(bags["processes"])
     np.testing.assert_array_equal(cols["pos.learning_A"], -0.5 * cols["pos.e_omega_rad_s"])
+
+
+def test_a_law_of_another_module_says_once_that_it_compiles_at_start(custom_set):
+    """The docs promise one warning line (a start a few seconds longer); it never came."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    stepper = Path(sys.executable).parent / "stepper"
+    args = ["run", "--mode", "engine", "--no-bag", "--duration", "0.01"]
+    runs = {
+        cfg: subprocess.run(
+            [str(stepper), *args, "--config", str(cfg)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        for cfg in (custom_set, CONFIG / "pi_baseline.yaml")
+    }
+    custom, builtin = runs.values()
+    assert custom.returncode == 0 and builtin.returncode == 0, custom.stderr + builtin.stderr
+    lines = [x for x in custom.stderr.splitlines() if "not built ahead of time" in x]
+    assert lines == [
+        "stepper: warning: law 'proportional_test_law' (test_custom_law) is not built ahead "
+        "of time; its controllers and loop compile just in time at each start (a few "
+        "seconds, then as fast as the built-in laws)"
+    ], custom.stderr
+    assert "warning" not in builtin.stderr, builtin.stderr

@@ -119,6 +119,26 @@ def test_analyze_refuses_a_window_the_bag_does_not_cover(bag):
     assert "too short for the window [32, 36]" in r.stderr and "Traceback" not in r.stderr
 
 
+def test_what_a_command_knows_it_says(bag, tmp_path):
+    """An intact bag has nothing to repair (it used to be copied silently); a bag without
+    parameter changes gives --changes-from nothing, and the run says so."""
+    r = stepper("bag", "repair", str(bag), "--out", str(tmp_path / "copy"))
+    assert r.returncode == 0, r.stderr
+    from stepper_sim.bags.reader import bag_info
+
+    n = sum(t["count"] for t in bag_info(bag)["topics"])
+    assert r.stdout.strip() == f"{bag}: intact ({n} messages, closed by its recorder): " + (
+        "nothing to repair"
+    )
+    assert not (tmp_path / "copy").exists()
+    cfg = str(CONFIG / "pi_baseline.yaml")
+    args = ["--mode", "engine", "--no-bag", "--duration", "0.01", "--changes-from", str(bag)]
+    r = stepper("run", "--config", cfg, *args)
+    assert r.returncode == 0, r.stderr
+    notes = [x for x in r.stdout.splitlines() if "holds no parameter change" in x]
+    assert len(notes) == 1 and str(bag) in notes[0], r.stdout
+
+
 def test_analyze_of_a_short_bag_takes_its_last_full_period_and_says_so(bag):
     """The bag covers [0, DURATION] s with DURATION < T* = 4 s: no full period, the whole
     run; the same figures as that window given explicitly."""

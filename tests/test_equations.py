@@ -262,8 +262,10 @@ def test_analyze_of_a_bag_is_the_analysis_of_its_columns(tmp_path):
         assert r[key] == ref[key], key
     assert r["periodic"]["e_theta_rad"] == ref["periodic"]["e_theta_rad"]
     assert analyze(tmp_path / "bag")["note"].startswith("the run covers [0, 1] s")
-    with pytest.raises(BagError, match=r"too short for the window \[0.5, 2\] s"):
-        analyze(tmp_path / "bag", (0.5, 2.0))
+    with pytest.raises(
+        BagError, match=r"covers \[0, 1\] s, too short for the window \[0.5, 2\] s"
+    ):
+        analyze(tmp_path / "bag", (0.5, 2.0))  # the bag's length, not [0, 0] (unread)
 
 
 def test_the_pi_laws_are_forward_euler_integrals_of_the_errors():

@@ -482,6 +482,35 @@ def test_two_runs_at_once_do_not_interfere(tmp_path):
         assert payloads(tmp_path / f"r{i}") == ref
 
 
+def test_an_exported_domain_is_the_runs_and_a_held_one_is_refused_naming_its_run(tmp_path):
+    """``make run`` used domain 67 with 155 exported; ROS tools all honour the variable."""
+    from stepper_sim.graph.launcher import DomainLease
+
+    lease = DomainLease()  # a domain no other run holds now, handed to the shell
+    domain = lease.domain_id
+    lease.release()
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain))
+    first = Run(*BASE, "--duration", "30", "--bag", str(tmp_path / "first"), env=env)
+    first.wait_sim(0.1)
+    out = "".join(first.out + first.err)
+    assert f"step 0 on ROS_DOMAIN_ID {domain} (this shell's ROS_DOMAIN_ID)" in out, out
+    second = subprocess.run(
+        [STEPPER, *BASE, "--duration", "1", "--bag", str(tmp_path / "second")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert second.returncode == 1, second.stderr
+    err = second.stderr.strip()
+    assert err.count("\n") == 0, err
+    assert f"ROS_DOMAIN_ID {domain} is held by another stepper run" in err, err
+    assert f"pid {first.proc.pid}: " in err and "--domain-id" in err, err
+    first.proc.send_signal(signal.SIGINT)
+    assert first.wait()[0] == 130
+
+
 @pytest.mark.parametrize("outside", [None, "SUBNET", "LOCALHOST"], ids=["unset", "SUBNET", "set"])
 def test_every_child_process_stays_on_localhost(tmp_path, outside):
     """Whatever the shell has (CI exports LOCALHOST, which the children would inherit), the

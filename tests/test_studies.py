@@ -149,7 +149,9 @@ def dask_cluster(procs, tmp_path):
     logs.mkdir()
     out = lambda name: open(logs / f"{name}.log", "w")  # noqa: E731
     started = [
-        procs([bin_dir / "dask", *scheduler[1:]], stdout=out("scheduler"), stderr=subprocess.STDOUT)
+        procs(
+            [bin_dir / "dask", *scheduler[1:]], stdout=out("scheduler"), stderr=subprocess.STDOUT
+        )
     ]
     for i in range(2):
         started.append(

@@ -163,6 +163,7 @@ def test_outputs_in_a_read_only_folder(tmp_path, read_only):
         _one_line(r, "the study's outputs", "EROFS")
     good = tmp_path / "good"
     assert _run(_engine(0.5, "--bag", good), tmp).returncode == 0
+    (good / "metadata.yaml").unlink()  # as a recorder that died leaves it: one to repair
     r = _run(["bag", "repair", good, "--out", read_only / "repaired"], tmp)
     _one_line(r, "the repaired bag", "EROFS")
     assert _left_in(tmp) == []

@@ -108,6 +108,15 @@ class ParamSpec:
         return value
 
 
+def did_you_mean(name: str, known) -> str:
+    """``"; did you mean 'X'?"`` for the closest of ``known`` to a misspelt ``name``
+    (difflib's close matches), else an empty string."""
+    import difflib  # on a refusal only: not at every node's start
+
+    close = difflib.get_close_matches(name, list(known), n=1)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
 def validate(specs, values: dict, where: str = "") -> dict:
     """Validated values of a parameter-file section (defaults filled in).
 
@@ -117,8 +126,8 @@ def validate(specs, values: dict, where: str = "") -> dict:
     unknown = sorted(set(values) - set(by_name))
     if unknown:
         raise ParameterError(
-            f"{where}unknown parameter {unknown[0]!r} = {values[unknown[0]]!r}; "
-            f"known: {', '.join(sorted(by_name))}"
+            f"{where}unknown parameter {unknown[0]!r} = {values[unknown[0]]!r}"
+            f"{did_you_mean(unknown[0], by_name)}; known: {', '.join(sorted(by_name))}"
         )
     return {s.name: s.validate(values.get(s.name, s.default), where) for s in specs}
 
@@ -191,6 +200,7 @@ def declare(node, specs) -> dict:
     unknown = sorted(set(overrides) - known)
     if unknown:
         raise ParameterError(
-            f"{where}unknown parameter {unknown[0]!r}; known: {', '.join(sorted(known))}"
+            f"{where}unknown parameter {unknown[0]!r}{did_you_mean(unknown[0], known)}; "
+            f"known: {', '.join(sorted(known))}"
         )
     return values

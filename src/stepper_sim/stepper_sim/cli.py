@@ -82,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     its command function (:data:`stepper_sim.commands.PARSERS`)."""
     p = Parser(
         prog="stepper",
-        description=__doc__,
+        description=__doc__.replace("``", ""),  # the docstring is reST; the help is plain text
         epilog=EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

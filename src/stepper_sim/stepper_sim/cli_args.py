@@ -42,7 +42,13 @@ MAX_DURATION_S = 1e6
 
 
 class Parser(argparse.ArgumentParser):
-    """argparse with its errors in one line on stderr (exit status 2)."""
+    """argparse with its errors in one line on stderr (exit status 2), and no abbreviated
+    options: ``--set`` must never be taken for ``--set-at``. The subcommands' parsers are
+    of this class too (argparse makes them of the parent's)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")

@@ -9,6 +9,7 @@ run something, so that the bag commands start without them.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import shutil
@@ -104,7 +105,8 @@ def _add_live_args(r):
         "--domain-id",
         type=domain_id,
         help="graph modes: the ROS_DOMAIN_ID of the graph, so that ROS tools can attach "
-        "(default: a free one of 1..100, printed at step 0)",
+        "(default: this shell's exported ROS_DOMAIN_ID, else a free one of 1..100; printed "
+        "at step 0)",
     )
 
 
@@ -184,9 +186,22 @@ def run_spec(a) -> RunSpec:
         raise UsageError(f"--live-rate {a.live_rate:g}: must be in [0.01, 4000] Hz")
     from .config import set_at_changes, set_overrides
 
+    domain = a.domain_id
+    if domain is None and a.mode != "engine" and os.environ.get("ROS_DOMAIN_ID", "").strip():
+        try:  # every ROS tool honours it: so does a run
+            domain = domain_id(os.environ["ROS_DOMAIN_ID"].strip())
+        except argparse.ArgumentTypeError as exc:
+            raise UsageError(f"ROS_DOMAIN_ID of this shell: {exc}") from None
     changes = set_at_changes(a.set_at)
     if a.changes_from:
-        changes = bag_changes(a.changes_from) + changes
+        recorded = bag_changes(a.changes_from)
+        if not recorded:
+            print(
+                f"stepper run: note: {a.changes_from} holds no parameter change "
+                "(its /parameter_events are empty): --changes-from adds none",
+                flush=True,
+            )
+        changes = recorded + changes
     spec = RunSpec(
         a.config,
         a.motor,
@@ -199,7 +214,7 @@ def run_spec(a) -> RunSpec:
         localhost_only=not a.network,
         stall_timeout_s=a.stall_timeout,
         input_timeout_s=a.input_timeout,
-        domain_id=a.domain_id,
+        domain_id=domain,
         live=a.live or "",
         live_rate_hz=a.live_rate,
         realtime=a.realtime,
@@ -220,9 +235,12 @@ def attach_lines(spec: RunSpec, bar):
     needs to attach to the running graph (``ros2 topic echo``, ``ros2 param set``,
     PlotJuggler)."""
 
+    exported = os.environ.get("ROS_DOMAIN_ID", "").strip()
+
     def on_step0(domain: int):
+        whose = " (this shell's ROS_DOMAIN_ID)" if exported == str(domain) else ""
         lines = [
-            f"step 0 on ROS_DOMAIN_ID {domain}; to attach from another terminal "
+            f"step 0 on ROS_DOMAIN_ID {domain}{whose}; to attach from another terminal "
             "(ros2 topic echo, ros2 param set, PlotJuggler):",
             f"  export ROS_DOMAIN_ID={domain}",
         ]
@@ -245,6 +263,7 @@ def _summary_line(spec: RunSpec, summary: dict) -> str:
 
 def run(a) -> int:
     """``stepper run``: one run in any mode, its figures and plots."""
+    from .config import known_value_differences
     from .graph.modes import execute
 
     spec = run_spec(a)
@@ -253,6 +272,14 @@ def run(a) -> int:
         f"stepper run: {spec.name}, {spec.duration_s:g} s simulated, mode {spec.mode}{where}",
         flush=True,
     )
+    differ = known_value_differences(spec.params)
+    if differ:
+        print(
+            f"stepper run: note: the set's known motor values differ from {spec.motor}: "
+            + "; ".join(differ)
+            + ". They are run as the set has them; --set NODE.PARAM=VALUE changes one",
+            flush=True,
+        )
     trace = Trace(spec.steps) if a.plots else None
     try:
         with Progress(spec.duration_s, desc="stepper run: ") as bar:
@@ -268,7 +295,7 @@ def run(a) -> int:
     print(format_report(r))
     if trace is not None:
         with writing("the plots", a.plots):
-            for f in write_plots(a.plots, trace, r, spec.name):
+            for f in write_plots(a.plots, trace, r, spec.name, spec.motor.name):
                 print(f"plot: {f}")
     if spec.bag is not None:
         bag = spec.bag
@@ -314,7 +341,9 @@ def analyze_bag(a) -> int:
     window = tuple(a.window) if a.window else None
     r = analyze(a.bag, window, a.period, a.periods, sinks=(trace,) if trace else ())
     with writing("the plots", a.plots):
-        files = write_plots(a.plots, trace, r, r["controller_set"]) if a.plots else []
+        files = (
+            write_plots(a.plots, trace, r, r["controller_set"], r["motor_file"]) if a.plots else []
+        )
     if a.json:
         r["plots"] = [str(f) for f in files]
         with writing("the figures as JSON", "standard output"):
@@ -348,7 +377,10 @@ def add_replay(sub):
     rp = sub.add_parser("replay", help="publish a bag's messages on their topics, /clock included")
     rp.add_argument("bag", help="the bag folder")
     rp.add_argument(
-        "--rate", type=float, default=1.0, help="times real time; 0: as fast as possible"
+        "--rate",
+        type=float,
+        default=1.0,
+        help="times real time (default %(default)g); 0: as fast as the subscribers take them",
     )
     rp.add_argument("--topics", nargs="+", help="only these topics")
     rp.add_argument("--start", type=float, default=0.0, help="first recorded second to play")
@@ -422,8 +454,18 @@ def add_bag(sub):
 
 
 def bag_repair(a) -> int:
-    """``stepper bag repair``: recover a bag whose recorder died."""
+    """``stepper bag repair``: recover a bag whose recorder died; an intact bag (its
+    metadata and every MCAP summary readable) is left as it is, and no copy written."""
     out = a.out or Path(a.bag).with_name(Path(a.bag).name + "_repaired")
+    try:
+        reader = open_bag(a.bag)
+    except BagError:
+        pass  # damaged, or not a bag at all: repair says which
+    else:
+        n = reader.message_count
+        reader.close()
+        print(f"{a.bag}: intact ({n} messages, closed by its recorder): nothing to repair")
+        return 0
     try:
         with writing("the repaired bag", out):
             counts = repair(a.bag, a.out)

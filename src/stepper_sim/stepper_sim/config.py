@@ -23,7 +23,7 @@ from stepper_control.controllers import (
 from stepper_control.kalman import SPEED_FILTER_PARAMS, speed_filter_params
 from stepper_interfaces import contract as c
 from stepper_interfaces.live import changed
-from stepper_interfaces.params import ParameterError, validate
+from stepper_interfaces.params import ParameterError, did_you_mean, validate
 
 from . import yamlfile
 from .errors import ConfigError
@@ -87,7 +87,8 @@ def load_param_file(path, allowed_nodes=None) -> dict[str, dict]:
     for node, section in doc.items():
         if node not in allowed:
             raise ConfigError(
-                f"{path}: unknown node section {node!r}; allowed: {', '.join(allowed)}"
+                f"{path}: unknown node section {node!r}{did_you_mean(node, allowed)}; "
+                f"allowed: {', '.join(allowed)}"
             )
         if (
             not isinstance(section, dict)
@@ -116,6 +117,29 @@ def load_run(controller_file, motor_file) -> dict[str, dict]:
         raise ConfigError(f"{motor_file}: no section for {c.PLANT}")
     params.update(ctrl)
     return params
+
+
+KNOWN_MOTOR_VALUES = {
+    "rotor_teeth": "rotor_teeth",
+    "inductance_H": "inductance_H",
+    "r_d": "inductance_H",  # section VI: r_d = r_q = L0
+    "r_q": "inductance_H",
+    "encoder_ppr": "encoder_ppr",
+}
+"""The controllers' parameters that are the motor's known values (section II: N_r and L0;
+section VI: r_d = r_q = L0; the encoder's lines), and the plant parameter each stands for."""
+
+
+def known_value_differences(params: dict[str, dict]) -> list[str]:
+    """``node.param = value (motor name = value)`` for every controller's known value that
+    differs from the plant's: a set written for another motor, run as it is."""
+    plant = params[c.PLANT]
+    return [
+        f"{node}.{name} = {params[node][name]:g} (motor {motor} = {plant[motor]:g})"
+        for node in c.CONTROL_NODES
+        for name, motor in KNOWN_MOTOR_VALUES.items()
+        if name in params[node] and params[node][name] != plant[motor]
+    ]
 
 
 def with_overrides(params: dict[str, dict], overrides: dict) -> dict[str, dict]:

@@ -107,8 +107,9 @@ def report() -> list[str]:
         "DDS here: "
         + ", ".join(f"{k}={v}" for k, v in env.items())
         + "; every run sets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (unless --network) and "
-        "leases a ROS_DOMAIN_ID of its own in 1..100 (unless --domain-id, "
-        f"{c.DOMAIN_IDS[0]}..{c.DOMAIN_IDS[1]})"
+        "runs on the exported ROS_DOMAIN_ID, else leases one of its own in 1..100 (unless "
+        f"--domain-id, {c.DOMAIN_IDS[0]}..{c.DOMAIN_IDS[1]}); a domain another run holds "
+        "is refused"
     )
     return lines
 

@@ -54,6 +54,7 @@ class Progress:
         self.t0 = time.monotonic()
         self.last = self.t0
         self.done = 0.0
+        self.first = None  # (wall time, done) of the first progress past 0: the rate's start
         self.bar = None
         if getattr(self.stream, "isatty", lambda: False)():
             from tqdm import tqdm
@@ -75,6 +76,8 @@ class Progress:
     def update_to(self, done: float, note: str = ""):
         """``done`` of ``total`` so far; ``note`` is added to the line (failures, say)."""
         self.done = done = min(done, self.total)  # the last sample's stamp is the total
+        if self.first is None and done > 0:
+            self.first = (time.monotonic(), done)
         if self.bar is not None:
             wall = time.monotonic() - self.t0
             rate = f"{self.rate} {done / wall:.2f}" if wall > 0 else ""
@@ -93,14 +96,23 @@ class Progress:
         else:
             print(text, flush=True)
 
+    RATE_AFTER_S = 1.0
+    """Wall time from the first progress after which a rate, and so an ETA, is given [s]."""
+
     def line(self, note: str = "") -> str:
-        """The plain line: done, rate, ETA."""
-        wall = time.monotonic() - self.t0
-        rate = self.done / wall if wall > 0 else 0.0
-        eta = (self.total - self.done) / rate if rate > 0 else float("nan")
+        """The plain line: done, rate, ETA. The rate counts from the first progress, not
+        from the start: the start-up (the graph's discovery, a cluster's workers) would
+        make the first ETA many times too long; until it is measured, both read ``?``."""
+        now = time.monotonic()
+        wall = now - self.t0
+        rate = eta = "?"
+        if self.first is not None and now - self.first[0] >= self.RATE_AFTER_S:
+            r = (self.done - self.first[1]) / (now - self.first[0])
+            if r > 0:
+                rate, eta = f"{r:.2f}", f"{(self.total - self.done) / r:.0f} s"
         return (
             f"{self.desc}{self.done:g}/{self.total:g} {self.unit}, {wall:.0f} s wall, "
-            f"{self.rate} {rate:.2f}, ETA {eta:.0f} s" + (f", {note}" if note else "")
+            f"{self.rate} {rate}, ETA {eta}" + (f", {note}" if note else "")
         )
 
     def close(self):

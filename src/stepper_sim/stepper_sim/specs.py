@@ -135,6 +135,7 @@ class RunSpec:
         return {
             "stepper.command": " ".join(sys.argv),
             "stepper.controller_set": self.name,
+            "stepper.motor_file": self.motor.name,
             "stepper.params": json.dumps(self.params),
             "stepper.file." + self.config.name: self.config.read_text(),
             "stepper.file." + self.motor.name: self.motor.read_text(),

@@ -15,7 +15,7 @@ from typing import Any, Protocol
 
 from stepper_interfaces.params import ParameterError, ParamSpec
 
-from ..jit import on_numba, uncached
+from ..jit import enabled, fallback, on_numba, uncached
 
 _PACKAGE = __name__.rpartition(".")[0]
 """The package of the built-in laws, ``stepper_control.laws``."""
@@ -131,6 +131,17 @@ def compiled_for(fn, *records, **callees):
     if all(is_builtin(r) for r in records):
         return fn
     if fn not in _TWINS:
+        if enabled:
+            laws = sorted(
+                f"{_BY_RECORD[type(r)].name!r} ({type(r).__module__})"
+                for r in records
+                if not is_builtin(r) and type(r) in _BY_RECORD
+            )
+            fallback(
+                f"law {', '.join(laws) or 'of another module'} is not built ahead of time",
+                "its controllers and loop compile just in time at each start (a few seconds, "
+                "then as fast as the built-in laws)",
+            )
         _TWINS[fn] = uncached(fn, **callees)
     return _TWINS[fn]
 

@@ -279,8 +279,11 @@ def analyze(path, window=None, period_s: float | None = None, periods: int = 4, 
     note = ""
     if window is None:
         window, note = default_window(end, period_s)
-    elif window[1] > end + 1e-9:  # refused before the bag is read
-        Figures(window, period_s, periods, str(path)).result()
+    elif window[1] > end + 1e-9 or not 0 <= window[0] < window[1]:
+        raise BagError(  # refused before the bag is read, with the bag's own length
+            f"{path}: run covers [0, {end:g}] s, too short for the window [{window[0]:g}, "
+            f"{window[1]:g}] s (a window lies inside it: 0 <= T0 < T1 <= {end:g})"
+        )
     fig = Figures(window, period_s, periods, str(path))
     for cols in iter_columns(path):
         fig.add(cols)
@@ -288,6 +291,7 @@ def analyze(path, window=None, period_s: float | None = None, periods: int = 4, 
             s.add(cols)
     r = fig.result()
     r["controller_set"] = info.get("stepper.controller_set", "?")
+    r["motor_file"] = info.get("stepper.motor_file", "")
     r["changes"] = [change_record(ch) for ch in bag_changes(path)]
     if "stepper.realtime" in info:
         r["realtime"] = json.loads(info["stepper.realtime"])

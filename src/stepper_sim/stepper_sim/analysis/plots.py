@@ -93,13 +93,13 @@ class Trace:
         return np.concatenate(self._t[key]), np.concatenate(self._y[key])
 
 
-def _figure(rows, title):
+def _figure(rows, title, sharex: bool = True):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(rows, 1, figsize=(9, 2.2 * rows + 0.8), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(rows, 1, figsize=(9, 2.2 * rows + 0.8), sharex=sharex, squeeze=False)
     fig.suptitle(title)
     return fig, [a[0] for a in axes]
 
@@ -135,20 +135,47 @@ def _mark_changes(axes, changes, label: bool = True):
                 )
 
 
-def write_plots(out_dir, trace: Trace, result: dict, name: str) -> list[Path]:
+def _unit_label(key: str) -> str:
+    """``|e_theta| [rad]`` of ``e_theta_rad``: the magnitude of a named column, in its unit."""
+    name, _, unit = key.rpartition("_")
+    return f"|{name}| [{unit}]"
+
+
+def write_plots(out_dir, trace: Trace, result: dict, name: str, motor: str = "") -> list[Path]:
     """Write the figures of a run (its :class:`Trace` and its figures of
-    :class:`~.metrics.Figures`) into ``out_dir``; returns the files written."""
+    :class:`~.metrics.Figures`) into ``out_dir``; returns the files written. Each title
+    names the controller set ``name`` and the ``motor`` file it ran on."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     files = []
+    name = f"{name} on {motor}" if motor else name
 
-    fig, (ax,) = _figure(1, f"{name}: rotor position tracking error")
-    ax.plot(*trace.series("pos.e_theta_rad"), lw=0.6)
-    ax.set_ylabel("e_theta [rad]")
-    ax.set_xlabel("t [s]")
-    ax.grid(True, alpha=0.3)
+    # the whole run, and the window of (21) zoomed: the steady error (about 1e-3 of the
+    # first trial's) is a flat line on the first
+    w = result.get("window_s") or [0.0, 0.0]
+    zoom = w[1] > w[0] and "rms_e_theta_rad" in result
+    fig, axes = _figure(2 if zoom else 1, f"{name}: rotor position tracking error", False)
+    t, e = trace.series("pos.e_theta_rad")
+    axes[0].plot(t, e, lw=0.6)
+    axes[0].set_ylabel("e_theta [rad]")
+    if zoom:
+        rms = result["rms_e_theta_rad"]
+        axes[0].axvspan(w[0], w[1], color="0.9", zorder=0)
+        inside = (t >= w[0]) & (t <= w[1])
+        axes[1].plot(t[inside], e[inside], lw=0.6)
+        for level in (rms, -rms):
+            axes[1].axhline(level, color="tab:red", lw=0.8, ls="--")
+        axes[1].set_ylabel("e_theta [rad]")
+        axes[1].set_title(
+            f"the window [{w[0]:g}, {w[1]:g}] s of (21), zoomed; dashed: +/- its RMS "
+            f"{rms:.3e} rad",
+            fontsize=9,
+        )
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
     changes = result.get("changes", [])
-    _mark_changes([ax], changes)
+    _mark_changes(axes, changes)
     files.append(_save(fig, out / "e_theta.png"))
 
     stacks = (
@@ -202,7 +229,7 @@ def write_plots(out_dir, trace: Trace, result: dict, name: str) -> list[Path]:
     for ax, (key, p) in zip(axes, per.items()):
         h = p["harmonics"]
         ax.bar(range(len(h)), h)
-        ax.set_ylabel(f"|{key}|")
+        ax.set_ylabel(_unit_label(key))
         ax.set_yscale("log")
         ax.grid(True, alpha=0.3, axis="y")
     axes[-1].set_xlabel("k (harmonic k / T*)")

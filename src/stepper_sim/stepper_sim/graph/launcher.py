@@ -74,24 +74,35 @@ def processes(match=lambda pid, ppid, cmd: True) -> dict[int, str]:
 
 
 class DomainLease:
-    """A ROS_DOMAIN_ID no other stepper run on this machine holds (a locked file per id)."""
+    """A ROS_DOMAIN_ID no other stepper run on this machine holds (a locked file per id,
+    which names the holder: its PID and command line)."""
 
     def __init__(self, first: int = 1, last: int = 100):
         """A free id of first..last (one chosen at random), or :class:`RunError`."""
         DOMAIN_LOCK_DIR.mkdir(exist_ok=True)
         ids = list(range(first, last + 1))
         start = random.randrange(len(ids))
+        holder = ""
         for d in ids[start:] + ids[:start]:
-            f = open(DOMAIN_LOCK_DIR / f"{d}.lock", "w")
+            f = open(DOMAIN_LOCK_DIR / f"{d}.lock", "a+")  # not "w": the holder's line stays
             try:
                 fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError:
+                f.seek(0)
+                holder = f.read().strip()
                 f.close()
                 continue
+            f.truncate(0)
+            f.write(f"pid {os.getpid()}: {' '.join(sys.argv)}\n")
+            f.flush()
             self.domain_id, self._file = d, f
             return
         if first == last:
-            raise RunError(f"ROS_DOMAIN_ID {first} is held by another stepper run on this machine")
+            raise RunError(
+                f"ROS_DOMAIN_ID {first} is held by another stepper run on this machine "
+                f"({holder or 'its holder unknown'}); choose a free one with --domain-id N, "
+                "or leave ROS_DOMAIN_ID unset for a free one of 1..100"
+            )
         raise RunError(f"no free ROS_DOMAIN_ID in {first}..{last}")
 
     def release(self):

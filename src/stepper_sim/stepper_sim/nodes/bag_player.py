@@ -56,6 +56,10 @@ PLAYER_PARAMS = (
 )
 
 
+PROGRESS_S = 5.0
+"""Wall time between two progress lines of the player [s]."""
+
+
 class BagPlayerNode(Finishable, Node):
     """Plays a bag's messages on their topics, /clock included."""
 
@@ -98,6 +102,12 @@ class BagPlayerNode(Finishable, Node):
         end_ns = round(p["end_s"] * 1e9) if p["end_s"] > 0 else None
         rate = p["rate"]
         t_wall0 = first = None
+        last_s = (end_ns if end_ns is not None else self.reader.end_time - 1) * 1e-9
+        pace = f"{rate:g}x real time" if rate > 0 else "as fast as the subscribers take them"
+        self.get_logger().info(
+            f"playing {', '.join(self.pubs)} from {p['start_s']:g} to {last_s:g} s, {pace}"
+        )
+        next_log = time.monotonic() + PROGRESS_S
         for conn, t_ns, raw in self.reader.messages(
             connections=self.conns, start=start_ns, stop=None if end_ns is None else end_ns + 1
         ):
@@ -109,6 +119,11 @@ class BagPlayerNode(Finishable, Node):
                     time.sleep(delay)
             self.publish[conn.topic](raw)
             self.count += 1
+            if self.count % 1024 == 0 and time.monotonic() >= next_log:
+                next_log = time.monotonic() + PROGRESS_S
+                self.get_logger().info(
+                    f"played {self.count} messages, up to t = {t_ns * 1e-9:.3f} of {last_s:g} s"
+                )
             if STOP.is_set():
                 break
         for pub in self.pubs.values():

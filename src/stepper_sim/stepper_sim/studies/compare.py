@@ -437,7 +437,7 @@ def _convergence_plot(res, sets, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(9, 5.5))
+    fig, ax = plt.subplots(figsize=(11, 5.5))
     for n in sets:
         if n not in res or "trials" not in res[n]:
             continue
@@ -465,7 +465,8 @@ def _convergence_plot(res, sets, path):
     ax.set_ylabel("RMS of e_theta over the trial [rad]")
     ax.set_title("Per-trial convergence of every controller set; dashed: rig-like")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, ncol=2, loc="upper right")
+    # beside the axes: inside, it covered the paper's stars at the last trial
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -34,7 +34,7 @@ from stepper_interfaces import contract as c
 from ..config import load_param_file
 from ..errors import RunError
 from ..specs import StudySpec
-from .jobs import make_job, run_jobs
+from .jobs import Tally, make_job, run_jobs
 from .results import write_csv
 from .robustness import SCALED, SETS, _scaled
 
@@ -51,6 +51,8 @@ CHECKS = 3
 LIMIT = 2.0
 """The ``2x`` criterion: RMS of e_theta at most LIMIT x nominal."""
 CRITERIA = ("trip", "2x")
+MAX_RUNS_PER_SEARCH = 1 + math.ceil(math.log2(math.log(RANGE[1]) / math.log(RESOLUTION))) + CHECKS
+"""The most runs of one :class:`Search`: ``far``, the bisection, the checks (11)."""
 
 
 @dataclass
@@ -158,8 +160,26 @@ def envelope(study: StudySpec, configs=None, labels=None, sets=SETS, config_dir=
                 ov = _scaled(nominal_plant, ENVELOPE[label], f) if label else {}
                 jobs.append(make_job(name, study, files[s], None, ov))
         if jobs:
-            results.update(run_jobs(jobs, study, keep_going=True, desc="stepper envelope: "))
+            results.update(run_jobs(jobs, study, keep_going=True, tally=tally))
 
+    # one progress line over every round; its total is the most runs the searches can take
+    # (fewer when searches share a factor, or a boundary lies beyond the range)
+    total = len(files) * (1 + len(labels) * 2 * len(CRITERIA) * MAX_RUNS_PER_SEARCH)
+    tally = Tally(total, "stepper envelope (total: at most): ")
+    try:
+        doc = _search(run, results, files, labels)
+    finally:
+        tally.close()
+    _write(out, doc, labels, len(results))
+    if echo:
+        echo((out / "envelope.md").read_text())
+        files = ", ".join(str(out / f"envelope.{x}") for x in ("md", "csv", "json", "png"))
+        echo(f"report: {files}")
+    return doc
+
+
+def _search(run, results: dict, files: dict, labels) -> dict:
+    """The bisections of :func:`envelope`, a round of every search at a time (``run``)."""
     run([(s, "", 1.0) for s in files])  # the nominal runs
     nominal = {s: results[f"{s}||1"] for s in files}
     for s, r in nominal.items():
@@ -196,9 +216,6 @@ def envelope(study: StudySpec, configs=None, labels=None, sets=SETS, config_dir=
         }
         for s in files
     }
-    _write(out, doc, labels, len(results))
-    if echo:
-        echo((out / "envelope.md").read_text())
     return doc
 
 

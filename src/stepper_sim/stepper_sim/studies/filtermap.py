@@ -107,6 +107,8 @@ def filter_map(
     _write(out, doc, rows)
     if echo:
         echo((out / "filter_map.md").read_text())
+        files = ", ".join(str(out / f"filter_map.{x}") for x in ("md", "csv", "json", "png"))
+        echo(f"report: {files}")
     return doc
 
 
@@ -216,6 +218,7 @@ def _plot(path, doc: dict):
             for b, a in trips:
                 ax.text(b, a, "x", ha="center", va="center", color="red", fontsize=8)
             ax.set_xticks(range(len(loads)), [f"{x:g}" for x in loads], fontsize=7)
+            ax.tick_params(axis="x", labelrotation=90)  # side by side, 0.25 .. 2 overlapped
             ax.set_yticks(range(len(cutoffs)), [f"{x:g}" for x in cutoffs], fontsize=7)
             ax.axvline(list(loads).index(1.0), color="w", lw=0.6, ls="--")
             if i == 1:

@@ -30,7 +30,16 @@ from ..graph.modes import execute
 from ..progress import Progress
 from ..specs import RunSpec, StudySpec
 
-__all__ = ["make_job", "job_spec", "run_one", "run_batch", "batch_size", "run_jobs", "POINTS"]
+__all__ = [
+    "make_job",
+    "job_spec",
+    "run_one",
+    "run_batch",
+    "batch_size",
+    "Tally",
+    "run_jobs",
+    "POINTS",
+]
 
 POINTS = "points.jsonl"
 """The file of a study's output folder that holds one finished job per line."""
@@ -119,7 +128,38 @@ def _done_before(out: Path, jobs, keep=None) -> dict:
     return done
 
 
-def run_jobs(jobs, study: StudySpec, keep_going: bool = False, desc: str = "", keep=None):
+class Tally:
+    """The progress line of a study, over one call of :func:`run_jobs` or several (the
+    rounds of a bisection): the points done, and among them those that tripped (an
+    outcome a study looks for, not a failure) and those that failed.
+
+    ``total``: the points to run, or an upper bound of them (then ``desc`` says so)."""
+
+    def __init__(self, total: int, desc: str = ""):
+        self.bar = Progress(total, unit="points", rate="points/s", desc=desc)
+        self.done = self.tripped = self.failed = 0
+
+    def add(self, r: dict):
+        """One point's figures (an ``"error"`` with ``"trip"``: the drive tripped)."""
+        self.done += 1
+        if "error" in r:
+            if r.get("trip"):
+                self.tripped += 1
+            else:
+                self.failed += 1
+        self.bar.update_to(self.done, self.note())
+
+    def note(self) -> str:
+        parts = [f"{self.tripped} tripped"] * bool(self.tripped)
+        return ", ".join(parts + [f"{self.failed} failed"] * bool(self.failed))
+
+    def close(self):
+        self.bar.close()
+
+
+def run_jobs(
+    jobs, study: StudySpec, keep_going: bool = False, desc: str = "", keep=None, tally=None
+):
     """``{name: figures}`` of every job (see :func:`run_one` for ``keep_going``).
 
     Engine mode runs on Dask: a ``LocalCluster`` of ``study.workers`` processes (None:
@@ -127,7 +167,8 @@ def run_jobs(jobs, study: StudySpec, keep_going: bool = False, desc: str = "", k
     The graph modes run here, one job at a time (each is a DDS graph of its own). Each
     result is appended to ``study.out/points.jsonl`` as it comes, and ``study.resume``
     takes the results already there for the same jobs instead of running them again. A
-    progress line counts the jobs. ``keep(figures)``, if given, is what is kept and
+    progress line counts the jobs (``tally``: a :class:`Tally` of several calls, else one
+    of this call's jobs). ``keep(figures)``, if given, is what is kept and
     returned of each result (the file has all of it): a study of many plants then holds
     a few numbers a plant, not its figures.
     """
@@ -139,18 +180,18 @@ def run_jobs(jobs, study: StudySpec, keep_going: bool = False, desc: str = "", k
         out.mkdir(parents=True, exist_ok=True)
         log = open(out / POINTS, "a" if resume else "w")
     results = dict(done)
-    failed = sum(1 for r in done.values() if "error" in r)
-    bar = Progress(len(jobs), unit="points", rate="points/s", desc=desc)
-    bar.update_to(len(results))
+    own = tally is None
+    if own:
+        tally = Tally(len(jobs), desc)
+    for r in done.values():
+        tally.add(r)
 
     def record(job, name, r):
-        nonlocal failed
-        failed += "error" in r
         if log is not None:
             log.write(json.dumps({"name": name, "job": job, "result": r}) + "\n")
             log.flush()
         results[name] = keep(r) if keep is not None else r
-        bar.update_to(len(results), f"{failed} failed" if failed else "")
+        tally.add(r)
 
     try:
         if study.mode != "engine" or not todo:
@@ -159,7 +200,8 @@ def run_jobs(jobs, study: StudySpec, keep_going: bool = False, desc: str = "", k
         else:
             _on_dask(todo, study.workers, study.scheduler, keep_going, record)
     finally:
-        bar.close()
+        if own:
+            tally.close()
         if log is not None:
             log.close()
     return {j[0]: results[j[0]] for j in jobs}

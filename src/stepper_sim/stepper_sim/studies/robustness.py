@@ -32,7 +32,13 @@ import yaml
 
 from stepper_interfaces import contract as c
 
-from ..config import load_param_file, load_run, validate_section, with_overrides
+from ..config import (
+    KNOWN_MOTOR_VALUES,
+    load_param_file,
+    load_run,
+    validate_section,
+    with_overrides,
+)
 from ..errors import ConfigError
 from ..specs import StudySpec
 from . import compare
@@ -324,7 +330,9 @@ def robustness(
         "",
         f"RMS of e_theta (21) and, in brackets, its ratio to the set's "
         f"nominal value; a case passes without a trip and within {LIMIT:g}x. The "
-        f"controller files are unchanged; only the plant differs.",
+        f"controller files are unchanged; only the plant differs: the controllers keep "
+        f"the nominal motor's known values ({', '.join(KNOWN_MOTOR_VALUES)}) where a case "
+        f"changes the motor's, a model mismatch on purpose.",
         "",
     ]
     verdict = ["", "All cases pass." if passed else "Cases in bold fail."]
