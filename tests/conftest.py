@@ -39,6 +39,7 @@ TIERS = {
     "test_modes_and_replay": "graph",
     "test_by_hand": "graph",
     "test_slow_subscribers": "graph",
+    "test_tune": "loop",
     "test_custom_law": "graph",
     "test_write_failures": "loop",
     "test_fallbacks": "loop",

@@ -18,6 +18,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from stepper_interfaces import contract as c
 from stepper_interfaces.contract import SAMPLE_TIME_S
 
 from .analysis.metrics import analyze
@@ -477,6 +478,49 @@ def bag_repair(a) -> int:
     return 0
 
 
+def add_plant(sub):
+    """The parser of ``stepper plant`` and its ``check``."""
+    pl = sub.add_parser("plant", help="plant parameter files")
+    psub = pl.add_subparsers(dest="plant_command", required=True)
+    chk = psub.add_parser(
+        "check", help="validate a motor file and print what its values imply, with warnings"
+    )
+    chk.add_argument("--motor", required=True, help="the plant parameter file to check")
+    chk.add_argument(
+        "--config",
+        help="a controller set: also its speed loop against its filter, and the reference's "
+        "peak speed and current against the drive",
+    )
+    chk.add_argument(
+        "--rated-current",
+        type=float,
+        metavar="A",
+        help="the datasheet's rated phase current [A] (default: trip_current_A / 2, said so)",
+    )
+    chk.set_defaults(func=plant_check)
+
+
+def plant_check(a) -> int:
+    """``stepper plant check``: the figures a motor file implies, and its warnings."""
+    from .config import load_param_file, load_run
+    from .studies.plantcheck import check_plant, format_check
+
+    plant = load_param_file(a.motor, (c.PLANT,)).get(c.PLANT)
+    if plant is None:
+        raise UsageError(f"{a.motor}: no section for {c.PLANT}")
+    ctrl = load_run(a.config, a.motor) if a.config else None
+    if a.rated_current is not None:
+        if not 0.0 < a.rated_current <= plant["trip_current_A"] * 10:
+            raise UsageError(f"--rated-current {a.rated_current:g}: must be a positive current")
+        rated, note = a.rated_current, f"rated current {a.rated_current:g} A, --rated-current"
+    else:
+        rated = plant["trip_current_A"] / 2.0
+        note = f"rated current {rated:g} A = trip_current_A / 2; give --rated-current"
+    rows, warnings = check_plant(plant, rated, ctrl)
+    print(format_check(rows, warnings, a.motor, note + (f"; set {a.config}" if a.config else "")))
+    return 0
+
+
 def study_spec(a) -> StudySpec:
     """The :class:`~stepper_sim.specs.StudySpec` of a study's arguments."""
     return StudySpec(
@@ -596,6 +640,85 @@ def robustness_study(a) -> int:
     return 0 if doc["passed"] else 1
 
 
+def add_tune(sub):
+    """The parser of ``stepper tune``."""
+    tu = sub.add_parser(
+        "tune",
+        help="search a set's gains for ones that hold over an envelope of plants (Optuna, "
+        "on Dask; the study kept in a database)",
+    )
+    tu.add_argument("--config", required=True, help="the controller set whose gains to tune")
+    tu.add_argument(
+        "--trials", type=count, default=200, help="trials in all (default %(default)s)"
+    )
+    tu.add_argument("--out", default=None, help="output folder (default out/tune_<set>)")
+    tu.add_argument(
+        "--space",
+        metavar="SPACE.yaml",
+        help="change the search space: node.param: [low, high] narrows or adds a range, "
+        "node.param: value fixes it (default: the set's gains, learning rates, beta and the "
+        "filter's cut-off, each its value /10 to x10 within its spec)",
+    )
+    tu.add_argument(
+        "--envelope",
+        metavar="VARIANTS.yaml",
+        help="the plants, a variants file as stepper robustness takes (default: nominal, the "
+        "8 corners of +/-30 %% on R, K_m and the load masses, and the load masses x0.5, x2)",
+    )
+    tu.add_argument(
+        "--storage",
+        help="the study's database, any SQLAlchemy URL Optuna takes (default "
+        "sqlite:///OUT/study.db)",
+    )
+    tu.add_argument(
+        "--objective",
+        choices=("both", "theta"),
+        default="both",
+        help="both: the worst RMS of e_theta and of e_iq, minimised together (a Pareto "
+        "front); theta: e_theta alone, e_iq bounded by --max-e-iq (default %(default)s)",
+    )
+    tu.add_argument(
+        "--max-e-iq",
+        type=float,
+        default=0.5,
+        metavar="A",
+        help="with --objective theta: the bound on the worst RMS of e_iq [A] "
+        "(default %(default)s)",
+    )
+    tu.add_argument("--resume", action="store_true", help="go on with the study in --storage")
+    tu.add_argument(
+        "--seed", type=seed, help="seed of the sampler (default: none, not repeatable)"
+    )
+    add_cluster_args(tu)
+    add_run_args(tu)
+    tu.set_defaults(func=tune_study)
+
+
+def tune_study(a) -> int:
+    """``stepper tune``: the study, ``OUT/tuned.yaml`` and its report."""
+    from .studies.tune import setup_from, tune
+
+    if not 0.0 < a.max_e_iq < 1e3:
+        raise UsageError(f"--max-e-iq {a.max_e_iq:g}: must be a positive current [A]")
+    a.out = a.out or f"out/tune_{Path(a.config).stem}"
+    setup = setup_from(
+        study_spec(a),
+        a.config,
+        a.trials,
+        a.space,
+        a.envelope,
+        a.storage,
+        a.seed,
+        a.objective,
+        a.max_e_iq,
+    )
+    with writing("the study's outputs", a.out):
+        summary = tune(setup, resume=a.resume)
+    values = ", ".join(f"{v:.4g}" for v in summary["values"])
+    print(f"chosen: trial {summary['trial']} ({values}); files: {', '.join(summary['files'])}")
+    return 0
+
+
 def add_sweep(sub):
     """The parser of ``stepper sweep``."""
     sw = sub.add_parser(
@@ -697,9 +820,11 @@ PARSERS = (
     add_info,
     add_replay,
     add_bag,
+    add_plant,
     add_compare,
     add_robustness,
     add_sweep,
+    add_tune,
     add_bench,
     add_doctor,
 )

@@ -20,6 +20,7 @@ dask.distributed is imported when a study starts, not before.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -208,50 +209,73 @@ def run_jobs(
 
 
 def _on_dask(jobs, workers, scheduler, keep_going, record):
+    with cluster(workers, scheduler) as client:
+        run_on(client, jobs, keep_going, record)
+
+
+@contextlib.contextmanager
+def cluster(workers=None, scheduler=None):
+    """A Dask client: of the cluster at ``scheduler``, else of a ``LocalCluster`` of
+    ``workers`` single-threaded processes (None: every core); closed on leaving."""
     import logging
 
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, LocalCluster
 
     if scheduler:
-        client, cluster = Client(scheduler, timeout="20s"), None
+        client, local = Client(scheduler, timeout="20s"), None
     else:
-        cluster = LocalCluster(
+        local = LocalCluster(
             n_workers=workers or os.cpu_count() or 1,
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
             silence_logs=logging.ERROR,
         )
-        client = Client(cluster)
+        client = Client(local)
     try:
-        slots = max(1, sum(client.nthreads().values()))
-        todo = list(reversed(jobs))  # popped from the end: in their order
-        by_key = {}
-
-        def submit():  # guided: the batches shrink as the jobs run out, so the last balance
-            if not todo:
-                return None
-            batch = [todo.pop() for _ in range(min(len(todo), batch_size(len(todo), slots)))]
-            f = client.submit(run_batch, batch, keep_going, pure=False)
-            by_key[f.key] = batch
-            return f
-
-        running = as_completed([f for f in (submit() for _ in range(IN_FLIGHT * slots)) if f])
-        for f in running:
-            batch = by_key.pop(f.key)
-            if f.status == "error" and keep_going:  # the worker itself failed: each job's error
-                exc = f.exception()
-                text = " ".join(str(exc).split()) or type(exc).__name__
-                done = [(job[0], {"set": job[0], "error": text}) for job in batch]
-            else:
-                done = f.result()
-            f.release()
-            for job, (name, r) in zip(batch, done):
-                record(job, name, r)
-            nxt = submit()
-            if nxt is not None:
-                running.add(nxt)
+        yield client
     finally:
         client.close()
-        if cluster is not None:
-            cluster.close()
+        if local is not None:
+            local.close()
+
+
+def slots(client) -> int:
+    """The worker threads of ``client``'s cluster (at least 1)."""
+    return max(1, sum(client.nthreads().values()))
+
+
+def run_on(client, jobs, keep_going, record, batch=None):
+    """Run ``jobs`` on ``client``'s cluster in :func:`run_batch` tasks, :data:`IN_FLIGHT`
+    per worker thread; ``record(job, name, figures)`` for each, as they finish.
+    ``batch(left, slots)``: the jobs of the next task (default :func:`batch_size`)."""
+    from distributed import as_completed
+
+    n = slots(client)
+    size = batch or batch_size
+    todo = list(reversed(jobs))  # popped from the end: in their order
+    by_key = {}
+
+    def submit():  # guided: the batches shrink as the jobs run out, so the last balance
+        if not todo:
+            return None
+        chunk = [todo.pop() for _ in range(min(len(todo), size(len(todo), n)))]
+        f = client.submit(run_batch, chunk, keep_going, pure=False)
+        by_key[f.key] = chunk
+        return f
+
+    running = as_completed([f for f in (submit() for _ in range(IN_FLIGHT * n)) if f])
+    for f in running:
+        chunk = by_key.pop(f.key)
+        if f.status == "error" and keep_going:  # the worker itself failed: each job's error
+            exc = f.exception()
+            text = " ".join(str(exc).split()) or type(exc).__name__
+            done = [(job[0], {"set": job[0], "error": text}) for job in chunk]
+        else:
+            done = f.result()
+        f.release()
+        for job, (name, r) in zip(chunk, done):
+            record(job, name, r)
+        nxt = submit()
+        if nxt is not None:
+            running.add(nxt)

@@ -1,0 +1,124 @@
+"""``stepper plant check``: what a motor file's values imply, and what looks implausible.
+
+The figures come from the plant's own record (:func:`~stepper_sim.model.plant.plant_params`:
+the same J, m g l and K_m the model runs on) and, for a controller set, from its validated
+parameters. Each warning is one line; none stops anything (a warning is a question to the
+datasheet, not a refusal: the file has been validated as the nodes validate it).
+"""
+
+from __future__ import annotations
+
+import math
+
+from stepper_interfaces import contract as c
+
+from ..model.plant import load_inertia, plant_params
+
+__all__ = ["INERTIA_RATIO_MAX", "check_plant", "format_check"]
+
+INERTIA_RATIO_MAX = 100.0
+"""Load to rotor inertia ratio above which the check warns: stepper datasheets advise up to
+about 10:1 for a geared or belt load; a direct-drive link of the paper's kind runs far above
+it, and the position loop then rests on the speed filter and the gains alone."""
+
+GRAVITY_SHARE_MAX = 0.5
+"""Share of the holding torque that the load's gravity torque may take before a warning."""
+
+
+def check_plant(plant: dict, rated_current_A: float, ctrl: dict | None = None):
+    """``(rows, warnings)``: rows of ``(name, value, unit, how)`` derived from the validated
+    plant values ``plant`` and the datasheet's rated phase current; with ``ctrl`` (the
+    validated sections of a controller set), the speed loop and the reference's needs too."""
+    p = plant_params(plant)
+    km, r, l0 = plant["torque_constant_Nm_A"], plant["resistance_ohm"], plant["inductance_H"]
+    j_rotor, j_load = plant["rotor_inertia_kg_m2"], load_inertia(plant)
+    v_bus, n_r = plant["bus_voltage_V"], plant["rotor_teeth"]
+    hold = math.sqrt(2.0) * km * rated_current_A  # both phases on at the rated current
+    cog = max(abs(x) for x in plant["cogging_torques_Nm"]) if plant["cogging_torques_Nm"] else 0.0
+    rows = [
+        ("holding torque", hold, "N m", "sqrt(2) K_m I_rated, both phases on"),
+        ("electrical time constant", l0 / r, "s", "L0 / R"),
+        ("no-load speed at the bus", v_bus / km, "rad/s", "V_bus / K_m (back-EMF = bus)"),
+        ("load inertia", j_load, "kg m^2", "m_bar l^2 / 3 + m_ball l_arm^2"),
+        ("load / rotor inertia", j_load / j_rotor, "-", "J_load / J_rotor"),
+        ("gravity torque, peak", p.mgl, "N m", "g (m_bar l / 2 + m_ball l_arm)"),
+        ("gravity / holding torque", p.mgl / hold, "-", "m g l / T_hold"),
+        ("cogging / holding torque", cog / hold, "-", "max |C_j| / T_hold"),
+    ]
+    warnings = []
+    if j_load / j_rotor > INERTIA_RATIO_MAX:
+        warnings.append(
+            f"load / rotor inertia {j_load / j_rotor:.0f}:1, above {INERTIA_RATIO_MAX:g}:1 (a "
+            "direct-drive load: the speed loop's crossover moves with the load, see below)"
+        )
+    if p.mgl > GRAVITY_SHARE_MAX * hold:
+        warnings.append(
+            f"the load's gravity torque {p.mgl:.3g} N m is {p.mgl / hold:.0%} of the holding "
+            f"torque {hold:.3g} N m (above {GRAVITY_SHARE_MAX:.0%}): little is left to accelerate"
+        )
+    if plant["trip_current_A"] < rated_current_A:
+        warnings.append(
+            f"trip_current_A {plant['trip_current_A']:g} A is below the rated "
+            f"{rated_current_A:g} A"
+        )
+    if ctrl is not None:
+        rows_c, warn_c = _with_set(plant, p.J, km, r, l0, n_r, v_bus, rated_current_A, ctrl)
+        rows += rows_c
+        warnings += warn_c
+    return rows, warnings
+
+
+def _with_set(plant, j, km, r, l0, n_r, v_bus, rated, ctrl):
+    """The rows and warnings that need a controller set: the speed loop against the filter,
+    and the reference's peak speed and torque against the drive."""
+    pos, filt = ctrl[c.POSITION_CONTROLLER], ctrl[c.SPEED_FILTER]
+    w_c = pos["k_omega"] * km / j  # the speed loop's pole k_omega K_m / J
+    w_f = 2.0 * math.pi * filt["bandwidth_hz"]
+    w_ref = 2.0 * math.pi / pos["period_s"]
+    speed = pos["reference_amplitude_rad"] * w_ref  # of A sin(2 pi t / T*)
+    accel = pos["reference_amplitude_rad"] * w_ref**2
+    torque = j * accel + plant["viscous_friction_Nm_s_rad"] * speed + plant_params(plant).mgl
+    current = torque / km
+    # the phase voltage at the peak speed and the rated current (i_d = 0, steady):
+    # u_q = R i_q + K_m omega, u_d = -N_r omega L0 i_q
+    u = math.hypot(r * rated + km * speed, n_r * speed * l0 * rated)
+    rows = [
+        ("speed-loop crossover", w_c / (2.0 * math.pi), "Hz", "k_omega K_m / J"),
+        ("speed-filter cut-off", filt["bandwidth_hz"], "Hz", "bandwidth_hz of the set"),
+        ("reference peak speed", speed, "rad/s", "A 2 pi / T*"),
+        (
+            "current for the reference, peak",
+            current,
+            "A",
+            "(J A (2 pi / T*)^2 + D w + m g l) / K_m",
+        ),
+        ("voltage at peak speed, rated current", u, "V", "|(R I + K_m w, N_r w L0 I)|"),
+    ]
+    warnings = []
+    if w_c > w_f:
+        warnings.append(
+            f"the speed loop crosses over at {w_c / (2 * math.pi):.1f} Hz, above the speed "
+            f"filter's cut-off {filt['bandwidth_hz']:g} Hz: the set may trip on this motor "
+            "(lower k_omega or raise bandwidth_hz; stepper tune searches both)"
+        )
+    if u > v_bus:
+        warnings.append(
+            f"the bus {v_bus:g} V is too low for the rated current at the reference's peak "
+            f"speed ({u:.1f} V needed)"
+        )
+    if current > rated:
+        warnings.append(
+            f"the reference needs {current:.2f} A at its peak, above the rated {rated:g} A"
+        )
+    return rows, warnings
+
+
+def format_check(rows, warnings, motor, rated_note: str) -> str:
+    """The report of :func:`check_plant`: a table, then one line per warning."""
+    width = max(len(name) for name, *_ in rows)
+    lines = [f"{motor}: valid ({rated_note})"]
+    lines += [
+        f"  {name:<{width}}  {value:10.4g} {unit:<7} {how}" for name, value, unit, how in rows
+    ]
+    lines += [f"warning: {w}" for w in warnings] or ["no warning"]
+    return "\n".join(lines)

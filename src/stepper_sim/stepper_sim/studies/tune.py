@@ -1,0 +1,422 @@
+"""``stepper tune``: gains of a controller set that hold over an envelope of plants.
+
+Optuna asks for trials (TPE, multivariate, seeded) and keeps the study in a database
+(SQLite in the output folder by default, or any SQLAlchemy URL Optuna takes); each trial
+runs the set, with the trial's values, on the nominal motor and on every plant of the
+envelope, as engine runs on the project's Dask cluster. A drive trip on any plant makes the
+trial infeasible through Optuna's constraints (never a penalty value); the objectives, the
+worst RMS of e_theta (21) and the worst RMS of e_iq across the plants, are minimised
+together, and the result is their Pareto front.
+
+The trials are asked a batch at a time, one trial per worker thread, and told in the order
+they were asked: with a seed, the trials and the chosen set depend on the seed and the
+number of workers only, never on which run finished first.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from stepper_interfaces import contract as c
+from stepper_interfaces.params import ParameterError, did_you_mean
+
+from ..config import NODE_SPECS, load_param_file, load_run, with_overrides
+from ..errors import ConfigError
+from ..progress import Progress
+from ..specs import StudySpec
+from .jobs import cluster, make_job, run_on
+from .robustness import SCALED, Variants, _overrides, plant_cases
+
+__all__ = [
+    "DEFAULT_TUNED",
+    "SPAN",
+    "Dim",
+    "default_space",
+    "load_space",
+    "default_envelope",
+    "tune",
+]
+
+DEFAULT_TUNED = {
+    c.POSITION_CONTROLLER: ("k_theta", "k_omega", "k_v", "mu_q", "beta"),
+    c.CURRENT_CONTROLLER: ("k_id", "k_iq", "mu_alpha", "mu_delta", "beta"),
+    c.SPEED_FILTER: ("bandwidth_hz",),
+}
+"""The parameters searched by default, where the set has them: the position loop's gains,
+the current loops' gains, the learning rates, beta of the Pade sets, the filter's cut-off."""
+
+SPAN = 10.0
+"""The default range of a parameter: its value in the set divided and multiplied by SPAN,
+within its spec's range (log scale for a positive value, linear for a negative one)."""
+
+STUDY_DB = "study.db"
+"""The study's SQLite file in the output folder (the default storage)."""
+
+
+@dataclass(frozen=True)
+class Dim:
+    """One searched (or fixed) parameter ``node.param``: its range, and its scale."""
+
+    key: str
+    low: float
+    high: float
+    log: bool
+    fixed: float | None = None
+
+
+def _specs(params: dict, node: str) -> dict:
+    return {s.name: s for s in NODE_SPECS[node](params[node], f"{node}: ")}
+
+
+def default_space(params: dict) -> dict[str, Dim]:
+    """The default search space of a set's validated ``params`` (:data:`DEFAULT_TUNED`)."""
+    space = {}
+    for node, names in DEFAULT_TUNED.items():
+        specs = _specs(params, node)
+        for name in names:
+            if name not in params[node] or not specs[name].tunable:
+                continue
+            spec, v = specs[name], float(params[node][name])
+            lo = -math.inf if spec.lo is None else spec.lo
+            hi = math.inf if spec.hi is None else spec.hi
+            if v > 0:
+                space[f"{node}.{name}"] = Dim(
+                    f"{node}.{name}", max(lo, v / SPAN), min(hi, v * SPAN), True
+                )
+            elif v < 0:
+                space[f"{node}.{name}"] = Dim(
+                    f"{node}.{name}", max(lo, v * SPAN), min(hi, v / SPAN), False
+                )
+    return space
+
+
+def load_space(path, params: dict) -> dict[str, Dim]:
+    """The default space changed by a space file: ``node.param: [low, high]`` narrows (or,
+    for a parameter not in the default, adds) a range; ``node.param: value`` fixes it. A
+    structural or unknown parameter, or a range outside the spec, raises :class:`ConfigError`
+    naming the parameter and the rule."""
+    import yaml
+
+    space = default_space(params)
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not YAML ({' '.join(str(exc).split())})") from None
+    if not isinstance(doc, dict) or not doc:
+        raise ConfigError(f"{path}: expected a map of node.parameter to [low, high] or a value")
+    for key, entry in doc.items():
+        space[key] = _space_entry(path, key, entry, params)
+    return space
+
+
+def _space_entry(path, key, entry, params) -> Dim:
+    node, _, name = str(key).partition(".")
+    where = f"{path}: {key}"
+    nodes = (c.SPEED_FILTER, c.POSITION_CONTROLLER, c.CURRENT_CONTROLLER)
+    if node == c.PLANT:
+        raise ConfigError(f"{where}: the plant is not tuned (its envelope varies it: --envelope)")
+    if node not in nodes or not name:
+        raise ConfigError(f"{where}: expected NODE.PARAMETER, NODE one of {', '.join(nodes)}")
+    specs = _specs(params, node)
+    if name not in specs:
+        raise ConfigError(
+            f"{where}: unknown parameter of {node} for this set{did_you_mean(name, specs)}"
+        )
+    spec = specs[name]
+    if not spec.tunable or spec.kind not in (int, float):
+        raise ConfigError(f"{where}: structural (fixed at start-up, not a gain): not tunable")
+    try:
+        if isinstance(entry, list):
+            if len(entry) != 2 or not entry[0] < entry[1]:
+                raise ConfigError(f"{where}: a range is [low, high] with low < high")
+            lo, hi = (float(spec.validate(float(x), f"{where}: ")) for x in entry)
+            return Dim(key, lo, hi, lo > 0)
+        value = float(spec.validate(entry, f"{where}: "))
+    except ParameterError as exc:
+        raise ConfigError(f"{exc} (the spec's rule: {spec.rule()})") from None
+    return Dim(key, value, value, False, fixed=value)
+
+
+def default_envelope(nominal: dict, change: float = 0.3) -> dict[str, dict]:
+    """The default plants: nominal, the 8 corners of +/-``change`` on R, K_m and the load
+    masses, and the load masses at 0.5x and 2x (``motor_plant.NAME`` overrides)."""
+    factors = {"nominal": {}}
+    labels = ("R", "K_m", "load masses")
+    for signs in itertools.product((-1, 1), repeat=3):
+        name = "corner " + ", ".join(f"{lab} {s * change:+.0%}" for lab, s in zip(labels, signs))
+        factors[name] = {lab: 1 + s * change for lab, s in zip(labels, signs)}
+    for f in (0.5, 2.0):
+        factors[f"load masses x{f:g}"] = {"load masses": f}
+    return {name: _overrides(nominal, SCALED, f) for name, f in factors.items()}
+
+
+def _plants(study: StudySpec, config, envelope) -> dict[str, dict]:
+    """The envelope's plants (the default, or a variants file's draws with the nominal
+    plant), each checked against the set before anything runs."""
+    if envelope is None:
+        plants = default_envelope(load_param_file(study.motor, (c.PLANT,))[c.PLANT])
+    else:
+        plants = plant_cases(study, Variants(Path(envelope)))[2]
+    base = load_run(config, study.motor)
+    for name, ov in plants.items():
+        try:
+            with_overrides(base, ov)
+        except ConfigError as exc:
+            raise ConfigError(f"plant {name}: {exc}") from None
+    return plants
+
+
+def _figures(results: dict) -> dict:
+    """What a trial keeps of its runs, and its objectives: the worst RMS of e_theta and
+    of e_iq over the plants that ran, and its count of trips."""
+    runs = {p: _kept(r) for p, r in results.items()}
+    ok = [r for r in runs.values() if "error" not in r]
+    return {
+        "runs": runs,
+        "trips": sum(1 for r in runs.values() if r.get("trip")),
+        "failed": [
+            f"{p}: {r['error']}" for p, r in runs.items() if "error" in r and not r.get("trip")
+        ],
+        "e_theta": max((r["e_theta"] for r in ok), default=math.inf),
+        "e_iq": max((r["e_iq"] for r in ok), default=math.inf),
+    }
+
+
+def _kept(r: dict) -> dict:
+    if "error" in r:
+        return {"error": r["error"], "trip": bool(r.get("trip"))}
+    return {"e_theta": r["rms_e_theta_rad"], "e_iq": r["rms_e_iq_A"]}
+
+
+@dataclass
+class Setup:
+    """What a tuning study runs on: the set, its values, the space, the envelope, the
+    objective and where the results go."""
+
+    study: StudySpec
+    config: Path
+    params: dict
+    space: dict
+    plants: dict
+    trials: int
+    objective: str = "both"
+    max_e_iq: float = 0.5
+    seed: int | None = None
+    storage: str = ""
+
+
+def _evaluate(client, setup: Setup, batch: list[dict]) -> list[dict]:
+    """Run every plant for each trial's overrides in ``batch``, on the cluster; the
+    :func:`_figures` of each, in the batch's order."""
+    jobs = [
+        make_job(f"{i}|{p}", setup.study, setup.config, None, {**ov, **trial})
+        for i, trial in enumerate(batch)
+        for p, ov in setup.plants.items()
+    ]
+    out: list[dict] = [{} for _ in batch]
+
+    def record(_job, name, r):
+        i, _, plant = name.partition("|")
+        out[int(i)][plant] = r
+
+    run_on(client, jobs, True, record, batch=lambda left, slots: 1)
+    return [_figures(r) for r in out]
+
+
+def _open(setup: Setup, resume: bool):
+    """The Optuna study in its storage: created, or loaded with ``resume``; a storage that
+    cannot be opened, or a study there already without ``resume``, raises ConfigError."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    name = f"tune_{setup.config.stem}"
+    sampler = optuna.samplers.TPESampler(seed=setup.seed, multivariate=True)
+    try:
+        storage = optuna.storages.RDBStorage(setup.storage)
+    except Exception as exc:  # a bad URL, a missing driver, an unreachable server
+        raise ConfigError(f"--storage {setup.storage}: {' '.join(str(exc).split())}") from None
+    names = {s.study_name for s in optuna.get_all_study_summaries(storage)}
+    if resume and name not in names:
+        raise ConfigError(f"--resume: no study {name!r} in {setup.storage}")
+    if not resume and name in names:
+        raise ConfigError(
+            f"a study {name!r} is in {setup.storage} already: --resume goes on with it, or "
+            "give another --out or --storage"
+        )
+    directions = ["minimize", "minimize"] if setup.objective == "both" else ["minimize"]
+    if resume:
+        return optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+    study = optuna.create_study(
+        study_name=name, storage=storage, sampler=sampler, directions=directions
+    )
+    study.set_user_attr("stepper", _about(setup))
+    own = {  # the set's own values first, where the space holds them
+        k: float(setup.params[k.partition(".")[0]][k.partition(".")[2]])
+        for k, d in setup.space.items()
+        if d.fixed is None
+    }
+    own = {k: v for k, v in own.items() if setup.space[k].low <= v <= setup.space[k].high}
+    if own:
+        study.enqueue_trial(own)
+    return study
+
+
+def _about(setup: Setup) -> dict:
+    return {
+        "config": str(setup.config),
+        "motor": str(setup.study.motor),
+        "duration_s": setup.study.duration_s,
+        "plants": setup.plants,
+        "space": {k: [d.low, d.high, d.log, d.fixed] for k, d in setup.space.items()},
+        "objective": setup.objective,
+        "max_e_iq_A": setup.max_e_iq,
+        "seed": setup.seed,
+    }
+
+
+def _ask(study, setup: Setup):
+    """One trial: its Optuna trial and its ``node.param`` overrides."""
+    trial = study.ask()
+    values = {}
+    for key, d in setup.space.items():
+        values[key] = (
+            d.fixed if d.fixed is not None else trial.suggest_float(key, d.low, d.high, log=d.log)
+        )
+    return trial, values
+
+
+def _tell(study, setup: Setup, trial, fig: dict):
+    """Record a trial's figures and constraints, then tell Optuna (a run that failed other
+    than by a trip makes the trial FAIL, with its reason)."""
+    import optuna
+
+    for key in ("runs", "trips", "failed"):
+        trial.set_user_attr(key, fig[key])
+    if fig["failed"]:
+        trial.set_user_attr("error", fig["failed"][0])
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        return
+    # Optuna's constraints (feasible when every one is <= 0): the trips, and with one
+    # objective the current noise above its bound
+    trial.set_constraint("trips", float(fig["trips"]))
+    if setup.objective == "theta":
+        trial.set_constraint("e_iq_over_bound_A", fig["e_iq"] - setup.max_e_iq)
+    values = [fig["e_theta"], fig["e_iq"]] if setup.objective == "both" else [fig["e_theta"]]
+    study.tell(trial, values)
+
+
+def _counted(study) -> int:
+    """Trials that count towards the total: complete, or failed with a run's reason."""
+    import optuna
+
+    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    return sum(
+        1
+        for t in study.get_trials(deepcopy=False)
+        if t.state in states and not t.user_attrs.get("interrupted")
+    )
+
+
+def _requeue_interrupted(study):
+    """Trials an interruption left RUNNING: failed as interrupted, their values asked
+    again first (``--resume``)."""
+    import optuna
+
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        optuna.trial.Trial(study, t._trial_id).set_user_attr("interrupted", True)
+        study.tell(t.number, state=optuna.trial.TrialState.FAIL)
+        study.enqueue_trial(t.params)
+
+
+def tune(setup: Setup, resume: bool = False) -> dict:
+    """Run the study to ``setup.trials`` counted trials and write its outputs; returns
+    :func:`~.tunereport.write_outputs`'s summary."""
+    from .tunereport import reference, write_outputs
+
+    out = setup.study.out
+    out.mkdir(parents=True, exist_ok=True)
+    study = _open(setup, resume)
+    if resume:
+        _requeue_interrupted(study)
+    bar = Progress(setup.trials, unit="trials", rate="trials/s", desc="stepper tune: ")
+    pending = []
+    try:
+        with cluster(setup.study.workers, setup.study.scheduler) as client:
+            if "reference" not in study.user_attrs:  # the set's own values on every plant
+                study.set_user_attr("reference", _evaluate(client, setup, [{}])[0])
+            n = max(1, sum(client.nthreads().values()))
+            while (done := _counted(study)) < setup.trials:
+                bar.update_to(done, _progress_note(study))
+                pending = [_ask(study, setup) for _ in range(min(n, setup.trials - done))]
+                figs = _evaluate(client, setup, [values for _, values in pending])
+                for (trial, _), fig in zip(pending, figs):
+                    _tell(study, setup, trial, fig)
+                pending = []
+            bar.update_to(_counted(study), _progress_note(study))
+    finally:
+        bar.close()
+        _interrupted(study, pending)
+    return write_outputs(study, setup, reference(study))
+
+
+def _interrupted(study, pending):
+    """Trials asked but not told when the study stopped early: FAIL, marked interrupted
+    (``--resume`` asks their values again)."""
+    import optuna
+
+    for trial, _ in pending:
+        trial.set_user_attr("interrupted", True)
+        study.tell(trial, state=optuna.trial.TrialState.FAIL)
+
+
+def _progress_note(study) -> str:
+    from .tunereport import feasible
+
+    ok = feasible(study)
+    done = [t for t in study.get_trials(deepcopy=False) if t.values is not None]
+    if not done:
+        return ""
+    text = f"{len(ok)}/{len(done)} feasible"
+    if ok:
+        best = min(ok, key=lambda t: t.values[0])
+        text += f", best e_theta {best.values[0]:.3e} rad"
+        if len(best.values) > 1:
+            text += f" (e_iq {best.values[1]:.3g} A)"
+    return text
+
+
+def setup_from(
+    study: StudySpec,
+    config,
+    trials,
+    space=None,
+    envelope=None,
+    storage=None,
+    seed=None,
+    objective="both",
+    max_e_iq=0.5,
+) -> Setup:
+    """The :class:`Setup` of ``stepper tune``'s arguments, every input checked: a bad space
+    file or envelope raises :class:`ConfigError` before anything runs."""
+    config = Path(config)
+    params = load_run(config, study.motor)
+    space_dims = load_space(space, params) if space else default_space(params)
+    if not any(d.fixed is None for d in space_dims.values()):
+        raise ConfigError("the search space has no free parameter (every one is fixed)")
+    plants = _plants(study, config, envelope)
+    if not plants:
+        raise ConfigError(f"{envelope}: the envelope has no plant")
+    storage = storage or f"sqlite:///{Path(study.out).resolve() / STUDY_DB}"
+    return Setup(
+        study, config, params, space_dims, plants, trials, objective, max_e_iq, seed, storage
+    )
+
+
+def trial_values(trial, space: dict) -> dict:
+    """A finished trial's ``node.param`` values (its parameters and the fixed ones)."""
+    return {k: (d.fixed if d.fixed is not None else trial.params[k]) for k, d in space.items()}

@@ -1,0 +1,260 @@
+"""``stepper tune`` and ``stepper plant check``: feasible choices, determinism, resume, the
+database, bad input; short runs (1 s) on small envelopes."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import CONFIG, ROOT
+
+STEPPER = str(Path(sys.executable).parent / "stepper")
+PI = str(CONFIG / "pi_baseline.yaml")
+
+ENVELOPE = """\
+samples: 1
+seed: 3
+vary:
+  load masses: {parameters: [bar_mass_kg, ball_mass_kg], uniform: [-0.3, 0.3]}
+"""
+# with the set's 80 Hz filter, k_omega above about 25 A s/rad trips the drive (the speed
+# loop's crossover k_omega K_m / J passes the filter's cut-off), and so do many of the
+# current gains the default space spans: part of the range trips, by construction
+SPACE = """\
+speed_filter.bandwidth_hz: 80
+position_controller.k_omega: [2, 80]
+position_controller.k_theta: [5, 30]
+"""
+
+
+def stepper(*args, timeout=600, **kw):
+    return subprocess.run(
+        [STEPPER, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=ROOT, **kw
+    )
+
+
+@pytest.fixture
+def inputs(tmp_path):
+    (tmp_path / "env.yaml").write_text(ENVELOPE)
+    (tmp_path / "space.yaml").write_text(SPACE)
+    return tmp_path
+
+
+def tune(inputs, out, *extra, trials=8):
+    return stepper(
+        "tune",
+        "--config",
+        PI,
+        "--trials",
+        trials,
+        "--duration",
+        1,
+        "--envelope",
+        inputs / "env.yaml",
+        "--space",
+        inputs / "space.yaml",
+        "--out",
+        out,
+        *extra,
+    )
+
+
+def load(out):
+    import optuna
+
+    return optuna.load_study(study_name="tune_pi_baseline", storage=f"sqlite:///{out}/study.db")
+
+
+def test_a_space_that_partly_trips_gives_a_feasible_choice(inputs):
+    out = inputs / "a"
+    r = tune(inputs, out, "--seed", 1, "--jobs", 2)
+    assert r.returncode == 0, r.stderr
+    study = load(out)  # Optuna's own loader reads the study
+    assert len(study.trials) == 8
+    trips = [t.user_attrs["trips"] for t in study.trials]
+    assert any(trips) and not all(trips), trips  # part of the range trips, by construction
+    from stepper_sim.studies.tunereport import feasible
+
+    ok = {t.number: t for t in feasible(study)}
+    chosen = int(r.stdout.split("chosen: trial ")[1].split()[0])
+    assert chosen in ok and ok[chosen].user_attrs["trips"] == 0
+    assert all(t.user_attrs["trips"] > 0 for t in study.trials if t.number not in ok)
+    text = (out / "tuned.yaml").read_text()
+    assert f"trial {chosen} of tune_pi_baseline" in text
+    from stepper_sim.config import load_run
+
+    tuned = load_run(out / "tuned.yaml", CONFIG / "motor.yaml")
+    assert tuned["speed_filter"]["bandwidth_hz"] == 80.0
+    for key in ("k_omega", "k_theta"):
+        assert tuned["position_controller"][key] == ok[chosen].params[f"position_controller.{key}"]
+    for f in ("pareto.png", "history.png", "importance.png", "report.md"):
+        assert (out / f).stat().st_size > 0, f
+    report = (out / "report.md").read_text()
+    assert "optuna-dashboard sqlite:///" in report and "| nominal |" in report
+
+
+def test_a_seeded_study_on_one_worker_is_repeatable(inputs):
+    docs = []
+    for name in ("one", "two"):
+        r = tune(inputs, inputs / name, "--seed", 7, "--jobs", 1, trials=5)
+        assert r.returncode == 0, r.stderr
+        study = load(inputs / name)
+        docs.append(([t.params for t in study.trials], [t.values for t in study.trials]))
+    assert docs[0] == docs[1]
+    texts = [
+        (inputs / n / "tuned.yaml").read_text().replace(str(inputs / n), "OUT")
+        for n in ("one", "two")
+    ]
+    assert texts[0] == texts[1]
+
+
+def test_resume_goes_on_to_the_total_from_the_database(inputs):
+    out = inputs / "r"
+    assert tune(inputs, out, "--seed", 2, "--jobs", 1, trials=3).returncode == 0
+    first = [t.params for t in load(out).trials]
+    again = tune(inputs, out, "--seed", 2, "--jobs", 1, trials=3)
+    assert again.returncode == 2 and "--resume" in again.stderr  # never a second study silently
+    r = tune(inputs, out, "--seed", 2, "--jobs", 1, "--resume", trials=6)
+    assert r.returncode == 0, r.stderr
+    study = load(out)
+    assert len(study.trials) == 6 and [t.params for t in study.trials[:3]] == first
+
+
+def test_ctrl_c_keeps_the_finished_trials_and_resume_completes_them(inputs):
+    out = inputs / "c"
+    cmd = [
+        STEPPER,
+        "tune",
+        "--config",
+        PI,
+        "--trials",
+        60,
+        "--duration",
+        1,
+        "--envelope",
+        inputs / "env.yaml",
+        "--space",
+        inputs / "space.yaml",
+        "--out",
+        out,
+        "--jobs",
+        1,
+    ]
+    proc = subprocess.Popen([str(x) for x in cmd], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    end = time.monotonic() + 120
+    while not (out / "study.db").exists() or len(_finished(out)) < 3:
+        assert proc.poll() is None and time.monotonic() < end, proc.stderr.read()
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(60) == 130
+    kept = _finished(out)
+    assert len(kept) >= 3
+    r = tune(inputs, out, "--jobs", 1, "--resume", trials=len(kept) + 2)
+    assert r.returncode == 0, r.stderr
+    study = load(out)
+    counted = [t for t in study.trials if not t.user_attrs.get("interrupted")]
+    assert len(counted) == len(kept) + 2
+    assert [t.params for t in counted[: len(kept)]] == [t.params for t in kept]
+
+
+def _finished(out):
+    import optuna
+
+    try:
+        study = load(out)
+    except Exception:  # not created yet
+        return []
+    done = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    return [t for t in study.trials if t.state in done and not t.user_attrs.get("interrupted")]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--storage", "sqlite:////no/such/folder/x.db"], "--storage sqlite:////no/such/folder"),
+        (["--trials", "0"], "--trials"),
+        (["--space", "BAD"], "position_controller.k_omegga: unknown parameter"),
+        (["--space", "STRUCT"], "position_controller.period_s: structural"),
+        (["--space", "RANGE"], "position_controller.k_omega"),
+        (["--space", "PLANT"], "motor_plant.resistance_ohm: the plant is not tuned"),
+        (["--envelope", "EMPTY"], "samples = 0"),
+    ],
+)
+def test_bad_input_is_refused_in_one_line_before_anything_runs(tmp_path, args, words):
+    files = {
+        "BAD": "position_controller.k_omegga: [1, 2]\n",
+        "STRUCT": "position_controller.period_s: [2, 8]\n",
+        "RANGE": "position_controller.k_omega: [-1, 2]\n",
+        "PLANT": "motor_plant.resistance_ohm: [0.3, 0.5]\n",
+        "EMPTY": ENVELOPE.replace("samples: 1", "samples: 0"),
+    }
+    args = list(args)
+    if args[-1] in files:
+        (tmp_path / "f.yaml").write_text(files[args[-1]])
+        args[-1] = tmp_path / "f.yaml"
+    r = stepper("tune", "--config", PI, "--duration", 1, "--out", tmp_path / "out", *args)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and words in r.stderr, r.stderr
+    if "did you mean" in r.stderr or "k_omegga" in words:
+        assert "did you mean 'k_omega'?" in r.stderr
+    assert not (tmp_path / "out" / "study.db").exists()
+
+
+@pytest.mark.graph
+def test_the_tuned_set_runs_in_every_mode(inputs):
+    from stepper_sim.graph.modes import execute
+    from stepper_sim.specs import RunSpec
+
+    from test_modes_and_replay import payloads
+
+    out = inputs / "m"
+    assert tune(inputs, out, "--seed", 1, "--jobs", 2, trials=3).returncode == 0
+    bags = {}
+    for mode in ("engine", "composed", "processes"):
+        bags[mode] = inputs / mode
+        execute(RunSpec(out / "tuned.yaml", CONFIG / "motor.yaml", 1.0, mode, bags[mode]))
+    ref = payloads(bags["engine"])
+    for mode in ("composed", "processes"):
+        assert payloads(bags[mode]) == ref, mode
+
+
+def test_plant_check_prints_the_derived_figures_and_warns(tmp_path):
+    r = stepper(
+        "plant",
+        "check",
+        "--motor",
+        CONFIG / "motor_nema17.yaml",
+        "--config",
+        CONFIG / "adaptive_learning_n15.yaml",
+        "--rated-current",
+        2.0,
+    )
+    assert r.returncode == 0, r.stderr
+    rows = {
+        x[2:40].strip(): x[40:].split()[0] for x in r.stdout.splitlines() if x.startswith("  ")
+    }
+    assert float(rows["holding torque"]) == pytest.approx(0.59, rel=0.01)  # the datasheet's
+    assert float(rows["electrical time constant"]) == pytest.approx(0.003 / 1.4, rel=1e-3)
+    assert float(rows["speed-loop crossover"]) > 80.0  # the paper's k_omega on a small rotor
+    warnings = [x for x in r.stdout.splitlines() if x.startswith("warning: ")]
+    assert any(
+        "crosses over at" in w and "above the speed filter's cut-off 80 Hz" in w for w in warnings
+    )
+    default = stepper("plant", "check", "--motor", CONFIG / "motor.yaml", "--config", PI)
+    assert default.returncode == 0 and "crosses over" not in default.stdout
+    assert "trip_current_A / 2" in default.stdout  # the rated current it assumed, said
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("motor_plant:\n  ros__parameters:\n    resistence_ohm: 1.0\n")
+    r = stepper("plant", "check", "--motor", bad)
+    assert r.returncode == 2 and "did you mean 'resistance_ohm'?" in r.stderr
+    low = tmp_path / "low_bus.yaml"
+    low.write_text(
+        (CONFIG / "motor.yaml").read_text().replace("bus_voltage_V: 80.0", "bus_voltage_V: 2.0")
+    )
+    r = stepper("plant", "check", "--motor", low, "--config", PI, "--rated-current", 6)
+    assert "too low for the rated current at the reference's peak speed" in r.stdout, r.stdout
+    assert os.path.exists(CONFIG / "motor_nema17.yaml")
