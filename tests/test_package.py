@@ -36,6 +36,7 @@ PIP = {  # import name -> the distribution setup.py names
     "tqdm": "tqdm",
     "setproctitle": "setproctitle",
     "foxglove": "foxglove-sdk",
+    "optuna": "optuna",
 }
 ROSDEP = {  # import name -> its rosdep key, where one exists
     "numpy": "python3-numpy",
@@ -126,7 +127,11 @@ def test_the_installed_files_are_the_launch_file_and_every_parameter_file():
     here = ROOT / "src" / "stepper_sim"
     installed = {
         (here / f).resolve()
-        for key in ("share/stepper_sim/config", "share/stepper_sim/config/robustness")
+        for key in (
+            "share/stepper_sim/config",
+            "share/stepper_sim/config/robustness",
+            "share/stepper_sim/config/tune",
+        )
         for f in files[key]
     }
     assert installed == {p.resolve() for p in (ROOT / "config").rglob("*.yaml")}

@@ -26,6 +26,7 @@ setup(
         ("share/" + package_name + "/launch", ["launch/stepper_graph.launch.py"]),
         ("share/" + package_name + "/config", config_files()),
         ("share/" + package_name + "/config/robustness", config_files("robustness")),
+        ("share/" + package_name + "/config/tune", config_files("tune")),
     ],
     install_requires=[
         "setuptools",
@@ -39,6 +40,7 @@ setup(
         "tqdm",
         "setproctitle",
         "foxglove-sdk",
+        "optuna",
     ],
     zip_safe=True,
     extras_require={"test": ["pytest"]},
