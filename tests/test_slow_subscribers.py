@@ -66,9 +66,11 @@ print(len(stamps), stamps == sorted(stamps) and len(set(stamps)) == len(stamps))
 
 def test_a_player_waits_for_a_subscriber_that_is_behind(bag4, ros_env, procs):
     """Before the fix the player died with rclpy's [FATAL] 'cannot publish data' and a
-    traceback within 1.5 s; now it waits, and every message arrives, in order."""
+    traceback within 1.5 s; now it waits (saying for whom), and every message arrives, in
+    order."""
     sub = procs(
-        [sys.executable, "-c", _SUBSCRIBER, "4.0", str(ENCODER_4S)],
+        # 8 s: the player fills both histories in 1-2 s, then waits the rest in one write
+        [sys.executable, "-c", _SUBSCRIBER, "8.0", str(ENCODER_4S)],
         env=ros_env,
         stdout=subprocess.PIPE,
         text=True,

@@ -157,7 +157,7 @@ def _pareto_png(path: Path, study, front, chosen, ref, setup) -> Path:
     if chosen is not None and len(chosen.values) > 1:
         ax.plot(*chosen.values, "C3D", ms=9, label=f"chosen: trial {chosen.number}")
     if not ref["trips"] and not ref["failed"]:
-        ax.plot(ref["e_theta"], ref["e_iq"], "k*", ms=14, label="the set's own (paper's) gains")
+        ax.plot(ref["e_theta"], ref["e_iq"], "k*", ms=14, label="the set as its file has it")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("worst RMS of e_theta over the envelope (21) [rad]")
@@ -219,6 +219,8 @@ def _report(path: Path, setup, study, front, chosen, ref) -> Path:
         f"Study `{study.study_name}` in `{setup.storage}` (open it with `optuna-dashboard "
         f"{setup.storage}`): {len(study.trials)} trials, {len(ok)} feasible; seed "
         f"{setup.seed}; {setup.study.duration_s:g} s runs on {len(setup.plants)} plants. "
+        "Trial 0 is the set's own values for the searched parameters, with the space's "
+        "fixed ones; \"own\" below is the set as its file has it. "
         "A trial is feasible without a drive trip on any plant"
         + (
             f" and with the worst RMS of e_iq at most {setup.max_e_iq:g} A."
