@@ -44,15 +44,10 @@ def inputs(tmp_path):
     return tmp_path
 
 
-def tune(inputs, out, *extra, trials=8):
-    return stepper(
-        "tune",
-        "--config",
-        PI,
-        "--trials",
-        trials,
-        "--duration",
-        1,
+def tune_args(inputs, out, *extra, trials=8) -> list:
+    """``stepper tune``'s arguments of these tests: pi_baseline, 1 s runs, the small
+    envelope and space of ``inputs``."""
+    return ["tune", "--config", PI, "--trials", trials, "--duration", 1] + [
         "--envelope",
         inputs / "env.yaml",
         "--space",
@@ -60,7 +55,11 @@ def tune(inputs, out, *extra, trials=8):
         "--out",
         out,
         *extra,
-    )
+    ]
+
+
+def tune(inputs, out, *extra, trials=8):
+    return stepper(*tune_args(inputs, out, *extra, trials=trials))
 
 
 def load(out):
@@ -126,24 +125,7 @@ def test_resume_goes_on_to_the_total_from_the_database(inputs):
 
 def test_ctrl_c_keeps_the_finished_trials_and_resume_completes_them(inputs):
     out = inputs / "c"
-    cmd = [
-        STEPPER,
-        "tune",
-        "--config",
-        PI,
-        "--trials",
-        60,
-        "--duration",
-        1,
-        "--envelope",
-        inputs / "env.yaml",
-        "--space",
-        inputs / "space.yaml",
-        "--out",
-        out,
-        "--jobs",
-        1,
-    ]
+    cmd = [STEPPER, *tune_args(inputs, out, "--jobs", 1, trials=60)]
     proc = subprocess.Popen([str(x) for x in cmd], cwd=ROOT, stderr=subprocess.PIPE, text=True)
     end = time.monotonic() + 120
     while not (out / "study.db").exists() or len(_finished(out)) < 3:

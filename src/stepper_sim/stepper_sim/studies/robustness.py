@@ -132,18 +132,24 @@ def cases(nominal: dict, change: float = 0.3) -> dict[str, dict]:
 DISTRIBUTIONS = ("uniform", "normal")
 
 
+def read_study_file(path):
+    """The YAML document of a study's input file (a variants file, a tuning space), or
+    :class:`ConfigError` in one line for a file that cannot be read or is not YAML."""
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except OSError as exc:
+        raise ConfigError(f"{path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not YAML ({' '.join(str(exc).split())})") from None
+
+
 def load_variants(path) -> dict:
     """A variants file, checked: ``samples``, ``seed`` and ``vary``, a map of labels to
     ``{parameters: [plant parameter, ...], uniform: [low, high]}`` or ``normal: [mean,
     std]``: the relative change x of the factor 1 + x that scales every parameter of the
     label at once (a normal draw is clipped to mean +/- 3 std). A bad entry raises
     :class:`ConfigError` naming it."""
-    try:
-        doc = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not YAML ({' '.join(str(exc).split())})") from None
+    doc = read_study_file(path)
     if not isinstance(doc, dict) or not isinstance(doc.get("vary"), dict) or not doc["vary"]:
         raise ConfigError(f"{path}: expected a map with 'vary' (labels to distributions)")
     samples, seed = doc.get("samples", 32), doc.get("seed", 0)

@@ -28,7 +28,7 @@ from ..errors import ConfigError
 from ..progress import Progress
 from ..specs import StudySpec
 from .jobs import cluster, make_job, run_on
-from .robustness import SCALED, Variants, _overrides, plant_cases
+from .robustness import SCALED, Variants, _overrides, plant_cases, read_study_file
 
 __all__ = [
     "DEFAULT_TUNED",
@@ -98,15 +98,8 @@ def load_space(path, params: dict) -> dict[str, Dim]:
     for a parameter not in the default, adds) a range; ``node.param: value`` fixes it. A
     structural or unknown parameter, or a range outside the spec, raises :class:`ConfigError`
     naming the parameter and the rule."""
-    import yaml
-
     space = default_space(params)
-    try:
-        doc = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise ConfigError(f"{path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not YAML ({' '.join(str(exc).split())})") from None
+    doc = read_study_file(path)
     if not isinstance(doc, dict) or not doc:
         raise ConfigError(f"{path}: expected a map of node.parameter to [low, high] or a value")
     for key, entry in doc.items():
