@@ -102,6 +102,54 @@ def test_a_player_gives_up_on_a_stalled_subscriber_in_one_line(bag4, ros_env, pr
     assert sub.poll() is None
 
 
+_FIRST_EVENT = """
+import time
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from stepper_interfaces import contract as c
+from stepper_interfaces.node_utils import Finishable, subscribe_raw
+
+class Gate:
+    first_input = None
+
+class Sub(Finishable, Node):
+    pass
+
+rclpy.init()
+node, got = Sub("first_event"), []
+subscribe_raw(node, c.ENCODER, got.append, Gate())
+pub = node.create_publisher(c.ENCODER.msg_class, c.ENCODER.name, c.qos())
+for _ in range(50):  # waiting before the executor sees the subscription: one event of 50
+    pub.publish(JointState(position=[0.0]))
+time.sleep(0.5)
+ex = EventsExecutor()
+ex.add_node(node)
+end = time.monotonic() + 10
+while len(got) < 50 and time.monotonic() < end:
+    ex.spin_once(timeout_sec=0.1)
+print(len(got))
+ex.shutdown()
+node.destroy_node()
+rclpy.shutdown()
+"""
+
+
+def test_a_first_event_of_many_messages_reaches_the_callback_of_each(ros_env):
+    """The first callback of a gated subscription hands over to the node's own for the next
+    messages. rclpy's EventsExecutor holds a borrowed reference to the callback for all the
+    messages of one event: before the fix the first callback was freed after the first
+    message, and the next call crashed (SIGSEGV every time under Python's debug allocator,
+    which fills freed memory; now and then in a node waiting at start-up under load)."""
+    env = {**ros_env, "PYTHONMALLOC": "debug"}
+    r = subprocess.run(
+        [sys.executable, "-c", _FIRST_EVENT], env=env, capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["50"]
+
+
 def _waiting_filter(ros_env, procs, *params):
     """A speed filter that got an encoder message and waits at start-up for its consumer
     (the position controller, never started): inside its callback."""

@@ -379,6 +379,10 @@ def subscribe_raw(node, topic, callback, gate: StartupGate | None = None):
             inner(raw)
 
     sub = node.create_subscription(topic.msg_class, topic.name, callback, qos(), raw=True)
+    # rclpy's EventsExecutor calls the callback of one event, which may stand for many
+    # messages, through a borrowed reference taken before the first: the first callback,
+    # replaced while it runs, must outlive that event (freed, the next call crashed)
+    sub.first_callback = callback
     return sub
 
 
