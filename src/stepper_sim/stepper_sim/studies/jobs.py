@@ -267,15 +267,22 @@ def run_on(client, jobs, keep_going, record, batch=None):
     running = as_completed([f for f in (submit() for _ in range(IN_FLIGHT * n)) if f])
     for f in running:
         chunk = by_key.pop(f.key)
-        if f.status == "error" and keep_going:  # the worker itself failed: each job's error
-            exc = f.exception()
-            text = " ".join(str(exc).split()) or type(exc).__name__
-            done = [(job[0], {"set": job[0], "error": text}) for job in chunk]
-        else:
-            done = f.result()
-        f.release()
-        for job, (name, r) in zip(chunk, done):
+        for job, (name, r) in zip(chunk, outcome(f, chunk, keep_going)):
             record(job, name, r)
         nxt = submit()
         if nxt is not None:
             running.add(nxt)
+
+
+def outcome(future, chunk, keep_going: bool) -> list:
+    """The ``[(name, figures), ...]`` of a finished :func:`run_batch` task of the jobs
+    ``chunk``; released. With ``keep_going`` a worker that itself failed (its process
+    died) gives each job that error, as :func:`run_one` gives a failed run's."""
+    if future.status == "error" and keep_going:
+        exc = future.exception()
+        text = " ".join(str(exc).split()) or type(exc).__name__
+        done = [(job[0], {"set": job[0], "error": text}) for job in chunk]
+    else:
+        done = future.result()
+    future.release()
+    return done

@@ -8,9 +8,12 @@ trial infeasible through Optuna's constraints (never a penalty value); the objec
 worst RMS of e_theta (21) and the worst RMS of e_iq across the plants, are minimised
 together, and the result is their Pareto front.
 
-The trials are asked a batch at a time, one trial per worker thread, and told in the order
-they were asked: with a seed, the trials and the chosen set depend on the seed and the
-number of workers only, never on which run finished first.
+On one worker thread the trials run one after the other, each asked once the one before
+is told: with a seed, a study is repeatable, trial for trial. On several, they run
+asynchronously: a trial is told as soon as its last plant has run, and the next is asked
+at once, so that no worker waits for the slowest run of a batch or for the main process
+(Optuna's constant liar keeps the trials in flight apart); the trials then depend on which
+run finished first, so a seeded study of several workers is not repeated exactly.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from ..config import NODE_SPECS, load_param_file, load_run, with_overrides
 from ..errors import ConfigError
 from ..progress import Progress
 from ..specs import StudySpec
-from .jobs import cluster, make_job, run_on
+from .jobs import cluster, make_job, outcome, run_batch, run_on, slots
 from .robustness import SCALED, Variants, _overrides, plant_cases, read_study_file
 
 __all__ = [
@@ -228,7 +231,7 @@ def _open(setup: Setup, resume: bool):
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     name = f"tune_{setup.config.stem}"
-    sampler = optuna.samplers.TPESampler(seed=setup.seed, multivariate=True)
+    sampler = optuna.samplers.TPESampler(seed=setup.seed, multivariate=True, constant_liar=True)
     try:
         storage = optuna.storages.RDBStorage(setup.storage)
     except Exception as exc:  # a bad URL, a missing driver, an unreachable server
@@ -337,32 +340,67 @@ def tune(setup: Setup, resume: bool = False) -> dict:
     if resume:
         _requeue_interrupted(study)
     bar = Progress(setup.trials, unit="trials", rate="trials/s", desc="stepper tune: ")
-    pending = []
+    pending: dict = {}
     try:
         with cluster(setup.study.workers, setup.study.scheduler) as client:
             if "reference" not in study.user_attrs:  # the set's own values on every plant
                 study.set_user_attr("reference", _evaluate(client, setup, [{}])[0])
-            n = max(1, sum(client.nthreads().values()))
-            while (done := _counted(study)) < setup.trials:
-                bar.update_to(done, _progress_note(study))
-                pending = [_ask(study, setup) for _ in range(min(n, setup.trials - done))]
-                figs = _evaluate(client, setup, [values for _, values in pending])
-                for (trial, _), fig in zip(pending, figs):
-                    _tell(study, setup, trial, fig)
-                pending = []
-            bar.update_to(_counted(study), _progress_note(study))
+            _run_trials(client, study, setup, bar, pending)
     finally:
         bar.close()
         _interrupted(study, pending)
     return write_outputs(study, setup, reference(study))
 
 
-def _interrupted(study, pending):
+def _run_trials(client, study, setup: Setup, bar, pending: dict):
+    """Ask, run and tell trials until ``setup.trials`` are counted.
+
+    Every plant of a trial is a Dask task of its own, the older trials' first. At most one
+    trial is in flight on one worker thread (the repeatable order), else one more than the
+    threads, so that a freed worker finds a run waiting while the main process tells a
+    trial and asks the next. ``pending``: the trials asked and not yet told, by number
+    (what an interruption leaves)."""
+    from distributed import as_completed
+
+    n = slots(client)
+    ahead = 1 if n == 1 else n + 1
+    done = _counted(study)
+    bar.update_to(done, _progress_note(study))
+    running, jobs, runs = as_completed(), {}, {}
+
+    def ask_more():
+        while len(pending) < ahead and done + len(pending) < setup.trials:
+            trial, values = _ask(study, setup)
+            pending[trial.number], runs[trial.number] = (trial, values), {}
+            for p, ov in setup.plants.items():
+                name = f"{trial.number}|{p}"
+                job = make_job(name, setup.study, setup.config, None, {**ov, **values})
+                f = client.submit(run_batch, [job], True, pure=False, priority=-trial.number)
+                jobs[f.key] = job
+                running.add(f)
+
+    ask_more()
+    for f in running:
+        job = jobs.pop(f.key)
+        ((name, r),) = outcome(f, [job], True)
+        number, _, plant = name.partition("|")
+        got = runs[int(number)]
+        got[plant] = r
+        if len(got) == len(setup.plants):
+            trial, _ = pending.pop(int(number))
+            del runs[int(number)]
+            _tell(study, setup, trial, _figures({p: got[p] for p in setup.plants}))
+            done += 1
+            bar.update_to(done, _progress_note(study))
+            ask_more()
+
+
+def _interrupted(study, pending: dict):
     """Trials asked but not told when the study stopped early: FAIL, marked interrupted
     (``--resume`` asks their values again)."""
     import optuna
 
-    for trial, _ in pending:
+    for trial, _ in pending.values():
         trial.set_user_attr("interrupted", True)
         study.tell(trial, state=optuna.trial.TrialState.FAIL)
 
