@@ -7,6 +7,7 @@
 # Units are SI; each name ends with its unit.
 motor_plant:
   ros__parameters:
+    electrical: full_order             # model (1) fed by the bridges (the paper's); ideal_current: the current-fed model of refs. [10], [19]
     # --- motor, model (1) ---------------------------------------------------
     rotor_teeth: 50                    # N_r [-]: 1.8 deg hybrid stepper (200 full steps/rev)
     torque_constant_Nm_A: 0.31         # K_m = N_r i_f L_m1 [N m/A]: 2.6 N m stall = sqrt(2) K_m 6 A, both phases on

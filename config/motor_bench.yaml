@@ -6,6 +6,7 @@
 # adds"); the robustness and envelope studies take this file with --motor.
 motor_plant:
   ros__parameters:
+    electrical: full_order
     rotor_teeth: 50
     torque_constant_Nm_A: 0.31
     flux_harmonic_ratios: [1.0, 0.0, 0.03, 0.0, 0.01]

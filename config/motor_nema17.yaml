@@ -7,6 +7,7 @@
 # Units are SI; each name ends with its unit.
 motor_plant:
   ros__parameters:
+    electrical: full_order             # model (1) fed by the bridges; ideal_current: the current-fed model of refs. [10], [19]
     # --- motor, model (1) ---------------------------------------------------
     rotor_teeth: 50                    # N_r [-]: 1.8 deg hybrid stepper (200 full steps/rev)
     torque_constant_Nm_A: 0.209        # K_m [N m/A]: T_hold / (sqrt(2) I_rated) = 0.59 / (sqrt(2) 2.0), both phases on

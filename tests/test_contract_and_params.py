@@ -265,6 +265,7 @@ SWEEP = ["sweep", "--config", str(CONFIG / "pi_baseline.yaml"), "--duration", "1
         (["--set", "nowhere.k_omega=1,2"], "NODE one of"),
         (["--set", "position_controller.no_such_gain=1,2"], "no_such_gain"),
         (["--set", "position_controller.k_omega=-1,2"], "k_omega"),
+        (["--set", "position_controller.beta+beta=0.8,0.9"], "expected NODE.PARAM=V1,V2"),
         (["--jobs", "0"], "--jobs"),
         (["--scheduler", "localhost:8786"], "tcp://HOST:PORT"),
         (["--duration", "nan"], "--duration"),
@@ -281,6 +282,44 @@ def test_a_bad_sweep_is_refused_in_one_line_before_anything_starts(tmp_path, cap
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and words in err, err
     assert not out.exists()  # nothing started
+
+
+def test_parameters_joined_by_a_plus_take_each_value_together():
+    from stepper_sim.studies.sweep import parse_grid
+
+    grid = parse_grid(["position_controller.beta+current_controller.beta=0.8,0.9", "a.b=1,2"])
+    assert grid == [
+        {"position_controller.beta": 0.8, "current_controller.beta": 0.8, "a.b": 1},
+        {"position_controller.beta": 0.8, "current_controller.beta": 0.8, "a.b": 2},
+        {"position_controller.beta": 0.9, "current_controller.beta": 0.9, "a.b": 1},
+        {"position_controller.beta": 0.9, "current_controller.beta": 0.9, "a.b": 2},
+    ]
+
+
+ROBUST = ["robustness", "--duration", "1"]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--loads", "0.5,2"], "--loads and --cutoffs set the grid of --filter-map"),
+        (["--filter-map", "--loads", "0.5,2"], "the map needs the nominal load, 1"),
+        (["--filter-map", "--loads", "2,1"], "increasing order"),
+        (["--filter-map", "--cutoffs", "20,-5"], "positive and finite"),
+        (["--filter-map", "--cutoffs", "20,fast"], "numbers separated by commas"),
+    ],
+)
+def test_a_bad_filter_map_grid_is_refused_in_one_line(tmp_path, capsys, args, words):
+    from stepper_sim.cli import main
+
+    out = tmp_path / "out"
+    try:
+        code = main([*ROBUST, "--out", str(out), *args])
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and words in err, err
+    assert not out.exists()
 
 
 VARIANT = "samples: 2\nvary:\n  R: {{parameters: [resistance_ohm], {}}}\n"

@@ -28,20 +28,20 @@ def payloads(bag):
 
 
 @pytest.mark.parametrize(
-    "name,motor",
+    "name,motor,overrides",
     [
-        ("adaptive_learning_n15", "motor.yaml"),
-        ("repetitive_pade_m7", "motor.yaml"),
-        ("adaptive_learning_n15", "motor_bench.yaml"),  # every bench effect on
+        ("adaptive_learning_n15", "motor.yaml", {}),
+        ("repetitive_pade_m7", "motor.yaml", {}),
+        ("adaptive_learning_n15", "motor_bench.yaml", {}),  # every bench effect on
+        ("repetitive_pade_m7", "motor.yaml", {"motor_plant.electrical": "ideal_current"}),
     ],
 )
-def test_three_modes_write_bit_identical_payloads(tmp_path, name, motor):
-    cfg, motor = CONFIG / f"{name}.yaml", CONFIG / motor
-    params = load_run(cfg, motor)
+def test_three_modes_write_bit_identical_payloads(tmp_path, name, motor, overrides):
+    spec = RunSpec(CONFIG / f"{name}.yaml", CONFIG / motor, 2.0, "engine", None, overrides)
     bags = {}
     for mode in ("engine", "composed", "processes"):
         bags[mode] = tmp_path / mode
-        execute(RunSpec(cfg, motor, 2.0, mode, bags[mode], params=params))
+        execute(spec.but(mode=mode, bag=bags[mode]))
     ref = payloads(bags["engine"])
     assert set(ref) == {t.name for t in c.TOPICS if t.per_step}  # and no fault
     for topic, msgs in ref.items():
@@ -176,6 +176,28 @@ def test_info_plots_and_json_from_the_bag_alone(tmp_path):
     assert "trial" in an.stdout and "    2  [  4.0,   8.0)" in an.stdout
 
 
+def test_a_current_fed_run_says_in_its_bag_that_the_voltages_were_not_applied(tmp_path):
+    from stepper_sim.bags.reader import load_columns, run_info
+
+    bag = tmp_path / "fed"
+    cfg = str(CONFIG / "adaptive_learning_n15.yaml")
+    over = "motor_plant.electrical=ideal_current"
+    r = stepper("run", "--config", cfg, "--duration", "1", "--set", over, "--bag", str(bag))
+    assert r.returncode == 0, r.stderr
+    info = stepper("info", str(bag))
+    assert info.returncode == 0
+    assert "plant: current-fed (electrical: ideal_current): the current controller's voltages "
+    "are recorded, not applied" in info.stdout, info.stdout
+    meta = run_info(bag)
+    assert meta["stepper.plant_electrical"] == "ideal_current"
+    assert meta["stepper.current_output_applied"] == "false"
+    cols = load_columns(bag)
+    assert abs(cols["cur.u_q_V"]).max() > 1.0  # the current loop ran and asked for voltages,
+    assert abs(cols["true.u_a_V"]).max() == abs(cols["true.u_b_V"]).max() == 0.0  # not applied
+    i_q_ref, i_q = cols["cur.i_q_ref_A"], cols["true.i_q_A"]
+    assert abs(i_q[1:] - i_q_ref[:-1]).max() < 1e-12  # i_q(t_k+1) = i_q* of step k
+
+
 def test_sweep_runs_the_grid(tmp_path):
     r = stepper(
         "sweep",
@@ -194,7 +216,7 @@ def test_sweep_runs_the_grid(tmp_path):
         l for l in (tmp_path / "sweep.md").read_text().splitlines() if l.startswith("| point0")
     ]
     assert len(rows) == 2
-    values = [float(l.split("|")[-2]) for l in rows]
+    values = [float(l.split("|")[-3]) for l in rows]  # RMS e_iq
     assert values[0] != values[1]
 
 
@@ -222,6 +244,10 @@ def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
         "| all together | adaptive_learning_n15 |",
         "| dead-time | repetitive_pade_m7 |",
         "with every effect together",
+        "## From current-fed to full-order",
+        "| repetitive_pade_m3 | 7.",
+        "--set motor_plant.electrical=ideal_current",
+        "Step 1, a current-fed design",
     ):
         assert words in report, words
     assert (tmp_path / "convergence.png").stat().st_size > 10_000
@@ -252,4 +278,11 @@ def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
     assert a15 <= 1.0e-3 and a15 / a5 <= 0.5 and p7 / p3 <= 0.5
     per = lambda n: res[n]["periodic"]["e_iq_A"]["rms_harmonics"]
     assert per("adaptive_learning_n15") < per("adaptive_learning_n15_pi_current")
+    # the current-fed plant: the same position law, the currents its references exactly;
+    # on this plant e_theta is within 5 % of the full-order plant's with PI current loops
+    for n in PAPER:
+        fed = res[f"{n}@current_fed"]
+        pi = res[n + "_pi_current"]
+        assert fed["rms_e_theta_rad"] == pytest.approx(pi["rms_e_theta_rad"], rel=0.05), n
+        assert fed["rms_e_theta_rad"] != pi["rms_e_theta_rad"], n  # another plant ran
     assert "Table II" in r.stdout

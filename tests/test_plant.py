@@ -304,3 +304,64 @@ def test_the_nodes_one_call_sample_is_step_then_measure_and_true_state():
         three.step(u_a, u_b)
         assert sample == three.measure() + three.true_state(), k
     assert one.k == three.k == 600 and one.x == three.x
+
+
+def eta(p, theta):
+    """(eta_q, eta_d) of (1) at theta, from the record's coefficients."""
+    a = p.N_r * theta
+    eta_q = sum(e * math.cos(j * a) for j, e in enumerate(p.eta))
+    eta_d = -sum(e * math.sin(j * a) for j, e in enumerate(p.eta))
+    return eta_q, eta_d
+
+
+def test_a_current_fed_plant_gives_eta_q_times_the_held_reference():
+    """electrical: ideal_current: with i_q* held constant (i_d* = 0), i_d = 0, i_q = i_q* and
+    the torque is eta_q(theta) i_q* (1) at every sample, flux harmonics and all, whatever
+    voltages come; none is applied and no bus current is drawn."""
+    r = [1.0, 0.0, 0.03, 0.0, 0.01]
+    plant = MotorPlant(ideal_plant(electrical="ideal_current", flux_harmonic_ratios=r))
+    p, i_q_ref = plant.p, 1.5
+    thetas = []
+    for k in range(4000):  # 1 s: the link swings through many electrical periods
+        plant.step(80.0 * (-1) ** k, -40.0, 0.0, i_q_ref)  # voltages that are not applied
+        ts = plant.true_state()
+        theta = ts[TRUE["theta_rad"]]
+        thetas.append(theta)
+        assert ts[TRUE["i_d_A"]] == pytest.approx(0.0, abs=1e-12)
+        assert ts[TRUE["i_q_A"]] == pytest.approx(i_q_ref, rel=1e-12)
+        assert ts[TRUE["torque_Nm"]] == pytest.approx(eta(p, theta)[0] * i_q_ref, rel=1e-9)
+        assert ts[TRUE["u_a_V"]] == ts[TRUE["u_b_V"]] == 0.0
+        assert ts[TRUE["bus_current_A"]] == 0.0
+    assert max(thetas) - min(thetas) > 4 * 2 * math.pi / 50  # through 4 electrical periods
+
+
+def test_energy_balance_of_a_current_fed_run():
+    """Without the electrical part the balance is the mechanics': the work of
+    T_e = eta_q i_q* + eta_d i_d* over the run equals the change of kinetic, gravity and
+    cogging energy plus the viscous loss, to 1e-4."""
+    h = 1e-5
+    plant = MotorPlant(ideal_plant(electrical="ideal_current", substeps=1), ts=h)
+    p = plant.p
+    x0 = plant.x
+    friction = work = 0.0
+    for k in range(20000):  # 0.2 s of references that sweep the field
+        t = k * h
+        i_d, i_q = 0.5, 3.0 * math.sin(2 * math.pi * 5 * t)
+        a = plant.x
+        plant.step(0.0, 0.0, i_d, i_q)
+        b = plant.x
+        ta, tb = (sum(e * i for e, i in zip(eta(p, x[0]), (i_q, i_d))) for x in (a, b))
+        friction += h * p.D * (a[1] ** 2 + b[1] ** 2) / 2
+        work += h * (ta * a[1] + tb * b[1]) / 2
+    x1 = plant.x
+    assert abs(x1[0] - math.pi) > 0.05 and abs(work) > 5e-3  # the link moved
+    mech = stored_energy(p, (*x1[:2], 0, 0)) - stored_energy(p, (*x0[:2], 0, 0))
+    assert mech + friction == pytest.approx(work, rel=1e-4)
+
+
+def test_a_current_fed_plant_holds_its_references_back_with_the_computation_delay():
+    plant = MotorPlant(ideal_plant(electrical="ideal_current", computation_delay_samples=1))
+    plant.step(0.0, 0.0, 0.0, 2.0)
+    assert plant.true_state()[TRUE["i_q_A"]] == 0.0  # the reference of the sample before
+    plant.step(0.0, 0.0, 0.0, 0.0)
+    assert plant.true_state()[TRUE["i_q_A"]] == pytest.approx(2.0, rel=1e-12)

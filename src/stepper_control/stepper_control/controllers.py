@@ -312,8 +312,9 @@ def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearn
         i_d*, i_q* of (10) [A].
     dlearning : float
         Time derivative of the position law's learning term [A/s].
-    out : ndarray, shape (10,)
-        Out: the values of CURRENT_OUTPUT_LAYOUT, by their slots :data:`CO`.
+    out : ndarray, shape (12,)
+        Out: the values of CURRENT_OUTPUT_LAYOUT, by their slots :data:`CO`, the
+        references the loops were given last (what a current-fed plant applies).
 
     Examples
     --------
@@ -343,6 +344,7 @@ def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearn
     out[CO.u_a_V], out[CO.u_b_V] = inv_park(c, sn, u_d, u_q)
     out[CO.u_d_V], out[CO.u_q_V], out[CO.i_d_A], out[CO.i_q_A] = u_d, u_q, i_d, i_q
     out[CO.e_id_A], out[CO.e_iq_A], out[CO.q_d_hat_V], out[CO.q_q_hat_V] = e_id, e_iq, q_d, q_q
+    out[CO.i_d_ref_A], out[CO.i_q_ref_A] = i_d_ref, i_q_ref
 
 
 class PositionController:

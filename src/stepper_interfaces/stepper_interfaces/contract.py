@@ -223,6 +223,8 @@ CURRENT_OUTPUT_LAYOUT = Layout(
         "e_iq_A",
         "q_d_hat_V",
         "q_q_hat_V",
+        "i_d_ref_A",
+        "i_q_ref_A",
     ],
     "CurrentOutput",
 )

@@ -23,6 +23,7 @@ __all__ = [
     "domain_id",
     "count",
     "seed",
+    "positives",
     "scheduler",
     "add_run_args",
     "add_cluster_args",
@@ -87,6 +88,23 @@ count = int_in(1, 100000)
 """A count of workers or of plants."""
 seed = int_in(0)
 """A seed of numpy's generator."""
+
+
+def positives(text: str) -> tuple[float, ...]:
+    """A comma-separated list of positive finite numbers, in increasing order, none twice."""
+    try:
+        values = tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected numbers separated by commas"
+        ) from None
+    if not all(math.isfinite(v) and v > 0.0 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: every value must be positive and finite")
+    if list(values) != sorted(set(values)):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: give the values in increasing order, each once"
+        )
+    return values
 
 
 def scheduler(text: str) -> str:

@@ -26,7 +26,15 @@ from .analysis.plots import Trace, write_plots
 from .analysis.report import format_info, format_report
 from .bags.reader import bag_changes, bag_end_s, bag_info, open_bag
 from .bags.repair import repair
-from .cli_args import add_cluster_args, add_placement, add_run_args, count, domain_id, seed
+from .cli_args import (
+    add_cluster_args,
+    add_placement,
+    add_run_args,
+    count,
+    domain_id,
+    positives,
+    seed,
+)
 from .errors import BagError, writing
 from .graph import MODES
 from .graph.launcher import node_command, ros_env
@@ -584,6 +592,20 @@ def add_robustness(sub):
         "range: OUT/filter_map.md|csv|json|png",
     )
     rb.add_argument(
+        "--loads",
+        type=positives,
+        metavar="F1,F2,...",
+        help="with --filter-map: the load-mass factors of the map, 1 among them (default "
+        "0.25,0.35,0.5,0.7,1,1.4,2)",
+    )
+    rb.add_argument(
+        "--cutoffs",
+        type=positives,
+        metavar="HZ1,HZ2,...",
+        help="with --filter-map: the speed filter's cut-offs [Hz] (default "
+        "20,25,30,35,40,50,60,80,100,120,160)",
+    )
+    rb.add_argument(
         "--boundary",
         action="store_true",
         help="find, for every set and uncertain plant parameter, the factors below and above "
@@ -618,6 +640,12 @@ def robustness_study(a) -> int:
         raise UsageError("--samples and --seed need --variants (the default cases are fixed)")
     if a.filter_map and (a.variants is not None or a.boundary):
         raise UsageError("--filter-map runs its own grid: no --variants, no --boundary")
+    if not a.filter_map and (a.loads or a.cutoffs):
+        raise UsageError("--loads and --cutoffs set the grid of --filter-map")
+    if a.loads and 1.0 not in a.loads:
+        raise UsageError(
+            f"--loads {','.join(f'{x:g}' for x in a.loads)}: the map needs the nominal load, 1"
+        )
     if a.boundary and a.variants is not None:
         raise UsageError("--boundary searches each parameter alone: no --variants")
     kind = "filter_map" if a.filter_map else "envelope" if a.boundary else "robustness"
@@ -626,7 +654,8 @@ def robustness_study(a) -> int:
         if a.filter_map:
             from .studies.filtermap import filter_map
 
-            filter_map(study_spec(a), configs=a.config)
+            grid = {"loads": a.loads, "cutoffs": a.cutoffs}
+            filter_map(study_spec(a), configs=a.config, **{k: v for k, v in grid.items() if v})
             return 0
         if a.boundary:
             from .studies.envelope import envelope
@@ -730,7 +759,8 @@ def add_sweep(sub):
         action="append",
         default=[],
         metavar="NODE.PARAM=V1,V2,...",
-        help="a parameter and its values (YAML), repeatable: the grid is every combination",
+        help="a parameter and its values (YAML), repeatable: the grid is every combination; "
+        "NODE.A+NODE.B=V1,V2,... gives both parameters each value together",
     )
     sw.add_argument(
         "--out", default="out/sweep", help="folder of the results and bags (default %(default)s)"

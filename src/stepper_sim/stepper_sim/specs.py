@@ -132,9 +132,12 @@ class RunSpec:
     def run_info(self) -> dict:
         """What the bag stores about its run (metadata custom_data): the command, the set,
         the validated parameters and both files' text."""
+        electrical = self.params[c.PLANT]["electrical"]
         return {
             "stepper.command": " ".join(sys.argv),
             "stepper.controller_set": self.name,
+            "stepper.plant_electrical": electrical,
+            "stepper.current_output_applied": str(electrical == "full_order").lower(),
             "stepper.motor_file": self.motor.name,
             "stepper.params": json.dumps(self.params),
             "stepper.file." + self.config.name: self.config.read_text(),

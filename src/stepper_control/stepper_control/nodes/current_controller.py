@@ -2,7 +2,8 @@
 
 Inputs (matched by stamp): the phase currents and the position controller's
 output, which carries the encoder angle and filtered speed of the same sample.
-Output: ``/current_controller/output``, whose ``u_a_V``, ``u_b_V`` the plant applies.
+Output: ``/current_controller/output``, whose ``u_a_V``, ``u_b_V`` the plant applies (a
+current-fed plant applies its ``i_d_ref_A``, ``i_q_ref_A``, the references it was given).
 The law is chosen by the
 ``algorithm`` parameter (:class:`stepper_control.controllers.CurrentController`).
 """

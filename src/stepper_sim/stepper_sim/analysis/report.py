@@ -75,6 +75,14 @@ def format_info(info: dict) -> str:
         f"bag: {info['bag']}  ({info['size_bytes'] / 1e6:.1f} MB, {info['messages']} messages, "
         f"{info['simulated_s']:g} s simulated)",
         f"controller set: {info['controller_set'] or '(not recorded)'}",
+        *(
+            [
+                "plant: current-fed (electrical: ideal_current): the current controller's "
+                "voltages are recorded, not applied"
+            ]
+            if info.get("electrical") == "ideal_current"
+            else []
+        ),
         f"command: {info['command'] or '(not recorded)'}",
         f"parameter files stored: {', '.join(info['files']) or '(none)'}",
         "",

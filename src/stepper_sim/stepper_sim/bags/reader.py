@@ -340,6 +340,7 @@ def bag_info(path) -> dict:
         "controller_set": meta.get("stepper.controller_set"),
         "command": meta.get("stepper.command"),
         "parameters": meta.get("params"),
+        "electrical": ((meta.get("params") or {}).get(c.PLANT) or {}).get("electrical"),
         "files": sorted(k[len("stepper.file.") :] for k in meta if k.startswith("stepper.file.")),
     }
 

@@ -157,7 +157,7 @@ def loop(b, noise, rows, last):
         m[MS.theta_hat_rad], m[MS.omega_hat_rad_s] = th_hat, w_hat
         if last and k == n - 1:
             break
-        plant_advance(plant, plant_s, co[CO.u_a_V], co[CO.u_b_V])
+        plant_advance(plant, plant_s, co[CO.u_a_V], co[CO.u_b_V], i_d_ref, i_q_ref)
         fault = plant_fault(plant, plant_s)
         if fault != 0:
             return k + 1, fault
@@ -239,7 +239,9 @@ def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS, changes=(), 
         if hold and not fault and done < n:  # the plant's changes, then step done-1's advance
             b = _apply_due(b, values, todo, lambda ch: ch.step == done - 1, on_change)
             advance = advance or _advance_fn(b)
-            fault = advance(b.plant, b.plant_state, C[k - 1, CO.u_a_V], C[k - 1, CO.u_b_V])
+            row = C[k - 1]
+            u_a, u_b, i_d, i_q = row[CO.u_a_V], row[CO.u_b_V], row[CO.i_d_ref_A], row[CO.i_q_ref_A]
+            fault = advance(b.plant, b.plant_state, u_a, u_b, i_d, i_q)
     trip = trip_of(b.plant, b.plant_state, fault, done) if fault else None
     return done, trip
 
@@ -247,11 +249,11 @@ def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS, changes=(), 
 def _advance_fn(b: Blocks):
     """Step k's interval of the plant outside the loop: :func:`plant_advance`, then
     :func:`plant_fault`; the node's compiled functions."""
-    adv = bind(plant_advance, b.plant, b.plant_state, 0.0, 0.0)
+    adv = bind(plant_advance, b.plant, b.plant_state, 0.0, 0.0, 0.0, 0.0)
     flt = bind(plant_fault, b.plant, b.plant_state)
 
-    def advance(p, s, u_a, u_b):
-        adv(p, s, u_a, u_b)
+    def advance(p, s, u_a, u_b, i_d_ref, i_q_ref):
+        adv(p, s, u_a, u_b, i_d_ref, i_q_ref)
         return flt(p, s)
 
     return advance

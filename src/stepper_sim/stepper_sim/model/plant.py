@@ -31,6 +31,13 @@ sample in one call. :class:`MotorPlant` holds them together for the node; the
 engine calls them inside its loop. Every parameter has its unit and
 provenance in :data:`PLANT_PARAMS` and in ``config/motor.yaml``; the sensor
 noise is seeded (:class:`SensorNoise`).
+
+With ``electrical: ideal_current`` the plant is the current-fed model of the
+paper's refs. [10] and [19] instead: the (d, q) currents equal the current
+references of the position loop at every instant, (i_a, i_b) their inverse
+Park transform at the true angle, and the electrical equations of (1), the
+bridges and the voltages drop out (:func:`derivative_current_fed`); the
+mechanics, cogging, flux harmonics, load and sensors are the same.
 """
 
 from __future__ import annotations
@@ -56,6 +63,7 @@ __all__ = [
     "plant_state",
     "plant_at_start",
     "derivative",
+    "derivative_current_fed",
     "plant_measure",
     "plant_true_state",
     "plant_sample",
@@ -93,7 +101,20 @@ def _ratios_check(v):
     return None if len(v) >= 4 and v[0] == 1.0 else "needs n >= 4 values, the first 1.0"
 
 
+ELECTRICAL = ("full_order", "ideal_current")
+"""The plant's electrical part: model (1) fed by the bridges' voltages, or the current-fed
+model of refs. [10], [19], whose currents are the position loop's references."""
+
 PLANT_PARAMS = (
+    ParamSpec(
+        "electrical",
+        "full_order",
+        "the electrical part: 'full_order', model (1) fed by the H-bridges' voltages (the "
+        "paper's plant); 'ideal_current', the current-fed model of refs. [10], [19]: "
+        "i_d = i_d*, i_q = i_q* of the position controller at every instant, turned to "
+        "(a, b) at the true angle, the current controller's voltages recorded, not applied",
+        choices=ELECTRICAL,
+    ),
     # motor (Aerotech 310SMB3 class, NEMA 34; values of ../shared/DESIGN.md)
     ParamSpec(
         "rotor_teeth", 50, "N_r, number of rotor teeth [-]; 1.8 deg hybrid stepper", 1, 1000
@@ -452,6 +473,7 @@ class PlantParams(NamedTuple):
     drift_a: float  # Offset drift of channel a [A]
     drift_b: float  # Offset drift of channel b [A]
     tau_drift: float  # Time constant of the offset drift [s]
+    ideal: bool  # Current-fed: the currents are the references, not model (1)'s
     ts: float  # Sample time [s]
 
 
@@ -467,7 +489,9 @@ class PlantState(NamedTuple):
     u: np.ndarray  # Phase voltages applied over the last interval (u_a, u_b) [V]
     bus: np.ndarray
     """Last interval's (bus current [A], bus voltage [V], saturated, current-limited)."""
-    pending: np.ndarray  # The command held back by the computation delay (u_a, u_b) [V]
+    pending: np.ndarray
+    """The command held back by the computation delay: (u_a, u_b) [V], or (i_d*, i_q*) [A]
+    of a current-fed plant."""
     work: np.ndarray  # Scratch: harmonics, RK4 slopes and stage state
     aux: np.ndarray  # Slow states, slots AUX: time [s], temperature rise [K], stuck
 
@@ -525,6 +549,7 @@ def plant_params(v: dict, ts: float = SAMPLE_TIME_S) -> PlantParams:
         drift_a=v["current_offset_drift_A"][0],
         drift_b=v["current_offset_drift_A"][1],
         tau_drift=v["current_offset_drift_time_s"],
+        ideal=v["electrical"] == "ideal_current",
         ts=ts,
     )
 
@@ -672,16 +697,72 @@ def derivative(p, x, u_a, u_b, cs, ss, out, r_ohm, stuck):
     1.0
     """
     omega, i_a, i_b = x[X.omega_rad_s], x[X.i_a_A], x[X.i_b_A]
-    eta_q, eta_d, _, _, t_ext = _torques(p, x, cs, ss)
-    t_f = friction(p, omega, t_ext, stuck) if p.T_brk != 0.0 else 0.0
-    out[X.theta_rad] = omega
-    out[X.omega_rad_s] = (t_ext - t_f - p.D * omega) / p.J  # (1)
+    eta_q, eta_d = _mechanics(p, x, cs, ss, out, stuck)
     c1, s1 = cs[1], ss[1]
     e_a, e_b = inv_park(c1, s1, omega * eta_d, omega * eta_q)  # back-EMF
     inv_l = 1.0 / p.L0
     out[X.i_a_A] = (u_a - r_ohm * i_a - e_a) * inv_l  # (1)
     out[X.i_b_A] = (u_b - r_ohm * i_b - e_b) * inv_l
     return eta_q, eta_d
+
+
+@njit(cache=True)
+def _mechanics(p, x, cs, ss, out, stuck):
+    """d theta/dt and d omega/dt of (1) into ``out``; (eta_q, eta_d) at theta."""
+    omega = x[X.omega_rad_s]
+    eta_q, eta_d, _, _, t_ext = _torques(p, x, cs, ss)
+    t_f = friction(p, omega, t_ext, stuck) if p.T_brk != 0.0 else 0.0
+    out[X.theta_rad] = omega
+    out[X.omega_rad_s] = (t_ext - t_f - p.D * omega) / p.J  # (1)
+    return eta_q, eta_d
+
+
+@njit(cache=True)
+def current_fed(p, x, i_d_ref, i_q_ref):
+    """Put the phase currents of the current-fed plant into ``x``: (i_d, i_q) = (i_d*, i_q*)
+    turned to (a, b) at the true angle N_r theta (inverse Park)."""
+    a = p.N_r * x[X.theta_rad]
+    x[X.i_a_A], x[X.i_b_A] = inv_park(math.cos(a), math.sin(a), i_d_ref, i_q_ref)
+
+
+@njit(cache=True)
+def derivative_current_fed(p, x, i_d_ref, i_q_ref, cs, ss, out, stuck):
+    r"""dx/dt of the current-fed model of refs. [10], [19] into ``out``: the mechanics of
+    (1) with the currents of the references, which the electrical part follows exactly.
+
+    .. math::
+
+        i_d = i_d^*, \quad i_q = i_q^*, \quad
+        J \dot\omega = \eta_q i_q^* + \eta_d i_d^* - T_{cog} - m g l \sin\theta - T_f
+        - D \omega
+
+    The phase currents in ``x`` are set to those of the references at its angle
+    (:func:`current_fed`); their derivatives are 0 (RK4 then keeps them, and
+    :func:`plant_advance` sets them again at the interval's end). Arguments as for
+    :func:`derivative`, with the references i_d*, i_q* [A] in place of the voltages.
+
+    Examples
+    --------
+    >>> p, s = plant_at_start({"electrical": "ideal_current"})  # at rest at theta = pi
+    >>> dx, h = np.zeros(4), np.zeros(len(p.eta) + len(p.cog) + 5)
+    >>> _ = derivative_current_fed(p, s.x, 0.0, 2.0, h, h.copy(), dx, 0.0)
+    >>> bool(abs(s.x[X.i_b_A] - 2.0) < 1e-12), float(dx[X.i_a_A]), float(dx[X.i_b_A])
+    (True, 0.0, 0.0)
+    """
+    current_fed(p, x, i_d_ref, i_q_ref)
+    eta_q, eta_d = _mechanics(p, x, cs, ss, out, stuck)
+    out[X.i_a_A] = 0.0
+    out[X.i_b_A] = 0.0
+    return eta_q, eta_d
+
+
+@njit(cache=True)
+def _slope(p, x, u_a, u_b, cs, ss, out, r_ohm, stuck):
+    """dx/dt of the plant's model: (1) for voltages, or the current-fed one for references."""
+    if p.ideal:
+        derivative_current_fed(p, x, u_a, u_b, cs, ss, out, stuck)
+    else:
+        derivative(p, x, u_a, u_b, cs, ss, out, r_ohm, stuck)
 
 
 @njit(cache=True)
@@ -701,7 +782,8 @@ def _scratch(p, work):
 
 @njit(cache=True)
 def _rk4(p, x, aux, u_a, u_b, h, n, work):
-    """``n`` classical RK4 steps of length ``h`` [s] of (1) at constant voltages, in place.
+    """``n`` classical RK4 steps of length ``h`` [s] of (1) at constant voltages (of the
+    current-fed model at constant references (i_d*, i_q*) = (u_a, u_b)), in place.
 
     With static friction (T_C + T_S > 0) the rotor sticks after a step that ends within
     the stick band or crosses omega = 0 while the torque on it is below breakaway (omega
@@ -711,18 +793,20 @@ def _rk4(p, x, aux, u_a, u_b, h, n, work):
     for _ in range(n):
         stuck = aux[AUX.stuck]
         w0 = x[X.omega_rad_s]
-        derivative(p, x, u_a, u_b, cs, ss, k1, r, stuck)
+        _slope(p, x, u_a, u_b, cs, ss, k1, r, stuck)
         for i in range(4):
             xt[i] = x[i] + 0.5 * h * k1[i]
-        derivative(p, xt, u_a, u_b, cs, ss, k2, r, stuck)
+        _slope(p, xt, u_a, u_b, cs, ss, k2, r, stuck)
         for i in range(4):
             xt[i] = x[i] + 0.5 * h * k2[i]
-        derivative(p, xt, u_a, u_b, cs, ss, k3, r, stuck)
+        _slope(p, xt, u_a, u_b, cs, ss, k3, r, stuck)
         for i in range(4):
             xt[i] = x[i] + h * k3[i]
-        derivative(p, xt, u_a, u_b, cs, ss, k4, r, stuck)
+        _slope(p, xt, u_a, u_b, cs, ss, k4, r, stuck)
         for i in range(4):
             x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        if p.ideal:  # the currents of the references at the step's end angle
+            current_fed(p, x, u_a, u_b)
         if p.T_brk != 0.0:  # stick or slip (Karnopp)
             w1 = x[X.omega_rad_s]
             t_ext = _torques(p, x, cs, ss)[4]
@@ -852,8 +936,9 @@ def _switched_interval(p, s, d_a, d_b, v):
 
 
 @njit(cache=True)
-def plant_advance(p, s, u_a, u_b):
-    r"""Apply the commanded phase voltages over [t_k, t_k+1) and advance the state.
+def plant_advance(p, s, u_a, u_b, i_d_ref, i_q_ref):
+    r"""Apply the commanded phase voltages over [t_k, t_k+1) and advance the state (a
+    current-fed plant applies the current references instead: :func:`_current_fed_interval`).
 
     Two H-bridges on a current-limited bench supply: the command becomes the duty cycle
     d = u / V_bus clipped to [-1, 1]; when the supply current sum d_j i_j exceeds the
@@ -872,14 +957,20 @@ def plant_advance(p, s, u_a, u_b):
         The state, advanced in place to t_k+1.
     u_a, u_b : float
         Commanded phase voltages [V].
+    i_d_ref, i_q_ref : float
+        The position loop's current references [A], which the current loop was given
+        (applied by a current-fed plant only).
 
     Examples
     --------
     >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
-    >>> plant_advance(p, s, 100.0, 0.0)  # more than the 80 V bus gives
+    >>> plant_advance(p, s, 100.0, 0.0, 0.0, 0.0)  # more than the 80 V bus gives
     >>> s.u.tolist(), float(s.bus[2])  # applied, saturated
     ([80.0, 0.0], 1.0)
     """
+    if p.ideal:
+        _current_fed_interval(p, s, i_d_ref, i_q_ref)
+        return
     if p.delay != 0:  # the command of the previous sample
         u_a, u_b, s.pending[0], s.pending[1] = s.pending[0], s.pending[1], u_a, u_b
     i_a, i_b = s.x[X.i_a_A], s.x[X.i_b_A]
@@ -904,6 +995,13 @@ def plant_advance(p, s, u_a, u_b):
         _switched_interval(p, s, d_a, d_b, v)
     else:
         _rk4(p, s.x, s.aux, s.u[0], s.u[1], p.ts / p.substeps, p.substeps, s.work)
+    _heat(p, s, i_a, i_b)
+
+
+@njit(cache=True)
+def _heat(p, s, i_a, i_b):
+    """The winding's temperature and the time over the interval that started at the
+    phase currents ``i_a``, ``i_b`` [A]."""
     r = p.R * (1.0 + p.alpha * s.aux[AUX.dT_K])
     p_cu = r * (i_a * i_a + i_b * i_b)  # copper loss over the interval [W]
     dT = s.aux[AUX.dT_K]
@@ -911,6 +1009,20 @@ def plant_advance(p, s, u_a, u_b):
         1.0 - p.th_decay
     )  # C_th dT' = P - dT/R_th
     s.aux[AUX.t_s] += p.ts
+
+
+@njit(cache=True)
+def _current_fed_interval(p, s, i_d_ref, i_q_ref):
+    """The interval of a current-fed plant: the references (held back by the computation
+    delay as a voltage command is) applied over it by RK4 of
+    :func:`derivative_current_fed`; no voltage is applied and no bus current drawn."""
+    if p.delay != 0:
+        i_d_ref, i_q_ref, s.pending[0], s.pending[1] = s.pending[0], s.pending[1], i_d_ref, i_q_ref
+    i_a, i_b = s.x[X.i_a_A], s.x[X.i_b_A]
+    s.u[0], s.u[1] = 0.0, 0.0
+    s.bus[0], s.bus[1], s.bus[2], s.bus[3] = 0.0, p.V_bus, 0.0, 0.0
+    _rk4(p, s.x, s.aux, i_d_ref, i_q_ref, p.ts / p.substeps, p.substeps, s.work)
+    _heat(p, s, i_a, i_b)
 
 
 @njit(cache=True)
@@ -979,7 +1091,7 @@ def plant_fault(p, s):
 
 
 @njit(cache=True)
-def plant_sample(p, s, u_a, u_b, noise_a, noise_b, out):
+def plant_sample(p, s, u_a, u_b, i_d_ref, i_q_ref, noise_a, noise_b, out):
     r"""One sample as the plant node runs it, in one call.
 
     :func:`plant_advance` over [t_k, t_k+1), :func:`plant_fault`, then at t_k+1
@@ -992,9 +1104,9 @@ def plant_sample(p, s, u_a, u_b, noise_a, noise_b, out):
 
     Parameters
     ----------
-    p, s, u_a, u_b
+    p, s, u_a, u_b, i_d_ref, i_q_ref
         As for :func:`plant_advance`: the record, the state (advanced in place to
-        t_k+1) and the commanded phase voltages [V].
+        t_k+1), the commanded phase voltages [V] and the current references [A].
     noise_a, noise_b : float
         The Hall channels' noise at t_k+1 [A].
     out : ndarray, shape (16,)
@@ -1009,10 +1121,10 @@ def plant_sample(p, s, u_a, u_b, noise_a, noise_b, out):
     --------
     >>> p, s = plant_at_start()  # the default plant, at rest at theta = pi
     >>> out = np.zeros(len(SAMPLED))
-    >>> plant_sample(p, s, 1.0, 0.0, 0.0, 0.0, out), float(out[SAMPLED.true_u_a_V])
+    >>> plant_sample(p, s, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, out), float(out[SAMPLED.true_u_a_V])
     (0, 1.0)
     """
-    plant_advance(p, s, u_a, u_b)
+    plant_advance(p, s, u_a, u_b, i_d_ref, i_q_ref)
     fault = plant_fault(p, s)
     if fault != 0:
         return fault
@@ -1106,10 +1218,11 @@ class MotorPlant:
         self._true = np.zeros(len(TS))
         self._measure = bind(plant_measure, self.p, self.s, 0.0, 0.0)
         self._true_state = bind(plant_true_state, self.p, self.s, self._true)
-        self._advance = bind(plant_advance, self.p, self.s, 0.0, 0.0)
+        self._advance = bind(plant_advance, self.p, self.s, 0.0, 0.0, 0.0, 0.0)
         self._fault = bind(plant_fault, self.p, self.s)
         self._sampled = np.zeros(len(SAMPLED))
-        self._sample = bind(plant_sample, self.p, self.s, 0.0, 0.0, 0.0, 0.0, self._sampled)
+        zeros = (0.0,) * 6  # the command, the references and the noise
+        self._sample = bind(plant_sample, self.p, self.s, *zeros, self._sampled)
 
     def retune(self, values: dict):
         """The function that puts the plant of ``values`` (validated :data:`PLANT_PARAMS`
@@ -1127,23 +1240,26 @@ class MotorPlant:
         self._true_state(self.p, self.s, self._true)
         return tuple(self._true.tolist())
 
-    def step(self, u_a: float, u_b: float):
-        """Apply the commanded phase voltages [V] over one sample and advance to t_k+1."""
+    def step(self, u_a: float, u_b: float, i_d_ref: float = 0.0, i_q_ref: float = 0.0):
+        """Apply the commanded phase voltages [V] over one sample and advance to t_k+1
+        (a current-fed plant applies the current references [A] instead)."""
         if self.tripped is not None:
             raise self.tripped
-        self._advance(self.p, self.s, u_a, u_b)
+        self._advance(self.p, self.s, u_a, u_b, i_d_ref, i_q_ref)
         self.k += 1
         fault = self._fault(self.p, self.s)
         if fault:
             self._trip(fault)
 
-    def step_measured(self, u_a: float, u_b: float) -> tuple:
+    def step_measured(
+        self, u_a: float, u_b: float, i_d_ref: float = 0.0, i_q_ref: float = 0.0
+    ) -> tuple:
         """:meth:`step`, then :meth:`measure` and :meth:`true_state` at t_k+1, in one
         compiled call: the values of :data:`SAMPLED`."""
         if self.tripped is not None:
             raise self.tripped
         na, nb = self.noise.next()
-        fault = self._sample(self.p, self.s, u_a, u_b, na, nb, self._sampled)
+        fault = self._sample(self.p, self.s, u_a, u_b, i_d_ref, i_q_ref, na, nb, self._sampled)
         self.k += 1
         if fault:
             self._trip(fault)

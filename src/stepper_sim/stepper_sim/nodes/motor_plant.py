@@ -2,7 +2,9 @@
 
 At step k it publishes /clock = t_k and the measurements stamped t_k, waits
 for the phase voltages stamped t_k, applies them over [t_k, t_k+1) and
-publishes step k+1. The physics is in :class:`stepper_sim.model.plant.MotorPlant`.
+publishes step k+1 (a current-fed plant, ``electrical: ideal_current``, applies the
+current references that message carries instead of its voltages). The physics is in
+:class:`stepper_sim.model.plant.MotorPlant`.
 """
 
 from __future__ import annotations
@@ -106,8 +108,10 @@ class MotorPlantNode(Finishable, Node):
         self.encoder = cdr.JointStateCodec(velocity=False).encode
         self.voltages = cdr.CODECS[c.CURRENT_OUTPUT.name]
         subscribe_raw(self, c.CURRENT_OUTPUT, self.on_voltages)
-        # the values past the stamp, as ArrayCodec.read gives them
-        self.ua, self.ub = c.CURRENT_OUTPUT_LAYOUT.slot.u_a_V, c.CURRENT_OUTPUT_LAYOUT.slot.u_b_V
+        # the values past the stamp, as ArrayCodec.read gives them: the voltages, and the
+        # references a current-fed plant applies instead
+        co = c.CURRENT_OUTPUT_LAYOUT.slot
+        self.ua, self.ub, self.id_ref, self.iq_ref = co.u_a_V, co.u_b_V, co.i_d_ref_A, co.i_q_ref_A
         self.done = False
         self.exit_status = 0
         self.error_text = ""
@@ -193,7 +197,9 @@ class MotorPlantNode(Finishable, Node):
         if t_ns >= self.live.due:  # changes to apply over this step's interval
             self.live.apply(t_ns)
         try:
-            sample = self.plant.step_measured(data[self.ua], data[self.ub])
+            sample = self.plant.step_measured(
+                data[self.ua], data[self.ub], data[self.id_ref], data[self.iq_ref]
+            )
         except PlantTrip as trip:
             self.trip(trip)
             return

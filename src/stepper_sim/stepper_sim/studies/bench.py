@@ -39,7 +39,9 @@ def block_costs(config, motor, steps=4000) -> dict:
     sensed = M[:, [ms.theta_rad, ms.omega_hat_rad_s, ms.i_a_A, ms.i_b_A]]
     refs = P[:, [PO.i_d_ref_A, PO.i_q_ref_A, PO.dlearning_A_s]]
     calls = {  # the plant: measure + true state
-        "plant": lambda k: plant.step_measured(C[k, CO.u_a_V], C[k, CO.u_b_V]),
+        "plant": lambda k: plant.step_measured(
+            C[k, CO.u_a_V], C[k, CO.u_b_V], C[k, CO.i_d_ref_A], C[k, CO.i_q_ref_A]
+        ),
         "speed_filter": lambda k: filt.step(M[k, ms.theta_rad]),
         "position_controller": lambda k: pos.step(*sensed[k]),
         "current_controller": lambda k: cur.step(*sensed[k], *refs[k]),

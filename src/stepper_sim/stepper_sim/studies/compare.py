@@ -10,7 +10,10 @@ contradict it. Its section "What a bench adds" runs the paper's four sets again
 with each effect of ``config/motor_bench.yaml`` alone (dead-time, friction,
 encoder errors, Hall sensor errors, winding temperature) and all together, and
 says how much of the gap between this simulation and the paper's rig each one
-explains.
+explains. Its section "From current-fed to full-order" runs the position law of each
+paper set on the current-fed plant of refs. [10], [19] (``electrical: ideal_current``)
+beside the full-order plant with PI current loops and with the paper's learning current
+loops: the three steps of the paper's argument on one motor.
 """
 
 from __future__ import annotations
@@ -54,6 +57,8 @@ SETS = [
     "adaptive_learning_n15_pi_current",
     "repetitive_pade_m7_pi_current",
     "repetitive_delay_pi_current",
+    "adaptive_learning_n5_pi_current",
+    "repetitive_pade_m3_pi_current",
 ]
 
 
@@ -70,8 +75,18 @@ PI_CURRENT = {
     "adaptive_learning_n15": "adaptive_learning_n15_pi_current",
     "repetitive_pade_m7": "repetitive_pade_m7_pi_current",
     "repetitive_delay": "repetitive_delay_pi_current",
+    "adaptive_learning_n5": "adaptive_learning_n5_pi_current",
+    "repetitive_pade_m3": "repetitive_pade_m3_pi_current",
 }
 """Each learning set and its twin with PI current loops."""
+
+CURRENT_FED = {f"{c.PLANT}.electrical": "ideal_current"}
+"""The current-fed variant of a set: its position law on the ideal-current plant of refs.
+[10], [19], whose currents are the position loop's references."""
+
+
+def _fed_name(set_name: str) -> str:
+    return f"{set_name}@current_fed"
 
 
 def _fmt(x):
@@ -224,6 +239,94 @@ def _bench_section(res: dict, effects) -> list[str]:
     return lines + _trial_table({n: r for n, r in together.items() if r and "trials" in r})
 
 
+def _current_fed_section(res: dict) -> list[str]:
+    """From current-fed to full-order: each paper set's position law on the current-fed
+    plant, on the full-order plant with PI current loops, and with the paper's learning
+    current loops; RMS of e_theta and e_iq, the commands, and what the table shows."""
+    cols = {n: (res.get(_fed_name(n)), res.get(PI_CURRENT[n]), res.get(n)) for n in PAPER}
+    cols = {n: r for n, r in cols.items() if all(x and "rms_e_theta_rad" in x for x in r)}
+    lines = [
+        "",
+        "## From current-fed to full-order",
+        "",
+        "The paper's argument in three steps, on one motor: a position law designed on a "
+        "current-fed model (refs. [10], [19]) with the ideal currents it assumes "
+        "(`electrical: ideal_current`: i_d = i_d*, i_q = i_q* at every instant); the same "
+        "law on the full-order voltage-fed plant with PI current loops; and with the "
+        "paper's learning current loops. RMS of e_theta over [32, 36] s (21), and of the "
+        "current error e_iq (total, and its periodic part k <= 20 in brackets: the part "
+        "learning can remove). On the current-fed plant the true e_iq is 0; its column "
+        "shows what the current controller measures there: the Hall noise and the "
+        "one-sample step of the reference.",
+        "",
+        "| position law | e_theta, current-fed [rad] | e_theta, PI current loops [rad] "
+        "| e_theta, learning current loops [rad] | e_iq, current-fed [A] "
+        "| e_iq, PI current loops [A] | e_iq, learning current loops [A] |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for n, (fed, pi, learn) in cols.items():
+        e_iq = [
+            f"{_fmt(r['rms_e_iq_A'])} [{_fmt(_per(res, k, 'e_iq_A'))}]"
+            for r, k in zip((fed, pi, learn), (_fed_name(n), PI_CURRENT[n], n))
+        ]
+        lines.append(
+            f"| {n} | {fed['rms_e_theta_rad']:.3e} | {pi['rms_e_theta_rad']:.3e} | "
+            f"{learn['rms_e_theta_rad']:.3e} | " + " | ".join(e_iq) + " |"
+        )
+    lines += ["", "Each column's command (engine mode, 36 s):", ""]
+    for n in cols:
+        lines += [
+            f"- {n}: `stepper run --config config/{n}.yaml --set "
+            f"{c.PLANT}.electrical=ideal_current`; `stepper run --config "
+            f"config/{PI_CURRENT[n]}.yaml`; `stepper run --config config/{n}.yaml`"
+        ]
+    return (
+        lines + ["", "What it shows:", ""] + [f"- {x}" for x in _current_fed_findings(res, cols)]
+    )
+
+
+MATERIAL = 0.05
+"""A change of e_theta counts in the current-fed comparison above this share (5 %): the
+runs are deterministic, but a smaller one is not a difference a rig would show."""
+
+
+def _current_fed_findings(res: dict, cols: dict) -> list[str]:
+    """The steps of the paper's argument, each set's figures and the verdicts (a change
+    of e_theta counts above :data:`MATERIAL`)."""
+    out, pi_costs, learning_helps = [], [], []
+    for n, (fed, pi, learn) in cols.items():
+        f, p, m = (r["rms_e_theta_rad"] for r in (fed, pi, learn))
+        ip, il = _per(res, PI_CURRENT[n], "e_iq_A"), _per(res, n, "e_iq_A")
+        pi_costs.append(p > (1 + MATERIAL) * f)
+        learning_helps.append(m < p / (1 + MATERIAL))
+        out.append(
+            f"{n}: e_theta with PI current loops {p / f:.3f}x the current-fed plant's, with "
+            f"the learning current loops {m / f:.3f}x; periodic e_iq (k <= 20) {il:.3e} A "
+            f"with learning against {ip:.3e} A with PI ({il / ip:.2f}x)."
+        )
+    out.append(
+        "Step 1, a current-fed design loses accuracy on the full-order plant with PI "
+        f"current loops (e_theta more than {MATERIAL:.0%} above the current-fed plant's): "
+        f"{sum(pi_costs)} of {len(cols)} sets -- {_verdict(any(pi_costs))}."
+    )
+    out.append(
+        "Step 2, learning current loops win that accuracy back (e_theta more than "
+        f"{MATERIAL:.0%} below PI's): {sum(learning_helps)} of {len(cols)} sets -- "
+        f"{_verdict(any(learning_helps))}."
+    )
+    if not any(pi_costs):
+        out.append(
+            "On this plant the PI current loops of the `*_pi_current` sets follow i_q* "
+            "closely enough that the current-fed "
+            "assumption holds: the position error is the position law's (its Fourier "
+            "terms or Padé order) and the encoder's, not the current loops'. What learning "
+            "in the current loops changes is the periodic e_iq, smaller for the adaptive "
+            "loops and larger for the Padé ones (their gain mu / (1 - beta) at the "
+            "harmonics, the section on beta in docs/results.md)."
+        )
+    return out
+
+
 def _trial_table(rows: dict) -> list[str]:
     """The markdown table of the per-trial RMS of e_theta of ``rows`` (label -> figures)."""
     n_tr = max((len(r["trials"]) for r in rows.values()), default=0)
@@ -291,12 +394,14 @@ def compare(
     bags: bool = False,
     rig=True,
     bench=True,
+    current_fed=True,
 ) -> dict:
     """Run ``sets`` for ``study.duration_s`` each (and, with ``rig``, the rig-like variant
     of the paper's sets; with ``bench``, the paper's sets with each effect of
-    ``config_dir/motor_bench.yaml`` and all together); Tables II and III, the findings,
-    the targets and what a bench adds in ``study.out/report.md``, the figures in
-    ``study.out/results.json``."""
+    ``config_dir/motor_bench.yaml`` and all together; with ``current_fed``, the paper's
+    sets on the current-fed plant); Tables II and III, the findings, the targets, what a
+    bench adds and the step from current-fed to full-order in ``study.out/report.md``,
+    the figures in ``study.out/results.json``."""
     out, mode, duration, echo = study.out, study.mode, study.duration_s, study.echo
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
@@ -312,6 +417,8 @@ def compare(
         for n in PAPER
         if n in sets
     ]
+    if current_fed:
+        variants += [(_fed_name(n), n, CURRENT_FED) for n in PAPER if n in sets]
     job_list = [
         make_job(name, study, config_dir / f"{n}.yaml", out / "bags" / name if bags else None, ov)
         for name, n, ov in variants
@@ -333,6 +440,7 @@ def compare(
         *_every_set(res, names),
         *_convergence(res, names, out),
         *(_bench_section(res, effects) if effects else []),
+        *(_current_fed_section(res) if current_fed else []),
         "",
         "## Section VII, finding by finding",
         "",
@@ -426,7 +534,7 @@ def _convergence(res: dict, names, out: Path) -> list[str]:
     return head + _trial_table({n: res[n] for n in names})
 
 
-COLOURS = dict(zip(SETS, ("C0", "C1", "C2", "C3", "C4", "0.35", "C5", "C6", "C8")))
+COLOURS = dict(zip(SETS, ("C0", "C1", "C2", "C3", "C4", "0.35", "C5", "C6", "C8", "C9", "k")))
 """Each set's colour in the figures (matplotlib's cycle, grey for the PI baseline); its
 rig-like variant is drawn dashed in the same colour."""
 

@@ -26,25 +26,44 @@ __all__ = ["parse_grid", "sweep"]
 
 def parse_grid(sets: list[str]) -> list[dict]:
     """``["position_controller.mu_q=0.5,1,2", ...]`` -> every combination as
-    ``{"node.param": value}``."""
+    ``{"node.param": value}``. Parameters joined by ``+`` are one axis: they take each
+    value together (``position_controller.beta+current_controller.beta=0.8,0.9``)."""
     axes = []
     for item in sets:
         key, eq, values = item.partition("=")
-        node, _, param = key.partition(".")
-        if not eq or not node or not param or not values.strip():
+        keys = key.split("+")
+        if not eq or not values.strip() or not all(_node_param(k) for k in keys):
             raise ConfigError(f"--set {item!r}: expected NODE.PARAM=V1,V2,...")
         parts = [v.strip() for v in values.split(",")]
         if any(not v for v in parts):
             raise ConfigError(f"--set {item!r}: an empty value in the list")
         try:
-            axes.append([(key, yaml.safe_load(v)) for v in parts])
+            axes.append([[(k, yaml.safe_load(v)) for k in keys] for v in parts])
         except yaml.YAMLError:
             raise ConfigError(f"--set {item!r}: a value is not YAML") from None
-    return [dict(combo) for combo in itertools.product(*axes)] if axes else [{}]
+    return [dict(itertools.chain(*combo)) for combo in itertools.product(*axes)] if axes else [{}]
 
 
-FIGURES = ("rms_e_theta_rad", "rms_e_theta_true_rad", "rms_e_id_A", "rms_e_iq_A")
-"""The figures of each point in the table and the CSV."""
+def _node_param(key: str) -> bool:
+    node, _, param = key.partition(".")
+    return bool(node and param)
+
+
+FIGURES = (
+    "rms_e_theta_rad",
+    "rms_e_theta_true_rad",
+    "rms_e_id_A",
+    "rms_e_iq_A",
+    "periodic_e_iq_harmonics_A",
+)
+"""The figures of each point in the CSV (the table has the first, the fourth and the
+last): the last is the RMS of e_iq's periodic part in its harmonics k <= 20, the part a
+learning current loop can remove (``stepper analyze``)."""
+
+
+def _figures(r: dict) -> dict:
+    harmonics = r.get("periodic", {}).get("e_iq_A", {}).get("rms_harmonics")
+    return {**{f: r.get(f) for f in FIGURES}, "periodic_e_iq_harmonics_A": harmonics}
 
 
 def _nominal(base: dict, key: str):
@@ -74,24 +93,26 @@ def sweep(study: StudySpec, config, sets, bags=True) -> dict:
     for j in job_list:
         name, point, r = j[0], j[-1], res[j[0]]
         row = {"point": name, **point}
-        row.update({f: r.get(f) for f in FIGURES})
+        row.update(_figures(r))
         if "error" in r:
             row["error"] = r["error"]
         rows.append(row)
     window = next((r["window_s"] for r in res.values() if "window_s" in r), None)
     span = f" [{window[0]:g}, {window[1]:g}] s" if window else ""
     lines = [
-        "| point | " + " | ".join(keys) + f" | RMS e_theta{span} [rad] | RMS e_iq [A] |",
-        "|---" * (len(keys) + 3) + "|",
+        "| point | " + " | ".join(keys) + f" | RMS e_theta{span} [rad] | RMS e_iq [A] "
+        "| e_iq, periodic k <= 20 [A] |",
+        "|---" * (len(keys) + 4) + "|",
     ]
     for row in rows:
         vals = " | ".join(str(row[k]) for k in keys)
         if "error" in row:
-            lines.append(f"| {row['point']} | {vals} | **{short_error(row['error'])}** | |")
+            lines.append(f"| {row['point']} | {vals} | **{short_error(row['error'])}** | | |")
         else:
+            band = row["periodic_e_iq_harmonics_A"]
             lines.append(
                 f"| {row['point']} | {vals} | {row['rms_e_theta_rad']:.4e} | "
-                f"{row['rms_e_iq_A']:.4e} |"
+                f"{row['rms_e_iq_A']:.4e} | {'-' if band is None else f'{band:.4e}'} |"
             )
     failed = [r for r in rows if "error" in r]
     verdict = f"{len(failed)} of {len(rows)} points failed." if failed else "No point failed."

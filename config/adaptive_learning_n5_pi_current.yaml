@@ -1,0 +1,37 @@
+# Adaptive learning position loop, N = 5, with PI current loops (effect of learning in the current loops).
+# Common gains of section VI. ROS 2 parameter-file form: one section per controller node.
+speed_filter:
+  ros__parameters:
+    model: constant_acceleration       # 3-state steady-state Kalman filter of ref. [21]
+    bandwidth_hz: 80.0                 # cut-off = Butterworth pole radius [Hz]: the widest stable load range (stepper robustness --filter-map); paper 20 Hz
+    encoder_ppr: 1000                  # quantum 2 pi / 4000 rad; R = quantum^2 / 12
+
+position_controller:
+  ros__parameters:
+    algorithm: adaptive_learning
+    rotor_teeth: 50                    # N_r [-] (known, section II)
+    inductance_H: 0.0035               # L0 [H] (known, section II)
+    period_s: 4.0                      # T* [s]
+    reference_amplitude_rad: 1.2       # input of filter (20): 1.2 sin(pi t / 2)
+    reference_pole_rad_s: 12.0         # (s + 12)^3 of filter (20)
+    reference_offset_rad: 3.141592653589793  # theta*(0) = pi = theta(0)
+    k_theta: 13.0                      # [1/s], section VI
+    k_omega: 5.0                       # [A s/rad], section VI
+    k_v: -2.0                          # [A/rad], section VI
+    mu_q: 1.0                          # section VI-B
+    n_fourier: 5                       # N, section VI-B
+    bound_q: 5.0                       # B_q [A] (chosen: |q_c| is the torque current of the load, < 3 A here)
+    nu_q: 1.0                          # nu [A] of the projection ball B_q + nu (chosen: 20 % margin)
+
+current_controller:
+  ros__parameters:
+    algorithm: pi
+    rotor_teeth: 50                    # N_r [-]
+    inductance_H: 0.0035               # L0 [H]
+    period_s: 4.0                      # T* [s]
+    k_id: 9.0                          # section VI
+    k_iq: 9.0                          # section VI
+    r_d: 0.0035                        # r_d = L0 [H], section VI
+    r_q: 0.0035                        # r_q = L0 [H], section VI
+    ki_d: 1000.0                       # [V/(A s)] integral gain (chosen: zero near R/L0 of the class)
+    ki_q: 1000.0                       # [V/(A s)]
