@@ -33,7 +33,11 @@ motor_plant:
     # filter's 126 rad/s (measured: unstable below ~27 Hz of filter bandwidth).
     # A steel bar 20 x 5 mm and a 40 mm brass ball, just as plausible for the
     # photo of Fig. 4, give J = 1.78e-2 kg m^2 and m g l = 0.81 N m (31 % of
-    # stall), with which the paper's gains and filter are stable.
+    # stall), with which the paper's gains and filter are stable, but for Pade
+    # m = 7 at 20 Hz, which trips (overcurrent at 4.64 s) on these masses and runs
+    # from 1.01x them: the rig the paper's filter implies ("inferred rig" of
+    # stepper compare, docs/results.md) is at least 1 % heavier. The masses stay
+    # as estimated from the photo; they are not moved towards a table.
     bar_mass_kg: 0.165                 # steel bar 210 x 20 x 5 mm, 7850 kg/m^3 (assumed geometry)
     bar_length_m: 0.21                 # paper, section VI-A
     ball_mass_kg: 0.285                # brass ball, 40 mm diameter, 8500 kg/m^3 (assumed)

@@ -20,6 +20,7 @@ position_controller:
     k_v: -2.0                          # [A/rad], section VI
     pade_order: 3                      # m, section VI-C
     beta: 0.9                          # beta < 1 (chosen: q_pi Hurwitz, peak gain 1/(1-beta) = 10 at the harmonics)
+    #   chosen before any run as a round margin, not fitted: 0.8-0.99 measured in docs/results.md (beta of the Pade sets)
     mu_q: 14.0                         # section VI-C
     r_q: 0.0035                        # r_q = L0 [H] in F_q (12)
     sign_b_c: -1                       # sgn(b_c), b_c = k_omega L0 - R J/K_m = 0.0175 - 0.4*0.0178/0.31 < 0 (nominal datasheet data)

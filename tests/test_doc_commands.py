@@ -26,6 +26,8 @@ PAGES = [
     ROOT / "README.md",
     ROOT / "CONTRIBUTING.md",
     ROOT / "docs" / "getting-started.md",
+    ROOT / "docs" / "results.md",
+    ROOT / "docs" / "envelope.md",
     *sorted((ROOT / "docs" / "howto").glob("*.md")),
 ]
 NODES = {exe: node for node, (exe, _module) in EXECUTABLES.items()}

@@ -248,6 +248,7 @@ def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
         "| repetitive_pade_m3 | 7.",
         "--set motor_plant.electrical=ideal_current",
         "Step 1, a current-fed design",
+        "inferred rig, 20 Hz [rad]",
     ):
         assert words in report, words
     assert (tmp_path / "convergence.png").stat().st_size > 10_000
@@ -256,6 +257,8 @@ def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
     res = json.loads((tmp_path / "results.json").read_text())
     from stepper_sim.studies.compare import BENCH_EFFECTS, PAPER
 
+    for n in PAPER:  # the inferred rig: the paper's 20 Hz filter, no trip
+        assert res[f"{n}@inferred_rig"]["rms_e_theta_rad"] > 0, n
     for effect in [*BENCH_EFFECTS, "all together"]:  # each effect, each paper set, no trip
         for n in PAPER:
             assert res[f"{n}@{effect.replace(' ', '_')}"]["rms_e_theta_rad"] > 0, (n, effect)

@@ -89,6 +89,32 @@ def _fed_name(set_name: str) -> str:
     return f"{set_name}@current_fed"
 
 
+INFERRED_RIG_HZ = 20.0
+"""The paper's speed-filter cut-off [Hz], with which its rig ran stably."""
+INFERRED_RIG_LOAD = 1.01
+"""The load-mass factor of the inferred rig: the lowest at which every paper set runs
+without a trip with the paper's 20 Hz filter, on the default plant (Padé m = 7 trips at
+1.00 at 4.64 s; ``stepper robustness --filter-map --cutoffs 20 --loads
+1,1.01,1.02,...,1.1`` with the paper's sets, and runs without a trip up to 3x). A lower
+bound on the rig's load that the paper's own filter implies, not a fit: the default
+plant keeps its load."""
+
+
+INFERRED = "@inferred_rig"
+"""The suffix of a set's run on the inferred rig (not the default plant, nor its filter:
+left out of the targets on the default plant)."""
+
+
+def inferred_rig(motor) -> dict:
+    """The overrides of the inferred rig on the plant of the file ``motor``: its load
+    masses times :data:`INFERRED_RIG_LOAD`, the speed filter at :data:`INFERRED_RIG_HZ`."""
+    from .robustness import SCALED, _scaled
+
+    nominal = load_param_file(motor, (c.PLANT,))[c.PLANT]
+    scaled = _scaled(nominal, SCALED["load masses"], INFERRED_RIG_LOAD)
+    return {**scaled, f"{c.SPEED_FILTER}.bandwidth_hz": INFERRED_RIG_HZ}
+
+
 def _fmt(x):
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3e}"
 
@@ -356,7 +382,11 @@ def targets(res: dict) -> list[tuple[str, str, bool]]:
         ("N = 15 / N = 5 at most 0.5", f"{a15 / a5:.2f}", a15 / a5 <= 0.5),
         ("m = 7 / m = 3 at most 0.5", f"{p7 / p3:.2f}", p7 / p3 <= 0.5),
     ]
-    learning = [n for n in res if not n.startswith("pi_baseline") and "trials" in res[n]]
+    learning = [
+        n
+        for n in res
+        if not n.startswith("pi_baseline") and "trials" in res[n] and not n.endswith(INFERRED)
+    ]
     rises = {n: rising([t["rms_e_theta_rad"] for t in res[n]["trials"]]) for n in learning}
     worst = max(rises, key=rises.get)
     pi = ""
@@ -409,6 +439,8 @@ def compare(
     variants = [(n, n, None) for n in sets]
     if rig:
         variants += [(f"{n}_rig", n, RIG) for n in RIG_SETS if n in sets]
+        inferred = inferred_rig(study.motor)
+        variants += [(f"{n}{INFERRED}", n, inferred) for n in RIG_SETS if n in sets]
     bench_file = Path(config_dir) / "motor_bench.yaml"
     effects = bench_overrides(bench_file) if bench and bench_file.exists() else {}
     variants += [
@@ -434,7 +466,10 @@ def compare(
         f"# Paper reproduction: {duration:g} s per set, mode {mode}",
         "",
         "RMS of e_theta over [32, 36] s, (21), on the measured position as the paper did. "
-        "Rows ending in `_rig`: switched 4 kHz PWM and a one-sample computation delay.",
+        "Rows ending in `_rig`: switched 4 kHz PWM and a one-sample computation delay. "
+        f"Inferred rig: the paper's {INFERRED_RIG_HZ:g} Hz speed filter on the load masses "
+        f"x {INFERRED_RIG_LOAD:g}, the lightest load on which every paper set runs without "
+        "a trip with that filter (a lower bound on the rig's load).",
         "",
         *tables,
         *_every_set(res, names),
@@ -489,15 +524,15 @@ def _tables(res: dict) -> list[str]:
         t = [
             f"## {title}",
             "",
-            "| set | measured [rad] | rig-like [rad] | paper [rad] | measured / paper |",
-            "|---|---|---|---|---|",
+            "| set | measured [rad] | rig-like [rad] | inferred rig, 20 Hz [rad] | paper [rad] "
+            "| measured / paper |",
+            "|---|---|---|---|---|---|",
         ]
         for n in table:
             if n in res:
                 m, p = res[n]["rms_e_theta_rad"], PAPER[n]
-                t.append(
-                    f"| {n} | {m:.3e} | {_fmt(_get(res, n + '_rig'))} | {p:.3e} | {m / p:.2f} |"
-                )
+                rig, inferred = (_fmt(_get(res, n + x)) for x in ("_rig", INFERRED))
+                t.append(f"| {n} | {m:.3e} | {rig} | {inferred} | {p:.3e} | {m / p:.2f} |")
         tables.append("\n".join(t))
     return tables
 
