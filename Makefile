@@ -14,6 +14,11 @@ DOCTESTED := src/stepper_control/stepper_control/frames.py \
   src/stepper_control/stepper_control/learning.py \
   src/stepper_control/stepper_control/kalman.py \
   src/stepper_control/stepper_control/controllers.py \
+  src/stepper_sim/stepper_sim/model/motor.py \
+  src/stepper_sim/stepper_sim/model/mechanics.py \
+  src/stepper_sim/stepper_sim/model/thermal.py \
+  src/stepper_sim/stepper_sim/model/drive.py \
+  src/stepper_sim/stepper_sim/model/sensors.py \
   src/stepper_sim/stepper_sim/model/plant.py
 
 # after an edit of a block (a new digest): its ahead-of-time module, once

@@ -8,15 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from stepper_sim.model.plant import (
-    AUX,
-    MotorPlant,
-    X,
-    friction,
-    plant_measure,
-    plant_params,
-    plant_state,
-)
+from stepper_sim.model.mechanics import friction
+from stepper_sim.model.plant import AUX, MotorPlant, X, plant_measure, plant_params, plant_state
 
 from conftest import CONFIG, ideal_plant
 

@@ -13,6 +13,11 @@ BLOCK_MODULES = (
     "stepper_control.learning",
     "stepper_control.kalman",
     "stepper_control.controllers",
+    "stepper_sim.model.motor",
+    "stepper_sim.model.mechanics",
+    "stepper_sim.model.thermal",
+    "stepper_sim.model.drive",
+    "stepper_sim.model.sensors",
     "stepper_sim.model.plant",
 )
 """The modules of the blocks (Makefile: DOCTESTED)."""
@@ -39,7 +44,7 @@ def test_the_makefile_doctests_every_block_module():
 
 
 def test_every_block_module_has_public_blocks():
-    assert len(list(public_blocks())) == 19
+    assert len(list(public_blocks())) == 25
 
 
 @pytest.mark.parametrize("name, fn", list(public_blocks()), ids=[n for n, _ in public_blocks()])

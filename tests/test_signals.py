@@ -76,7 +76,7 @@ def test_the_plant_writes_every_slot_of_its_rows():
     plant_true_state(p, s, true)
     assert unwritten(true, TS) == []
     sampled = nan_row(len(SAMPLED))
-    assert plant_sample(p, s, 1.0, -1.0, 0.0, 0.0, sampled) == 0
+    assert plant_sample(p, s, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, sampled) == 0
     assert unwritten(sampled, SAMPLED) == []
 
 

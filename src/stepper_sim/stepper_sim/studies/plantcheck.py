@@ -12,7 +12,8 @@ import math
 
 from stepper_interfaces import contract as c
 
-from ..model.plant import load_inertia, plant_params
+from ..model.mechanics import load_inertia
+from ..model.plant import plant_params
 
 __all__ = ["INERTIA_RATIO_MAX", "check_plant", "format_check"]
 
