@@ -9,6 +9,15 @@
    bound of a slice of it is an integer literal is refused, in the modules of
    :data:`SIGNAL_MODULES`: the blocks, the nodes, the engine and the bag writer.
    (The CDR codec and the MCAP records index bytes, not signals.)
+3. Imports point down the layers of :data:`LAYERS`: a module may import (at import time
+   or inside a function) only modules of its own layer or of a lower one, so that the
+   plant's parts never reach for a runner or the command line (``model/`` importing
+   from ``cli/`` is refused). A module in no layer is refused too.
+4. No control character but tab and newline in a source, docs or config file
+   (:data:`TEXT_GLOBS`): a ``\\f`` typed for ``\\frac`` in a docstring becomes a form
+   feed, which renders as a broken equation and nothing else notices.
+5. A function outside the compiled blocks (no ``@njit``) fits on a screen: at most
+   :data:`MAX_FUNCTION_LINES` lines, its docstring included.
 
 Prints one line per finding and exits 1 if there is any.
 """
@@ -36,6 +45,39 @@ SIGNAL_MODULES = (
     "stepper_sim.studies.bench",
 )
 """The modules (and packages) whose arrays hold signal rows."""
+
+LAYERS = (
+    ("stepper_interfaces",),
+    ("stepper_control",),
+    ("stepper_sim", "stepper_sim.errors", "stepper_sim.yamlfile", "stepper_sim.pacing"),
+    ("stepper_sim.model",),
+    ("stepper_sim.config", "stepper_sim.specs"),
+    ("stepper_sim.bags",),
+    ("stepper_sim.analysis", "stepper_sim.liveview"),
+    ("stepper_sim.nodes",),
+    ("stepper_sim.graph",),
+    ("stepper_sim.studies",),
+    ("stepper_sim.cli",),
+)
+"""The layers of the packages, lowest first: each entry a module or a package (its
+modules with it). The contract, the blocks, the plant's parts, the parameter files, the
+bags, their analysis and the live view, the nodes, the runners, the studies, the
+command line on top."""
+
+TEXT_GLOBS = (
+    "src/**/*.py",
+    "tests/**/*.py",
+    "scripts/**/*.py",
+    "docs/**/*.md",
+    "docs/**/*.py",
+    "config/**/*.yaml",
+    "*.md",
+    "Makefile",
+)
+"""The files of the control-character check."""
+
+MAX_FUNCTION_LINES = 80
+"""The longest function outside the compiled blocks, in lines from ``def`` to its end."""
 
 
 def modules() -> dict[str, Path]:
@@ -119,6 +161,90 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+def all_imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
+    """The modules of ``known`` that module ``name`` imports anywhere: at import time or
+    inside a function."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            target = node.module or ""
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            found.add(target)
+            found.update(f"{target}.{a.name}" for a in node.names)
+    return {m for m in found if m in known and m != name}
+
+
+def layer_of(name: str) -> int | None:
+    """The index in :data:`LAYERS` of module ``name``: its longest matching entry. An
+    entry holds its submodules, unless the layers name some of them (``stepper_sim``
+    holds its ``__init__`` only)."""
+    every = [e for entries in LAYERS for e in entries]
+    best, depth = None, -1
+    for i, entries in enumerate(LAYERS):
+        for e in entries:
+            holds = not any(o.startswith(e + ".") for o in every)
+            if (name == e or holds and name.startswith(e + ".")) and e.count(".") > depth:
+                best, depth = i, e.count(".")
+    return best
+
+
+def upward_imports(known: dict[str, Path]) -> list[str]:
+    """``module -> module`` of every import that points up :data:`LAYERS`."""
+    out = []
+    for name, path in known.items():
+        mine = layer_of(name)
+        if mine is None:
+            out.append(f"{name}: in no layer of LAYERS (scripts/check_code.py)")
+            continue
+        for m in sorted(all_imports(name, path, known)):
+            theirs = layer_of(m)
+            if theirs is not None and theirs > mine:
+                out.append(
+                    f"upward import: {name} -> {m} ({LAYERS[mine][0]} below {LAYERS[theirs][0]})"
+                )
+    return out
+
+
+def control_characters() -> list[str]:
+    """``file:line: U+XXXX`` of every control character but tab and newline in the text
+    files of :data:`TEXT_GLOBS`."""
+    out = []
+    files = sorted({f for g in TEXT_GLOBS for f in ROOT.glob(g) if f.is_file()})
+    for f in files:
+        if ".venv" in f.parts or "_build" in f.parts:
+            continue
+        for n, line in enumerate(f.read_text(errors="replace").split("\n"), start=1):
+            bad = [ch for ch in line if (ord(ch) < 32 and ch != "\t") or ord(ch) == 127]
+            if bad:
+                codes = ", ".join(sorted({f"U+{ord(ch):04X}" for ch in bad}))
+                out.append(f"{f.relative_to(ROOT)}:{n}: control character {codes}")
+    return out
+
+
+def long_functions(path: Path) -> list[str]:
+    """``file:line: name`` of every function of ``path`` without ``@njit`` that is longer
+    than :data:`MAX_FUNCTION_LINES`."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            continue
+        if any("njit" in ast.unparse(d) for d in node.decorator_list):
+            continue
+        n = node.end_lineno - node.lineno + 1
+        if n > MAX_FUNCTION_LINES:
+            rel = path.relative_to(ROOT)
+            out.append(
+                f"{rel}:{node.lineno}: {node.name} has {n} lines (at most {MAX_FUNCTION_LINES})"
+            )
+    return out
+
+
 def _is_int(node) -> bool:
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
         node = node.operand
@@ -154,7 +280,10 @@ def main() -> int:
     known = modules()
     graph = {n: imports_of(n, p, known) for n, p in known.items()}
     problems = [f"import cycle: {' -> '.join(c)}" for c in cycles(graph)]
+    problems += upward_imports(known)
+    problems += control_characters()
     for name, path in known.items():
+        problems += long_functions(path)
         if any(name == m or name.startswith(m + ".") for m in SIGNAL_MODULES):
             problems += literal_indices(path)
     for line in problems:

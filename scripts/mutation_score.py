@@ -40,6 +40,13 @@ TARGETS = {
         "src/stepper_sim/stepper_sim/model/plant.py",
         "tests/test_plant.py tests/test_contract_and_params.py",
     ),
+    **{
+        part: (
+            f"src/stepper_sim/stepper_sim/model/{part}.py",
+            "tests/test_plant.py tests/test_bench_effects.py",
+        )
+        for part in ("motor", "mechanics", "drive", "sensors", "thermal", "integration")
+    },
     "kalman": ("src/stepper_control/stepper_control/kalman.py", "tests/test_speed_filter.py"),
     "reference": (
         "src/stepper_control/stepper_control/reference.py",

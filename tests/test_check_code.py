@@ -73,3 +73,56 @@ def test_a_literal_index_into_a_signal_row_is_found(check, tmp_path, capsys, lin
     )
     assert check.main() == (1 if found else 0)
     assert ("index a signal by its slot" in capsys.readouterr().out) is found
+
+
+def _sim(tmp_path):
+    for pkg in ("stepper_sim", "stepper_sim/model", "stepper_sim/cli"):
+        write(tmp_path, f"stepper_sim/{pkg}/__init__.py", "")
+
+
+@pytest.mark.parametrize(
+    "module, line, found",
+    [
+        ("model/motor.py", "def f():\n    from ..cli import main\n", True),  # inside a function
+        ("model/motor.py", "from stepper_sim.cli import main\n", True),
+        ("cli/main.py", "from ..model import motor\n", False),  # down: allowed
+        ("model/drive.py", "from .motor import f\n", False),  # the same layer
+    ],
+)
+def test_an_import_up_the_layers_is_found(check, tmp_path, capsys, module, line, found):
+    _sim(tmp_path)
+    write(tmp_path, "stepper_sim/stepper_sim/model/motor.py", "def f():\n    pass\n")
+    write(tmp_path, "stepper_sim/stepper_sim/cli/main.py", "def main():\n    pass\n")
+    write(tmp_path, f"stepper_sim/stepper_sim/{module}", line)
+    assert check.main() == (1 if found else 0)
+    assert (
+        "upward import: stepper_sim.model.motor -> stepper_sim.cli" in capsys.readouterr().out
+    ) is found
+
+
+def test_a_module_in_no_layer_is_found(check, tmp_path, capsys):
+    _sim(tmp_path)
+    write(tmp_path, "stepper_sim/stepper_sim/helpers.py", "X = 1\n")
+    assert check.main() == 1
+    assert "stepper_sim.helpers: in no layer" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "text, found", [("r'''\\frac{2 t_d}{T_s}'''\n", False), ("'''\frac'''\n", True)]
+)
+def test_a_control_character_in_a_source_is_found(check, tmp_path, capsys, text, found):
+    write(tmp_path, "stepper_control/stepper_control/__init__.py", "")
+    write(tmp_path, "stepper_control/stepper_control/block.py", text)
+    assert check.main() == (1 if found else 0)
+    assert ("block.py:1: control character U+000C" in capsys.readouterr().out) is found
+
+
+@pytest.mark.parametrize(
+    "lines, decorator, found", [(80, "", False), (81, "", True), (81, "@njit\n", False)]
+)
+def test_a_long_function_is_found(check, tmp_path, capsys, lines, decorator, found):
+    write(tmp_path, "stepper_control/stepper_control/__init__.py", "")
+    body = "".join(f"    x{i} = {i}\n" for i in range(lines - 1))
+    write(tmp_path, "stepper_control/stepper_control/block.py", f"{decorator}def f():\n{body}")
+    assert check.main() == (1 if found else 0)
+    assert ("block.py:" in capsys.readouterr().out) is found

@@ -401,7 +401,7 @@ def test_progress_is_one_line_in_place_on_a_terminal_and_plain_lines_otherwise(m
     import io
     import shutil
 
-    from stepper_sim.progress import Progress
+    from stepper_sim.studies.progress import Progress
 
     class Terminal(io.StringIO):
         def isatty(self):
@@ -421,7 +421,7 @@ def test_progress_is_one_line_in_place_on_a_terminal_and_plain_lines_otherwise(m
     assert "real-time factor" in last
     import types
 
-    import stepper_sim.progress as progress
+    import stepper_sim.studies.progress as progress
 
     now = [0.0]  # a wall clock of the test's own
     monkeypatch.setattr(progress, "time", types.SimpleNamespace(monotonic=lambda: now[0]))

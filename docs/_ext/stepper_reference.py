@@ -5,7 +5,7 @@ At ``builder-inited`` it writes ``reference/topics.md`` (from
 rows of every node and law: the graph nodes' through ``stepper_sim.config.NODE_SPECS``,
 the recorder's and the laws' registries), ``reference/cli.md`` (``stepper --help`` and
 every subcommand's, from the parsers) and ``reference/exit-codes.md``
-(``stepper_sim.cli_args.EXIT_CODES``). The folder ``reference/`` holds only generated
+(``stepper_sim.cli.args.EXIT_CODES``). The folder ``reference/`` holds only generated
 pages besides ``index.md`` and ``bag-format.md``.
 """
 
@@ -111,7 +111,7 @@ def cli_page() -> str:
 
 def exit_codes_page() -> str:
     """The exit-code table of ``EXIT_CODES``."""
-    from stepper_sim.cli_args import EXIT_CODES
+    from stepper_sim.cli.args import EXIT_CODES
 
     rows = ["| status | meaning |", "|---|---|"]
     current = None

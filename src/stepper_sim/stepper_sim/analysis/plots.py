@@ -141,17 +141,55 @@ def _unit_label(key: str) -> str:
     return f"|{name}| [{unit}]"
 
 
+STACKS = (
+    (
+        "speed_learning.png",
+        "speed, speed error, learning estimate, i_q*",
+        [
+            ("true.omega_rad_s", "omega [rad/s]"),
+            ("pos.e_omega_rad_s", "e_omega [rad/s]"),
+            ("pos.learning_A", "learning estimate [A]"),
+            ("pos.i_q_ref_A", "i_q* [A]"),
+        ],
+    ),
+    (
+        "phase_currents.png",
+        "stator phase currents",
+        [("true.i_a_A", "i_a [A]"), ("true.i_b_A", "i_b [A]")],
+    ),
+    (
+        "current_errors.png",
+        "(d, q) stator current tracking errors",
+        [("cur.e_id_A", "e_id [A]"), ("cur.e_iq_A", "e_iq [A]")],
+    ),
+)
+"""The stacked figures of a run over time: (file, title, [(trace key, axis label)])."""
+
+
 def write_plots(out_dir, trace: Trace, result: dict, name: str, motor: str = "") -> list[Path]:
     """Write the figures of a run (its :class:`Trace` and its figures of
     :class:`~.metrics.Figures`) into ``out_dir``; returns the files written. Each title
     names the controller set ``name`` and the ``motor`` file it ran on."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    files = []
     name = f"{name} on {motor}" if motor else name
+    changes = result.get("changes", [])
+    files = [_e_theta_plot(out, trace, result, name, changes)]
+    for fname, title, series in STACKS:
+        fig, axes = _figure(len(series), f"{name}: {title}")
+        for ax, (key, label) in zip(axes, series):
+            ax.plot(*trace.series(key), lw=0.5)
+            ax.set_ylabel(label)
+            ax.grid(True, alpha=0.3)
+        _mark_changes(axes, changes)
+        axes[-1].set_xlabel("t [s]")
+        files.append(_save(fig, out / fname))
+    return files + _trial_plots(out, result, name)
 
-    # the whole run, and the window of (21) zoomed: the steady error (about 1e-3 of the
-    # first trial's) is a flat line on the first
+
+def _e_theta_plot(out: Path, trace: Trace, result: dict, name: str, changes) -> Path:
+    """The whole run, and the window of (21) zoomed: the steady error (about 1e-3 of the
+    first trial's) is a flat line on the first."""
     w = result.get("window_s") or [0.0, 0.0]
     zoom = w[1] > w[0] and "rms_e_theta_rad" in result
     fig, axes = _figure(2 if zoom else 1, f"{name}: rotor position tracking error", False)
@@ -174,42 +212,12 @@ def write_plots(out_dir, trace: Trace, result: dict, name: str, motor: str = "")
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    changes = result.get("changes", [])
     _mark_changes(axes, changes)
-    files.append(_save(fig, out / "e_theta.png"))
+    return _save(fig, out / "e_theta.png")
 
-    stacks = (
-        (
-            "speed_learning.png",
-            "speed, speed error, learning estimate, i_q*",
-            [
-                ("true.omega_rad_s", "omega [rad/s]"),
-                ("pos.e_omega_rad_s", "e_omega [rad/s]"),
-                ("pos.learning_A", "learning estimate [A]"),
-                ("pos.i_q_ref_A", "i_q* [A]"),
-            ],
-        ),
-        (
-            "phase_currents.png",
-            "stator phase currents",
-            [("true.i_a_A", "i_a [A]"), ("true.i_b_A", "i_b [A]")],
-        ),
-        (
-            "current_errors.png",
-            "(d, q) stator current tracking errors",
-            [("cur.e_id_A", "e_id [A]"), ("cur.e_iq_A", "e_iq [A]")],
-        ),
-    )
-    for fname, title, series in stacks:
-        fig, axes = _figure(len(series), f"{name}: {title}")
-        for ax, (key, label) in zip(axes, series):
-            ax.plot(*trace.series(key), lw=0.5)
-            ax.set_ylabel(label)
-            ax.grid(True, alpha=0.3)
-        _mark_changes(axes, changes)
-        axes[-1].set_xlabel("t [s]")
-        files.append(_save(fig, out / fname))
 
+def _trial_plots(out: Path, result: dict, name: str) -> list[Path]:
+    """The RMS of e_theta per trial, and the harmonics of the periodic part."""
     fig, (ax,) = _figure(1, f"{name}: RMS of e_theta per trial (21)")
     trials = result["trials"]
     ax.bar([tr["trial"] for tr in trials], [tr["rms_e_theta_rad"] for tr in trials])
@@ -217,8 +225,7 @@ def write_plots(out_dir, trace: Trace, result: dict, name: str, motor: str = "")
     ax.set_ylabel("RMS e_theta [rad]")
     ax.set_yscale("log")
     ax.grid(True, alpha=0.3, axis="y")
-    files.append(_save(fig, out / "trial_rms.png"))
-
+    files = [_save(fig, out / "trial_rms.png")]
     per = result["periodic"]
     if not per:
         return files

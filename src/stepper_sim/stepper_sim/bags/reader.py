@@ -152,6 +152,80 @@ def _gather(buf, offsets, lengths, off, n) -> np.ndarray:
     return buf[idx].view("<f8").reshape(len(offsets), n)
 
 
+class _Rows:
+    """The decoded rows of each topic, gathered until every topic has a chunk of them."""
+
+    def __init__(self, topics):
+        self.rows: dict[str, list] = {t: [] for t in topics}  # decoded (m, n) arrays
+        self.have = dict.fromkeys(topics, 0)
+        self.layout: dict[str, tuple] = {}  # topic: (element names, payload offset)
+
+    def learn(self, topic, raw: bytes):
+        label, offset = array_layout(raw)
+        self.layout[topic] = (tuple(label.split(",")), offset)
+
+    def put(self, topic, arr):
+        self.rows[topic].append(arr)
+        self.have[topic] += len(arr)
+
+    def decode(self, topic, msgs) -> np.ndarray:
+        names, off = self.layout[topic]
+        buf = b"".join(x[off : off + 8 * len(names)] for x in msgs)
+        return np.frombuffer(buf, "<f8").reshape(-1, len(names))
+
+    def full(self, m) -> bool:
+        return min(self.have.values()) >= m
+
+    def take(self, m):
+        out = {}
+        for topic, parts in self.rows.items():
+            whole = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            out[topic] = (self.layout[topic][0], whole[:m])
+            self.rows[topic] = [whole[m:]]
+            self.have[topic] -= m
+        return out
+
+
+def _read_fast(path, fast, acc: _Rows, chunk: int):
+    """The chunks of numpy's walk of the MCAP chunks (:func:`_chunks_fast`) into ``acc``."""
+    for per_topic in fast:
+        for topic, (buf, offs, lens) in per_topic.items():
+            if not len(offs):
+                continue
+            if topic not in acc.layout:
+                acc.learn(topic, buf[offs[0] : offs[0] + lens[0]].tobytes())
+            names, off = acc.layout[topic]
+            if np.any(lens < off + 8 * len(names)):
+                raise BagError(f"{path}: a message of {topic} is too short")
+            acc.put(topic, _gather(buf, offs, lens, off, len(names)))
+        while acc.full(chunk):
+            yield acc.take(chunk)
+
+
+def _read_rosbags(path, reader, conns, acc: _Rows, chunk: int):
+    """The messages of rosbags' reader into ``acc``, decoded ``chunk`` at a time."""
+    raw: dict[str, list] = {t: [] for t in acc.rows}
+    messages = reader.messages(connections=conns)
+    while True:
+        try:
+            conn, _t, data = next(messages)
+        except StopIteration:
+            break
+        except Exception as exc:
+            raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
+        if conn.topic not in acc.layout:
+            acc.learn(conn.topic, data)
+        raw[conn.topic].append(data)
+        if len(raw[conn.topic]) >= chunk:
+            acc.put(conn.topic, acc.decode(conn.topic, raw[conn.topic]))
+            raw[conn.topic] = []
+            while acc.full(chunk):
+                yield acc.take(chunk)
+    for topic, msgs in raw.items():
+        if msgs:
+            acc.put(topic, acc.decode(topic, msgs))
+
+
 def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
     """Float64MultiArray topics of a bag, ``chunk`` messages of each at a time, in flat memory:
     yields {topic: (element names, array [m, n_fields])}, the same m for every topic (the
@@ -163,32 +237,7 @@ def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
     through rosbags; both give the same arrays.
     """
     path = Path(path)
-    rows: dict[str, list] = {t: [] for t in topics}  # decoded (m, n) arrays
-    have = dict.fromkeys(topics, 0)
-    layout: dict[str, tuple] = {}
-
-    def learn(topic, raw: bytes):
-        label, offset = array_layout(raw)
-        layout[topic] = (tuple(label.split(",")), offset)
-
-    def put(topic, arr):
-        rows[topic].append(arr)
-        have[topic] += len(arr)
-
-    def decode(topic, msgs) -> np.ndarray:
-        names, off = layout[topic]
-        buf = b"".join(x[off : off + 8 * len(names)] for x in msgs)
-        return np.frombuffer(buf, "<f8").reshape(-1, len(names))
-
-    def take(m):
-        out = {}
-        for topic, parts in rows.items():
-            whole = np.concatenate(parts) if len(parts) > 1 else parts[0]
-            out[topic] = (layout[topic][0], whole[:m])
-            rows[topic] = [whole[m:]]
-            have[topic] -= m
-        return out
-
+    acc = _Rows(topics)
     reader = open_bag(path)
     try:
         conns = [x for x in reader.connections if x.topic in topics]
@@ -197,49 +246,19 @@ def iter_arrays(path, topics, chunk: int = CHUNK_MESSAGES):
             raise BagError(f"{path}: not a stepper bag (no topic {sorted(missing)[0]})")
         fast = _chunks_fast(path, topics)
         if fast is not None:
-            for per_topic in fast:
-                for topic, (buf, offs, lens) in per_topic.items():
-                    if not len(offs):
-                        continue
-                    if topic not in layout:
-                        learn(topic, buf[offs[0] : offs[0] + lens[0]].tobytes())
-                    names, off = layout[topic]
-                    if np.any(lens < off + 8 * len(names)):
-                        raise BagError(f"{path}: a message of {topic} is too short")
-                    put(topic, _gather(buf, offs, lens, off, len(names)))
-                while min(have.values()) >= chunk:
-                    yield take(chunk)
+            yield from _read_fast(path, fast, acc, chunk)
         else:
-            raw: dict[str, list] = {t: [] for t in topics}
-            messages = reader.messages(connections=conns)
-            while True:
-                try:
-                    conn, _t, data = next(messages)
-                except StopIteration:
-                    break
-                except Exception as exc:
-                    raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
-                if conn.topic not in layout:
-                    learn(conn.topic, data)
-                raw[conn.topic].append(data)
-                if len(raw[conn.topic]) >= chunk:
-                    put(conn.topic, decode(conn.topic, raw[conn.topic]))
-                    raw[conn.topic] = []
-                    while min(have.values()) >= chunk:
-                        yield take(chunk)
-            for topic, msgs in raw.items():
-                if msgs:
-                    put(topic, decode(topic, msgs))
+            yield from _read_rosbags(path, reader, conns, acc, chunk)
     finally:
         reader.close()
     for topic in topics:
-        if topic not in layout:
+        if topic not in acc.layout:
             raise BagError(f"{path}: topic {topic} has no messages")
-    left = set(have.values())
+    left = set(acc.have.values())
     if len(left) != 1:
         raise BagError(f"{path}: topics hold different message counts {sorted(left)}")
-    while min(have.values()) > 0:
-        yield take(min(chunk, min(have.values())))
+    while min(acc.have.values()) > 0:
+        yield acc.take(min(chunk, min(acc.have.values())))
 
 
 def read_arrays(path, topics) -> dict[str, tuple[tuple[str, ...], np.ndarray]]:

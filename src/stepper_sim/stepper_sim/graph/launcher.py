@@ -546,6 +546,25 @@ def _run_composed(spec: RunSpec, progress, on_step0=None) -> dict:
                     os.environ[k] = v
 
 
+def _raise_if_stopped(ex, nodes):
+    """Raise the error of a node of ``nodes`` (the recorder first, the plant last) that
+    stopped the run: the plant's (a trip once the recorder has taken its fault message,
+    for 2 s at most), or a controller's."""
+    from rclpy.task import Future
+
+    recorder, plant = nodes[0], nodes[-1]
+    if plant.done and plant.exit_status:
+        err = TripError if plant.exit_status == TRIP_EXIT else RunError
+        if err is TripError:  # let the recorder take the fault message first
+            end = time.monotonic() + 2.0
+            while not recorder.bag.counts.get(c.FAULT.name) and time.monotonic() < end:
+                spin_until(ex, Future(), 0.01)
+        raise err(f"{c.PLANT} stopped the run: {plant.error_text}")
+    failed = [n for n in nodes[1:-1] if n.exit_status]
+    if failed:
+        raise RunError(f"{failed[0].get_name()} stopped the run: {failed[0].error_text}")
+
+
 def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_step0=None) -> dict:
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -571,7 +590,7 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
             MotorPlantNode,
         ):
             nodes.append(cls())
-        recorder, plant = nodes[0], nodes[-1]
+        recorder = nodes[0]
         closed = []
         step0 = []  # wall times of the first and of the latest progress report
 
@@ -597,16 +616,7 @@ def _run_in_process(spec: RunSpec, domain: int, run_file: Path, progress, on_ste
             # returns when finished, or every 50 ms while idle
             spin_until(ex, idle if finished.done() else finished)
             now = time.monotonic()
-            if plant.done and plant.exit_status:
-                err = TripError if plant.exit_status == TRIP_EXIT else RunError
-                if err is TripError:  # let the recorder take the fault message first
-                    end = time.monotonic() + 2.0
-                    while not recorder.bag.counts.get(c.FAULT.name) and time.monotonic() < end:
-                        spin_until(ex, Future(), 0.01)
-                raise err(f"{c.PLANT} stopped the run: {plant.error_text}")
-            failed = [n for n in nodes[1:-1] if n.exit_status]
-            if failed:
-                raise RunError(f"{failed[0].get_name()} stopped the run: {failed[0].error_text}")
+            _raise_if_stopped(ex, nodes)
             if recorder.sim_t != last_t:
                 last_t, changed = recorder.sim_t, now
             elif now - changed > _stall_limit(spec.stall_timeout_s, step0):

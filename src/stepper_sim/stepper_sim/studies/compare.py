@@ -436,21 +436,9 @@ def compare(
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.monotonic()
     bags = bags or mode != "engine"  # the node graph always records
-    variants = [(n, n, None) for n in sets]
-    if rig:
-        variants += [(f"{n}_rig", n, RIG) for n in RIG_SETS if n in sets]
-        inferred = inferred_rig(study.motor)
-        variants += [(f"{n}{INFERRED}", n, inferred) for n in RIG_SETS if n in sets]
     bench_file = Path(config_dir) / "motor_bench.yaml"
     effects = bench_overrides(bench_file) if bench and bench_file.exists() else {}
-    variants += [
-        (_bench_name(n, effect), n, ov)
-        for effect, ov in effects.items()
-        for n in PAPER
-        if n in sets
-    ]
-    if current_fed:
-        variants += [(_fed_name(n), n, CURRENT_FED) for n in PAPER if n in sets]
+    variants = _variants(sets, study.motor, rig, effects, current_fed)
     job_list = [
         make_job(name, study, config_dir / f"{n}.yaml", out / "bags" / name if bags else None, ov)
         for name, n, ov in variants
@@ -506,6 +494,24 @@ def compare(
             echo(f"target: {t}: {m} -- {'met' if ok else 'NOT MET'}")
         echo(f"\nreport: {out / 'report.md'}  ({wall:.1f} s wall for {len(res)} runs)")
     return res
+
+
+def _variants(sets, motor, rig: bool, effects: dict, current_fed: bool) -> list[tuple]:
+    """(run name, set name, overrides or None) of every run of :func:`compare`."""
+    variants = [(n, n, None) for n in sets]
+    if rig:
+        variants += [(f"{n}_rig", n, RIG) for n in RIG_SETS if n in sets]
+        inferred = inferred_rig(motor)
+        variants += [(f"{n}{INFERRED}", n, inferred) for n in RIG_SETS if n in sets]
+    variants += [
+        (_bench_name(n, effect), n, ov)
+        for effect, ov in effects.items()
+        for n in PAPER
+        if n in sets
+    ]
+    if current_fed:
+        variants += [(_fed_name(n), n, CURRENT_FED) for n in PAPER if n in sets]
+    return variants
 
 
 def _tables(res: dict) -> list[str]:

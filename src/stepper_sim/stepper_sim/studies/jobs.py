@@ -28,8 +28,8 @@ from pathlib import Path
 
 from ..errors import ConfigError, RunError
 from ..graph.modes import execute
-from ..progress import Progress
 from ..specs import RunSpec, StudySpec
+from .progress import Progress
 
 __all__ = [
     "make_job",

@@ -28,9 +28,9 @@ from stepper_interfaces.params import ParameterError, did_you_mean
 
 from ..config import NODE_SPECS, load_param_file, load_run, with_overrides
 from ..errors import ConfigError
-from ..progress import Progress
 from ..specs import StudySpec
 from .jobs import cluster, make_job, outcome, run_batch, run_on, slots
+from .progress import Progress
 from .robustness import SCALED, Variants, _overrides, plant_cases, read_study_file
 
 __all__ = [

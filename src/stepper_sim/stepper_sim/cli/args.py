@@ -1,7 +1,7 @@
 """Argument types and option groups that several ``stepper`` subcommands share.
 
 Each subcommand's parser is written beside its command function
-(:mod:`stepper_sim.commands`); what they have in common lives here.
+(:mod:`stepper_sim.cli.commands`); what they have in common lives here.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import os
 
 from stepper_interfaces.contract import DOMAIN_IDS
 
-from .specs import DEFAULT_MOTOR
+from ..specs import DEFAULT_MOTOR
 
 __all__ = [
     "EXIT_CODES",
@@ -148,7 +148,7 @@ def add_cluster_args(p):
 
 def add_placement(parser, text: str):
     """``--cpu-placement`` (:data:`~stepper_sim.graph.launcher.PLACEMENTS`) with help ``text``."""
-    from .graph.launcher import PLACEMENTS
+    from ..graph.launcher import PLACEMENTS
 
     parser.add_argument(
         "--cpu-placement",

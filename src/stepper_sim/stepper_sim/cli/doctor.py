@@ -56,7 +56,7 @@ def _aot_laws() -> list[str]:
 
 def report() -> list[str]:
     """The lines of ``stepper doctor``."""
-    from .graph.forked import can_fork
+    from ..graph.forked import can_fork
 
     lines = []
     if jit.enabled:

@@ -20,9 +20,7 @@ import os
 import signal
 import sys
 
-from . import commands
-from .cli_args import EXIT_CODES, Parser
-from .errors import (
+from ..errors import (
     TRIP_EXIT,
     BagError,
     ConfigError,
@@ -32,6 +30,8 @@ from .errors import (
     TripError,
     os_error_reason,
 )
+from . import commands
+from .args import EXIT_CODES, Parser
 
 __all__ = ["EXIT_CODES", "build_parser", "main"]
 
@@ -79,7 +79,7 @@ def _subparsers(parser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of every subcommand and option: each subcommand's own, written beside
-    its command function (:data:`stepper_sim.commands.PARSERS`)."""
+    its command function (:data:`stepper_sim.cli.commands.PARSERS`)."""
     p = Parser(
         prog="stepper",
         description=__doc__.replace("``", ""),  # the docstring is reST; the help is plain text

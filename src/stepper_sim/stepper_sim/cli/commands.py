@@ -1,7 +1,7 @@
 """What each ``stepper`` subcommand does, given its parsed arguments.
 
 Each function returns the exit status; the errors of :mod:`stepper_sim.errors`
-propagate to :mod:`stepper_sim.cli`, which prints them in one line and maps
+propagate to :mod:`stepper_sim.cli.entry`, which prints them in one line and maps
 them to exit codes. The runners (the blocks; numba and scipy where the
 ahead-of-time module does not serve them) are imported by the commands that
 run something, so that the bag commands start without them.
@@ -21,25 +21,17 @@ from pathlib import Path
 from stepper_interfaces import contract as c
 from stepper_interfaces.contract import SAMPLE_TIME_S
 
-from .analysis.metrics import analyze
-from .analysis.plots import Trace, write_plots
-from .analysis.report import format_info, format_report
-from .bags.reader import bag_changes, bag_end_s, bag_info, open_bag
-from .bags.repair import repair
-from .cli_args import (
-    add_cluster_args,
-    add_placement,
-    add_run_args,
-    count,
-    domain_id,
-    positives,
-    seed,
-)
-from .errors import BagError, writing
-from .graph import MODES
-from .graph.launcher import node_command, ros_env
-from .progress import Progress
-from .specs import RunSpec, StudySpec
+from ..analysis.metrics import analyze
+from ..analysis.plots import Trace, write_plots
+from ..analysis.report import format_info, format_report
+from ..bags.reader import bag_changes, bag_end_s, bag_info, open_bag
+from ..bags.repair import repair
+from ..errors import BagError, writing
+from ..graph import MODES
+from ..graph.launcher import node_command, ros_env
+from ..specs import RunSpec, StudySpec
+from ..studies.progress import Progress
+from .args import add_cluster_args, add_placement, add_run_args, count, domain_id, positives, seed
 
 __all__ = [
     "PARSERS",
@@ -185,7 +177,7 @@ def run_spec(a) -> RunSpec:
         if given and a.mode == "engine":
             raise UsageError(f"{option} needs a graph mode (--mode processes or composed)")
     if a.live:
-        from .liveview import parse_address
+        from ..liveview import parse_address
 
         try:
             parse_address(a.live)
@@ -193,7 +185,7 @@ def run_spec(a) -> RunSpec:
             raise UsageError(f"--live {exc}") from None
     if not 0.01 <= a.live_rate <= 4000.0:
         raise UsageError(f"--live-rate {a.live_rate:g}: must be in [0.01, 4000] Hz")
-    from .config import set_at_changes, set_overrides
+    from ..config import set_at_changes, set_overrides
 
     domain = a.domain_id
     if domain is None and a.mode != "engine" and os.environ.get("ROS_DOMAIN_ID", "").strip():
@@ -272,8 +264,8 @@ def _summary_line(spec: RunSpec, summary: dict) -> str:
 
 def run(a) -> int:
     """``stepper run``: one run in any mode, its figures and plots."""
-    from .config import known_value_differences
-    from .graph.modes import execute
+    from ..config import known_value_differences
+    from ..graph.modes import execute
 
     spec = run_spec(a)
     where = f", bag {spec.bag}" if spec.bag else ", no bag"
@@ -510,8 +502,8 @@ def add_plant(sub):
 
 def plant_check(a) -> int:
     """``stepper plant check``: the figures a motor file implies, and its warnings."""
-    from .config import load_param_file, load_run
-    from .studies.plantcheck import check_plant, format_check
+    from ..config import load_param_file, load_run
+    from ..studies.plantcheck import check_plant, format_check
 
     plant = load_param_file(a.motor, (c.PLANT,)).get(c.PLANT)
     if plant is None:
@@ -567,7 +559,7 @@ def add_compare(sub):
 
 def compare_sets(a) -> int:
     """``stepper compare``: the paper's sets, Tables II and III."""
-    from .studies.compare import compare
+    from ..studies.compare import compare
 
     with writing("the study's outputs", a.out):
         compare(study_spec(a), bags=a.bags)
@@ -652,17 +644,17 @@ def robustness_study(a) -> int:
     a.out = a.out or f"out/{kind}"
     with writing("the study's outputs", a.out):
         if a.filter_map:
-            from .studies.filtermap import filter_map
+            from ..studies.filtermap import filter_map
 
             grid = {"loads": a.loads, "cutoffs": a.cutoffs}
             filter_map(study_spec(a), configs=a.config, **{k: v for k, v in grid.items() if v})
             return 0
         if a.boundary:
-            from .studies.envelope import envelope
+            from ..studies.envelope import envelope
 
             envelope(study_spec(a), configs=a.config)
             return 0
-        from .studies.robustness import Variants, robustness
+        from ..studies.robustness import Variants, robustness
 
         variants = Variants(a.variants, a.samples, a.seed) if a.variants else None
         doc = robustness(study_spec(a), configs=a.config, variants=variants)
@@ -725,7 +717,7 @@ def add_tune(sub):
 
 def tune_study(a) -> int:
     """``stepper tune``: the study, ``OUT/tuned.yaml`` and its report."""
-    from .studies.tune import setup_from, tune
+    from ..studies.tune import setup_from, tune
 
     if not 0.0 < a.max_e_iq < 1e3:
         raise UsageError(f"--max-e-iq {a.max_e_iq:g}: must be a positive current [A]")
@@ -778,7 +770,7 @@ def add_sweep(sub):
 
 def sweep_grid(a) -> int:
     """``stepper sweep``: a grid of parameter values; 1 if a point failed."""
-    from .studies.sweep import sweep
+    from ..studies.sweep import sweep
 
     with writing("the study's outputs", a.out):
         res = sweep(study_spec(a), a.config, a.set, bags=not a.no_bag)
@@ -819,7 +811,7 @@ def add_bench(sub):
 
 def bench_modes(a) -> int:
     """``stepper bench``: wall time of each mode."""
-    from .studies.bench import bench
+    from ..studies.bench import bench
 
     spec = RunSpec(a.config, a.motor, a.duration, cpu_placement=a.cpu_placement)
     bench(spec, a.modes, floor=a.floor, repeat=a.repeat)
