@@ -230,7 +230,12 @@ def test_writing_many_at_once_writes_the_bag_of_single_writes(tmp_path):
     other = c.joint_state(t[5], 0.5, None)
     other.name = ["another_joint"]
     enc[5] = serialize_message(other)  # longer than the rest
-    cur = [cdr.CODECS[c.CURRENT_OUTPUT.name].encode(x, rng.standard_normal(10)) for x in t]
+    cur = [
+        cdr.CODECS[c.CURRENT_OUTPUT.name].encode(
+            x, rng.standard_normal(len(c.CURRENT_OUTPUT_LAYOUT.slot))
+        )
+        for x in t
+    ]
     clk = [cdr.encode_clock(x) for x in t]
     single = range(4001, 4004)  # written one by one in the "many" bag too
     files = []

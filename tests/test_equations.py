@@ -88,7 +88,7 @@ def test_current_loop_11_with_its_park_transforms():
     out = cc.step(theta, w, i_a, i_b, i_d_ref, i_q_ref, dlearn)
     np.testing.assert_allclose(
         out,
-        [u_a, u_b, u_d, u_q, i_d, i_q, i_d - i_d_ref, i_q - i_q_ref, 0.0, 0.0],
+        [u_a, u_b, u_d, u_q, i_d, i_q, i_d - i_d_ref, i_q - i_q_ref, 0.0, 0.0, i_d_ref, i_q_ref],
         rtol=1e-12,
         atol=1e-12,
     )

@@ -40,15 +40,49 @@ def _significant(x: float, quoted: str) -> str:
     return f"{x * 10 ** -int(exp):.{digits}g}" if exp else f"{x:.{digits}g}"
 
 
+NUMBER = re.compile(r"-?\d+\.\d+(?:e[-+]\d+)?")
+MACHINES = 1e-3
+"""The relative tolerance of a quoted figure of a 36 s run: numpy's kernels take other
+SIMD paths on other CPUs (AVX-512 or not), and the learning loop carries their last-bit
+differences to about 1e-4 of the RMS (6.7998e-04 rad on one machine, 6.7991e-04 on
+another, every mode bit-identical on each)."""
+
+
+def _in_output(line: str, printed: list[str]) -> bool:
+    """``line`` is among ``printed``: the same words, and each number within
+    :data:`MACHINES` of the printed one."""
+    shape = NUMBER.sub("#", line)
+    for p in printed:
+        if NUMBER.sub("#", p) == shape:
+            got = [float(x) for x in NUMBER.findall(p)]
+            want = [float(x) for x in NUMBER.findall(line)]
+            if all(g == pytest.approx(w, rel=MACHINES) for g, w in zip(got, want)):
+                return True
+    return False
+
+
 @pytest.mark.parametrize("page", ["README.md", "docs/getting-started.md"])
 def test_the_quoted_make_run_output_is_what_make_run_prints(figures, page):
     text = (ROOT / page).read_text()
     block = re.search(r"Among its output.*?\n\n(.*?)\n\n", text, re.S).group(1)
     quoted = [line.strip() for line in block.splitlines() if line.strip() != "..."]
     printed = [x.strip() for x in format_report(figures["adaptive_learning_n15"]).splitlines()]
-    assert quoted[0] in printed, (quoted[0], printed[:3])
-    for line in quoted[1:]:
-        assert line in printed, (line, [p for p in printed if p.startswith(line[:5])])
+    assert len(quoted) >= 3
+    for line in quoted:
+        assert _in_output(line, printed), (line, [p for p in printed if p.startswith(line[:5])])
+
+
+def test_a_quoted_figure_off_by_more_than_the_machines_is_found():
+    printed = ["RMS e_theta over [32, 36] s (21), measured position: 6.7991e-04 rad"]
+    assert _in_output(
+        "RMS e_theta over [32, 36] s (21), measured position: 6.7998e-04 rad", printed
+    )
+    assert not _in_output(
+        "RMS e_theta over [32, 36] s (21), measured position: 6.8100e-04 rad", printed
+    )
+    assert not _in_output(
+        "RMS e_theta over [32, 36] s (21), true position: 6.7991e-04 rad", printed
+    )
 
 
 def test_the_measured_column_and_the_ratios_are_the_runs(figures):
