@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 PKGS := src/stepper_interfaces src/stepper_control src/stepper_sim
 SETUP := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg)
 
-.PHONY: run paper test test-fast bench docs clean
+.PHONY: run paper figures test test-fast bench docs clean
 
 # the block modules whose docstring examples make test runs
 DOCTESTED := src/stepper_control/stepper_control/frames.py \
@@ -39,6 +39,10 @@ run: $(STAMP)
 paper: $(STAMP)
 	$(AOT)
 	$(VENV)/bin/stepper compare --out out/compare
+
+figures: $(STAMP)    # every figure of README and docs/ from the current code, and docs/figures.json
+	$(AOT)
+	$(PY) scripts/figures.py
 
 test: $(STAMP)
 	$(AOT)

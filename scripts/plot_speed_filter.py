@@ -2,10 +2,12 @@
 
 Usage: plot_speed_filter.py [OUT.png]   (default docs/speed_filter.png)
 
-Magnitude, phase lag and group delay from 0.1 to 100 Hz of the 2-state
-(constant velocity) filter at 20 Hz and of the 3-state (constant
-acceleration) filter of ref. [21] at 20 Hz and at the paper sets' 40 Hz, and
-the lag of each at the reference's harmonics 0.25, 1 and 1.75 Hz.
+Magnitude, phase lag and group delay from 0.1 to 1000 Hz of the 2-state
+(constant velocity) filter at the paper's 20 Hz and of the 3-state (constant
+acceleration) filter of ref. [21] at 20 Hz and at the paper sets' default (the
+``bandwidth_hz`` of config/adaptive_learning_n15.yaml), and the lag of each at the
+reference's harmonics 0.25, 1 and 1.75 Hz. :func:`numbers` gives what the figure
+plots at a few frequencies (docs/figures.json, tests/test_figures.py).
 """
 
 import math
@@ -19,20 +21,42 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from stepper_control.kalman import speed_filter_params, speed_response  # noqa: E402
+from stepper_sim.config import load_param_file  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_HZ = load_param_file(ROOT / "config/adaptive_learning_n15.yaml")["speed_filter"][
+    "bandwidth_hz"
+]
+"""The paper sets' cut-off [Hz]."""
 
 FILTERS = [
     ("constant_velocity", 20.0),
     ("constant_acceleration", 20.0),
-    ("constant_acceleration", 40.0),
+    ("constant_acceleration", DEFAULT_HZ),
 ]
+CHECKED_HZ = (0.25, 1.0, 10.0, 20.0, 80.0, 160.0)
+"""The frequencies [Hz] at which :func:`numbers` reads each response."""
+
+
+def _response(model, fc, f):
+    p = speed_filter_params({"model": model, "bandwidth_hz": fc, "encoder_ppr": 1000})
+    return speed_response(p.K[: p.order, None], f)
+
+
+def numbers() -> dict:
+    """{curve label: [|omega_hat / omega| at each of :data:`CHECKED_HZ`]}."""
+    f = np.array(CHECKED_HZ)
+    return {
+        f"{m.replace('_', ' ')}, {fc:g} Hz": np.abs(_response(m, fc, f)).round(6).tolist()
+        for m, fc in FILTERS
+    }
 
 
 def main(out: Path):
-    f = np.logspace(-1, 2, 600)
+    f = np.logspace(-1, 3, 800)
     fig, (mag, ph, gd) = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
     for model, fc in FILTERS:
-        p = speed_filter_params({"model": model, "bandwidth_hz": fc, "encoder_ppr": 1000})
-        h = speed_response(p.K[: p.order, None], f)
+        h = _response(model, fc, f)
         phase = np.unwrap(np.angle(h))
         delay = -np.gradient(phase, 2 * math.pi * f)
         label = f"{model.replace('_', ' ')}, {fc:g} Hz"
@@ -40,8 +64,7 @@ def main(out: Path):
         ph.semilogx(f, np.degrees(phase), label=label)
         gd.semilogx(f, delay * 1e3, label=label)
         lags = [
-            -np.angle(speed_response(p.K[: p.order, None], x)[0]) / (2 * math.pi * x)
-            for x in (0.25, 1.0, 1.75)
+            -np.angle(_response(model, fc, x)[0]) / (2 * math.pi * x) for x in (0.25, 1.0, 1.75)
         ]
         print(
             f"{label:34s} lag at 0.25, 1, 1.75 Hz: " + ", ".join(f"{x * 1e3:.3f} ms" for x in lags)

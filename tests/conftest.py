@@ -48,6 +48,7 @@ TIERS = {
     "test_bench_effects": "unit",
     "test_ros_tools": "ros_tools",
     "test_readme_figures": "loop",
+    "test_figures": "loop",
 }
 """The tier of each test module (pytest.ini); a test marked itself keeps its own."""
 

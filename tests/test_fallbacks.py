@@ -67,7 +67,7 @@ def test_the_cache_folder_follows_an_edit_of_a_layout_and_of_any_source(tmp_path
     contract.write_text(text.replace('"i_d_ref_A",', '"i_d_ref_A", "spare",', 1))
     after = jit.source_digest(copy.values())
     assert after != before and Path(_cache_dir_of(copy)).name == after
-    cli = copy["stepper_sim"] / "cli.py"  # a file without compiled code counts too
+    cli = copy["stepper_sim"] / "cli" / "entry.py"  # a file without compiled code counts too
     cli.write_text(cli.read_text() + "\n# edited\n")
     assert jit.source_digest(copy.values()) not in (before, after)
 
