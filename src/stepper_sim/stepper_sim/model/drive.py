@@ -202,7 +202,7 @@ def dead_time(p, d, i):
     In a full bridge each of the two legs loses t_d at one of its two edges a period, on
     the side the current's freewheeling diode takes: the average error is
     -2 t_d / Ts V_bus sign(i) (``PlantParams.dead``). A leg that does not switch
-    (|d| = 1) has none. ``c`` = 1 with ``dead_time_compensation``: the drive adds the
+    (``|d| = 1``) has none. ``c`` = 1 with ``dead_time_compensation``: the drive adds the
     error back to the command, clipped to [-1, 1].
 
     Parameters
