@@ -272,11 +272,16 @@ SWEEP = ["sweep", "--config", str(CONFIG / "pi_baseline.yaml"), "--duration", "1
     ],
 )
 def test_a_bad_sweep_is_refused_in_one_line_before_anything_starts(tmp_path, capsys, args, words):
+    refused_before_anything_starts(SWEEP, args, words, tmp_path, capsys)
+
+
+def refused_before_anything_starts(command, args, words, tmp_path, capsys):
+    """``stepper COMMAND ARGS`` exits 2 with one line holding ``words``, and writes nothing."""
     from stepper_sim.cli import main
 
     out = tmp_path / "out"
     try:
-        code = main([*SWEEP, "--out", str(out), *args])
+        code = main([*command, "--out", str(out), *args])
     except SystemExit as e:
         code = e.code
     err = capsys.readouterr().err
@@ -310,16 +315,7 @@ ROBUST = ["robustness", "--duration", "1"]
     ],
 )
 def test_a_bad_filter_map_grid_is_refused_in_one_line(tmp_path, capsys, args, words):
-    from stepper_sim.cli import main
-
-    out = tmp_path / "out"
-    try:
-        code = main([*ROBUST, "--out", str(out), *args])
-    except SystemExit as e:
-        code = e.code
-    err = capsys.readouterr().err
-    assert code == 2 and err.count("\n") == 1 and words in err, err
-    assert not out.exists()
+    refused_before_anything_starts(ROBUST, args, words, tmp_path, capsys)
 
 
 VARIANT = "samples: 2\nvary:\n  R: {{parameters: [resistance_ohm], {}}}\n"
