@@ -117,7 +117,7 @@ def drive_fields(v: dict, ts: float) -> dict:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def bridges(p, s, u_a, u_b):
     r"""The H-bridges' duty cycles and bus voltage for the commanded phase voltages
     ``u_a``, ``u_b`` [V] (those of the previous sample with the computation delay):

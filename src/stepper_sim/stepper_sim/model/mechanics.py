@@ -139,7 +139,7 @@ def friction(p, omega, t_ext, stuck):
     return math.copysign(p.T_c + p.T_s * math.exp(-((omega / p.w_s) ** 2)), omega)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def rotor(p, x, t_motor, out, stuck):
     """d theta/dt and d omega/dt of (1) into ``out`` (slots :data:`X`), for the motor's
     torque ``t_motor`` = T_e - T_cog [N m] at state ``x``."""

@@ -60,7 +60,7 @@ def thermal_fields(v: dict, ts: float) -> dict:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def resistance(p, aux):
     """The phase resistance R(T) [ohm] at the temperature rise in ``aux``."""
     return p.R * (1.0 + p.alpha * aux[AUX.dT_K])  # R(T) = R0 (1 + alpha dT)
