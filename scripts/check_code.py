@@ -106,11 +106,13 @@ def _top_level(tree: ast.Module):
                 todo.extend(h.body)
 
 
-def imports_of(name: str, path: Path, known: dict[str, Path]) -> set[str]:
-    """The modules of ``known`` that module ``name`` imports at import time."""
+def imports_of(name: str, path: Path, known: dict[str, Path], anywhere=False) -> set[str]:
+    """The modules of ``known`` that module ``name`` imports at import time (with
+    ``anywhere``: also inside functions)."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text(), str(path))
     found = set()
-    for node in _top_level(ast.parse(path.read_text(), str(path))):
+    for node in ast.walk(tree) if anywhere else _top_level(tree):
         if isinstance(node, ast.Import):
             found.update(a.name for a in node.names if a.name in known)
         elif isinstance(node, ast.ImportFrom):
@@ -161,25 +163,6 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
-def all_imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
-    """The modules of ``known`` that module ``name`` imports anywhere: at import time or
-    inside a function."""
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
-        if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            target = node.module or ""
-            if node.level:
-                base = package.split(".")
-                base = base[: len(base) - (node.level - 1)]
-                target = ".".join(base + ([node.module] if node.module else []))
-            found.add(target)
-            found.update(f"{target}.{a.name}" for a in node.names)
-    return {m for m in found if m in known and m != name}
-
-
 def layer_of(name: str) -> int | None:
     """The index in :data:`LAYERS` of module ``name``: its longest matching entry. An
     entry holds its submodules, unless the layers name some of them (``stepper_sim``
@@ -202,7 +185,7 @@ def upward_imports(known: dict[str, Path]) -> list[str]:
         if mine is None:
             out.append(f"{name}: in no layer of LAYERS (scripts/check_code.py)")
             continue
-        for m in sorted(all_imports(name, path, known)):
+        for m in sorted(imports_of(name, path, known, anywhere=True)):
             theirs = layer_of(m)
             if theirs is not None and theirs > mine:
                 out.append(

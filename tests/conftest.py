@@ -4,6 +4,7 @@ a ROS domain of its own (held by the launcher's lock files)."""
 import os
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -11,6 +12,11 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
+MACHINES = 1e-3
+"""The relative tolerance of a quoted figure of a 36 s run: numpy's kernels take other
+SIMD paths on other CPUs (AVX-512 or not), and the learning loop carries their last-bit
+differences to about 1e-4 of the RMS (6.7998e-04 rad on one machine, 6.7991e-04 on
+another, every mode bit-identical on each)."""
 
 # A run takes an exported ROS_DOMAIN_ID as its own: the tests' runs lease their own domains
 # (one shell's domain for every test would make parallel runs refuse each other).
@@ -76,6 +82,22 @@ def _stop_what_the_test_started(monkeypatch):
     monkeypatch.setattr(subprocess.Popen, "__init__", init)
     yield
     stop_tree([p for p in started if p.poll() is None])
+
+
+@pytest.fixture(scope="session")
+def compare_run(tmp_path_factory):
+    """``stepper compare`` (engine, 36 s, every set and variant), once a session:
+    ``(its CompletedProcess, its output folder OUT/compare)``."""
+    out = tmp_path_factory.mktemp("figures") / "compare"
+    exe = Path(sys.executable).parent / "stepper"
+    r = subprocess.run(
+        [str(exe), "compare", "--out", str(out), "--duration", "36"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+        cwd=ROOT,
+    )
+    return r, out
 
 
 @pytest.fixture

@@ -15,13 +15,11 @@ tables of the current defaults are a run's.
 import json
 import re
 import runpy
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import ROOT
+from conftest import MACHINES, ROOT
 
 FIG = runpy.run_path(str(ROOT / "scripts" / "figures.py"))
 FIGURES, numbers = FIG["FIGURES"], FIG["numbers"]
@@ -32,10 +30,6 @@ PAGES = [
     *sorted((ROOT / "docs").glob("*/*.md")),
 ]
 IMAGE = re.compile(r"!\[([^\]]*)\]\(([^)\s]+\.png)\)")
-MACHINES = 1e-3
-"""Relative tolerance between machines: numpy's SIMD paths differ between CPUs, and a
-36 s learning run carries the last bits to about 1e-4 of its RMS
-(tests/test_readme_figures.py)."""
 SETS = {
     "adaptive learning, N = 5": "adaptive_learning_n5",
     "adaptive learning, N = 15": "adaptive_learning_n15",
@@ -80,19 +74,11 @@ def quoted(got: float, text: str) -> bool:
 
 
 @pytest.fixture(scope="module")
-def compare_out(tmp_path_factory):
-    """The outputs of ``stepper compare`` (engine, 36 s) in ``OUT/compare``."""
-    out = tmp_path_factory.mktemp("figures")
-    stepper = str(Path(sys.executable).with_name("stepper"))
-    r = subprocess.run(
-        [stepper, "compare", "--out", str(out / "compare")],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
+def compare_out(compare_run):
+    """The folder that holds the session's ``stepper compare`` outputs in ``compare/``."""
+    r, out = compare_run
     assert r.returncode == 0, r.stderr[-2000:]
-    return out
+    return out.parent
 
 
 @pytest.fixture(scope="module")

@@ -220,8 +220,8 @@ def test_sweep_runs_the_grid(tmp_path):
     assert values[0] != values[1]
 
 
-def test_compare_writes_the_report_with_both_tables_and_every_finding(tmp_path):
-    r = stepper("compare", "--out", str(tmp_path), "--duration", "36")
+def test_compare_writes_the_report_with_both_tables_and_every_finding(compare_run):
+    r, tmp_path = compare_run
     assert r.returncode == 0, r.stderr
     report = (tmp_path / "report.md").read_text()
     for words in (

@@ -12,7 +12,7 @@ from stepper_sim.analysis.report import format_report
 from stepper_sim.graph.modes import execute
 from stepper_sim.specs import RunSpec
 
-from conftest import CONFIG, ROOT
+from conftest import CONFIG, MACHINES, ROOT
 
 README = (ROOT / "README.md").read_text()
 ROWS = {
@@ -41,11 +41,6 @@ def _significant(x: float, quoted: str) -> str:
 
 
 NUMBER = re.compile(r"-?\d+\.\d+(?:e[-+]\d+)?")
-MACHINES = 1e-3
-"""The relative tolerance of a quoted figure of a 36 s run: numpy's kernels take other
-SIMD paths on other CPUs (AVX-512 or not), and the learning loop carries their last-bit
-differences to about 1e-4 of the RMS (6.7998e-04 rad on one machine, 6.7991e-04 on
-another, every mode bit-identical on each)."""
 
 
 def _in_output(line: str, printed: list[str]) -> bool:

@@ -144,9 +144,13 @@ def test_ctrl_c_keeps_the_finished_trials_and_resume_completes_them(inputs):
 
 
 def _finished(out):
+    import sqlite3
+
     import optuna
 
-    try:
+    try:  # read only, until the tool has made the schema: a reader's optuna would make it too
+        with sqlite3.connect(f"file:{out / 'study.db'}?mode=ro", uri=True) as db:
+            db.execute("SELECT version_num FROM alembic_version").fetchone()
         study = load(out)
     except Exception:  # not created yet
         return []

@@ -550,12 +550,12 @@ def _raise_if_stopped(ex, nodes):
     """Raise the error of a node of ``nodes`` (the recorder first, the plant last) that
     stopped the run: the plant's (a trip once the recorder has taken its fault message,
     for 2 s at most), or a controller's."""
-    from rclpy.task import Future
-
     recorder, plant = nodes[0], nodes[-1]
     if plant.done and plant.exit_status:
         err = TripError if plant.exit_status == TRIP_EXIT else RunError
         if err is TripError:  # let the recorder take the fault message first
+            from rclpy.task import Future
+
             end = time.monotonic() + 2.0
             while not recorder.bag.counts.get(c.FAULT.name) and time.monotonic() < end:
                 spin_until(ex, Future(), 0.01)

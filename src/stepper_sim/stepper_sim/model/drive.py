@@ -118,6 +118,16 @@ def drive_fields(v: dict, ts: float) -> dict:
 
 
 @njit(cache=True, inline="always")  # on the step's path: no call
+def delayed(p, s, a, b):
+    """The command applied over this sample: ``(a, b)`` itself, or with the computation
+    delay the one held back from the previous sample (``(a, b)`` is held in its place):
+    voltages [V], or the current references [A] of a current-fed plant."""
+    if p.delay != 0:
+        a, b, s.pending[0], s.pending[1] = s.pending[0], s.pending[1], a, b
+    return a, b
+
+
+@njit(cache=True, inline="always")  # on the step's path: no call
 def bridges(p, s, u_a, u_b):
     r"""The H-bridges' duty cycles and bus voltage for the commanded phase voltages
     ``u_a``, ``u_b`` [V] (those of the previous sample with the computation delay):
@@ -141,8 +151,7 @@ def bridges(p, s, u_a, u_b):
     >>> bridges(p, s, 40.0, -100.0), s.u.tolist(), float(s.bus[2])  # b saturated
     ((0.5, -1.0, 80.0), [40.0, -80.0], 1.0)
     """
-    if p.delay != 0:  # the command of the previous sample
-        u_a, u_b, s.pending[0], s.pending[1] = s.pending[0], s.pending[1], u_a, u_b
+    u_a, u_b = delayed(p, s, u_a, u_b)
     i_a, i_b = s.x[X.i_a_A], s.x[X.i_b_A]
     v = p.V_bus
     if v <= 0.0:

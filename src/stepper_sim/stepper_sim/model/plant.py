@@ -29,7 +29,7 @@ from stepper_control.jit import bind, njit
 from stepper_interfaces.contract import SAMPLE_TIME_S, TRUE_STATE_LAYOUT, slots
 
 from ..errors import PlantTrip
-from .drive import DRIVE_PARAMS, FAULTS, bridges, drive_fields, plant_fault, trip_of
+from .drive import DRIVE_PARAMS, FAULTS, bridges, delayed, drive_fields, plant_fault, trip_of
 from .integration import INTEGRATION_PARAMS, rk4, scratch, switched_interval
 from .mechanics import MECHANICS_PARAMS, G, load_inertia, mechanics_fields
 from .motor import (
@@ -193,13 +193,7 @@ def plant_advance(p, s, u_a, u_b, i_d_ref, i_q_ref):
     """
     i_a, i_b = s.x[X.i_a_A], s.x[X.i_b_A]
     if p.ideal:
-        if p.delay != 0:
-            i_d_ref, i_q_ref, s.pending[0], s.pending[1] = (
-                s.pending[0],
-                s.pending[1],
-                i_d_ref,
-                i_q_ref,
-            )
+        i_d_ref, i_q_ref = delayed(p, s, i_d_ref, i_q_ref)
         s.u[0], s.u[1] = 0.0, 0.0
         s.bus[0], s.bus[1], s.bus[2], s.bus[3] = 0.0, p.V_bus, 0.0, 0.0
         rk4(p, s.x, s.aux, i_d_ref, i_q_ref, p.ts / p.substeps, p.substeps, s.work)
