@@ -44,22 +44,28 @@ def play(bag, *params, timeout=120, env=None):
 _SUBSCRIBER = """
 import sys, time
 import rclpy
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from stepper_interfaces import cdr, contract as c
 
-stall_s, expect = float(sys.argv[1]), int(sys.argv[2])
+# stalls "N:S,...": before taking message N (from 0), take nothing for S seconds
+stalls = {int(n): float(s) for n, s in (x.split(":") for x in sys.argv[1].split(","))}
+expect = int(sys.argv[2])
 rclpy.init()
 node = Node("slow_subscriber")
 stamps = []
 
 def take(raw):
-    if not stamps:
-        time.sleep(stall_s)  # slow on purpose: takes nothing for stall_s
+    end = time.monotonic() + stalls.get(len(stamps), 0.0)
+    while time.monotonic() < end and rclpy.ok():  # slow on purpose; a signal ends it
+        time.sleep(0.05)
     stamps.append(cdr.decode_joint_state(raw)[0])
 
 node.create_subscription(c.ENCODER.msg_class, c.ENCODER.name, take, c.qos(), raw=True)
-while len(stamps) < expect:
-    rclpy.spin_once(node, timeout_sec=0.1)
+ex = EventsExecutor()  # as the graph's nodes spin
+ex.add_node(node)
+while len(stamps) < expect and rclpy.ok():
+    ex.spin_once(timeout_sec=0.1)
 print(len(stamps), stamps == sorted(stamps) and len(set(stamps)) == len(stamps))
 """
 
@@ -67,18 +73,24 @@ print(len(stamps), stamps == sorted(stamps) and len(set(stamps)) == len(stamps))
 def test_a_player_waits_for_a_subscriber_that_is_behind(bag4, ros_env, procs):
     """Before the fix the player died with rclpy's [FATAL] 'cannot publish data' and a
     traceback within 1.5 s; now it waits (saying for whom), and every message arrives, in
-    order."""
+    order. It also waits at the end until its last messages are taken: the subscriber
+    stalls again once the player has written them all (about 10,000 wait in the two
+    histories), for longer than the player once waited (10 s), and still gets them all.
+    A subscriber that is behind takes a few hundred messages a second while the writer
+    holds more (Fast DDS repairs what a full history refused), so a generous
+    ``publish_timeout_s`` keeps the test one of behaviour, not of this machine's load."""
     sub = procs(
         # 8 s: the player fills both histories in 1-2 s, then waits the rest in one write
-        [sys.executable, "-c", _SUBSCRIBER, "8.0", str(ENCODER_4S)],
+        [sys.executable, "-c", _SUBSCRIBER, "0:8.0,7000:11.0", str(ENCODER_4S)],
         env=ros_env,
         stdout=subprocess.PIPE,
         text=True,
     )
-    r = play(bag4, env=ros_env)
+    r = play(bag4, "publish_timeout_s:=150.0", env=ros_env, timeout=300)
     assert r.returncode == 0, r.stderr
     assert f"played {ENCODER_4S} messages" in r.stderr, r.stderr
     assert "waiting" in r.stderr and "slow_subscriber to take its messages" in r.stderr
+    assert "slow_subscriber to take its last messages" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and "FATAL" not in r.stderr, r.stderr
     out, _ = sub.communicate(timeout=60)
     assert out.split() == [str(ENCODER_4S), "True"]
@@ -86,7 +98,7 @@ def test_a_player_waits_for_a_subscriber_that_is_behind(bag4, ros_env, procs):
 
 def test_a_player_gives_up_on_a_stalled_subscriber_in_one_line(bag4, ros_env, procs):
     sub = procs(
-        [sys.executable, "-c", _SUBSCRIBER, "3600", str(ENCODER_4S)],
+        [sys.executable, "-c", _SUBSCRIBER, "0:3600", str(ENCODER_4S)],
         env=ros_env,
         stdout=subprocess.DEVNULL,
     )
@@ -98,6 +110,25 @@ def test_a_player_gives_up_on_a_stalled_subscriber_in_one_line(bag4, ros_env, pr
     assert len(errors) == 1, r.stderr
     assert "cannot publish on /motor/encoder: no subscriber took a message for 2." in errors[0]
     assert "subscribers: slow_subscriber" in errors[0], errors[0]
+    assert "Traceback" not in r.stderr and "FATAL" not in r.stderr, r.stderr
+    assert sub.poll() is None
+
+
+def test_a_player_whose_last_messages_are_not_taken_fails_in_one_line(bag4, ros_env, procs):
+    """A subscriber that stops taking once the player has written everything: the player
+    does not end as if all was played (its last messages would go with it), it says so."""
+    sub = procs(
+        [sys.executable, "-c", _SUBSCRIBER, "7000:3600", str(ENCODER_4S)],
+        env=ros_env,
+        stdout=subprocess.DEVNULL,
+    )
+    r = play(bag4, "publish_timeout_s:=3.0", env=ros_env)
+    assert r.returncode == 1, r.stderr
+    errors = [x for x in r.stderr.splitlines() if "ERROR" in x]
+    assert len(errors) == 1, r.stderr
+    assert "cannot end on /motor/encoder: its last messages were not taken in 3." in errors[0]
+    assert "subscribers: slow_subscriber" in errors[0], errors[0]
+    assert f"played {ENCODER_4S} messages" not in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and "FATAL" not in r.stderr, r.stderr
     assert sub.poll() is None
 

@@ -163,6 +163,37 @@ def _publish_blocked(raw, data, publisher, node, exc, timeout_s):
     ) from None
 
 
+def wait_for_acks(publishers, node=None, timeout_s: float = PUBLISH_TIMEOUT_S):
+    """Wait until every subscriber has taken every message of ``publishers`` into its
+    history (acknowledged it).
+
+    A reliable writer keeps each message until then, and a node that ends first takes the
+    rest with it: a subscriber that is behind would never get them. So a node that ends its
+    run waits here, as long as a message may wait for a subscriber that takes none
+    (``timeout_s``, the node's ``publish_timeout_s``), saying every :data:`BLOCKED_LOG_S`
+    whom it waits for; then :class:`PublishError`, one line naming the topic and its
+    subscribers. A signal meanwhile raises :class:`Stopped`."""
+    from rclpy.duration import Duration
+
+    start = last_log = time.monotonic()
+    for pub in publishers:
+        while not pub.wait_for_all_acked(Duration(seconds=0.25)):
+            if STOP.is_set():
+                raise Stopped(pub.topic_name)
+            now = time.monotonic()
+            if now - start > timeout_s:
+                raise PublishError(
+                    f"cannot end on {pub.topic_name}: its last messages were not taken in "
+                    f"{now - start:.1f} s (subscribers: {_subscribers(pub, node)})"
+                )
+            if node is not None and now - last_log >= BLOCKED_LOG_S:
+                last_log = now
+                node.get_logger().warning(
+                    f"{pub.topic_name}: waiting {now - start:.0f} s for "
+                    f"{_subscribers(pub, node)} to take its last messages"
+                )
+
+
 def _subscribers(publisher, node) -> str:
     try:
         infos = node.get_subscriptions_info_by_topic(publisher.topic_name)
@@ -429,8 +460,8 @@ def startup_param_specs():
 PUBLISH_TIMEOUT = ParamSpec(
     "publish_timeout_s",
     PUBLISH_TIMEOUT_S,
-    "wall time a message may wait for a subscriber that takes none, before the node "
-    "stops with an error naming the topic and the subscribers [s]",
+    "wall time a message may wait for a subscriber that takes none (the last messages of "
+    "a run too), before the node stops with an error naming the topic and the subscribers [s]",
     0.1,
     3600.0,
 )
@@ -512,6 +543,7 @@ __all__ = [
     "PUBLISH_TIMEOUT_S",
     "PUBLISH_TIMEOUT",
     "raw_publish",
+    "wait_for_acks",
     "guarded",
     "recorder_present",
     "recorded_topics",

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import time
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 
 from stepper_interfaces import contract as c
@@ -22,6 +21,7 @@ from stepper_interfaces.node_utils import (
     guarded,
     main_for,
     raw_publish,
+    wait_for_acks,
 )
 from stepper_interfaces.params import ParameterError, ParamSpec, declare
 from stepper_sim.bags.reader import open_bag
@@ -126,8 +126,7 @@ class BagPlayerNode(Finishable, Node):
                 )
             if STOP.is_set():
                 break
-        for pub in self.pubs.values():
-            pub.wait_for_all_acked(Duration(seconds=10.0))
+        wait_for_acks(self.pubs.values(), self, p["publish_timeout_s"])
         self.get_logger().info(f"played {self.count} messages")
         self.done = True
 

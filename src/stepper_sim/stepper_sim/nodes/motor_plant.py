@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import time
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 
 from stepper_interfaces import cdr
@@ -28,6 +27,7 @@ from stepper_interfaces.node_utils import (
     recorder_present,
     startup_param_specs,
     subscribe_raw,
+    wait_for_acks,
 )
 from stepper_interfaces.params import ParamSpec, declare
 from stepper_sim.errors import TRIP_EXIT, PlantTrip
@@ -89,6 +89,7 @@ class MotorPlantNode(Finishable, Node):
         self.live = live_block(self, PLANT_PARAMS + RUN_PARAMS, p, self.plant, PLANT_PARAMS)
         self.last_step = round(p["duration_s"] / c.SAMPLE_TIME_S) if p["duration_s"] > 0 else None
         self.input_timeout = p["input_timeout_s"]
+        self.publish_timeout = p["publish_timeout_s"]
         self.pubs = make_publishers(self, c.topics_of(c.PLANT), p["wait_for_consumers"])
         self.gate = StartupGate(self, self.pubs, p["startup_timeout_s"])
         self.recorder_grace = p["recorder_grace_s"]
@@ -206,22 +207,33 @@ class MotorPlantNode(Finishable, Node):
         try:
             self.publish_step(sample)
         except PublishError as exc:
-            t = self.plant.k * c.SAMPLE_TIME_S
-            gone = f"; {c.RECORDER} died or stalled" if self.require_recorder else ""
-            self.fail(f"stopping the run at t = {t:.4f} s: {exc}{gone}")
+            self.stop_run(exc)
+
+    def stop_run(self, exc: PublishError):
+        """End the run on messages that do not go through, naming the recorder if the run
+        needs one."""
+        t = self.plant.k * c.SAMPLE_TIME_S
+        gone = f"; {c.RECORDER} died or stalled" if self.require_recorder else ""
+        self.fail(f"stopping the run at t = {t:.4f} s: {exc}{gone}")
 
     def trip(self, trip):
         """Publish the fault (recorded), then end the run with a non-zero status."""
         self.fault_pub.publish(
             c.fault_message(c.step_to_ns(self.plant.k), trip.fault, str(trip), trip.values)
         )
-        self.fault_pub.wait_for_all_acked(Duration(seconds=5.0))
-        self.fail(str(trip))
+        try:
+            wait_for_acks([self.fault_pub], self, self.publish_timeout)
+            self.fail(str(trip))
+        except PublishError as exc:
+            self.fail(f"{trip}; the fault was not recorded: {exc}")
         self.exit_status = TRIP_EXIT
 
     def finish(self):
-        for pub, _ in self.pubs.values():
-            pub.wait_for_all_acked(Duration(seconds=10.0))
+        try:
+            wait_for_acks([pub for pub, _ in self.pubs.values()], self, self.publish_timeout)
+        except PublishError as exc:
+            self.stop_run(exc)
+            return
         self.get_logger().info(f"finished at t = {self.plant.k * c.SAMPLE_TIME_S:.4f} s")
         if self.pacer is not None:
             timing = self.pacer.figures()

@@ -125,11 +125,10 @@ def _ring_node(name: str, steps: int, marks: dict):
 
 def _spin(nodes):
     import rclpy
-    from rclpy.duration import Duration
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
 
-    from stepper_interfaces.node_utils import close, spin_until
+    from stepper_interfaces.node_utils import close, spin_until, wait_for_acks
 
     finished = Future()
     ex = EventsExecutor()
@@ -139,8 +138,7 @@ def _spin(nodes):
         while not all(n.done for n in nodes) and rclpy.ok():
             spin_until(ex, finished)
         for n in nodes:  # as the plant node does: nothing lost for a recorder that lags
-            for pub in n.publishers:
-                pub.wait_for_all_acked(Duration(seconds=10.0))
+            wait_for_acks(n.publishers, n)
     finally:
         close(ex, nodes)
 
