@@ -221,12 +221,12 @@ class MotorPlantNode(Finishable, Node):
         self.fault_pub.publish(
             c.fault_message(c.step_to_ns(self.plant.k), trip.fault, str(trip), trip.values)
         )
+        lost = ""
         try:
             wait_for_acks([self.fault_pub], self, self.publish_timeout)
-            self.fail(str(trip))
         except PublishError as exc:
-            self.fail(f"{trip}; the fault was not recorded: {exc}")
-        self.exit_status = TRIP_EXIT
+            lost = f"; the fault was not recorded: {exc}"
+        self.fail(f"{trip}{lost}", TRIP_EXIT)
 
     def finish(self):
         try:

@@ -319,12 +319,13 @@ runs are deterministic, but a smaller one is not a difference a rig would show."
 def _current_fed_findings(res: dict, cols: dict) -> list[str]:
     """The steps of the paper's argument, each set's figures and the verdicts (a change
     of e_theta counts above :data:`MATERIAL`)."""
-    out, pi_costs, learning_helps = [], [], []
+    out, pi_costs, learning_helps, smaller, larger = [], [], [], [], []
     for n, (fed, pi, learn) in cols.items():
         f, p, m = (r["rms_e_theta_rad"] for r in (fed, pi, learn))
         ip, il = _per(res, PI_CURRENT[n], "e_iq_A"), _per(res, n, "e_iq_A")
         pi_costs.append(p > (1 + MATERIAL) * f)
         learning_helps.append(m < p / (1 + MATERIAL))
+        (smaller if il < ip else larger).append(n)
         out.append(
             f"{n}: e_theta with PI current loops {p / f:.3f}x the current-fed plant's, with "
             f"the learning current loops {m / f:.3f}x; periodic e_iq (k <= 20) {il:.3e} A "
@@ -343,12 +344,12 @@ def _current_fed_findings(res: dict, cols: dict) -> list[str]:
     if not any(pi_costs):
         out.append(
             "On this plant the PI current loops of the `*_pi_current` sets follow i_q* "
-            "closely enough that the current-fed "
-            "assumption holds: the position error is the position law's (its Fourier "
-            "terms or Padé order) and the encoder's, not the current loops'. What learning "
-            "in the current loops changes is the periodic e_iq, smaller for the adaptive "
-            "loops and larger for the Padé ones (their gain mu / (1 - beta) at the "
-            "harmonics, the section on beta in docs/results.md)."
+            "closely enough that the current-fed assumption holds: the position error is "
+            "the position law's (its Fourier terms or Padé order) and the encoder's, not "
+            "the current loops'. What learning in the current loops changes is the "
+            f"periodic e_iq: smaller than with PI for {', '.join(smaller) or 'no set'}, "
+            f"larger for {', '.join(larger) or 'no set'} (for the Padé loops, their gain "
+            "mu / (1 - beta) at the harmonics: the section on beta in docs/results.md)."
         )
     return out
 
