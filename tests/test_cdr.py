@@ -90,23 +90,72 @@ def test_rosbags_deserializes_our_bytes():
         )
 
 
-def test_fast_bag_writer_writes_what_rosbags_writes(tmp_path):
-    """BagWriter's fast path and rosbags' own Writer.write give byte-identical MCAP files."""
-    from stepper_sim.bags.writer import BagWriter
+def _crc_fields_zeroed(data: bytes) -> bytes:
+    """An MCAP file with its chunk, data-section and summary CRCs set to 0 (what rosbags'
+    own writer leaves there)."""
+    import io
 
-    files = []
-    for fast in (True, False):
-        w = BagWriter(
-            tmp_path / str(fast) / "bag", c.TOPICS, compress=False, fast=fast
-        )  # same name and metadata
-        assert w._fast == fast
-        for k in range(12000):  # 1.7 MB: one chunk closed by the fast path
-            t = c.step_to_ns(k)
-            w.write(c.CLOCK.name, t, cdr.encode_clock(t))
-            w.write(c.ENCODER.name, t, cdr.encode_joint_state(t, 0.001 * k))
-        w.close()
-        files.append(next((tmp_path / str(fast) / "bag").glob("*.mcap")).read_bytes())
-    assert files[0] == files[1]
+    from stepper_sim.bags.integrity import MAGIC, layout
+
+    b = bytearray(data)
+    lay = layout(io.BytesIO(data), "bag")
+    at = len(MAGIC)
+    while at < lay.data_end:
+        length = int.from_bytes(b[at + 1 : at + 9], "little")
+        if b[at] == 0x06:
+            b[at + 9 + 24 : at + 9 + 28] = bytes(4)
+        at += 9 + length
+    b[lay.data_end + 9 : lay.data_end + 13] = bytes(4)
+    b[-12:-8] = bytes(4)
+    return bytes(b)
+
+
+def test_bag_writer_writes_what_rosbags_writes_with_every_crc(tmp_path):
+    """BagWriter and rosbags' own Writer.write give the same MCAP file but for the CRCs,
+    which BagWriter fills in and mcap's own reader checks (chunks and data section)."""
+    from mcap.stream_reader import StreamReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from stepper_sim.bags.writer import BagWriter, _qos_profile, schemas
+
+    ours, theirs = tmp_path / "ours" / "bag", tmp_path / "theirs" / "bag"
+    w = BagWriter(ours, c.TOPICS, compress=False)
+    r = Writer(theirs, version=9, storage_plugin=StoragePlugin.MCAP)
+    r.open()
+    known = schemas(sorted({t.type for t in c.TOPICS}))
+    conns = {
+        t.name: r.add_connection(
+            t.name,
+            t.type,
+            msgdef=known[t.type][0],
+            rihs01=known[t.type][1],
+            offered_qos_profiles=[_qos_profile()],
+        )
+        for t in c.TOPICS
+    }
+    for k in range(12000):  # 1.7 MB: one chunk closed past 1 MiB
+        t = c.step_to_ns(k)
+        for name, raw in (
+            (c.CLOCK.name, cdr.encode_clock(t)),
+            (c.ENCODER.name, cdr.encode_joint_state(t, 0.001 * k)),
+        ):
+            w.write(name, t, raw)
+            r.write(conns[name], t, raw)
+    w.close()
+    r.close()
+    mine = next(ours.glob("*.mcap")).read_bytes()
+    assert _crc_fields_zeroed(mine) == next(theirs.glob("*.mcap")).read_bytes()
+    assert _crc_fields_zeroed(mine) != mine
+    with open(next(ours.glob("*.mcap")), "rb") as f:  # raises on a CRC that does not hold
+        records = list(StreamReader(f, validate_crcs=True).records)
+    messages = [x for x in records if type(x).__name__ == "Message"]
+    assert len(messages) == 24000
+    with open(next(ours.glob("*.mcap")), "rb") as f:
+        records = list(StreamReader(f, emit_chunks=True).records)
+    data_end = [x for x in records if type(x).__name__ == "DataEnd"]
+    chunks = [x for x in records if type(x).__name__ == "Chunk"]
+    assert data_end[0].data_section_crc != 0 and len(chunks) == 2
+    assert all(x.uncompressed_crc != 0 for x in chunks)
 
 
 def test_bulk_encoders_write_the_bytes_of_the_single_ones():

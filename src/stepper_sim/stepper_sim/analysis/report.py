@@ -84,6 +84,7 @@ def format_info(info: dict) -> str:
             else []
         ),
         f"command: {info['command'] or '(not recorded)'}",
+        f"integrity: {info['integrity']}",
         f"parameter files stored: {', '.join(info['files']) or '(none)'}",
         "",
         f"{'topic':32s} {'type':34s} {'count':>8s}",

@@ -45,8 +45,7 @@ def _check_mcap(path: Path):
     """A bag whose MCAP file has no valid footer and summary was not closed (or was cut)."""
     from mcap.reader import make_reader
 
-    files = sorted(path.glob("*.mcap"))
-    for f in files:
+    for f in sorted(path.glob("*.mcap")):
         try:
             with open(f, "rb") as fh:
                 summary = make_reader(fh).get_summary()
@@ -71,6 +70,10 @@ def open_bag(path):
         raise BagError(f"{path}: no such bag")
     if path.is_dir() and not any(path.iterdir()):
         raise BagError(f"{path}: empty folder, not a bag")
+    if path.is_dir():
+        from .integrity import check_bag
+
+        check_bag(path)  # first: a damaged file is named as such, not as rosbags reads it
     try:
         reader = Reader(path)
         reader.open()
@@ -115,6 +118,7 @@ def _chunks_fast(path: Path, topics):
 
         from stepper_control.jit import bind
 
+        from .integrity import chunk_crc_error, damage_line
         from .records import message_records
 
         walk = None
@@ -123,7 +127,8 @@ def _chunks_fast(path: Path, topics):
             for x in index:
                 # Chunk record: opcode, length, start, end, uncompressed size, crc, compression
                 # (u32 length + text), records (u64 length + bytes)
-                f.seek(x.chunk_start_offset + 9 + 8 * 3 + 4)
+                f.seek(x.chunk_start_offset + 9 + 8 * 3)
+                crc = int.from_bytes(f.read(4), "little")
                 clen = int.from_bytes(f.read(4), "little")
                 size = int.from_bytes(f.read(clen + 8)[-8:], "little")
                 data = f.read(size)
@@ -131,7 +136,12 @@ def _chunks_fast(path: Path, topics):
                     if x.compression == "zstd":
                         data = dctx.decompress(data, max_output_size=x.uncompressed_size)
                 except zstandard.ZstdError as exc:
-                    raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
+                    raise BagError(
+                        damage_line(path, x.chunk_start_offset, f"zstd: {_one_line(exc)}")
+                    ) from None
+                error = chunk_crc_error(data, crc)
+                if error:
+                    raise BagError(damage_line(path, x.chunk_start_offset, error))
                 buf = np.frombuffer(data, np.uint8)
                 walk = walk or bind(message_records, buf)  # ahead of time where built
                 recs = walk(buf)
@@ -211,8 +221,10 @@ def _read_rosbags(path, reader, conns, acc: _Rows, chunk: int):
             conn, _t, data = next(messages)
         except StopIteration:
             break
-        except Exception as exc:
-            raise BagError(f"{path}: bag is damaged ({_one_line(exc)})") from None
+        except Exception as exc:  # rosbags checks each chunk's CRC: which one, and where
+            from .integrity import damage_line
+
+            raise BagError(damage_line(path, None, _one_line(exc))) from None
         if conn.topic not in acc.layout:
             acc.learn(conn.topic, data)
         raw[conn.topic].append(data)
@@ -347,9 +359,12 @@ def bag_info(path) -> dict:
         count = reader.message_count
     finally:
         reader.close()
+    from .integrity import verdict
+
     files = sorted(Path(path).glob("*.mcap"))
     meta = run_info(path)
     return {
+        "integrity": verdict(path),
         "bag": str(path),
         "size_bytes": sum(f.stat().st_size for f in files),
         "messages": count,

@@ -1,10 +1,19 @@
 """Writing rosbag2 MCAP bags: CDR bytes as received, or a run's rows in bulk, chunk by chunk.
 
 Bags are standard rosbag2 folders (``metadata.yaml`` + one ``.mcap`` file
-with ``ros2msg`` schemas and ``cdr`` payloads), written by ``rosbags``' MCAP
-writer with zstd chunk compression unless turned off. The log time of every
-message is its simulated stamp t_k (not the wall time it arrived), so a bag
-does not depend on how fast the graph ran.
+with ``ros2msg`` schemas and ``cdr`` payloads). ``rosbags``' MCAP writer writes the
+header, the schemas, the channels, the summary and ``metadata.yaml``; the chunks are
+built here, a whole chunk at a time with numpy, each with the CRC-32 of its records
+and, unless turned off, zstd-compressed in frames that carry their content checksum.
+Once the file is closed, :func:`~stepper_sim.bags.integrity.seal` puts in the data
+section's and the summary's CRCs, so that every byte of the file is checked where it is
+read (:mod:`stepper_sim.bags.integrity`). The log time of every message is its
+simulated stamp t_k (not the wall time it arrived), so a bag does not depend on how
+fast the graph ran.
+
+The ``mcap`` library's own Writer computes the same CRCs, but it takes one message at a
+time in Python (about 4 us each: 4 s for the million messages of a 36 s run, which
+this writer encodes in well under a second), so it does not take this one's place.
 
 rosbags and rclpy are imported where a bag is written: a run without a bag never
 needs them.
@@ -13,6 +22,8 @@ needs them.
 from __future__ import annotations
 
 import struct
+import threading
+import zlib
 from collections import deque
 from io import BytesIO
 from pathlib import Path
@@ -143,9 +154,6 @@ class BagWriter:
         zstd chunk compression (default on).
     custom_data : dict of str to str
         Stored in ``metadata.yaml`` (the run's parameter files, the command).
-    fast : bool
-        Write the MCAP records here rather than through rosbags' writer (the same
-        bytes; off in tests that compare the two).
     """
 
     def __init__(
@@ -154,7 +162,6 @@ class BagWriter:
         topics=c.TOPICS,
         compress: bool = True,
         custom_data: dict | None = None,
-        fast: bool = True,
     ):
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
@@ -181,23 +188,27 @@ class BagWriter:
         self.closed = False
         self._compress = OrderedWork(2, self.PENDING, "bag-zstd")
         st = self.writer.storage
-        self._fast = fast and (
+        if not (
             type(st).__name__ == "McapWriter"
-            and hasattr(st, "chunk")
-            and hasattr(st, "channel_stats")
+            and all(hasattr(st, k) for k in ("chunk", "channel_stats", "chunks", "path"))
             and hasattr(self.writer, "min_timestamp")
-        )
+        ):
+            self.writer.close()
+            raise RuntimeError(
+                "rosbags' MCAP writer is not the one this writer builds on (requirements.txt "
+                "pins rosbags 0.11.9): install the pinned version"
+            )
+        self._file = st.path
         # the messages of the open chunk: segments of (channel ids, stamps [ns], lengths,
         # offsets in the payload, payload: their CDR bytes), in the order written, and the
         # single writes not yet in a segment (channel ids, stamps, CDR bytes); its size
         self._segments, self._loose, self._size = [], ([], [], []), 0
         self._put_messages = None  # put_messages compiled for the chunk's arrays
-        if self._fast:
-            self._cid = {name: conn.id for name, conn in self.connections.items()}
-            self._name = {cid: name for name, cid in self._cid.items()}
-            self._prefix = st.chunk.bio.getvalue()  # rosbags put the schemas and channels there
-            self._size = len(self._prefix)
-            st.chunk.bio = type(st.chunk.bio)()
+        self._cid = {name: conn.id for name, conn in self.connections.items()}
+        self._name = {cid: name for name, cid in self._cid.items()}
+        self._prefix = st.chunk.bio.getvalue()  # rosbags put the schemas and channels there
+        self._size = len(self._prefix)
+        st.chunk.bio = type(st.chunk.bio)()
 
     @property
     def counts(self) -> dict[str, int]:
@@ -211,13 +222,9 @@ class BagWriter:
         return counts
 
     def write(self, topic_name: str, t_ns: int, raw: bytes):
-        """One message (CDR bytes) logged at ``t_ns``. The fast path (pinned rosbags 0.11.9)
-        writes the bytes rosbags' McapWriter.write writes, chunk for chunk: it keeps each
-        message and builds the records of a chunk at once when the chunk closes."""
-        if not self._fast:
-            self._counts[topic_name] += 1
-            self.writer.write(self.connections[topic_name], t_ns, raw)
-            return
+        """One message (CDR bytes) logged at ``t_ns``: the records rosbags' McapWriter.write
+        writes, chunk for chunk (pinned rosbags 0.11.9), but for the CRCs; each message is
+        kept and the records of a chunk built at once when the chunk closes."""
         cids, stamps, raws = self._loose
         cids.append(self._cid[topic_name])
         stamps.append(t_ns)
@@ -243,11 +250,6 @@ class BagWriter:
         src = (np.cumsum(lengths) - lengths)[order]
         lengths, t = lengths[order], t[order].astype(np.uint64)
         payload = np.frombuffer(b"".join(b[2] for b in batches), np.uint8)
-        if not self._fast:
-            names = np.repeat(np.array([b[0] for b in batches], dtype=object), counts)[order]
-            for name, t_ns, a, m in zip(names, t.tolist(), src.tolist(), lengths.tolist()):
-                self.write(name, t_ns, payload[a : a + m].tobytes())
-            return
         self._seal()
         cids = np.repeat(np.array([self._cid[b[0]] for b in batches], np.uint16), counts)[order]
         cum = np.cumsum(_HEAD + lengths)
@@ -323,14 +325,6 @@ class BagWriter:
         ``t_of_step(a, b)`` their stamps [ns]. Chunks close past 1 MiB, as rosbags' do
         (at the end of a step).
         """
-        if not self._fast:  # another rosbags: message by message
-            for a in range(0, n, 4096):
-                b = min(n, a + 4096)
-                t, parts = t_of_step(a, b), rows(a, b)
-                for i in range(b - a):
-                    for name, pay in parts:
-                        self.write(name, int(t[i]), pay[i].tobytes())
-            return
         self._flush()
         row_len = sum(_HEAD + p.shape[1] for _, p in rows(0, 1)) if n else 0  # the same every step
         a = 0
@@ -357,26 +351,26 @@ class BagWriter:
     def _put_chunk(self, data: bytes, t0: int, t1: int, index: dict):
         """rosbags' McapWriter.close_chunk for a chunk given whole: its bytes, time range and
         {channel: (m, 2) uint64 rows of (log time, offset)} message indexes, with the
-        statistics rosbags keeps.
+        statistics rosbags keeps, and the CRC-32 of its records (rosbags writes 0).
 
-        zstd releases the GIL: a chunk is compressed in a thread of its own while this one
-        goes on (runs the loop, encodes the next chunk), and its records are written, in
-        order, once it is compressed."""
+        zstd and crc32 release the GIL: a chunk is packed (:func:`_pack`) in a thread of its
+        own while this one goes on (runs the loop, encodes the next chunk), and its records
+        are written, in order, once it is packed."""
         st, size = self.writer.storage, len(data)
-        if not st.compression:
-            self._write_chunk(data, size, t0, t1, index)
-            return
         self._compress.submit(
-            lambda packed: self._write_chunk(packed, size, t0, t1, index), st.compressor, data
+            lambda packed: self._write_chunk(*packed, size, t0, t1, index),
+            _pack,
+            data,
+            bool(st.compression),
         )
 
-    def _write_chunk(self, packed: bytes, size: int, t0: int, t1: int, index: dict):
+    def _write_chunk(self, crc: int, packed: bytes, size: int, t0: int, t1: int, index: dict):
         from rosbags.rosbag2.storage_mcap import write_record
 
         w, st = self.writer, self.writer.storage
         comp = st.compression.encode()
         rec = BytesIO()
-        rec.write(struct.pack("<QQQI", t0, t1, size, 0))
+        rec.write(struct.pack("<QQQI", t0, t1, size, crc))
         rec.write(struct.pack("<I", len(comp)) + comp + struct.pack("<Q", len(packed)))
         rec.write(packed)
         chunk_start = st.bio.tell()
@@ -407,14 +401,39 @@ class BagWriter:
         w.min_timestamp, w.max_timestamp = min(w.min_timestamp, t0), max(w.max_timestamp, t1)
 
     def close(self):
+        """Write the last chunk, the summary and ``metadata.yaml`` (rosbags), then the data
+        section's and the summary's CRCs (:func:`~stepper_sim.bags.integrity.seal`)."""
+        from .integrity import seal
+
         if not self.closed:
-            if self._fast:
-                self._flush()
-                self._compress.close()
-                if self._size:  # no message at all: rosbags writes the schemas
-                    self.writer.storage.chunk.bio.write(self._prefix)
+            self._flush()
+            if self._prefix:  # no message at all: the schemas and channels in a chunk
+                self._put_chunk(self._prefix, 2**63 - 1, 0, {})
+            self._compress.close()
             self.writer.close()
+            seal(self._file)
             self.closed = True
+
+
+_ZSTD = threading.local()
+ZSTD_LEVEL = 3
+"""zstd's level for the chunks (zstd's default, which rosbags uses too)."""
+
+
+def _pack(data: bytes, compress: bool) -> tuple[int, bytes]:
+    """(CRC-32 of a chunk's records, the records as stored): zstd-compressed in one frame
+    that carries its size and content checksum, or as they are."""
+    crc = zlib.crc32(data)
+    if not compress:
+        return crc, data
+    cctx = getattr(_ZSTD, "cctx", None)
+    if cctx is None:  # a compressor is not shared between threads
+        import zstandard
+
+        cctx = _ZSTD.cctx = zstandard.ZstdCompressor(
+            level=ZSTD_LEVEL, write_checksum=True, write_content_size=True
+        )
+    return crc, cctx.compress(data)
 
 
 def _fault_bytes(t_ns, trip) -> bytes:

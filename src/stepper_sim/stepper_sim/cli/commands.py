@@ -447,17 +447,21 @@ def add_bag(sub):
     bg = sub.add_parser("bag", help="bag tools")
     bsub = bg.add_subparsers(dest="bag_command", required=True)
     rep = bsub.add_parser(
-        "repair", help="recover every complete chunk of a bag whose recorder died"
+        "repair",
+        help="recover every chunk that holds of a bag whose recorder died or whose file is "
+        "damaged (CRC)",
     )
-    rep.add_argument("bag", help="the bag folder whose recorder died")
+    rep.add_argument("bag", help="the bag folder to repair")
     rep.add_argument("--out", help="repaired bag folder (default BAG_repaired)")
+    rep.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     rep.set_defaults(func=bag_repair)
 
 
 def bag_repair(a) -> int:
-    """``stepper bag repair``: recover a bag whose recorder died; an intact bag (its
-    metadata and every MCAP summary readable) is left as it is, and no copy written."""
-    out = a.out or Path(a.bag).with_name(Path(a.bag).name + "_repaired")
+    """``stepper bag repair``: recover a bag whose recorder died or whose file is damaged;
+    an intact bag (its metadata, every MCAP summary and every CRC holding) is left as it
+    is, and no copy written."""
+    out = Path(a.out) if a.out else Path(a.bag).with_name(Path(a.bag).name + "_repaired")
     try:
         reader = open_bag(a.bag)
     except BagError:
@@ -467,14 +471,25 @@ def bag_repair(a) -> int:
         reader.close()
         print(f"{a.bag}: intact ({n} messages, closed by its recorder): nothing to repair")
         return 0
+    if out.exists() and not a.overwrite:
+        raise UsageError(f"{out} exists already (use --overwrite to replace it, or --out DIR)")
     try:
         with writing("the repaired bag", out):
-            counts = repair(a.bag, a.out)
+            done = repair(a.bag, out, a.overwrite)
     except ValueError as exc:
         raise BagError(str(exc)) from None
     print(f"repaired bag: {out}")
-    for topic, n in counts.items():
+    for topic, n in done.counts.items():
         print(f"  {topic:32s} {n:8d}")
+    if done.dropped:
+        n = sum(d[2] for d in done.dropped)
+        spans = ", ".join(
+            f"{t0 * 1e-9:.3f}-{t1 * 1e-9:.3f} s ({why})" if why != "cut" else f"a cut end ({why})"
+            for t0, t1, _, why in done.dropped
+        )
+        print(f"dropped {n} messages in {len(done.dropped)} damaged chunk(s): {spans}")
+    else:
+        print("dropped no message: every chunk holds")
     return 0
 
 

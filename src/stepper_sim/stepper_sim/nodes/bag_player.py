@@ -17,6 +17,7 @@ from stepper_interfaces.node_utils import (
     PUBLISH_TIMEOUT,
     STOP,
     Finishable,
+    PublishError,
     StartupGate,
     guarded,
     main_for,
@@ -108,9 +109,10 @@ class BagPlayerNode(Finishable, Node):
             f"playing {', '.join(self.pubs)} from {p['start_s']:g} to {last_s:g} s, {pace}"
         )
         next_log = time.monotonic() + PROGRESS_S
-        for conn, t_ns, raw in self.reader.messages(
+        messages = self.reader.messages(
             connections=self.conns, start=start_ns, stop=None if end_ns is None else end_ns + 1
-        ):
+        )
+        for conn, t_ns, raw in _checked(messages, p["bag_path"]):
             if rate > 0:
                 if first is None:
                     first, t_wall0 = t_ns, time.monotonic()
@@ -133,6 +135,22 @@ class BagPlayerNode(Finishable, Node):
     def destroy_node(self):
         self.reader.close()
         super().destroy_node()
+
+
+def _checked(messages, bag):
+    """rosbags' messages; a chunk whose CRC does not hold (rosbags checks each as it reads
+    it) ends the play with the one line that names the chunk (a PublishError: the node
+    fails with it)."""
+    while True:
+        try:
+            item = next(messages)
+        except StopIteration:
+            return
+        except Exception as exc:  # noqa: BLE001 - rosbags raises several types
+            from stepper_sim.bags.integrity import damage_line
+
+            raise PublishError(damage_line(bag, None, " ".join(str(exc).split()))) from None
+        yield item
 
 
 def _msg_class(msgtype: str):
