@@ -67,11 +67,33 @@ def validate_section(node: str, values: dict | None = None, where: str | None = 
     return validate(NODE_SPECS[node](values, where), values, where)
 
 
+def param_file_problem(path: Path) -> str:
+    """Why ``path`` cannot be a parameter file, in words ("" when it can): missing, a
+    directory, not a regular file (a device, a pipe), or empty."""
+    import stat
+
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return "no such parameter file"
+    except OSError as exc:
+        return f"cannot read it ({exc.strerror})"
+    if stat.S_ISDIR(mode):
+        return "a directory, not a parameter file"
+    if not stat.S_ISREG(mode):
+        kind = "a character device" if stat.S_ISCHR(mode) else "a pipe, socket or device"
+        return f"not a regular file ({kind}), not a parameter file"
+    if path.stat().st_size == 0:
+        return "an empty file, not a parameter file (sections 'node: {ros__parameters: ...}')"
+    return ""
+
+
 def load_param_file(path, allowed_nodes=None) -> dict[str, dict]:
     """Sections of a ROS 2 parameter file: node name -> validated parameters."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such parameter file")
+    problem = param_file_problem(path)
+    if problem:
+        raise ConfigError(f"{path}: {problem}")
     try:
         doc = yamlfile.load(path.read_text())
     except yaml.YAMLError as exc:

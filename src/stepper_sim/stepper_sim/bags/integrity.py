@@ -96,19 +96,19 @@ def layout(f, name) -> Layout:
     file)."""
     size = f.seek(0, 2)
     if size < len(MAGIC) + _DATA_END + _FOOTER:
-        raise BagError(f"{name}: {size} bytes, too short for a closed MCAP file")
+        raise BagError(f"{name} is damaged or was not closed: {size} bytes, too short for MCAP")
     f.seek(size - _FOOTER)
     foot = f.read(_FOOTER)
     if foot[0] != 0x02 or foot[-8:] != MAGIC or int.from_bytes(foot[1:9], "little") != 20:
-        raise BagError(f"{name}: no MCAP footer at its end (its writer did not close it)")
+        raise BagError(f"{name} is damaged or was not closed: no MCAP footer at its end")
     summary_start, _, summary_crc = struct.unpack_from("<QQI", foot, 9)
     data_end = (summary_start or size - _FOOTER) - _DATA_END
     if not len(MAGIC) <= data_end < size:
-        raise BagError(f"{name}: its footer points outside the file (summary at {summary_start})")
+        raise BagError(f"{name} is damaged: its footer points outside the file ({summary_start})")
     f.seek(data_end)
     rec = f.read(_DATA_END)
     if rec[0] != 0x0F or int.from_bytes(rec[1:9], "little") != 4:
-        raise BagError(f"{name}: no DataEnd record before its summary (offset {data_end})")
+        raise BagError(f"{name} is damaged: no DataEnd record before its summary ({data_end})")
     return Layout(size, data_end, int.from_bytes(rec[9:], "little"), summary_start, summary_crc)
 
 

@@ -96,7 +96,7 @@ def _add_live_args(r):
         nargs="?",
         type=float,
         const=1.0,
-        default=0.0,
+        default=None,
         metavar="FACTOR",
         help="graph modes: start step k no earlier than t0 + k Ts / FACTOR of wall time "
         "(default FACTOR 1: the 250 us of the paper's DSP) and report each step's lateness "
@@ -169,9 +169,9 @@ def run_spec(a) -> RunSpec:
     graph_only = (
         (a.domain_id is not None, "--domain-id"),
         (a.live, "--live"),
-        (a.realtime, "--realtime"),
+        (a.realtime is not None, "--realtime"),
     )
-    if not 0.0 <= a.realtime <= 100.0:
+    if a.realtime is not None and not 0.0 < a.realtime <= 100.0:
         raise UsageError(f"--realtime {a.realtime:g}: the factor must be in (0, 100]")
     for given, option in graph_only:
         if given and a.mode == "engine":
@@ -218,7 +218,7 @@ def run_spec(a) -> RunSpec:
         domain_id=domain,
         live=a.live or "",
         live_rate_hz=a.live_rate,
-        realtime=a.realtime,
+        realtime=a.realtime or 0.0,
     )
     if a.no_bag:
         return spec

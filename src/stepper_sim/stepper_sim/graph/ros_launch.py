@@ -71,6 +71,12 @@ def find_param_file(arg: str, value: str, share_config: Path, cwd: Path | None =
     for p in tried:
         if p.is_file():
             return p.resolve()
+    from ..config import param_file_problem
+
+    for p in tried:
+        problem = param_file_problem(p)
+        if problem != "no such parameter file":
+            raise ConfigError(f"{arg}:={value}: {p}: {problem}")
     raise ConfigError(
         f"{arg}:={value}: no such parameter file; tried " + ", ".join(str(p) for p in tried)
     )
