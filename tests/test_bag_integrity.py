@@ -72,6 +72,15 @@ def _damaged(bag: Path, tmp: Path, offsets, name="bad") -> Path:
     return out
 
 
+def _chunk_index(bag: Path, i: int):
+    """The summary's index of the i-th chunk of a bag's file."""
+    from mcap.reader import make_reader
+
+    with open(_file(bag), "rb") as f:
+        index = make_reader(f).get_summary().chunk_indexes
+    return sorted(index, key=lambda x: x.chunk_start_offset)[i]
+
+
 def _read(bag):
     from stepper_sim.bags.reader import read_arrays
 
@@ -86,7 +95,9 @@ def test_a_bag_carries_every_crc_and_mcaps_reader_checks_them(bag):
     from stepper_sim.bags.integrity import check_file
 
     with open(_file(bag), "rb") as f:
-        chunks = [x for x in StreamReader(f, emit_chunks=True).records if type(x).__name__ == "Chunk"]
+        chunks = [
+            x for x in StreamReader(f, emit_chunks=True).records if type(x).__name__ == "Chunk"
+        ]
     assert len(chunks) == 3 and all(x.uncompressed_crc for x in chunks)
     with open(_file(bag), "rb") as f:
         records = list(StreamReader(f, validate_crcs=True).records)
@@ -121,14 +132,10 @@ def test_a_byte_flipped_in_any_record_is_found_at_open(bag, tmp_path, where):
 def test_a_damaged_chunk_is_named_by_its_time_range_and_topics(bag, tmp_path):
     """8 bytes flipped in the data of the second chunk: the line names that chunk's time
     range and its topics (the summary's chunk index)."""
-    from mcap.reader import make_reader
-
     from stepper_sim.bags.reader import open_bag
     from stepper_sim.errors import BagError
 
-    with open(_file(bag), "rb") as f:
-        index = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda x: x.chunk_start_offset)
-    x = index[1]
+    x = _chunk_index(bag, 1)
     middle = x.chunk_start_offset + x.chunk_length // 2
     bad = _damaged(bag, tmp_path, range(middle, middle + 8))
     with pytest.raises(BagError) as err:
@@ -152,18 +159,13 @@ def _without_data_crc(bag: Path, tmp: Path, flips) -> Path:
     return out
 
 
-def test_a_chunk_crc_is_checked_as_it_is_read_where_no_data_crc_was_written(
-    bag, tmp_path, capsys
-):
+def test_a_chunk_crc_is_checked_as_it_is_read_where_no_data_crc_was_written(bag, tmp_path, capsys):
     """A bag with chunk CRCs only (rosbag2's kind): the open says once that the data section
     is not checked; the numpy reader finds the damaged chunk as it decompresses it."""
-    from mcap.reader import make_reader
-
     from stepper_sim.bags.reader import open_bag
     from stepper_sim.errors import BagError
 
-    with open(_file(bag), "rb") as f:
-        x = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda x: x.chunk_start_offset)[2]
+    x = _chunk_index(bag, 2)
     at = x.chunk_start_offset + x.chunk_length // 2
     bad = _without_data_crc(bag, tmp_path, [at])
     open_bag(bad).close()  # the damage is inside a chunk: found only as it is read
@@ -177,14 +179,12 @@ def test_a_chunk_crc_is_checked_as_it_is_read_where_no_data_crc_was_written(
 def test_the_player_ends_on_a_damaged_chunk_in_one_line(bag, tmp_path):
     """rosbags' reader checks a chunk's CRC as the player reads it; the player turns what it
     raises into the one line that names the chunk (and so fails, not plays on)."""
-    from mcap.reader import make_reader
     from rosbags.rosbag2 import Reader
 
     from stepper_interfaces.node_utils import PublishError
     from stepper_sim.nodes.bag_player import _checked
 
-    with open(_file(bag), "rb") as f:
-        x = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda x: x.chunk_start_offset)[1]
+    x = _chunk_index(bag, 1)
     bad = _without_data_crc(bag, tmp_path, [x.chunk_start_offset + x.chunk_length // 2])
     with Reader(bad) as reader:
         with pytest.raises(PublishError) as err:
@@ -203,10 +203,7 @@ def test_the_commands_refuse_a_damaged_bag_and_repair_keeps_what_holds(bag, tmp_
     """analyze, info and replay: exit status 1 and one line; repair drops the damaged chunk
     and says how many messages from which range; the repaired bag reads whole, and its
     messages are the intact bag's but for that chunk's."""
-    from mcap.reader import make_reader
-
-    with open(_file(bag), "rb") as f:
-        x = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda x: x.chunk_start_offset)[1]
+    x = _chunk_index(bag, 1)
     middle = x.chunk_start_offset + x.chunk_length // 2
     bad = _damaged(bag, tmp_path, range(middle, middle + 8))
     for cmd in (["analyze", bad], ["info", bad], ["replay", bad, "--rate", "0"]):

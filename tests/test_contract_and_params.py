@@ -4,6 +4,7 @@ import math
 import os
 import subprocess
 import time
+from pathlib import Path
 
 import pytest
 
@@ -149,6 +150,45 @@ def test_bad_parameter_files_are_refused_naming_key_and_value(tmp_path, text, wo
 def test_missing_file_is_refused(tmp_path):
     with pytest.raises(ConfigError, match="no such parameter file"):
         load_param_file(tmp_path / "none.yaml")
+
+
+def test_a_path_that_is_no_parameter_file_is_named_for_what_it_is(tmp_path):
+    """A directory, a device and an empty file are each said as such, not as missing."""
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("")
+    for path, words in (
+        (tmp_path, "a directory, not a parameter file"),
+        (Path("/dev/null"), "not a regular file (a character device)"),
+        (empty, "an empty file, not a parameter file"),
+    ):
+        with pytest.raises(ConfigError) as e:
+            load_param_file(path)
+        assert str(e.value).startswith(f"{path}: {words}"), e.value
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--realtime", "0"], "--realtime 0: the factor must be in (0, 100]"),
+        (["--realtime", "-2"], "--realtime -2: the factor must be in (0, 100]"),
+        (["--config", "/dev/null"], "/dev/null: not a regular file (a character device)"),
+        (["--config", str(CONFIG)], f"{CONFIG}: a directory, not a parameter file"),
+        (["--motor", "/dev/null"], "/dev/null: not a regular file (a character device)"),
+    ],
+)
+def test_a_bad_run_is_refused_in_one_line_before_anything_starts(tmp_path, capsys, args, words):
+    """As its help says: --realtime in (0, 100], 0 too; the paths said for what they are."""
+    from stepper_sim.cli import main
+
+    bag = tmp_path / "bag"
+    argv = ["run", "--config", str(CONFIG / "pi_baseline.yaml"), "--bag", str(bag)]
+    try:
+        code = main([*argv, "--duration", "0.01", *args])
+    except SystemExit as e:
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and words in err, err
+    assert not bag.exists()
 
 
 PAPER_GAINS = {

@@ -112,10 +112,23 @@ def test_killed_node_is_named_everything_stops_and_the_bag_closes(tmp_path):
     t0 = time.monotonic()
     rc, out, err = run.wait()
     assert time.monotonic() - t0 < 15.0  # 3x the launcher's 5 s grace before SIGKILL
-    assert rc == 1 and "position_controller died" in err
+    assert rc == 1 and "position_controller died (killed by SIGKILL)" in err, err
     assert all(not running(pid) for pid in children)  # every other process stopped
     stamps = assert_bag_consistent(bag)
     assert len(stamps[c.ENCODER.name]) > 4000  # everything up to the fault
+
+
+def test_a_killed_plant_is_named_with_its_signal_and_no_old_log_line(tmp_path):
+    """kill -9 of the plant: the launcher names the signal, as for every node, and quotes
+    no INFO line of the plant's log as if it were the reason."""
+    run = Run(*BASE, "--duration", "36", "--bag", str(tmp_path / "plant"))
+    run.wait_sim(1.0)
+    os.kill(run.node_pid(c.PLANT), signal.SIGKILL)
+    rc, out, err = run.wait()
+    lines = [x for x in err.splitlines() if x.startswith("stepper: error:")]
+    assert rc == 1 and len(lines) == 1, err
+    assert f"node {c.PLANT} died (killed by SIGKILL) at t = " in lines[0], lines[0]
+    assert "[INFO]" not in lines[0] and "exit status -9" not in lines[0]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])

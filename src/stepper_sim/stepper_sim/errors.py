@@ -23,6 +23,7 @@ __all__ = [
     "os_error_reason",
     "writing",
     "TRIP_EXIT",
+    "exit_status",
     "BagError",
     "PlantTrip",
     "Interrupted",
@@ -30,6 +31,19 @@ __all__ = [
 
 TRIP_EXIT = 3
 """The exit status of a run the drive tripped (the plant node's and ``stepper``'s)."""
+
+
+def exit_status(rc: int) -> str:
+    """How a process ended, in words: ``killed by SIGKILL`` for a negative status (the
+    signal that ended it, as subprocess reports it), else ``exit status N``."""
+    import signal
+
+    if rc >= 0:
+        return f"exit status {rc}"
+    try:
+        return f"killed by {signal.Signals(-rc).name}"
+    except ValueError:
+        return f"killed by signal {-rc}"
 
 
 class ConfigError(ValueError):

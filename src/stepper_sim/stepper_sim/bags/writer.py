@@ -157,11 +157,7 @@ class BagWriter:
     """
 
     def __init__(
-        self,
-        path,
-        topics=c.TOPICS,
-        compress: bool = True,
-        custom_data: dict | None = None,
+        self, path, topics=c.TOPICS, compress: bool = True, custom_data: dict | None = None
     ):
         from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 

@@ -31,7 +31,15 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.live import CHANGES, change_entries
 from stepper_interfaces.node_utils import close, spin_until
 
-from ..errors import TRIP_EXIT, RunError, TripError, WriteError, write_error_line, writing
+from ..errors import (
+    TRIP_EXIT,
+    RunError,
+    TripError,
+    WriteError,
+    exit_status,
+    write_error_line,
+    writing,
+)
 from ..specs import RunSpec
 from .forked import ForkedNode, may_fork, preload
 
@@ -213,13 +221,15 @@ class Child:
 
 
 def _last_error(ch: Child) -> str:
-    """The plant's own error line (its log), else the tail of its output."""
+    """A node's last error line (its log), or "" when it logged none: an INFO line is not
+    the reason it ended."""
     try:
         lines = ch.log.read_text(errors="replace").strip().splitlines()
     except OSError:
         lines = []
+    lines += ch.lines
     errors = [line.split("]: ", 1)[-1] for line in lines if "ERROR" in line or "error:" in line]
-    return errors[-1] if errors else ch.tail()
+    return errors[-1].strip() if errors else ""
 
 
 def since_command_s() -> float:
@@ -453,20 +463,21 @@ def _check_children(children: list[Child], watch: _Watch, bag) -> None:
             continue
         if rc == 0 and ch.name == c.RECORDER and watch.closed:
             continue
-        if ch.name == c.PLANT:
+        said = _last_error(ch)
+        if ch.name == c.PLANT and rc > 0:
             raise (TripError if rc == TRIP_EXIT else RunError)(
-                f"{c.PLANT} stopped the run (exit status {rc}): {_last_error(ch)}"
+                f"{c.PLANT} stopped the run ({exit_status(rc)})"
+                + (f": {said}" if said else f" at t = {watch.sim_t:.3f} s simulated")
             )
+        at = f"at t = {watch.sim_t:.3f} s simulated"
         if ch.name == c.RECORDER:
             raise RunError(
-                f"node {c.RECORDER} died (exit status {rc}) at t = {watch.sim_t:.3f} s "
-                f"simulated; the bag was not closed: `stepper bag repair {bag}` recovers "
-                f"every complete chunk"
+                f"node {c.RECORDER} died ({exit_status(rc)}) {at}; the bag was not closed: "
+                f"`stepper bag repair {bag}` recovers every complete chunk"
             )
-        how = "stopped (exit status 0)" if rc == 0 else f"died (exit status {rc})"
+        how = "stopped (exit status 0)" if rc == 0 else f"died ({exit_status(rc)})"
         raise RunError(
-            f"node {ch.name} {how} at t = {watch.sim_t:.3f} s "
-            f"simulated; its last output: {ch.tail()}"
+            f"node {ch.name} {how} {at}" + (f"; its last error: {said}" if said else "")
         )
 
 

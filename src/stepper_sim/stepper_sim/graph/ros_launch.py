@@ -23,12 +23,11 @@ then exits 1).
 from __future__ import annotations
 
 import os
-import signal
 from pathlib import Path
 
 from stepper_interfaces import contract as c
 
-from ..errors import TRIP_EXIT, ConfigError, RunError
+from ..errors import TRIP_EXIT, ConfigError, RunError, exit_status
 from ..specs import RunSpec
 
 __all__ = ["ARGUMENTS", "find_param_file", "launch_spec", "RunWatch", "graph_actions"]
@@ -111,11 +110,7 @@ def launch_spec(args: dict[str, str], share_config: Path, cwd: Path | None = Non
 def _exit_text(node: str, rc: int) -> str:
     """Why a node's exit with status ``rc`` ends the run, in one line."""
     if rc < 0:
-        try:
-            how = f"was killed by {signal.Signals(-rc).name}"
-        except ValueError:
-            how = f"was killed by signal {-rc}"
-        return f"node {node} {how}: the run is stopped"
+        return f"node {node} was {exit_status(rc)}: the run is stopped"
     if node == c.PLANT and rc == TRIP_EXIT:
         return f"{c.PLANT} stopped the run: the drive tripped (exit status {rc}, its log says why)"
     if node == c.RECORDER:
