@@ -180,3 +180,51 @@ def test_a_module_that_does_not_load_leaves_numbas_functions_running(tmp_path, m
     with pytest.warns(RuntimeWarning, match="does not load"):
         assert jit.aot_find(engine.loop, args, "broken") is None
     assert jit.aot_find(engine.loop, args, "broken") is None  # told once
+
+
+def test_a_module_being_rebuilt_stays_built_for_its_readers(monkeypatch):
+    """The module of a source is built in a folder of its own and renamed into place: while
+    a second build compiles, a reader (another checkout of the same source) still finds the
+    module built, and the same file there; after it, the new file in its place."""
+    from numba.pycc import CC
+
+    from stepper_sim.bags.records import message_records
+
+    module = "stepper_aot_rebuild_test"
+    entries = [(message_records, (np.frombuffer(bytes(16), np.uint8),))]
+    try:
+        jit.aot_build(entries, module)
+        before = jit.aot_path(module).stat().st_ino
+        seen = []
+        compile_ = CC.compile
+
+        def compile_and_look(self):
+            seen.append((jit.aot_built(module), jit.aot_path(module).stat().st_ino))
+            return compile_(self)
+
+        monkeypatch.setattr(CC, "compile", compile_and_look)
+        jit.aot_build(entries, module)
+        assert seen == [(True, before)]
+        assert jit.aot_built(module) and jit.aot_path(module).stat().st_ino != before
+        assert not list(jit.aot_path(module).parent.glob(f".{module}-build-*"))
+    finally:
+        jit.aot_path(module).unlink(missing_ok=True)
+        jit._listing(module).unlink(missing_ok=True)
+
+
+def test_missing_waits_for_a_build_under_way_and_builds_nothing_after_it(monkeypatch):
+    """``--missing`` that finds no module while another build holds the lock waits for it,
+    then finds the module that build made, and builds nothing itself."""
+    answers = iter([False, True])  # not built at its first look; built once the lock is free
+    monkeypatch.setattr(engine, "aot_built", lambda: next(answers))
+    built = []
+    monkeypatch.setattr(engine, "build_ahead", lambda: built.append("built") or "")
+    monkeypatch.setattr(engine, "warm", lambda: built.append("warmed"))
+    result = []
+    with jit.aot_lock():  # the other build
+        t = threading.Thread(target=lambda: result.append(engine.main(["--missing"])))
+        t.start()
+        t.join(0.5)
+        assert t.is_alive()  # waits for the lock
+    t.join(30)
+    assert result == [0] and built == []

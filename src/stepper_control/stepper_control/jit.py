@@ -49,6 +49,7 @@ import importlib.machinery
 import importlib.util
 import json
 import os
+import shutil
 import sys
 import types
 import warnings
@@ -364,12 +365,17 @@ def aot_build(entries, module: str = AOT_MODULE) -> Path:
     path. The same source and the same machine code as the just-in-time functions; needs a C
     compiler (build time only). :func:`aot_find` then finds each by function and types."""
     numba = _load()
+    import tempfile
+
     import numba.pycc.compiler as pycc_compiler
     from numba.pycc import CC
 
-    out = _aot_dir()
-    out.mkdir(parents=True, exist_ok=True)
-    _listing(module).unlink(missing_ok=True)  # no listing of another build beside this one
+    final = _aot_dir()
+    final.mkdir(parents=True, exist_ok=True)
+    # built in a folder of its own beside the module, then renamed into place: a reader
+    # (another checkout of this source, which shares the cache) sees the old module or the
+    # new one, never neither, and a process that loaded the old one keeps its file
+    out = Path(tempfile.mkdtemp(prefix=f".{module}-build-", dir=final))
     cc = CC(module)
     cc.output_dir = str(out)
     cc.verbose = False
@@ -393,11 +399,31 @@ def aot_build(entries, module: str = AOT_MODULE) -> Path:
     pycc_compiler.Flags = _Flags
     try:
         cc.compile()
+        built = out / aot_path(module).name
+        (out / _listing(module).name).write_text(json.dumps(manifest, indent=0))
+        os.replace(built, aot_path(module))  # the module first: a listing names its exports
+        os.replace(out / _listing(module).name, _listing(module))
     finally:
         pycc_compiler.Flags = flags
-    _listing(module).write_text(json.dumps(manifest, indent=0))
+        shutil.rmtree(out, ignore_errors=True)
     _aot_module.cache_clear()
     return aot_path(module)
+
+
+@contextlib.contextmanager
+def aot_lock(module: str = AOT_MODULE):
+    """Held while this source's ahead-of-time module is built: a second build of the same
+    source (another checkout, or a parallel ``make``) waits for the first, then finds the
+    module built (``flock`` on a file beside it; released if the holder dies)."""
+    import fcntl
+
+    _aot_dir().mkdir(parents=True, exist_ok=True)
+    with open(_aot_dir() / f".{module}.lock", "w") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 def aot_built(module: str = AOT_MODULE) -> bool:

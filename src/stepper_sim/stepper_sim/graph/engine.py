@@ -32,6 +32,7 @@ from stepper_control.jit import (
     JIT_COST,
     aot_build,
     aot_built,
+    aot_lock,
     aot_find,
     bind,
     building,
@@ -480,7 +481,9 @@ def main(argv=None) -> int:
         plain_warning()
         return 0
     try:
-        with building():
+        with aot_lock(), building():
+            if "--missing" in argv and aot_built():  # built while this one waited
+                return 0
             warm()
             print(f"ahead of time: {build_ahead()}")
     except Exception as exc:  # noqa: BLE001 - pycc raises what its toolchain raises
