@@ -35,6 +35,7 @@ setup(
         "rosbags",
         "mcap",
         "zstandard",
+        "zlib-ng",
         "matplotlib",
         "distributed",
         "tqdm",

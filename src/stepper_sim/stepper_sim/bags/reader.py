@@ -96,8 +96,12 @@ CHUNK_MESSAGES = 16384
 
 def _chunks_fast(path: Path, topics):
     """Per MCAP chunk of a one-file bag in zstd or no compression: {topic: [CDR payload
-    rows]}; None when the bag is not such a bag (then rosbags reads it)."""
+    rows]}; None when the bag is not such a bag (then rosbags reads it). Each chunk's CRC
+    is checked as it is decompressed where the file carries no data-section CRC (which,
+    checked at the open, covers the chunks' bytes as stored)."""
     from mcap.reader import make_reader
+
+    from .integrity import check_bag
 
     files = sorted(path.glob("*.mcap"))
     if len(files) != 1:
@@ -112,6 +116,7 @@ def _chunks_fast(path: Path, topics):
         f.close()
         return None
     chans = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
+    proven = bool(check_bag(path)[0].data_crc)
 
     def chunks():
         import zstandard
@@ -139,7 +144,8 @@ def _chunks_fast(path: Path, topics):
                     raise BagError(
                         damage_line(path, x.chunk_start_offset, f"zstd: {_one_line(exc)}")
                     ) from None
-                error = chunk_crc_error(data, crc)
+                # the data section's CRC, checked at the open, proved these bytes already
+                error = "" if proven else chunk_crc_error(data, crc)
                 if error:
                     raise BagError(damage_line(path, x.chunk_start_offset, error))
                 buf = np.frombuffer(data, np.uint8)

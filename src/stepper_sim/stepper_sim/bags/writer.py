@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import struct
 import threading
-import zlib
 from collections import deque
 from io import BytesIO
 from pathlib import Path
@@ -33,6 +32,7 @@ import numpy as np
 from stepper_interfaces import cdr
 from stepper_interfaces import contract as c
 
+from .integrity import crc32
 from .records import MESSAGE_HEADER, put_messages
 
 _HEAD = MESSAGE_HEADER.itemsize  # bytes of a Message record before its data (31)
@@ -195,6 +195,7 @@ class BagWriter:
                 "pins rosbags 0.11.9): install the pinned version"
             )
         self._file = st.path
+        st.bio = _CrcFile(st.bio, st.path)  # the data section's CRC as it is written
         # the messages of the open chunk: segments of (channel ids, stamps [ns], lengths,
         # offsets in the payload, payload: their CDR bytes), in the order written, and the
         # single writes not yet in a segment (channel ids, stamps, CDR bytes); its size
@@ -406,9 +407,32 @@ class BagWriter:
             if self._prefix:  # no message at all: the schemas and channels in a chunk
                 self._put_chunk(self._prefix, 2**63 - 1, 0, {})
             self._compress.close()
+            bio = self.writer.storage.bio
             self.writer.close()
-            seal(self._file)
+            seal(self._file, bio.crc_at)
             self.closed = True
+
+
+class _CrcFile:
+    """rosbags' MCAP file, as it writes it: the CRC-32 of every byte written so far (from
+    the file's magic on), and ``crc_at``: that CRC at the offset of each record's opcode
+    (the one write of a single byte rosbags makes), so that the data section's CRC is
+    known once the DataEnd record's offset is, without reading the file again."""
+
+    def __init__(self, f, path):
+        f.flush()
+        self.f = f
+        self.crc = crc32(Path(path).read_bytes()[: f.tell()])  # magic and header
+        self.crc_at = {}
+
+    def write(self, b) -> int:
+        if len(b) == 1:
+            self.crc_at[self.f.tell()] = self.crc
+        self.crc = crc32(b, self.crc)
+        return self.f.write(b)
+
+    def __getattr__(self, name):
+        return getattr(self.f, name)
 
 
 _ZSTD = threading.local()
@@ -419,7 +443,7 @@ ZSTD_LEVEL = 3
 def _pack(data: bytes, compress: bool) -> tuple[int, bytes]:
     """(CRC-32 of a chunk's records, the records as stored): zstd-compressed in one frame
     that carries its size and content checksum, or as they are."""
-    crc = zlib.crc32(data)
+    crc = crc32(data)
     if not compress:
         return crc, data
     cctx = getattr(_ZSTD, "cctx", None)
