@@ -169,7 +169,7 @@ def test_a_chunk_crc_is_checked_as_it_is_read_where_no_data_crc_was_written(bag,
     at = x.chunk_start_offset + x.chunk_length // 2
     bad = _without_data_crc(bag, tmp_path, [at])
     open_bag(bad).close()  # the damage is inside a chunk: found only as it is read
-    assert "carries no data-section CRC" in capsys.readouterr().err
+    assert "carries no data-section CRC" in capsys.readouterr().out
     with pytest.raises(BagError) as err:
         _read(bad)
     line = str(err.value)

@@ -32,6 +32,7 @@ PIP = {  # import name -> the distribution setup.py names
     "rosbags": "rosbags",
     "mcap": "mcap",
     "zstandard": "zstandard",
+    "zlib_ng": "zlib-ng",
     "distributed": "distributed",
     "tqdm": "tqdm",
     "setproctitle": "setproctitle",

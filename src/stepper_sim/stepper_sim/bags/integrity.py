@@ -365,10 +365,8 @@ _NOTED: set = set()
 def check_bag(path) -> list[Layout]:
     """:func:`check_file` for each MCAP file of the bag folder ``path``, once per file
     version in a process (a command opens a bag several times). A file without a data
-    section CRC is said once on stderr: only its chunks' own CRCs, where written, are
-    checked then, as they are read."""
-    import sys
-
+    section CRC is said once, as a note on stdout: only its chunks' own CRCs, where
+    written, are checked then, as they are read."""
     out = []
     for f in sorted(Path(path).glob("*.mcap")):
         st = f.stat()
@@ -378,7 +376,6 @@ def check_bag(path) -> list[Layout]:
             print(
                 f"stepper: note: {f} carries no data-section CRC (an older writer's, or "
                 "another tool's): only the chunks that carry their own CRC are checked",
-                file=sys.stderr,
                 flush=True,
             )
         out.append(lay)
