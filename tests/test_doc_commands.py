@@ -198,3 +198,53 @@ def test_the_generated_reference_covers_every_node_law_and_command(tmp_path):
     for sub in _subparsers(build_parser()):
         assert f"## `stepper {sub.prog.split()[-1]}`" in pages["cli.md"]
     assert "| 3 | the drive tripped" in pages["exit-codes.md"]
+
+
+NEWCOMER = [
+    ROOT / "README.md",
+    ROOT / "docs" / "getting-started.md",
+    ROOT / "docs" / "results.md",
+    ROOT / "docs" / "envelope.md",
+    *sorted((ROOT / "docs" / "howto").glob("*.md")),
+]
+"""The pages in the order a newcomer reads them, after ``make run``."""
+
+
+def test_the_pages_runs_write_no_bag_an_earlier_command_wrote(tmp_path, monkeypatch):
+    """``make run`` first, then every page's ``stepper run`` and ``ros2 launch`` in order:
+    none is refused for a bag that ``make run`` or a command before it wrote (each names a
+    bag of its own, says --overwrite, or takes the default, which is new each run)."""
+    from stepper_sim.cli.commands import bag_for
+
+    monkeypatch.chdir(tmp_path)  # the default bags are made here, not in the checkout
+    make = shlex.split(re.search(r"stepper run (.*)", _make_run_recipe()).group(1))
+    written = {Path(make[make.index("--bag") + 1])}
+    parser = build_parser()
+    for page in NEWCOMER:
+        for n, cmd, refused in commands(page):
+            words = [w.removeprefix(".venv/bin/") for w in shlex.split(cmd)]
+            if refused or "--help" in words:
+                continue
+            if words[:2] == ["stepper", "run"]:
+                a = parser.parse_args(words[1:])
+                if a.no_bag:
+                    continue
+                bag = bag_for(a, Path(a.config).stem)
+                overwrite = a.overwrite
+            elif words[:2] == ["ros2", "launch"]:
+                given = dict(w.split(":=", 1) for w in words if ":=" in w)
+                if "--show-args" in words or "bag" not in given:
+                    continue
+                bag, overwrite = Path(given["bag"]), False
+            else:
+                continue
+            where = f"{page.name}:{n}: {cmd}"
+            assert overwrite or bag not in written, f"{where}: {bag} is written before it"
+            written.add(bag)
+            bag.mkdir(parents=True, exist_ok=True)  # as the run leaves it
+
+
+def _make_run_recipe() -> str:
+    text = (ROOT / "Makefile").read_text()
+    recipe = text.split("\nrun:", 1)[1].split("\n\n", 1)[0]
+    return " ".join(line.strip().rstrip("\\") for line in recipe.splitlines())

@@ -86,6 +86,22 @@ def test_the_widest_passing_load_range_is_contiguous_around_nominal():
     assert widest_range(dict.fromkeys(passes, True)) == (0.25, 2.0)
 
 
+def test_no_cut_off_is_chosen_where_no_load_range_holds_and_loads_sit_at_their_values():
+    """The report's choice needs a range that holds (it used to name the lowest cut-off of
+    a range of "none"); the map's cells along the load axis are as wide as the loads'
+    log-distances, not one category each."""
+    import numpy as np
+
+    from stepper_sim.studies.filtermap import choose_cutoff, load_edges
+
+    assert choose_cutoff({20.0: None, 40.0: None}, [20.0, 40.0]) is None
+    assert choose_cutoff({20.0: (1.0, 3.0), 40.0: (0.5, 1.5)}, [20.0, 40.0]) == 20.0
+    edges = np.log(load_edges([1.0, 1.01, 2.0, 3.0]))
+    widths = np.diff(edges)
+    assert widths[0] < 0.05 * widths[-1]  # 1 -> 1.01 narrow, 2 -> 3 wide
+    assert np.allclose((edges[1:-1]), (np.log([1.0, 1.01, 2.0])[:] + np.log([1.01, 2.0, 3.0])) / 2)
+
+
 def test_a_small_filter_map_end_to_end(tmp_path):
     from stepper_sim.studies.filtermap import filter_map
 

@@ -169,3 +169,54 @@ def test_the_envelope_pages_row_of_the_default_cut_off_is_a_runs(res):
         e_theta, e_iq = (x.strip() for x in cell.split("/"))
         assert quoted(res[s]["rms_e_theta_rad"], e_theta), s
         assert quoted(res[s]["rms_e_iq_A"], e_iq), s
+
+
+def test_the_results_pages_sentence_on_a_heavier_link_is_the_runs():
+    """A sentence is checked as a figure is: N = 15 with the 20 Hz filter at 1.01x and
+    1.5x the load masses, the e_theta results.md quotes, from two engine runs of 36 s."""
+    from stepper_interfaces import contract as c
+    from stepper_sim.config import load_param_file
+    from stepper_sim.graph.modes import execute
+    from stepper_sim.specs import RunSpec
+    from stepper_sim.studies.robustness import SCALED, _scaled
+
+    from conftest import CONFIG
+
+    text = " ".join((ROOT / "docs" / "results.md").read_text().split())
+    m = re.search(
+        r"N = 15 goes from ([\d.]+e-\d) rad at 1\.01x the load masses to ([\d.]+e-\d) rad at "
+        r"1\.5x",
+        text,
+    )
+    assert m, "the sentence on a heavier link is not where this test looks for it"
+    nominal = load_param_file(CONFIG / "motor.yaml", (c.PLANT,))[c.PLANT]
+    for factor, figure in ((1.01, m.group(1)), (1.5, m.group(2))):
+        over = {
+            **_scaled(nominal, SCALED["load masses"], factor),
+            f"{c.SPEED_FILTER}.bandwidth_hz": 20.0,
+        }
+        spec = RunSpec(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml", 36.0,
+                       "engine", overrides=over)
+        _, r = execute(spec)
+        assert quoted(r["rms_e_theta_rad"], figure), (factor, r["rms_e_theta_rad"], figure)
+
+
+def test_the_pages_speed_loop_crossover_is_plant_checks():
+    """The crossover k_omega K_m / J the pages quote for the default plant is the one
+    `stepper plant check` computes (it once said 13.8 Hz where the check says 13.98)."""
+    from stepper_sim.config import load_run
+    from stepper_sim.studies.plantcheck import check_plant
+
+    from conftest import CONFIG
+
+    params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
+    rows, _ = check_plant(params["motor_plant"], 3.0, params)
+    hz = next(v for name, v, *_ in rows if name == "speed-loop crossover")
+    quotes = []
+    for page in ("docs/results.md", "docs/howto/your-motor.md"):
+        text = " ".join((ROOT / page).read_text().split())
+        quotes += re.findall(r"([\d.]+) Hz on the default plant", text)
+        quotes += re.findall(r"default plant the speed loop crosses over at ([\d.]+) Hz", text)
+    assert len(quotes) >= 3, quotes
+    for q in quotes:
+        assert float(q) == pytest.approx(hz, abs=0.005), (q, hz)

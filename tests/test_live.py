@@ -405,6 +405,8 @@ def test_the_live_view_serves_the_graph_and_its_parameters_as_foxglove_does(tmp_
     asyncio.run(client())
     out, err = run.communicate(timeout=300)
     assert run.returncode == 0, err
+    # the address to connect to is said once the graph runs
+    assert f"live view: ws://127.0.0.1:{port} (Foxglove" in out + err, out + err
     assert {"parameters", "time"} <= set(seen["info"]["capabilities"])
     enc = next(ch for ch in seen["channels"].values() if ch["topic"] == c.ENCODER.name)
     assert (enc["schemaName"], enc["encoding"], enc["schemaEncoding"]) == (

@@ -81,7 +81,13 @@ def test_a_space_that_partly_trips_gives_a_feasible_choice(inputs):
     ok = {t.number: t for t in feasible(study)}
     chosen = int(r.stdout.split("chosen: trial ")[1].split()[0])
     assert chosen in ok and ok[chosen].user_attrs["trips"] == 0
-    assert all(t.user_attrs["trips"] > 0 for t in study.trials if t.number not in ok)
+    bound = study.user_attrs["e_theta_bound"][0]  # 10 x the set's own nominal e_theta
+    own = study.user_attrs["reference"]["runs"]["nominal"]["e_theta"]
+    assert bound == pytest.approx(10 * own)
+    for t in study.trials:
+        if t.number not in ok:  # a trip, or a worst e_theta above the bound
+            assert t.user_attrs["trips"] > 0 or t.user_attrs["worst_e_theta"] > bound
+    assert ok[chosen].user_attrs["worst_e_theta"] <= bound
     text = (out / "tuned.yaml").read_text()
     assert f"trial {chosen} of tune_pi_baseline" in text
     from stepper_sim.config import load_run
@@ -135,12 +141,19 @@ def test_ctrl_c_keeps_the_finished_trials_and_resume_completes_them(inputs):
     assert proc.wait(60) == 130
     kept = _finished(out)
     assert len(kept) >= 3
+    cut = [t for t in load(out).trials if t.user_attrs.get("interrupted")]
+    assert cut  # the one in flight
     r = tune(inputs, out, "--jobs", 1, "--resume", trials=len(kept) + 2)
     assert r.returncode == 0, r.stderr
     study = load(out)
     counted = [t for t in study.trials if not t.user_attrs.get("interrupted")]
     assert len(counted) == len(kept) + 2
     assert [t.params for t in counted[: len(kept)]] == [t.params for t in kept]
+    # the trials the interruption cut short are asked again first, and counted once
+    again = counted[len(kept) : len(kept) + len(cut)]
+    assert [t.params for t in again] == [t.params for t in cut]
+    report = (out / "report.md").read_text()
+    assert f"{len(kept) + 2} trials ({len(cut)} more cut short by an interruption" in report
 
 
 def _finished(out):
@@ -158,9 +171,74 @@ def _finished(out):
     return [t for t in study.trials if t.state in done and not t.user_attrs.get("interrupted")]
 
 
+def test_resume_goes_on_with_the_studys_settings_or_refuses_the_one_that_differs(inputs):
+    """--resume with another objective, duration, envelope or space: one line naming the
+    option, exit 2, no trial added; with fewer trials than the study has: it says that
+    nothing ran."""
+    out = inputs / "r"
+    assert tune(inputs, out, "--seed", 2, "--jobs", 1, trials=2).returncode == 0
+    other = inputs / "other_space.yaml"
+    other.write_text(SPACE.replace("[5, 30]", "[5, 20]"))
+    for extra, option in (
+        (["--objective", "theta"], "--objective"),
+        (["--duration", 2], "--duration"),
+        (["--max-e-theta", 0.5], "--max-e-theta"),
+    ):
+        r = tune(inputs, out, "--seed", 2, "--jobs", 1, "--resume", *extra, trials=3)
+        assert r.returncode == 2, (option, r.stdout, r.stderr)
+        assert r.stderr.count("\n") == 1 and f"--resume: {option} differs" in r.stderr, r.stderr
+    args = [a if a != inputs / "space.yaml" else other for a in tune_args(inputs, out, trials=3)]
+    r = stepper(*args, "--seed", 2, "--jobs", 1, "--resume")
+    assert r.returncode == 2 and "--resume: --space differs" in r.stderr, r.stderr
+    assert len(load(out).trials) == 2
+    r = tune(inputs, out, "--seed", 2, "--jobs", 1, "--resume", trials=1)
+    assert r.returncode == 0 and "no trial ran" in r.stdout, r.stdout + r.stderr
+    assert len(load(out).trials) == 2
+
+
+def test_a_trial_that_does_not_track_is_never_chosen(inputs):
+    """A bound on e_theta no trial meets: exit 1, the reason of each trial named, no
+    tuned.yaml; --max-e-iq applies as a constraint with both objectives too, and is named."""
+    out = inputs / "t"
+    r = tune(inputs, out, "--seed", 1, "--jobs", 2, "--max-e-theta", 1e-9, trials=3)
+    assert r.returncode == 1, r.stdout + r.stderr
+    line = [x for x in r.stderr.splitlines() if x.startswith("stepper: error:")][0]
+    assert "no feasible trial in 3:" in line and "worst e_theta above its bound" in line, line
+    assert "no tuned.yaml is written" in line and not (out / "tuned.yaml").exists()
+    out = inputs / "q"
+    r = tune(inputs, out, "--seed", 1, "--jobs", 2, "--max-e-iq", 1e-6, trials=3)
+    assert r.returncode == 1 and "worst e_iq above --max-e-iq" in r.stderr, r.stderr
+    study = load(out)
+    assert all("e_iq_over_bound_A" in t.constraints for t in study.trials)
+
+
+def test_one_objective_keeps_the_worst_e_iq_for_the_front_and_the_figure(inputs):
+    out = inputs / "o"
+    r = tune(inputs, out, "--seed", 1, "--jobs", 2, "--objective", "theta", trials=3)
+    assert r.returncode == 0, r.stderr
+    study = load(out)
+    assert all(t.user_attrs["worst_e_iq"] > 0 for t in study.trials if not t.user_attrs["trips"])
+    front = (out / "report.md").read_text().split("## The Pareto front")[1].split("\n## ")[0]
+    rows = [x for x in front.splitlines() if x.startswith("| ") and x[2].isdigit()]
+    assert rows and all(x.split(" | ")[2] != "-" for x in rows), rows
+
+
+def test_the_report_prints_values_with_the_digits_that_matter():
+    from stepper_sim.studies.tunereport import _value
+
+    assert _value(1.4 * 0.7) == "0.98" and _value(3) == "3" and _value(1e-5) == "1e-05"
+
+
 @pytest.mark.parametrize(
     "args, words",
     [
+        (["--space", "STRINGS"], "['a', 'b']: a range is two numbers [low, high]"),
+        (["--space", "MIXED"], "[10, 'b']: a range is two numbers"),
+        (["--space", "QUOTED"], "['10', '20']: a range is two numbers"),
+        (["--space", "QUOTED_HIGH"], "['9', '100']: a range is two numbers"),
+        (["--space", "BOOL"], "[True, 500]: a range is two numbers"),
+        (["--scheduler", "tcp://127.0.0.1:1"], "--scheduler tcp://127.0.0.1:1: cannot connect"),
+        (["--max-e-theta", "0"], "--max-e-theta 0: must be an angle in (0, 1000) rad"),
         (["--storage", "sqlite:////no/such/folder/x.db"], "--storage sqlite:////no/such/folder"),
         (["--trials", "0"], "--trials"),
         (["--space", "BAD"], "position_controller.k_omegga: unknown parameter"),
@@ -177,6 +255,11 @@ def test_bad_input_is_refused_in_one_line_before_anything_runs(tmp_path, args, w
         "RANGE": "position_controller.k_omega: [-1, 2]\n",
         "PLANT": "motor_plant.resistance_ohm: [0.3, 0.5]\n",
         "EMPTY": ENVELOPE.replace("samples: 1", "samples: 0"),
+        "STRINGS": 'position_controller.k_omega: ["a", "b"]\n',
+        "MIXED": 'position_controller.k_omega: [10, "b"]\n',
+        "QUOTED": 'position_controller.k_omega: ["10", "20"]\n',
+        "QUOTED_HIGH": 'position_controller.k_omega: ["9", "100"]\n',
+        "BOOL": "position_controller.k_omega: [true, 500]\n",
     }
     args = list(args)
     if args[-1] in files:
@@ -187,7 +270,7 @@ def test_bad_input_is_refused_in_one_line_before_anything_runs(tmp_path, args, w
     assert r.stderr.count("\n") == 1 and words in r.stderr, r.stderr
     if "did you mean" in r.stderr or "k_omegga" in words:
         assert "did you mean 'k_omega'?" in r.stderr
-    assert not (tmp_path / "out" / "study.db").exists()
+    assert not (tmp_path / "out").exists()  # nothing left behind, not even the folder
 
 
 @pytest.mark.graph
@@ -244,3 +327,24 @@ def test_plant_check_prints_the_derived_figures_and_warns(tmp_path):
     r = stepper("plant", "check", "--motor", low, "--config", PI, "--rated-current", 6)
     assert "too low for the rated current at the reference's peak speed" in r.stdout, r.stdout
     assert os.path.exists(CONFIG / "motor_nema17.yaml")
+
+
+def test_plant_check_says_its_rules_and_where_values_come_from(tmp_path):
+    """The rated current's real rule; a motor file without the motor's own constants is
+    refused naming them; values left to the default plant are said; the inertia warning
+    points to --config where no set is given."""
+    r = stepper("plant", "check", "--motor", CONFIG / "motor.yaml", "--rated-current", 1e9)
+    assert r.returncode == 2 and "must be in (0, 10 x trip_current_A = " in r.stderr, r.stderr
+    for text in ("motor_plant: {ros__parameters: {}}\n", "motor_plant:\n  ros__parameters:\n"
+                 "    trip_current_A: 6.0\n"):
+        f = tmp_path / "m.yaml"
+        f.write_text(text)
+        r = stepper("plant", "check", "--motor", f)
+        assert r.returncode == 2 and "the motor's own constants are missing" in r.stderr
+        assert "resistance_ohm" in r.stderr and r.stderr.count("\n") == 1, r.stderr
+    r = stepper("plant", "check", "--motor", CONFIG / "motor_nema17.yaml")
+    assert r.returncode == 0, r.stderr
+    inertia = [x for x in r.stdout.splitlines() if "load / rotor inertia" in x and "warning" in x]
+    assert inertia and "see below" not in inertia[0] and "--config SET" in inertia[0]
+    defaults = [x for x in r.stdout.splitlines() if x.startswith("from the default plant")]
+    assert len(defaults) <= 1

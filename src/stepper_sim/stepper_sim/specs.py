@@ -18,7 +18,21 @@ from typing import Any, Callable
 
 from stepper_interfaces import contract as c
 
-__all__ = ["DEFAULT_MOTOR", "RunSpec", "StudySpec"]
+__all__ = ["DEFAULT_MOTOR", "RunSpec", "StudySpec", "fresh_bag"]
+
+
+def fresh_bag(stem: str, folder="bags") -> Path:
+    """A bag folder no run has used: ``FOLDER/STEM_YYYYmmdd-HHMMSS`` (local time, as
+    ``ros2 bag record`` names its bags), with ``-2``, ``-3`` ... after it where a run of
+    the same second took that one."""
+    import time
+
+    base = Path(folder) / f"{stem}_{time.strftime('%Y%m%d-%H%M%S')}"
+    bag, k = base, 1
+    while bag.exists():
+        k += 1
+        bag = base.with_name(f"{base.name}-{k}")
+    return bag
 
 DEFAULT_MOTOR = Path("config/motor.yaml")
 """The plant parameter file of a run that names none."""

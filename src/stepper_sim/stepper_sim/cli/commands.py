@@ -29,7 +29,7 @@ from ..bags.repair import repair
 from ..errors import BagError, writing
 from ..graph import MODES
 from ..graph.launcher import node_command, ros_env
-from ..specs import RunSpec, StudySpec
+from ..specs import RunSpec, StudySpec, fresh_bag
 from ..studies.progress import Progress
 from .args import add_cluster_args, add_placement, add_run_args, count, domain_id, positives, seed
 
@@ -116,7 +116,11 @@ def add_run(sub):
     r = sub.add_parser("run", help="run the graph and record a bag")
     r.add_argument("--config", required=True, help="controller set, e.g. config/pi_baseline.yaml")
     add_run_args(r)
-    r.add_argument("--bag", help="bag folder to write (default bags/<set>_<duration>s)")
+    r.add_argument(
+        "--bag",
+        help="bag folder to write (default bags/<set>_<duration>s_<YYYYmmdd-HHMMSS>: a new "
+        "one each run, as ros2 bag record names its bags)",
+    )
     r.add_argument(
         "--mode",
         choices=MODES,
@@ -159,6 +163,13 @@ def add_run(sub):
         "time on a 2-core VM), 'none' leaves it to the OS",
     )
     r.set_defaults(func=run)
+
+
+def bag_for(a, name: str) -> Path:
+    """The bag folder ``stepper run`` writes: ``--bag``, or a new one for the set ``name``
+    (:func:`~stepper_sim.specs.fresh_bag`), so that a run without ``--bag`` never meets
+    the bag of an earlier one."""
+    return Path(a.bag) if a.bag else fresh_bag(f"{name}_{a.duration:g}s")
 
 
 def run_spec(a) -> RunSpec:
@@ -222,7 +233,7 @@ def run_spec(a) -> RunSpec:
     )
     if a.no_bag:
         return spec
-    bag = Path(a.bag or f"bags/{spec.name}_{a.duration:g}s")
+    bag = bag_for(a, spec.name)
     if bag.exists():
         if not a.overwrite:
             raise UsageError(f"{bag} exists already (use --overwrite to replace it)")
@@ -247,6 +258,13 @@ def attach_lines(spec: RunSpec, bar):
         ]
         if spec.localhost_only:
             lines.append("  export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST")
+        if spec.live:
+            from ..liveview import parse_address
+
+            host, port = parse_address(spec.live)
+            lines.append(
+                f"live view: ws://{host}:{port} (Foxglove: Open connection, Foxglove WebSocket)"
+            )
         bar.write("\n".join(lines))
 
     return on_step0
@@ -520,19 +538,37 @@ def plant_check(a) -> int:
     from ..config import load_param_file, load_run
     from ..studies.plantcheck import check_plant, format_check
 
+    from ..studies.plantcheck import MOTOR_CONSTANTS, given_values
+
     plant = load_param_file(a.motor, (c.PLANT,)).get(c.PLANT)
     if plant is None:
         raise UsageError(f"{a.motor}: no section for {c.PLANT}")
+    given = given_values(a.motor)
+    missing = [k for k in MOTOR_CONSTANTS if k not in given]
+    if missing:
+        raise UsageError(
+            f"{a.motor}: the motor's own constants are missing ({', '.join(missing)}): a motor "
+            "file gives them from its datasheet (docs/howto/your-motor.md)"
+        )
     ctrl = load_run(a.config, a.motor) if a.config else None
     if a.rated_current is not None:
         if not 0.0 < a.rated_current <= plant["trip_current_A"] * 10:
-            raise UsageError(f"--rated-current {a.rated_current:g}: must be a positive current")
+            raise UsageError(
+                f"--rated-current {a.rated_current:g}: must be in (0, 10 x trip_current_A = "
+                f"{plant['trip_current_A'] * 10:g}] A"
+            )
         rated, note = a.rated_current, f"rated current {a.rated_current:g} A, --rated-current"
     else:
         rated = plant["trip_current_A"] / 2.0
         note = f"rated current {rated:g} A = trip_current_A / 2; give --rated-current"
     rows, warnings = check_plant(plant, rated, ctrl)
     print(format_check(rows, warnings, a.motor, note + (f"; set {a.config}" if a.config else "")))
+    defaults = sorted(set(plant) - given)
+    if defaults:
+        print(
+            f"from the default plant (not in {a.motor}): {len(defaults)} values, "
+            + ", ".join(defaults)
+        )
     return 0
 
 
@@ -716,10 +752,19 @@ def add_tune(sub):
     tu.add_argument(
         "--max-e-iq",
         type=float,
-        default=0.5,
+        default=None,
         metavar="A",
-        help="with --objective theta: the bound on the worst RMS of e_iq [A] "
-        "(default %(default)s)",
+        help="a bound on the worst RMS of e_iq [A], a constraint of every trial (default: "
+        "none with --objective both, 0.5 with --objective theta)",
+    )
+    tu.add_argument(
+        "--max-e-theta",
+        type=float,
+        default=None,
+        metavar="RAD",
+        help="a bound on the worst RMS of e_theta [rad] over the envelope, a constraint of "
+        "every trial (default: 10 x the set's own RMS e_theta on the nominal plant, or 5 %% "
+        "of the reference's amplitude where the set's own values do not run there)",
     )
     tu.add_argument("--resume", action="store_true", help="go on with the study in --storage")
     tu.add_argument(
@@ -734,8 +779,10 @@ def tune_study(a) -> int:
     """``stepper tune``: the study, ``OUT/tuned.yaml`` and its report."""
     from ..studies.tune import setup_from, tune
 
-    if not 0.0 < a.max_e_iq < 1e3:
-        raise UsageError(f"--max-e-iq {a.max_e_iq:g}: must be a positive current [A]")
+    if a.max_e_iq is not None and not 0.0 < a.max_e_iq < 1e3:
+        raise UsageError(f"--max-e-iq {a.max_e_iq:g}: must be a current in (0, 1000) A")
+    if a.max_e_theta is not None and not 0.0 < a.max_e_theta < 1e3:
+        raise UsageError(f"--max-e-theta {a.max_e_theta:g}: must be an angle in (0, 1000) rad")
     a.out = a.out or f"out/tune_{Path(a.config).stem}"
     setup = setup_from(
         study_spec(a),
@@ -747,6 +794,7 @@ def tune_study(a) -> int:
         a.seed,
         a.objective,
         a.max_e_iq,
+        a.max_e_theta,
     )
     with writing("the study's outputs", a.out):
         summary = tune(setup, resume=a.resume)

@@ -28,7 +28,7 @@ from pathlib import Path
 from stepper_interfaces import contract as c
 
 from ..errors import TRIP_EXIT, ConfigError, RunError, exit_status
-from ..specs import RunSpec
+from ..specs import RunSpec, fresh_bag
 
 __all__ = ["ARGUMENTS", "find_param_file", "launch_spec", "RunWatch", "graph_actions"]
 
@@ -45,7 +45,12 @@ ARGUMENTS = (
         "plant parameter file: a path (relative: to the current directory) or a file of "
         "share/stepper_sim/config",
     ),
-    ("bag", "bags/stepper_graph", "folder of the MCAP bag to record (must not exist)"),
+    (
+        "bag",
+        "",
+        "folder of the MCAP bag to record (must not exist; default "
+        "bags/stepper_graph_YYYYmmdd-HHMMSS, a new one each run)",
+    ),
     ("duration", "36.0", "simulated time to run [s]; 0: until stopped"),
     ("live", "", "[HOST:]PORT of a Foxglove live view of every topic; empty: none"),
 )
@@ -94,9 +99,7 @@ def launch_spec(args: dict[str, str], share_config: Path, cwd: Path | None = Non
         raise ConfigError(f"duration:={args['duration']}: expected seconds, e.g. 36.0") from None
     if not 0.0 <= duration <= 1e6:
         raise ConfigError(f"duration:={args['duration']}: must be in [0, 1e6] s")
-    bag = Path(args["bag"])
-    if not args["bag"]:
-        raise ConfigError("bag:=: must name a folder for the bag")
+    bag = Path(args["bag"]) if args["bag"] else fresh_bag("stepper_graph")
     if bag.exists():
         raise ConfigError(f"bag:={args['bag']}: exists already (choose another folder)")
     if args["live"]:

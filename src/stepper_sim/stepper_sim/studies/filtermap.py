@@ -32,7 +32,7 @@ from .jobs import make_job, run_jobs
 from .results import write_csv
 from .robustness import SCALED, SETS, _scaled
 
-__all__ = ["LOADS", "CUTOFFS_HZ", "widest_range", "filter_map"]
+__all__ = ["LOADS", "CUTOFFS_HZ", "widest_range", "choose_cutoff", "load_edges", "filter_map"]
 
 LOADS = (0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0)
 """Factors on the load masses (J and m g l of the load together)."""
@@ -54,6 +54,26 @@ def widest_range(passes: dict[float, bool]) -> tuple[float, float] | None:
     while j < len(loads) - 1 and passes[loads[j + 1]]:
         j += 1
     return loads[i], loads[j]
+
+
+def choose_cutoff(ranges: dict, cutoffs) -> float | None:
+    """The lowest cut-off of the widest load range (``ranges``: cut-off -> (lo, hi) or
+    None), or None where no cut-off has a range that holds."""
+    width = {fc: (rng[1] / rng[0] if rng else 0.0) for fc, rng in ranges.items()}
+    widest = max(width.values(), default=0.0)
+    return min(fc for fc in cutoffs if width[fc] == widest) if widest else None
+
+
+def load_edges(loads):
+    """The edges of the map's cells along the load axis, halfway between the loads on a
+    log axis (so that 1 -> 1.01 is narrow and 2 -> 3 wide, as their values are)."""
+    import numpy as np
+
+    logs = np.log(np.asarray(loads, float))
+    mid = (logs[1:] + logs[:-1]) / 2 if len(logs) > 1 else np.array([])
+    first = logs[0] - (mid[0] - logs[0] if len(mid) else 0.1)
+    last = logs[-1] + (logs[-1] - mid[-1] if len(mid) else 0.1)
+    return np.exp(np.concatenate([[first], mid, [last]]))
 
 
 def filter_map(
@@ -92,8 +112,7 @@ def filter_map(
         s, fc, load = where[name]
         cells[s][fc][load] = r
     rows, ranges = _judge(cells, loads, cutoffs)
-    width = {fc: (rng[1] / rng[0] if rng else 0.0) for fc, rng in ranges.items()}
-    chosen = min((fc for fc in cutoffs if width[fc] == max(width.values())), default=None)
+    chosen = choose_cutoff(ranges, cutoffs)
     doc = {
         "loads": list(loads),
         "cutoffs_hz": list(cutoffs),
@@ -184,7 +203,8 @@ def _write(out: Path, doc: dict, rows: list):
         "",
         f"Chosen: {chosen:g} Hz, the lowest cut-off of the widest load range."
         if chosen is not None
-        else "No cut-off keeps every set passing on the nominal load.",
+        else "No load range holds: at no cut-off does every set pass on the nominal load, "
+        "so no cut-off is chosen.",
     ]
     (out / "filter_map.md").write_text("\n".join(lines) + "\n")
     _plot(out / "filter_map.png", doc)
@@ -199,6 +219,10 @@ def _plot(path, doc: dict):
 
     cells, loads, cutoffs = doc["cells"], doc["loads"], doc["cutoffs_hz"]
     names = list(cells)
+    x_edges = load_edges(loads)  # the loads at their values; the cut-offs one row each
+    y_edges = np.arange(len(cutoffs) + 1) - 0.5
+    logs = np.log(np.asarray(loads, float))
+    ticks = [x for k, x in enumerate(loads) if k == 0 or logs[k] - logs[k - 1] > 0.15]
     fig, axes = plt.subplots(2, len(names), figsize=(2.6 * len(names) + 1, 6.5), squeeze=False)
     for j, s in enumerate(names):
         for i, (key, label) in enumerate(
@@ -214,13 +238,15 @@ def _plot(path, doc: dict):
                     else:
                         grid[a, b] = r[key]
             ax = axes[i, j]
-            im = ax.imshow(np.log10(grid), origin="lower", aspect="auto", cmap="viridis")
+            im = ax.pcolormesh(x_edges, y_edges, np.log10(grid), cmap="viridis")
             for b, a in trips:
-                ax.text(b, a, "x", ha="center", va="center", color="red", fontsize=8)
-            ax.set_xticks(range(len(loads)), [f"{x:g}" for x in loads], fontsize=7)
-            ax.tick_params(axis="x", labelrotation=90)  # side by side, 0.25 .. 2 overlapped
+                ax.text(loads[b], a, "x", ha="center", va="center", color="red", fontsize=8)
+            ax.set_xscale("log")  # the loads at their values: 1 -> 1.01 narrow, 2 -> 3 wide
+            ax.set_xticks(ticks, [f"{x:g}" for x in ticks], fontsize=7)
+            ax.minorticks_off()
+            ax.tick_params(axis="x", labelrotation=90)
             ax.set_yticks(range(len(cutoffs)), [f"{x:g}" for x in cutoffs], fontsize=7)
-            ax.axvline(list(loads).index(1.0), color="w", lw=0.6, ls="--")
+            ax.axvline(1.0, color="w", lw=0.6, ls="--")
             if i == 1:
                 ax.set_xlabel("load-mass factor [-]", fontsize=8)
             if j == 0:
@@ -228,7 +254,8 @@ def _plot(path, doc: dict):
             ax.set_title(f"{s}\nlog10 {label}", fontsize=8)
             fig.colorbar(im, ax=ax, fraction=0.046)
     fig.suptitle(
-        "speed-filter cut-off against load masses (x: drive trip; dashed: nominal load)",
+        "speed-filter cut-off against load masses, at their values on a log axis "
+        "(x: drive trip; dashed: nominal load)",
         fontsize=10,
     )
     fig.tight_layout()

@@ -222,7 +222,13 @@ def cluster(workers=None, scheduler=None):
     from distributed import Client, LocalCluster
 
     if scheduler:
-        client, local = Client(scheduler, timeout="20s"), None
+        try:
+            client, local = Client(scheduler, timeout="20s"), None
+        except OSError as exc:  # distributed's timeout is an OSError: not a write
+            raise ConfigError(
+                f"--scheduler {scheduler}: cannot connect ({' '.join(str(exc).split())}); "
+                "is a dask scheduler running there?"
+            ) from None
     else:
         local = LocalCluster(
             n_workers=workers or os.cpu_count() or 1,

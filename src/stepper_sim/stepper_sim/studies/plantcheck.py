@@ -15,7 +15,28 @@ from stepper_interfaces import contract as c
 from ..model.mechanics import load_inertia
 from ..model.plant import plant_params
 
-__all__ = ["INERTIA_RATIO_MAX", "check_plant", "format_check"]
+__all__ = ["INERTIA_RATIO_MAX", "MOTOR_CONSTANTS", "given_values", "check_plant", "format_check"]
+
+MOTOR_CONSTANTS = (
+    "resistance_ohm",
+    "inductance_H",
+    "torque_constant_Nm_A",
+    "rotor_inertia_kg_m2",
+    "rotor_teeth",
+)
+"""The motor's own constants, from its datasheet: a motor file that lacks one is refused by
+the check (the default plant's would be printed as if they were the file's)."""
+
+
+def given_values(path) -> set:
+    """The names of the plant's values a motor file gives itself (not the defaults)."""
+    from pathlib import Path
+
+    from .. import yamlfile
+
+    doc = yamlfile.load(Path(path).read_text()) or {}
+    section = (doc.get(c.PLANT) or {}).get("ros__parameters") or {}
+    return set(section)
 
 INERTIA_RATIO_MAX = 100.0
 """Load to rotor inertia ratio above which the check warns: stepper datasheets advise up to
@@ -48,9 +69,10 @@ def check_plant(plant: dict, rated_current_A: float, ctrl: dict | None = None):
     ]
     warnings = []
     if j_load / j_rotor > INERTIA_RATIO_MAX:
+        where = "see below" if ctrl is not None else "--config SET checks it against a set"
         warnings.append(
             f"load / rotor inertia {j_load / j_rotor:.0f}:1, above {INERTIA_RATIO_MAX:g}:1 (a "
-            "direct-drive load: the speed loop's crossover moves with the load, see below)"
+            f"direct-drive load: the speed loop's crossover moves with the load; {where})"
         )
     if p.mgl > GRAVITY_SHARE_MAX * hold:
         warnings.append(

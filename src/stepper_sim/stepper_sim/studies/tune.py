@@ -126,12 +126,21 @@ def _space_entry(path, key, entry, params) -> Dim:
     spec = specs[name]
     if not spec.tunable or spec.kind not in (int, float):
         raise ConfigError(f"{where}: structural (fixed at start-up, not a gain): not tunable")
+    def number(x) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
     try:
         if isinstance(entry, list):
-            if len(entry) != 2 or not entry[0] < entry[1]:
-                raise ConfigError(f"{where}: a range is [low, high] with low < high")
+            if len(entry) != 2 or not all(number(x) for x in entry):
+                raise ConfigError(
+                    f"{where}: {entry!r}: a range is two numbers [low, high] (not quoted)"
+                )
+            if not entry[0] < entry[1]:
+                raise ConfigError(f"{where}: {entry!r}: a range is [low, high] with low < high")
             lo, hi = (float(spec.validate(float(x), f"{where}: ")) for x in entry)
             return Dim(key, lo, hi, lo > 0)
+        if not number(entry):
+            raise ConfigError(f"{where}: {entry!r}: a fixed value is a number (not quoted)")
         value = float(spec.validate(entry, f"{where}: "))
     except ParameterError as exc:
         raise ConfigError(f"{exc} (the spec's rule: {spec.rule()})") from None
@@ -180,13 +189,18 @@ def _figures(results: dict) -> dict:
         ],
         "e_theta": max((r["e_theta"] for r in ok), default=math.inf),
         "e_iq": max((r["e_iq"] for r in ok), default=math.inf),
+        "bus": sum(1 for r in ok if r.get("bus")),
     }
 
 
 def _kept(r: dict) -> dict:
     if "error" in r:
         return {"error": r["error"], "trip": bool(r.get("trip"))}
-    return {"e_theta": r["rms_e_theta_rad"], "e_iq": r["rms_e_iq_A"]}
+    return {
+        "e_theta": r["rms_e_theta_rad"],
+        "e_iq": r["rms_e_iq_A"],
+        "bus": bool(r.get("bus_voltage_limit_hit")),
+    }
 
 
 @dataclass
@@ -201,9 +215,50 @@ class Setup:
     plants: dict
     trials: int
     objective: str = "both"
-    max_e_iq: float = 0.5
+    max_e_iq: float | None = None
     seed: int | None = None
     storage: str = ""
+    max_e_theta: float | None = None
+    e_theta_limit: float = math.inf  # the bound in force (:func:`e_theta_bound`), once known
+
+    def e_iq_bound(self) -> float | None:
+        """The bound on the worst RMS of e_iq [A]: ``--max-e-iq``, or with ``--objective
+        theta`` :data:`THETA_E_IQ_BOUND` where it is not given; None: no bound."""
+        if self.max_e_iq is None and self.objective == "theta":
+            return THETA_E_IQ_BOUND
+        return self.max_e_iq
+
+
+THETA_E_IQ_BOUND = 0.5
+"""The default bound on the worst RMS of e_iq [A] of ``--objective theta``."""
+
+E_THETA_FACTOR = 10.0
+"""The default bound on a trial's worst RMS of e_theta: this many times the set's own
+values' RMS e_theta on the nominal plant (a trial that tracks ten times worse than the set
+it starts from is no tuning of it)."""
+
+E_THETA_SHARE = 0.05
+"""Where the set's own values trip on the nominal plant: the bound is this share of the
+reference's amplitude (0.06 rad for the paper's 1.2 rad)."""
+
+
+def e_theta_bound(setup: Setup, ref: dict) -> tuple[float, str]:
+    """The bound on a trial's worst RMS of e_theta [rad], and where it comes from:
+    ``--max-e-theta``, else :data:`E_THETA_FACTOR` times the set's own nominal e_theta,
+    else :data:`E_THETA_SHARE` of the reference's amplitude."""
+    if setup.max_e_theta is not None:
+        return setup.max_e_theta, "--max-e-theta"
+    nominal = ref["runs"].get("nominal", {})
+    if "e_theta" in nominal:
+        return E_THETA_FACTOR * nominal["e_theta"], (
+            f"{E_THETA_FACTOR:g} x the set's own RMS e_theta on the nominal plant "
+            f"({nominal['e_theta']:.3e} rad)"
+        )
+    amplitude = float(setup.params[c.POSITION_CONTROLLER]["reference_amplitude_rad"])
+    return E_THETA_SHARE * amplitude, (
+        f"{E_THETA_SHARE:.0%} of the reference's amplitude ({amplitude:g} rad; the set's own "
+        "values do not run on the nominal plant)"
+    )
 
 
 def _evaluate(client, setup: Setup, batch: list[dict]) -> list[dict]:
@@ -246,7 +301,9 @@ def _open(setup: Setup, resume: bool):
         )
     directions = ["minimize", "minimize"] if setup.objective == "both" else ["minimize"]
     if resume:
-        return optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+        study = optuna.load_study(study_name=name, storage=storage, sampler=sampler)
+        _same_settings(study, setup)
+        return study
     study = optuna.create_study(
         study_name=name, storage=storage, sampler=sampler, directions=directions
     )
@@ -263,16 +320,56 @@ def _open(setup: Setup, resume: bool):
 
 
 def _about(setup: Setup) -> dict:
-    return {
-        "config": str(setup.config),
-        "motor": str(setup.study.motor),
-        "duration_s": setup.study.duration_s,
-        "plants": setup.plants,
-        "space": {k: [d.low, d.high, d.log, d.fixed] for k, d in setup.space.items()},
-        "objective": setup.objective,
-        "max_e_iq_A": setup.max_e_iq,
-        "seed": setup.seed,
-    }
+    """The settings a study keeps (its ``stepper`` user attribute), as JSON has them."""
+    import json
+
+    return json.loads(
+        json.dumps(
+            {
+                "config": str(Path(setup.config).resolve()),
+                "motor": str(Path(setup.study.motor).resolve()),
+                "duration_s": setup.study.duration_s,
+                "plants": setup.plants,
+                "space": {k: [d.low, d.high, d.log, d.fixed] for k, d in setup.space.items()},
+                "objective": setup.objective,
+                "max_e_iq_A": setup.max_e_iq,
+                "max_e_theta_rad": setup.max_e_theta,
+                "seed": setup.seed,
+            }
+        )
+    )
+
+
+SETTING_OPTIONS = {
+    "config": "--config",
+    "motor": "--motor",
+    "duration_s": "--duration",
+    "plants": "--envelope",
+    "space": "--space",
+    "objective": "--objective",
+    "max_e_iq_A": "--max-e-iq",
+    "max_e_theta_rad": "--max-e-theta",
+    "seed": "--seed",
+}
+"""The option that sets each of a study's kept settings."""
+
+
+def _same_settings(study, setup: Setup):
+    """``--resume`` goes on with the study as it was made: an option that differs from the
+    study's kept settings raises :class:`ConfigError` naming it and both values."""
+    kept = study.user_attrs.get("stepper", {})
+    now = _about(setup)
+    for key, option in SETTING_OPTIONS.items():
+        if key in kept and kept[key] != now[key]:
+            if key in ("plants", "space"):
+                was, is_ = "the study's", "another"
+            else:
+                was, is_ = repr(kept[key]), repr(now[key])
+            raise ConfigError(
+                f"--resume: {option} differs from the study's ({is_} against {was}): a "
+                "study goes on with the settings it was made with; give them as they were, "
+                "or another --out or --storage for a new study"
+            )
 
 
 def _ask(study, setup: Setup):
@@ -297,13 +394,21 @@ def _tell(study, setup: Setup, trial, fig: dict):
         trial.set_user_attr("error", fig["failed"][0])
         study.tell(trial, state=optuna.trial.TrialState.FAIL)
         return
-    # Optuna's constraints (feasible when every one is <= 0): the trips, and with one
-    # objective the current noise above its bound
+    # Optuna's constraints (feasible when every one is <= 0): the trips, the worst e_theta
+    # above its bound, and the current noise above its bound where there is one
     trial.set_constraint("trips", float(fig["trips"]))
-    if setup.objective == "theta":
-        trial.set_constraint("e_iq_over_bound_A", fig["e_iq"] - setup.max_e_iq)
+    trial.set_constraint("e_theta_over_bound_rad", _over(fig["e_theta"], setup.e_theta_limit))
+    if setup.e_iq_bound() is not None:
+        trial.set_constraint("e_iq_over_bound_A", _over(fig["e_iq"], setup.e_iq_bound()))
+    for key in ("e_theta", "e_iq", "bus"):
+        trial.set_user_attr(f"worst_{key}", None if math.isinf(fig[key]) else fig[key])
     values = [fig["e_theta"], fig["e_iq"]] if setup.objective == "both" else [fig["e_theta"]]
     study.tell(trial, values)
+
+
+def _over(value: float, bound: float) -> float:
+    """How far ``value`` is above ``bound`` (a finite number Optuna stores: 1e9 for inf)."""
+    return 1e9 if math.isinf(value) else value - bound
 
 
 def _counted(study) -> int:
@@ -334,17 +439,32 @@ def tune(setup: Setup, resume: bool = False) -> dict:
     :func:`~.tunereport.write_outputs`'s summary."""
     from .tunereport import reference, write_outputs
 
-    out = setup.study.out
+    out = Path(setup.study.out)
+    made = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    study = _open(setup, resume)
+    try:
+        study = _open(setup, resume)
+    except ConfigError:
+        if made and not any(out.iterdir()):
+            out.rmdir()  # a refused storage leaves nothing behind
+        raise
     if resume:
         _requeue_interrupted(study)
+    done = _counted(study)
+    if resume and done >= setup.trials:
+        print(
+            f"stepper tune: note: the study has {done} trials already, --trials "
+            f"{setup.trials}: no trial ran; the outputs are written again from the study",
+            flush=True,
+        )
     bar = Progress(setup.trials, unit="trials", rate="trials/s", desc="stepper tune: ")
     pending: dict = {}
     try:
         with cluster(setup.study.workers, setup.study.scheduler) as client:
             if "reference" not in study.user_attrs:  # the set's own values on every plant
                 study.set_user_attr("reference", _evaluate(client, setup, [{}])[0])
+            setup.e_theta_limit, why = e_theta_bound(setup, reference(study))
+            study.set_user_attr("e_theta_bound", [setup.e_theta_limit, why])
             _run_trials(client, study, setup, bar, pending)
     finally:
         bar.close()
@@ -396,13 +516,14 @@ def _run_trials(client, study, setup: Setup, bar, pending: dict):
 
 
 def _interrupted(study, pending: dict):
-    """Trials asked but not told when the study stopped early: FAIL, marked interrupted
-    (``--resume`` asks their values again)."""
+    """Trials asked but not told when the study stopped early: FAIL, marked interrupted,
+    and their values queued, so that ``--resume`` asks them again first."""
     import optuna
 
     for trial, _ in pending.values():
         trial.set_user_attr("interrupted", True)
         study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        study.enqueue_trial(trial.params)
 
 
 def _progress_note(study) -> str:
@@ -430,7 +551,8 @@ def setup_from(
     storage=None,
     seed=None,
     objective="both",
-    max_e_iq=0.5,
+    max_e_iq=None,
+    max_e_theta=None,
 ) -> Setup:
     """The :class:`Setup` of ``stepper tune``'s arguments, every input checked: a bad space
     file or envelope raises :class:`ConfigError` before anything runs."""
@@ -444,7 +566,17 @@ def setup_from(
         raise ConfigError(f"{envelope}: the envelope has no plant")
     storage = storage or f"sqlite:///{Path(study.out).resolve() / STUDY_DB}"
     return Setup(
-        study, config, params, space_dims, plants, trials, objective, max_e_iq, seed, storage
+        study,
+        config,
+        params,
+        space_dims,
+        plants,
+        trials,
+        objective,
+        max_e_iq,
+        seed,
+        storage,
+        max_e_theta,
     )
 
 

@@ -2,9 +2,14 @@
 
 - ``tuned.yaml``: the chosen trial as a controller set in the format of ``config/``,
   every tuned value commented with the study, the trial, its objectives and the envelope;
-- ``pareto.png``: the worst RMS of e_theta against the worst RMS of e_iq of every trial,
-  the front, the set's own values and the chosen trial marked;
-- ``history.png`` and ``importance.png``: Optuna's own plots (PED-ANOVA importances);
+- ``pareto.png``: the worst RMS of e_theta against the worst RMS of e_iq of every trial
+  that ran on every plant, the front, the set's own values and the chosen trial marked; a
+  trial that tripped is not drawn at the worst of the plants it did not trip on (that
+  would put it left of the front), and the figure says how many there are;
+- ``history.png``: each trial's worst e_theta and e_iq on log axes, with the best so far
+  of the feasible trials;
+- ``importance.png``: Optuna's PED-ANOVA importances of e_theta, of the feasible trials
+  alone, with their count;
 - ``report.md``: the front, and the set's own values against the chosen ones on every
   plant of the envelope, with the command that reproduces each figure.
 
@@ -22,12 +27,20 @@ from pathlib import Path
 
 from ..errors import RunError
 
-__all__ = ["feasible", "reference", "pareto_front", "choose", "write_outputs"]
+__all__ = [
+    "feasible",
+    "reference",
+    "pareto_front",
+    "choose",
+    "why_infeasible",
+    "counted",
+    "write_outputs",
+]
 
 
 def feasible(study) -> list:
-    """The complete trials whose constraints all hold (no trip; with one objective, the
-    current noise within its bound)."""
+    """The complete trials whose constraints all hold: no trip, the worst e_theta within
+    its bound, and the worst e_iq within its bound where there is one."""
     import optuna
 
     return [
@@ -35,6 +48,41 @@ def feasible(study) -> list:
         for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
         if t.constraints and all(x <= 0 for x in t.constraints.values())
     ]
+
+
+def counted(study) -> tuple[list, list]:
+    """(the trials that count towards ``--trials``, the ones an interruption cut short and
+    that were asked again)."""
+    import optuna
+
+    states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL)
+    done = [t for t in study.get_trials(deepcopy=False) if t.state in states]
+    cut = [t for t in done if t.user_attrs.get("interrupted")]
+    return [t for t in done if not t.user_attrs.get("interrupted")], cut
+
+
+def why_infeasible(t, plants: int) -> str:
+    """Why a counted trial is not feasible, in words ("" when it is)."""
+    if t.values is None:
+        return t.user_attrs.get("error", "failed")
+    why = []
+    cons = t.constraints or {}
+    if cons.get("trips", 0) > 0:
+        why.append(f"tripped on {int(cons['trips'])} of {plants} plants")
+    if cons.get("e_theta_over_bound_rad", 0) > 0 and not cons.get("trips", 0) >= plants:
+        why.append("worst e_theta above its bound")
+    if cons.get("e_iq_over_bound_A", 0) > 0 and not cons.get("trips", 0) >= plants:
+        why.append("worst e_iq above --max-e-iq")
+    return ", ".join(why)
+
+
+def _worst(t, key: str):
+    """A trial's worst RMS of e_theta or e_iq over the plants it ran on (None: none)."""
+    got = t.user_attrs.get(f"worst_{key}")
+    if got is None and t.values is not None:  # a study made before these were kept
+        i = 0 if key == "e_theta" else 1
+        got = t.values[i] if i < len(t.values) else None
+    return got
 
 
 def reference(study) -> dict:
@@ -64,22 +112,38 @@ def write_outputs(study, setup, ref: dict) -> dict:
     :class:`RunError` when no trial is feasible (the report says why)."""
     from .tune import trial_values
 
-    out = setup.study.out
+    out = Path(setup.study.out)
     ok = feasible(study)
     front = sorted(pareto_front(ok), key=lambda t: t.values[0]) if ok else []
     chosen = choose(front) if front else None
     files = [_pareto_png(out / "pareto.png", study, front, chosen, ref, setup)]
-    files += _optuna_pngs(out, study)
+    files.append(_history_png(out / "history.png", study, setup))
+    files += _importance_png(out / "importance.png", study)
     if chosen is not None:
         values = trial_values(chosen, setup.space)
         files.append(_tuned_yaml(out / "tuned.yaml", setup, study, chosen, values))
+    else:
+        (out / "tuned.yaml").unlink(missing_ok=True)  # no earlier choice left as if this one
     files.append(_report(out / "report.md", setup, study, front, chosen, ref))
     if chosen is None:
-        raise RunError(
-            f"no feasible trial in {len(study.trials)}: each tripped on a plant of the "
-            f"envelope (report: {out / 'report.md'}); narrow the space or the envelope"
-        )
+        raise RunError(f"{_none_feasible(study, setup)} (report: {out / 'report.md'})")
     return {"trial": chosen.number, "values": chosen.values, "files": [str(f) for f in files]}
+
+
+def _none_feasible(study, setup) -> str:
+    """Why no trial is feasible, in one line: how many failed each way, and which."""
+    trials, _ = counted(study)
+    reasons: dict[str, list] = {}
+    for t in trials:
+        for why in why_infeasible(t, len(setup.plants)).split(", "):
+            reasons.setdefault(why or "?", []).append(t.number)
+    parts = []
+    for why, numbers in sorted(reasons.items(), key=lambda x: -len(x[1])):
+        few = ", ".join(map(str, numbers[:6])) + (", ..." if len(numbers) > 6 else "")
+        parts.append(f"{len(numbers)} {why} (trial{'s' if len(numbers) > 1 else ''} {few})")
+    return f"no feasible trial in {len(trials)}: " + "; ".join(parts) + (
+        "; no tuned.yaml is written: narrow the space or the envelope, or loosen a bound"
+    )
 
 
 def _fmt(x) -> str:
@@ -125,55 +189,114 @@ def _tuned_yaml(path: Path, setup, study, trial, values: dict) -> Path:
 
 
 def _pareto_png(path: Path, study, front, chosen, ref, setup) -> Path:
+    """Every trial that ran on every plant at its worst e_theta and e_iq: feasible (filled),
+    above a bound (hollow); a trial that tripped is not drawn (its worst values leave out
+    the plants it tripped on, which would put it left of the front), the count said."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    done = [t for t in study.trials if t.values is not None and len(t.values) >= 1]
-    ok = set(t.number for t in feasible(study))
+    trials, _ = counted(study)
+    ok = {t.number for t in feasible(study)}
+    ran = [t for t in trials if t.values is not None and _worst(t, "e_iq") is not None]
+    tripped = [t for t in ran if (t.constraints or {}).get("trips", 0) > 0]
     fig, ax = plt.subplots(figsize=(7.5, 5))
-    for good, style in (
-        (False, dict(marker="x", color="0.6")),
-        (True, dict(marker="o", color="C0")),
+    for group, style, label in (
+        (
+            [t for t in ran if t.number not in ok and t not in tripped],
+            dict(marker="o", facecolors="none", edgecolors="0.5"),
+            "ran on every plant, above a bound",
+        ),
+        ([t for t in ran if t.number in ok], dict(marker="o", color="C0"), "feasible trials"),
     ):
-        pts = [t for t in done if (t.number in ok) == good and len(t.values) > 1]
-        if pts:
-            ax.scatter(
-                [t.values[0] for t in pts],
-                [t.values[1] for t in pts],
-                s=14,
-                **style,
-                label="feasible trials" if good else "infeasible (a trip)",
-            )
-    if len(front) and len(front[0].values) > 1:
-        ax.plot(
-            [t.values[0] for t in front],
-            [t.values[1] for t in front],
-            "C1-",
-            lw=1,
-            label="Pareto front",
-        )
-    if chosen is not None and len(chosen.values) > 1:
-        ax.plot(*chosen.values, "C3D", ms=9, label=f"chosen: trial {chosen.number}")
+        if group:
+            x = [_worst(t, "e_theta") for t in group]
+            ax.scatter(x, [_worst(t, "e_iq") for t in group], s=16, label=label, **style)
+    if len(front) > 1 or (front and len(front[0].values) > 1):
+        pts = sorted((_worst(t, "e_theta"), _worst(t, "e_iq")) for t in front)
+        ax.plot(*zip(*pts), "C1-", lw=1, label="Pareto front")
+    if chosen is not None:
+        ax.plot(_worst(chosen, "e_theta"), _worst(chosen, "e_iq"), "C3D", ms=9,
+                label=f"chosen: trial {chosen.number}")
+    notes = []
     if not ref["trips"] and not ref["failed"]:
         ax.plot(ref["e_theta"], ref["e_iq"], "k*", ms=14, label="the set as its file has it")
+    else:
+        notes.append(
+            f"the set as its file has it trips on {ref['trips']} of {len(setup.plants)} "
+            "plants: not drawn"
+        )
+    if tripped:
+        notes.append(
+            f"{len(tripped)} of {len(trials)} trials tripped on a plant: not drawn (their "
+            "worst values leave out the plants they tripped on)"
+        )
+    if notes:
+        ax.text(0.01, 0.01, "\n".join(notes), transform=ax.transAxes, fontsize=7.5,
+                va="bottom", color="0.3")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("worst RMS of e_theta over the envelope (21) [rad]")
     ax.set_ylabel("worst RMS of e_iq over the envelope [A]")
-    ax.set_title(f"{setup.config.stem} on {Path(setup.study.motor).name}: {len(done)} trials")
+    ax.set_title(f"{setup.config.stem} on {Path(setup.study.motor).name}: {len(trials)} trials")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
-def _optuna_pngs(out: Path, study) -> list[Path]:
-    """Optuna's optimisation history and parameter importances of e_theta (PED-ANOVA:
-    Optuna's own, no scikit-learn)."""
+def _history_png(path: Path, study, setup) -> Path:
+    """Each counted trial's worst e_theta and e_iq, in the order they were told, on log
+    axes: feasible filled, infeasible grey (a trip: at the worst of the plants it ran on,
+    marked x), and the best so far of the feasible trials."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    trials, _ = counted(study)
+    ok = {t.number for t in feasible(study)}
+    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
+    for ax, key, unit in ((axes[0], "e_theta", "rad"), (axes[1], "e_iq", "A")):
+        best, line = None, []
+        for t in trials:
+            v = _worst(t, key)
+            if v is None:
+                continue
+            good = t.number in ok
+            tripped = (t.constraints or {}).get("trips", 0) > 0
+            ax.plot(t.number, v, "o" if good else ("x" if tripped else "o"),
+                    color="C0" if good else "0.6", ms=4, mfc=None if good else "none")
+            if good:
+                best = v if best is None else min(best, v)
+            line.append((t.number, best))
+        pts = [(n, b) for n, b in line if b is not None]
+        if pts:
+            ax.step(*zip(*pts), where="post", color="C3", lw=1.2, label="best so far, feasible")
+            ax.legend(fontsize=8, loc="upper right")
+        ax.set_yscale("log")
+        ax.set_ylabel(f"worst RMS {key} [{unit}]")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[1].set_xlabel("trial (filled: feasible; hollow: above a bound; x: a trip)")
+    axes[0].set_title(f"{setup.config.stem}: {len(trials)} trials, {len(ok)} feasible")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+MIN_IMPORTANCE_TRIALS = 8
+"""Feasible trials below which no importance is drawn (PED-ANOVA's ranks mean little)."""
+
+
+def _importance_png(path: Path, study) -> list[Path]:
+    """Optuna's PED-ANOVA importances of the worst e_theta over the feasible trials alone
+    (an infeasible trial's values are partial), with their count in the title; none, and
+    no stale file, where fewer than :data:`MIN_IMPORTANCE_TRIALS` are feasible."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -181,52 +304,61 @@ def _optuna_pngs(out: Path, study) -> list[Path]:
     import optuna
     from optuna.visualization import matplotlib as ovm
 
-    target = {"target": lambda t: t.values[0], "target_name": "worst RMS e_theta [rad]"}
-    files = []
+    ok = feasible(study)
+    path.unlink(missing_ok=True)
+    if len(ok) < MIN_IMPORTANCE_TRIALS:
+        return []
+    alone = optuna.create_study(directions=study.directions)
+    alone.add_trials(ok)
     level = optuna.logging.get_verbosity()
-    optuna.logging.set_verbosity(optuna.logging.ERROR)  # infeasible trials (inf) left out
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # experimental plots; PED-ANOVA's note on its target
-        for name, draw in (
-            ("history.png", lambda: ovm.plot_optimization_history(study, **target)),
-            (
-                "importance.png",
-                lambda: ovm.plot_param_importances(
-                    study, evaluator=optuna.importance.PedAnovaImportanceEvaluator(), **target
-                ),
-            ),
-        ):
-            try:
-                ax = draw()
-            except (ValueError, RuntimeError):  # too few complete trials to plot
-                continue
-            fig = ax.figure
-            fig.set_size_inches(8, 4.5)
-            fig.tight_layout()
-            fig.savefig(out / name, dpi=110)
-            plt.close(fig)
-            files.append(out / name)
-    optuna.logging.set_verbosity(level)
-    return files
+        try:
+            ax = ovm.plot_param_importances(
+                alone,
+                evaluator=optuna.importance.PedAnovaImportanceEvaluator(),
+                target=lambda t: t.values[0],
+                target_name="worst RMS e_theta [rad]",
+            )
+        except (ValueError, RuntimeError):
+            return []
+        finally:
+            optuna.logging.set_verbosity(level)
+    ax.set_title(f"importance for the worst RMS of e_theta: {len(ok)} feasible trials")
+    fig = ax.figure
+    fig.set_size_inches(8, 4.5)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]
 
 
 def _report(path: Path, setup, study, front, chosen, ref) -> Path:
     ok = feasible(study)
+    trials, cut = counted(study)
     motor = setup.study.motor
+    bound, why = study.user_attrs.get("e_theta_bound", [None, ""])
+    rules = ["no drive trip on any plant"]
+    if bound is not None:
+        rules.append(f"the worst RMS of e_theta at most {bound:.3g} rad ({why})")
+    if setup.e_iq_bound() is not None:
+        rules.append(f"the worst RMS of e_iq at most {setup.e_iq_bound():g} A")
+    again = (
+        f" ({len(cut)} more cut short by an interruption, their values asked again)"
+        if cut
+        else ""
+    )
     lines = [
         f"# Tuning {setup.config.stem} on {motor}",
         "",
         f"Study `{study.study_name}` in `{setup.storage}` (open it with `optuna-dashboard "
-        f"{setup.storage}`): {len(study.trials)} trials, {len(ok)} feasible; seed "
+        f"{setup.storage}`): {len(trials)} trials{again}, {len(ok)} feasible; seed "
         f"{setup.seed}; {setup.study.duration_s:g} s runs on {len(setup.plants)} plants. "
         "Trial 0 is the set's own values for the searched parameters, with the space's "
         "fixed ones; \"own\" below is the set as its file has it. "
-        "A trial is feasible without a drive trip on any plant"
-        + (
-            f" and with the worst RMS of e_iq at most {setup.max_e_iq:g} A."
-            if setup.objective == "theta"
-            else "."
-        ),
+        f"A trial is feasible with {', '.join(rules[:-1]) + ' and ' if len(rules) > 1 else ''}"
+        f"{rules[-1]}. \"bus\" counts the plants on which the drive hit its bus limit.",
         "",
         "| parameter | range | scale |",
         "|---|---|---|",
@@ -236,22 +368,29 @@ def _report(path: Path, setup, study, front, chosen, ref) -> Path:
         lines.append(f"| {k} | {rng} | {'log' if d.log else 'linear'} |")
     lines += ["", "## The Pareto front of the feasible trials", ""]
     keys = [k for k, d in setup.space.items() if d.fixed is None]
-    lines.append("| trial | worst e_theta [rad] | worst e_iq [A] | " + " | ".join(keys) + " |")
-    lines.append("|---" * (3 + len(keys)) + "|")
+    lines.append(
+        "| trial | worst e_theta [rad] | worst e_iq [A] | bus | " + " | ".join(keys) + " |"
+    )
+    lines.append("|---" * (4 + len(keys)) + "|")
     for t in front[:15]:
-        vals = list(t.values) + [None] * (2 - len(t.values))
         mark = " (chosen)" if chosen is not None and t.number == chosen.number else ""
         lines.append(
-            f"| {t.number}{mark} | {_fmt(vals[0])} | {_fmt(vals[1])} | "
+            f"| {t.number}{mark} | {_fmt(_worst(t, 'e_theta'))} | {_fmt(_worst(t, 'e_iq'))} | "
+            f"{t.user_attrs.get('worst_bus', '-')} | "
             + " | ".join(_fmt(t.params[k]) for k in keys)
             + " |"
         )
     if chosen is None:
-        lines += ["", "No trial is feasible: every one tripped on a plant of the envelope."]
+        lines += ["", _none_feasible(study, setup) + "."]
     else:
         lines += _against(setup, chosen, ref, path.parent / "tuned.yaml")
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _value(v) -> str:
+    """A value of a command line with the digits that matter (0.98, not 0.9799999999999999)."""
+    return f"{v:.10g}" if isinstance(v, float) else str(v)
 
 
 def _against(setup, chosen, ref, tuned: Path) -> list[str]:
@@ -270,7 +409,7 @@ def _against(setup, chosen, ref, tuned: Path) -> list[str]:
         cmd = ["stepper", "run", "--config", str(tuned), "--motor", str(setup.study.motor)]
         cmd += ["--mode", "engine", "--no-bag", "--duration", f"{setup.study.duration_s:g}"]
         for k, v in ov.items():
-            cmd += ["--set", f"{k}={v!r}".replace(" ", "")]
+            cmd += ["--set", f"{k}={_value(v)}"]
         cell = lambda r, k: "trip" if "error" in r else _fmt(r[k])  # noqa: E731
         lines.append(
             f"| {plant} | {cell(own, 'e_theta')} | {cell(own, 'e_iq')} | "
