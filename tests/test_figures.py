@@ -195,8 +195,13 @@ def test_the_results_pages_sentence_on_a_heavier_link_is_the_runs():
             **_scaled(nominal, SCALED["load masses"], factor),
             f"{c.SPEED_FILTER}.bandwidth_hz": 20.0,
         }
-        spec = RunSpec(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml", 36.0,
-                       "engine", overrides=over)
+        spec = RunSpec(
+            CONFIG / "adaptive_learning_n15.yaml",
+            CONFIG / "motor.yaml",
+            36.0,
+            "engine",
+            overrides=over,
+        )
         _, r = execute(spec)
         assert quoted(r["rms_e_theta_rad"], figure), (factor, r["rms_e_theta_rad"], figure)
 

@@ -335,8 +335,10 @@ def test_plant_check_says_its_rules_and_where_values_come_from(tmp_path):
     points to --config where no set is given."""
     r = stepper("plant", "check", "--motor", CONFIG / "motor.yaml", "--rated-current", 1e9)
     assert r.returncode == 2 and "must be in (0, 10 x trip_current_A = " in r.stderr, r.stderr
-    for text in ("motor_plant: {ros__parameters: {}}\n", "motor_plant:\n  ros__parameters:\n"
-                 "    trip_current_A: 6.0\n"):
+    for text in (
+        "motor_plant: {ros__parameters: {}}\n",
+        "motor_plant:\n  ros__parameters:\n    trip_current_A: 6.0\n",
+    ):
         f = tmp_path / "m.yaml"
         f.write_text(text)
         r = stepper("plant", "check", "--motor", f)

@@ -34,6 +34,7 @@ def fresh_bag(stem: str, folder="bags") -> Path:
         bag = base.with_name(f"{base.name}-{k}")
     return bag
 
+
 DEFAULT_MOTOR = Path("config/motor.yaml")
 """The plant parameter file of a run that names none."""
 

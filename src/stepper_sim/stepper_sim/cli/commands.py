@@ -536,9 +536,7 @@ def add_plant(sub):
 def plant_check(a) -> int:
     """``stepper plant check``: the figures a motor file implies, and its warnings."""
     from ..config import load_param_file, load_run
-    from ..studies.plantcheck import check_plant, format_check
-
-    from ..studies.plantcheck import MOTOR_CONSTANTS, given_values
+    from ..studies.plantcheck import MOTOR_CONSTANTS, check_plant, format_check, given_values
 
     plant = load_param_file(a.motor, (c.PLANT,)).get(c.PLANT)
     if plant is None:

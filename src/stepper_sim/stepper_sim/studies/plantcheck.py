@@ -38,6 +38,7 @@ def given_values(path) -> set:
     section = (doc.get(c.PLANT) or {}).get("ros__parameters") or {}
     return set(section)
 
+
 INERTIA_RATIO_MAX = 100.0
 """Load to rotor inertia ratio above which the check warns: stepper datasheets advise up to
 about 10:1 for a geared or belt load; a direct-drive link of the paper's kind runs far above

@@ -126,6 +126,7 @@ def _space_entry(path, key, entry, params) -> Dim:
     spec = specs[name]
     if not spec.tunable or spec.kind not in (int, float):
         raise ConfigError(f"{where}: structural (fixed at start-up, not a gain): not tunable")
+
     def number(x) -> bool:
         return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 

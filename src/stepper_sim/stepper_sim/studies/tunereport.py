@@ -141,8 +141,10 @@ def _none_feasible(study, setup) -> str:
     for why, numbers in sorted(reasons.items(), key=lambda x: -len(x[1])):
         few = ", ".join(map(str, numbers[:6])) + (", ..." if len(numbers) > 6 else "")
         parts.append(f"{len(numbers)} {why} (trial{'s' if len(numbers) > 1 else ''} {few})")
-    return f"no feasible trial in {len(trials)}: " + "; ".join(parts) + (
-        "; no tuned.yaml is written: narrow the space or the envelope, or loosen a bound"
+    return (
+        f"no feasible trial in {len(trials)}: "
+        + "; ".join(parts)
+        + ("; no tuned.yaml is written: narrow the space or the envelope, or loosen a bound")
     )
 
 
@@ -217,8 +219,13 @@ def _pareto_png(path: Path, study, front, chosen, ref, setup) -> Path:
         pts = sorted((_worst(t, "e_theta"), _worst(t, "e_iq")) for t in front)
         ax.plot(*zip(*pts), "C1-", lw=1, label="Pareto front")
     if chosen is not None:
-        ax.plot(_worst(chosen, "e_theta"), _worst(chosen, "e_iq"), "C3D", ms=9,
-                label=f"chosen: trial {chosen.number}")
+        ax.plot(
+            _worst(chosen, "e_theta"),
+            _worst(chosen, "e_iq"),
+            "C3D",
+            ms=9,
+            label=f"chosen: trial {chosen.number}",
+        )
     notes = []
     if not ref["trips"] and not ref["failed"]:
         ax.plot(ref["e_theta"], ref["e_iq"], "k*", ms=14, label="the set as its file has it")
@@ -233,8 +240,15 @@ def _pareto_png(path: Path, study, front, chosen, ref, setup) -> Path:
             "worst values leave out the plants they tripped on)"
         )
     if notes:
-        ax.text(0.01, 0.01, "\n".join(notes), transform=ax.transAxes, fontsize=7.5,
-                va="bottom", color="0.3")
+        ax.text(
+            0.01,
+            0.01,
+            "\n".join(notes),
+            transform=ax.transAxes,
+            fontsize=7.5,
+            va="bottom",
+            color="0.3",
+        )
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("worst RMS of e_theta over the envelope (21) [rad]")
@@ -269,8 +283,14 @@ def _history_png(path: Path, study, setup) -> Path:
                 continue
             good = t.number in ok
             tripped = (t.constraints or {}).get("trips", 0) > 0
-            ax.plot(t.number, v, "o" if good else ("x" if tripped else "o"),
-                    color="C0" if good else "0.6", ms=4, mfc=None if good else "none")
+            ax.plot(
+                t.number,
+                v,
+                "o" if good else ("x" if tripped else "o"),
+                color="C0" if good else "0.6",
+                ms=4,
+                mfc=None if good else "none",
+            )
             if good:
                 best = v if best is None else min(best, v)
             line.append((t.number, best))
@@ -345,9 +365,7 @@ def _report(path: Path, setup, study, front, chosen, ref) -> Path:
     if setup.e_iq_bound() is not None:
         rules.append(f"the worst RMS of e_iq at most {setup.e_iq_bound():g} A")
     again = (
-        f" ({len(cut)} more cut short by an interruption, their values asked again)"
-        if cut
-        else ""
+        f" ({len(cut)} more cut short by an interruption, their values asked again)" if cut else ""
     )
     lines = [
         f"# Tuning {setup.config.stem} on {motor}",
