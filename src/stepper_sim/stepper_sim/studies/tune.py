@@ -440,37 +440,43 @@ def tune(setup: Setup, resume: bool = False) -> dict:
     :func:`~.tunereport.write_outputs`'s summary."""
     from .tunereport import reference, write_outputs
 
-    out = Path(setup.study.out)
-    made = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
-    try:
-        study = _open(setup, resume)
-    except ConfigError:
-        if made and not any(out.iterdir()):
-            out.rmdir()  # a refused storage leaves nothing behind
-        raise
-    if resume:
-        _requeue_interrupted(study)
-    done = _counted(study)
-    if resume and done >= setup.trials:
-        print(
-            f"stepper tune: note: the study has {done} trials already, --trials "
-            f"{setup.trials}: no trial ran; the outputs are written again from the study",
-            flush=True,
-        )
-    bar = Progress(setup.trials, unit="trials", rate="trials/s", desc="stepper tune: ")
-    pending: dict = {}
-    try:
-        with cluster(setup.study.workers, setup.study.scheduler) as client:
+    with cluster(setup.study.workers, setup.study.scheduler) as client:  # reached first
+        study = _made(setup, resume)
+        if resume:
+            _requeue_interrupted(study)
+        done = _counted(study)
+        if resume and done >= setup.trials:
+            print(
+                f"stepper tune: note: the study has {done} trials already, --trials "
+                f"{setup.trials}: no trial ran; the outputs are written again from the study",
+                flush=True,
+            )
+        bar = Progress(setup.trials, unit="trials", rate="trials/s", desc="stepper tune: ")
+        pending: dict = {}
+        try:
             if "reference" not in study.user_attrs:  # the set's own values on every plant
                 study.set_user_attr("reference", _evaluate(client, setup, [{}])[0])
             setup.e_theta_limit, why = e_theta_bound(setup, reference(study))
             study.set_user_attr("e_theta_bound", [setup.e_theta_limit, why])
             _run_trials(client, study, setup, bar, pending)
-    finally:
-        bar.close()
-        _interrupted(study, pending)
+        finally:
+            bar.close()
+            _interrupted(study, pending)
     return write_outputs(study, setup, reference(study))
+
+
+def _made(setup: Setup, resume: bool):
+    """The output folder and the study (:func:`_open`); a refused storage leaves no folder
+    it made behind."""
+    out = Path(setup.study.out)
+    made = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _open(setup, resume)
+    except ConfigError:
+        if made and not any(out.iterdir()):
+            out.rmdir()
+        raise
 
 
 def _run_trials(client, study, setup: Setup, bar, pending: dict):

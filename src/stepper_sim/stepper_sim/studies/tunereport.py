@@ -398,6 +398,12 @@ def _report(path: Path, setup, study, front, chosen, ref) -> Path:
             + " | ".join(_fmt(t.params[k]) for k in keys)
             + " |"
         )
+    if len(ok) < MIN_IMPORTANCE_TRIALS:
+        lines += [
+            "",
+            f"importance.png is not drawn: {len(ok)} feasible trials, fewer than "
+            f"{MIN_IMPORTANCE_TRIALS} to rank the parameters on.",
+        ]
     if chosen is None:
         lines += ["", _none_feasible(study, setup) + "."]
     else:
