@@ -15,7 +15,8 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 
 from stepper_sim.specs import StudySpec
-from stepper_sim.studies.robustness import Variants, robustness
+from stepper_sim.studies.plants import Variants
+from stepper_sim.studies.robustness import robustness
 
 # the repository: the example runs from it or from examples/ (as the docs build runs it)
 ROOT = next(p for p in (Path.cwd(), *Path.cwd().parents) if (p / "config/motor.yaml").exists())

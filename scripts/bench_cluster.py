@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def main():
     from stepper_sim.specs import StudySpec
     from stepper_sim.studies.jobs import make_job, run_jobs, run_one
-    from stepper_sim.studies.robustness import Variants, plant_cases
+    from stepper_sim.studies.plants import Variants, plant_cases
 
     points = int(sys.argv[1]) if len(sys.argv) > 1 else 64
     cfg, motor = ROOT / "config/adaptive_learning_n15.yaml", ROOT / "config/motor.yaml"

@@ -1,8 +1,8 @@
 """Structural checks of the source tree, run by ``make test``.
 
-1. No import cycle among the modules of ``src/``: the module-level imports of
-   every module (a package's ``__init__`` included) form a graph without a cycle.
-   Importing ``a.b.c`` counts as an edge to ``a.b.c`` only, not to its parents.
+1. No import cycle among the modules of ``src/``: the imports of every module (a
+   package's ``__init__`` included), those inside functions too, form a graph without a
+   cycle. Importing ``a.b.c`` counts as an edge to ``a.b.c`` only, not to its parents.
 2. No literal index into a signal array: rows of the contract's layouts are written
    and read through their slots (``out[PO.e_theta_rad]``), never as ``out[3]``.
    A subscript of one of :data:`SIGNAL_ARRAYS` whose index, an element of it or a
@@ -18,6 +18,9 @@
    feed, which renders as a broken equation and nothing else notices.
 5. A function outside the compiled blocks (no ``@njit``) fits on a screen: at most
    :data:`MAX_FUNCTION_LINES` lines, its docstring included.
+6. No module takes another module's private name (``_x``, not ``__x__``): neither by
+   ``from m import _x`` nor as ``m._x`` of a module it imported. What two modules share
+   is public in one of them.
 
 Prints one line per finding and exits 1 if there is any.
 """
@@ -194,6 +197,46 @@ def upward_imports(known: dict[str, Path]) -> list[str]:
     return out
 
 
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def private_imports(name: str, path: Path, known: dict[str, Path]) -> list[str]:
+    """``file:line: module._x`` of every private name of another module of ``known`` that
+    module ``name`` imports or reads as an attribute of a module it imported."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    tree = ast.parse(path.read_text(), str(path))
+    rel, out, modules_as = path.relative_to(ROOT), [], {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+            target = (
+                ".".join(base + ([node.module] if node.module else []))
+                if node.level
+                else node.module or ""
+            )
+            for a in node.names:
+                if f"{target}.{a.name}" in known:
+                    modules_as[a.asname or a.name] = f"{target}.{a.name}"
+                elif target in known and _private(a.name):
+                    out.append(f"{rel}:{node.lineno}: {target}.{a.name}: a private name")
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name in known and a.asname:
+                    modules_as[a.asname] = a.name
+    for node in ast.walk(tree):
+        if (
+            isinstance(node, ast.Attribute)
+            and isinstance(node.value, ast.Name)
+            and node.value.id in modules_as
+            and _private(node.attr)
+        ):
+            out.append(
+                f"{rel}:{node.lineno}: {modules_as[node.value.id]}.{node.attr}: a private name"
+            )
+    return out
+
+
 def control_characters() -> list[str]:
     """``file:line: U+XXXX`` of every control character but tab and newline in the text
     files of :data:`TEXT_GLOBS`."""
@@ -261,12 +304,13 @@ def literal_indices(path: Path) -> list[str]:
 
 def main() -> int:
     known = modules()
-    graph = {n: imports_of(n, p, known) for n, p in known.items()}
+    graph = {n: imports_of(n, p, known, anywhere=True) for n, p in known.items()}
     problems = [f"import cycle: {' -> '.join(c)}" for c in cycles(graph)]
     problems += upward_imports(known)
     problems += control_characters()
     for name, path in known.items():
         problems += long_functions(path)
+        problems += private_imports(name, path, known)
         if any(name == m or name.startswith(m + ".") for m in SIGNAL_MODULES):
             problems += literal_indices(path)
     for line in problems:

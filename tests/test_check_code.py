@@ -126,3 +126,40 @@ def test_a_long_function_is_found(check, tmp_path, capsys, lines, decorator, fou
     write(tmp_path, "stepper_control/stepper_control/block.py", f"{decorator}def f():\n{body}")
     assert check.main() == (1 if found else 0)
     assert ("block.py:" in capsys.readouterr().out) is found
+
+
+def test_a_cycle_through_an_import_inside_a_function_is_found(check, tmp_path, capsys):
+    """compare imported robustness inside a function, and robustness compare at the top:
+    a cycle all the same."""
+    _sim(tmp_path)
+    write(tmp_path, "stepper_sim/stepper_sim/studies/__init__.py", "")
+    write(tmp_path, "stepper_sim/stepper_sim/studies/a.py", "def f():\n    from .b import X\n")
+    write(tmp_path, "stepper_sim/stepper_sim/studies/b.py", "from . import a\nX = 1\n")
+    assert check.main() == 1
+    out = capsys.readouterr().out
+    assert "import cycle: stepper_sim.studies.a -> stepper_sim.studies.b" in out, out
+
+
+@pytest.mark.parametrize(
+    "line, found",
+    [
+        ("from .b import _scaled\n", True),
+        ("from . import b\n\ndef f():\n    return b._scaled\n", True),
+        ("from . import b as other\n\nY = other._scaled\n", True),
+        ("from .b import scaled\n", False),
+        ("from .b import __all__\n", False),  # a dunder is no private name
+        ("import argparse\n\nA = argparse._SubParsersAction\n", False),  # not the packages'
+    ],
+)
+def test_an_import_of_another_modules_private_name_is_found(check, tmp_path, capsys, line, found):
+    _sim(tmp_path)
+    write(tmp_path, "stepper_sim/stepper_sim/studies/__init__.py", "")
+    write(
+        tmp_path,
+        "stepper_sim/stepper_sim/studies/b.py",
+        "def _scaled():\n    pass\n\ndef scaled():\n    pass\n\n__all__ = ['scaled']\n",
+    )
+    write(tmp_path, "stepper_sim/stepper_sim/studies/a.py", line)
+    assert check.main() == (1 if found else 0)
+    said = "stepper_sim.studies.b._scaled: a private name" in capsys.readouterr().out
+    assert said is found

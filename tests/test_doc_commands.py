@@ -184,7 +184,7 @@ def test_the_generated_reference_covers_every_node_law_and_command(tmp_path):
     finally:
         sys.path.pop(0)
     from stepper_control.laws import CURRENT_LAWS, POSITION_LAWS
-    from stepper_sim.cli import _subparsers
+    from stepper_sim.cli import subparsers
 
     pages = {p.name: p.read_text() for p in stepper_reference.write_pages(tmp_path)}
     params = pages["parameters.md"]
@@ -195,7 +195,7 @@ def test_the_generated_reference_covers_every_node_law_and_command(tmp_path):
     for spec in RECORDER_PARAMS:
         assert f"| `{spec.name}` |" in params
     assert all(f"| `{t.name}` |" in pages["topics.md"] for t in c.TOPICS)
-    for sub in _subparsers(build_parser()):
+    for sub in subparsers(build_parser()):
         assert f"## `stepper {sub.prog.split()[-1]}`" in pages["cli.md"]
     assert "| 3 | the drive tripped" in pages["exit-codes.md"]
 
@@ -214,7 +214,7 @@ def test_the_pages_runs_write_no_bag_an_earlier_command_wrote(tmp_path, monkeypa
     """``make run`` first, then every page's ``stepper run`` and ``ros2 launch`` in order:
     none is refused for a bag that ``make run`` or a command before it wrote (each names a
     bag of its own, says --overwrite, or takes the default, which is new each run)."""
-    from stepper_sim.cli.commands import bag_for
+    from stepper_sim.cli.runs import bag_for
 
     monkeypatch.chdir(tmp_path)  # the default bags are made here, not in the checkout
     make = shlex.split(re.search(r"stepper run (.*)", _make_run_recipe()).group(1))

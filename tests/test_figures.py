@@ -178,7 +178,7 @@ def test_the_results_pages_sentence_on_a_heavier_link_is_the_runs():
     from stepper_sim.config import load_param_file
     from stepper_sim.graph.modes import execute
     from stepper_sim.specs import RunSpec
-    from stepper_sim.studies.robustness import SCALED, _scaled
+    from stepper_sim.studies.plants import SCALED, scaled
 
     from conftest import CONFIG
 
@@ -192,7 +192,7 @@ def test_the_results_pages_sentence_on_a_heavier_link_is_the_runs():
     nominal = load_param_file(CONFIG / "motor.yaml", (c.PLANT,))[c.PLANT]
     for factor, figure in ((1.01, m.group(1)), (1.5, m.group(2))):
         over = {
-            **_scaled(nominal, SCALED["load masses"], factor),
+            **scaled(nominal, SCALED["load masses"], factor),
             f"{c.SPEED_FILTER}.bandwidth_hz": 20.0,
         }
         spec = RunSpec(

@@ -17,7 +17,8 @@ from stepper_sim.analysis.metrics import HARMONICS, periodic_part
 from stepper_sim.config import load_param_file
 from stepper_sim.specs import RunSpec, StudySpec
 from stepper_sim.studies.jobs import run_jobs
-from stepper_sim.studies.robustness import cases, robustness
+from stepper_sim.studies.plants import cases
+from stepper_sim.studies.robustness import robustness
 
 from conftest import CONFIG, ROOT
 
@@ -232,7 +233,7 @@ def test_a_study_on_a_real_cluster_equals_the_local_cluster_and_single_runs(
 
 def _plant_jobs(study, n, cfg=CONFIG / "pi_baseline.yaml"):
     from stepper_sim.studies.jobs import make_job
-    from stepper_sim.studies.robustness import Variants, plant_cases
+    from stepper_sim.studies.plants import Variants, plant_cases
 
     variants = Variants(CONFIG / "robustness/uniform_30.yaml", samples=n - 1, seed=3)
     _, _, cases_, _ = plant_cases(study, variants)
@@ -269,7 +270,8 @@ def test_a_robustness_study_in_batches_resumes_to_the_same_report(tmp_path):
     after 5 plants and resumed, it runs the other 7 and writes the same report; the report
     keeps a few figures a plant while points.jsonl has all of them."""
     from stepper_sim.studies.jobs import run_one
-    from stepper_sim.studies.robustness import KEPT, Variants
+    from stepper_sim.studies.plants import Variants
+    from stepper_sim.studies.robustness import KEPT
 
     variants = Variants(CONFIG / "robustness/uniform_30.yaml", samples=11, seed=3)
     study = lambda out, **kw: StudySpec(

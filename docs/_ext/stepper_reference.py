@@ -98,12 +98,12 @@ def parameters_page() -> str:
 
 def cli_page() -> str:
     """``stepper --help`` and every subcommand's help."""
-    from stepper_sim.cli import _subparsers, build_parser
+    from stepper_sim.cli import build_parser, subparsers
 
     p = build_parser()
     out = ["# Command line", "", "`stepper --help` and each subcommand's, from the parsers.", ""]
     out += ["```text", p.format_help().rstrip(), "```", ""]
-    for sub in _subparsers(p):
+    for sub in subparsers(p):
         name = sub.prog.split()[-1]
         out += [f"## `stepper {name}`", "", "```text", sub.format_help().rstrip(), "```", ""]
     return "\n".join(out)

@@ -1,7 +1,7 @@
 """Argument types and option groups that several ``stepper`` subcommands share.
 
-Each subcommand's parser is written beside its command function
-(:mod:`stepper_sim.cli.commands`); what they have in common lives here.
+Each subcommand's parser is written beside its command function (the modules of
+:mod:`stepper_sim.cli.commands`' groups); what they have in common lives here.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from stepper_interfaces.contract import DOMAIN_IDS
 from ..specs import DEFAULT_MOTOR
 
 __all__ = [
+    "UsageError",
     "EXIT_CODES",
     "MAX_DURATION_S",
     "Parser",
@@ -37,6 +38,11 @@ EXIT_CODES = """exit status:
   2    bad input (an option, a parameter file, a variants file), nothing started
   3    the drive tripped (overcurrent, overspeed, a non-finite state)
   130  interrupted by Ctrl-C (143 SIGTERM, 129 SIGHUP): every child stopped, bag closed"""
+
+
+class UsageError(ValueError):
+    """A combination of arguments that cannot be used (exit status 2)."""
+
 
 MAX_DURATION_S = 1e6
 """The longest run [s]: the plant's ``duration_s`` range."""

@@ -31,7 +31,7 @@ from ..errors import (
     os_error_reason,
 )
 from . import commands
-from .args import EXIT_CODES, Parser
+from .args import EXIT_CODES, Parser, UsageError
 
 __all__ = ["EXIT_CODES", "build_parser", "main"]
 
@@ -68,13 +68,13 @@ class _Version(argparse.Action):
         parser.exit()
 
 
-def _subparsers(parser):
+def subparsers(parser):
     """Every subcommand parser under ``parser``, nested ones included."""
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             for p in action.choices.values():
                 yield p
-                yield from _subparsers(p)
+                yield from subparsers(p)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,7 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in commands.PARSERS:
         add(sub)
-    for parser in _subparsers(p):
+    for parser in subparsers(p):
         parser.epilog = EXIT_CODES
         parser.formatter_class = argparse.RawDescriptionHelpFormatter
     return p
@@ -116,7 +116,7 @@ def main(argv=None) -> int:
         signal.signal(s, _on_signal)
     try:
         return a.func(a)
-    except (ConfigError, ParameterError, commands.UsageError) as exc:
+    except (ConfigError, ParameterError, UsageError) as exc:
         return _fail(str(exc), 2)
     except TripError as exc:
         return _fail(str(exc), TRIP_EXIT)

@@ -28,6 +28,7 @@ from stepper_interfaces import contract as c
 from ..config import load_param_file
 from ..specs import StudySpec
 from .jobs import make_job, run_jobs
+from .plants import SCALED, scaled
 
 __all__ = [
     "PAPER",
@@ -108,11 +109,9 @@ left out of the targets on the default plant)."""
 def inferred_rig(motor) -> dict:
     """The overrides of the inferred rig on the plant of the file ``motor``: its load
     masses times :data:`INFERRED_RIG_LOAD`, the speed filter at :data:`INFERRED_RIG_HZ`."""
-    from .robustness import SCALED, _scaled
-
     nominal = load_param_file(motor, (c.PLANT,))[c.PLANT]
-    scaled = _scaled(nominal, SCALED["load masses"], INFERRED_RIG_LOAD)
-    return {**scaled, f"{c.SPEED_FILTER}.bandwidth_hz": INFERRED_RIG_HZ}
+    loads = scaled(nominal, SCALED["load masses"], INFERRED_RIG_LOAD)
+    return {**loads, f"{c.SPEED_FILTER}.bandwidth_hz": INFERRED_RIG_HZ}
 
 
 def _fmt(x):

@@ -35,8 +35,9 @@ from ..config import load_param_file
 from ..errors import RunError
 from ..specs import StudySpec
 from .jobs import Tally, make_job, run_jobs
+from .plants import SCALED, scaled
 from .results import write_csv
-from .robustness import SCALED, SETS, _scaled
+from .robustness import SETS
 
 __all__ = ["ENVELOPE", "RANGE", "RESOLUTION", "CHECKS", "Search", "envelope"]
 
@@ -157,7 +158,7 @@ def envelope(study: StudySpec, configs=None, labels=None, sets=SETS, config_dir=
         for s, label, f in points:
             name = f"{s}|{label}|{_key(f)}"
             if name not in results:
-                ov = _scaled(nominal_plant, ENVELOPE[label], f) if label else {}
+                ov = scaled(nominal_plant, ENVELOPE[label], f) if label else {}
                 jobs.append(make_job(name, study, files[s], None, ov))
         if jobs:
             results.update(run_jobs(jobs, study, keep_going=True, tally=tally))

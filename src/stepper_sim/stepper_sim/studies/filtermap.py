@@ -29,8 +29,9 @@ from stepper_interfaces import contract as c
 from ..config import load_param_file
 from ..specs import StudySpec
 from .jobs import make_job, run_jobs
+from .plants import SCALED, scaled
 from .results import write_csv
-from .robustness import SCALED, SETS, _scaled
+from .robustness import SETS
 
 __all__ = ["LOADS", "CUTOFFS_HZ", "widest_range", "choose_cutoff", "load_edges", "filter_map"]
 
@@ -101,7 +102,7 @@ def filter_map(
             for load in loads:
                 name = f"{s}|{fc:g} Hz|load {load:g}"
                 ov = {
-                    **_scaled(nominal, SCALED["load masses"], load),
+                    **scaled(nominal, SCALED["load masses"], load),
                     f"{c.SPEED_FILTER}.bandwidth_hz": fc,
                 }
                 jobs.append(make_job(name, study, path, None, ov))

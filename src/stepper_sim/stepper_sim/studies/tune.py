@@ -18,7 +18,6 @@ run finished first, so a seeded study of several workers is not repeated exactly
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,18 +29,11 @@ from ..config import NODE_SPECS, load_param_file, load_run, with_overrides
 from ..errors import ConfigError
 from ..specs import StudySpec
 from .jobs import cluster, make_job, outcome, run_batch, run_on, slots
+from .plants import Variants, default_envelope, plant_cases, read_study_file
 from .progress import Progress
-from .robustness import SCALED, Variants, _overrides, plant_cases, read_study_file
+from .tunereport import feasible, reference, write_outputs
 
-__all__ = [
-    "DEFAULT_TUNED",
-    "SPAN",
-    "Dim",
-    "default_space",
-    "load_space",
-    "default_envelope",
-    "tune",
-]
+__all__ = ["DEFAULT_TUNED", "SPAN", "Dim", "default_space", "load_space", "tune"]
 
 DEFAULT_TUNED = {
     c.POSITION_CONTROLLER: ("k_theta", "k_omega", "k_v", "mu_q", "beta"),
@@ -146,19 +138,6 @@ def _space_entry(path, key, entry, params) -> Dim:
     except ParameterError as exc:
         raise ConfigError(f"{exc} (the spec's rule: {spec.rule()})") from None
     return Dim(key, value, value, False, fixed=value)
-
-
-def default_envelope(nominal: dict, change: float = 0.3) -> dict[str, dict]:
-    """The default plants: nominal, the 8 corners of +/-``change`` on R, K_m and the load
-    masses, and the load masses at 0.5x and 2x (``motor_plant.NAME`` overrides)."""
-    factors = {"nominal": {}}
-    labels = ("R", "K_m", "load masses")
-    for signs in itertools.product((-1, 1), repeat=3):
-        name = "corner " + ", ".join(f"{lab} {s * change:+.0%}" for lab, s in zip(labels, signs))
-        factors[name] = {lab: 1 + s * change for lab, s in zip(labels, signs)}
-    for f in (0.5, 2.0):
-        factors[f"load masses x{f:g}"] = {"load masses": f}
-    return {name: _overrides(nominal, SCALED, f) for name, f in factors.items()}
 
 
 def _plants(study: StudySpec, config, envelope) -> dict[str, dict]:
@@ -438,8 +417,6 @@ def _requeue_interrupted(study):
 def tune(setup: Setup, resume: bool = False) -> dict:
     """Run the study to ``setup.trials`` counted trials and write its outputs; returns
     :func:`~.tunereport.write_outputs`'s summary."""
-    from .tunereport import reference, write_outputs
-
     with cluster(setup.study.workers, setup.study.scheduler) as client:  # reached first
         study = _made(setup, resume)
         if resume:
@@ -534,8 +511,6 @@ def _interrupted(study, pending: dict):
 
 
 def _progress_note(study) -> str:
-    from .tunereport import feasible
-
     ok = feasible(study)
     done = [t for t in study.get_trials(deepcopy=False) if t.values is not None]
     if not done:
@@ -585,8 +560,3 @@ def setup_from(
         storage,
         max_e_theta,
     )
-
-
-def trial_values(trial, space: dict) -> dict:
-    """A finished trial's ``node.param`` values (its parameters and the fixed ones)."""
-    return {k: (d.fixed if d.fixed is not None else trial.params[k]) for k, d in space.items()}

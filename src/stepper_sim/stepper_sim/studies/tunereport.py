@@ -33,6 +33,7 @@ __all__ = [
     "pareto_front",
     "choose",
     "why_infeasible",
+    "trial_values",
     "counted",
     "write_outputs",
 ]
@@ -110,8 +111,6 @@ def choose(front: list):
 def write_outputs(study, setup, ref: dict) -> dict:
     """Write every output into ``setup.study.out``; returns the chosen trial's summary.
     :class:`RunError` when no trial is feasible (the report says why)."""
-    from .tune import trial_values
-
     out = Path(setup.study.out)
     ok = feasible(study)
     front = sorted(pareto_front(ok), key=lambda t: t.values[0]) if ok else []
@@ -128,6 +127,11 @@ def write_outputs(study, setup, ref: dict) -> dict:
     if chosen is None:
         raise RunError(f"{_none_feasible(study, setup)} (report: {out / 'report.md'})")
     return {"trial": chosen.number, "values": chosen.values, "files": [str(f) for f in files]}
+
+
+def trial_values(trial, space: dict) -> dict:
+    """A finished trial's ``node.param`` values (its parameters and the fixed ones)."""
+    return {k: (d.fixed if d.fixed is not None else trial.params[k]) for k, d in space.items()}
 
 
 def _none_feasible(study, setup) -> str:
