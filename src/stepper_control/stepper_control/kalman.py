@@ -24,7 +24,7 @@ against the 2-state filter's 11 ms, at the price of a resonance (x1.7 near
 f_c) that lets more quantisation noise through.
 
 Why 80 Hz, where the paper says 20 Hz: the speed loop of (10) crosses over
-near k_omega K_m / J, 13.8 Hz on the default plant, and higher on a lighter
+near k_omega K_m / J, 13.98 Hz on the default plant, and higher on a lighter
 load or a stronger motor. A 3-state filter of radius 20 Hz lags too much
 there: with section VI's gains the Padé m = 7 set trips on the default plant.
 The default is the cut-off of the widest load range over which every set of
