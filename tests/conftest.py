@@ -25,6 +25,7 @@ os.environ.pop("ROS_DOMAIN_ID", None)
 TIERS = {
     "test_cdr": "unit",
     "test_bag_integrity": "loop",
+    "test_loops": "loop",
     "test_contract_and_params": "unit",
     "test_equations": "unit",
     "test_learning": "unit",

@@ -38,6 +38,7 @@ PIP = {  # import name -> the distribution setup.py names
     "setproctitle": "setproctitle",
     "foxglove": "foxglove-sdk",
     "optuna": "optuna",
+    "control": "control",
 }
 ROSDEP = {  # import name -> its rosdep key, where one exists
     "numpy": "python3-numpy",

@@ -18,7 +18,7 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <!-- pip only (no rosdep key): rosbags, mcap, zlib-ng, dask/distributed, foxglove-sdk, optuna; see setup.py -->
+  <!-- pip only (no rosdep key): rosbags, mcap, zlib-ng, dask/distributed, foxglove-sdk, optuna, control (python-control); see setup.py -->
   <test_depend>python3-pytest</test_depend>
   <export>
     <build_type>ament_python</build_type>

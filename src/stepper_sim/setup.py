@@ -42,6 +42,7 @@ setup(
         "setproctitle",
         "foxglove-sdk",
         "optuna",
+        "control",
     ],
     zip_safe=True,
     extras_require={"test": ["pytest"]},

@@ -56,6 +56,7 @@ __all__ = [
     "speed_filter_step",
     "steady_state_gain",
     "speed_response",
+    "speed_filter_ss",
     "SpeedFilter",
 ]
 
@@ -128,6 +129,19 @@ def speed_response(K: np.ndarray, f_hz, ts: float = SAMPLE_TIME_S) -> np.ndarray
         X = np.linalg.solve(np.eye(order) - A / z, K)  # x = (I - A z^-1)^-1 K y
         out.append((speed @ X)[0, 0] / (1j * w))  # divide by the true speed jw
     return np.array(out)
+
+
+def speed_filter_ss(p: "SpeedFilterParams") -> tuple[np.ndarray, ...]:
+    """(A, B, C, D) of the filter as a discrete system at Ts, from the encoder angle to
+    (theta_hat, omega_hat), from its own matrices: x_k = (I - K H) F x_{k-1} + K theta_k,
+    so (theta_hat, omega_hat)_k = E (I - K H) F x_{k-1} + E K theta_k."""
+    n = p.order
+    F, K = p.F[:n, :n], p.K[:n].reshape(n, 1)
+    H = np.zeros((1, n))
+    H[0, 0] = 1.0
+    A = (np.eye(n) - K @ H) @ F
+    E = np.eye(n)[:2]  # picks (angle, speed) out of the state
+    return A, K, E @ A, E @ K
 
 
 class SpeedFilterParams(NamedTuple):

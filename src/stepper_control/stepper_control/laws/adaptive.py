@@ -23,7 +23,7 @@ from stepper_interfaces.params import ParamSpec, odd_positive
 
 from ..jit import njit
 from ..learning import fourier_basis, project
-from .registry import register_current_law, register_position_law
+from .registry import register_current_law, register_linear, register_position_law
 
 
 class AdaptivePosition(NamedTuple):
@@ -235,3 +235,30 @@ register_current_law(
     AdaptiveCurrent,
     current_step,
 )
+
+
+def position_linear(p: AdaptivePosition, s: AdaptivePositionState):
+    """(14) as discrete transfer functions from e_omega, with the projection inactive:
+    rho_hat advances by -Ts mu_q Phi_N(t_k) e_k and the estimate is rho_hat^T Phi_N, so
+    with the orthonormal basis of :func:`~stepper_control.learning.fourier_basis` the
+    estimate is e_omega through the kernel -mu_q Ts (1 + 2 sum_h cos(h w Ts n)), n >= 1:
+
+        Q(z) = -mu_q Ts [1 / (z - 1) + 2 sum_h (z cos W_h - 1) / (z^2 - 2 z cos W_h + 1)],
+
+    W_h = h w Ts, h = 1 .. (N - 1) / 2: an internal model with poles on the unit circle
+    at DC and at each harmonic h / T*. Its derivative (rho_dot^T Phi + rho^T dPhi/dt):
+    -mu_q (1 + 2 H) + 2 mu_q Ts sum_h h w z sin W_h / (z^2 - 2 z cos W_h + 1). Each as a
+    list of terms (num, den) whose sum it is."""
+    h_max = (len(s.rho) - 1) // 2
+    k = -p.mu_q * p.ts
+    q = [([k], [1.0, -1.0])]
+    dq = [([-p.mu_q * (1 + 2 * h_max)], [1.0])]
+    for h in range(1, h_max + 1):
+        W = h * p.w * p.ts
+        den = [1.0, -2.0 * math.cos(W), 1.0]
+        q.append(([2.0 * k * math.cos(W), -2.0 * k], den))
+        dq.append(([2.0 * p.mu_q * p.ts * h * p.w * math.sin(W), 0.0], den))
+    return q, dq
+
+
+register_linear(AdaptivePosition, position_linear)

@@ -19,7 +19,7 @@ import numpy as np
 from stepper_interfaces.params import ParamSpec
 
 from ..jit import njit
-from .registry import register_current_law, register_position_law
+from .registry import register_current_law, register_linear, register_position_law
 
 
 class PIPosition(NamedTuple):
@@ -93,3 +93,20 @@ register_current_law(
     PICurrent,
     current_step,
 )
+
+
+def position_linear(p: PIPosition, s: PIState):
+    """The integral action as discrete transfer functions from e_omega (each a list of
+    terms (num, den) in z): q_k = q_{k-1} - Ts k_i e_{k-1}, so q / e_omega = -k_i Ts /
+    (z - 1); its derivative -k_i e_omega, a gain."""
+    return [([-p.ki_omega * p.ts], [1.0, -1.0])], [([-p.ki_omega], [1.0])]
+
+
+def current_linear(p: PICurrent, s: PIState):
+    """The q-axis integral action from e_iq: q_q / e_iq = -k_iq Ts / (z - 1); no
+    derivative term (a current law adds none)."""
+    return [([-p.ki_q * p.ts], [1.0, -1.0])], [([0.0], [1.0])]
+
+
+register_linear(PIPosition, position_linear)
+register_linear(PICurrent, current_linear)

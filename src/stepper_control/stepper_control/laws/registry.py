@@ -34,6 +34,9 @@ __all__ = [
     "current_law_step",
     "compiled_for",
     "is_builtin",
+    "LINEAR",
+    "register_linear",
+    "linear_of",
 ]
 
 
@@ -212,3 +215,25 @@ def _overloads(numba):
 
 
 on_numba(_overloads)
+
+
+LINEAR: dict = {}
+"""The linear model of a law, by the class of its record: ``fn(record, state) -> (q,
+dq)``, each a list of terms ``(num, den)`` (discrete transfer functions in z at Ts,
+coefficients in descending powers) whose sum is the map from the law's error input
+(e_omega of a position law, e_iq of a current law's q-axis) to its learning term, and to
+that term's derivative. The state gives a law's sizes (the Fourier terms)."""
+
+
+def register_linear(record: type, fn) -> None:
+    """Give the law of record class ``record`` its linear model (:data:`LINEAR`)."""
+    LINEAR[record] = fn
+
+
+def linear_of(p, s, what: str):
+    """The linear model of the law whose record ``p`` and state ``s`` are;
+    :class:`ParameterError` in one line naming the law (``what``) where it has none."""
+    fn = LINEAR.get(type(p))
+    if fn is None:
+        raise ParameterError(f"{what}: this law has no linear model yet (stepper loops needs one)")
+    return fn(p, s)
