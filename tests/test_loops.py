@@ -140,3 +140,12 @@ def test_stepper_loops_writes_its_report_and_refuses_a_law_without_a_model(tmp_p
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "current_controller: adaptive_learning: this law has no linear model" in r.stderr
     assert not (tmp_path / "n15").exists()
+
+
+def test_the_how_tos_table_is_the_reports(report):
+    """docs/howto/loops.md quotes the report of the PI baseline, row for row."""
+    from stepper_sim.studies.loops import format_report
+
+    page = (ROOT / "docs" / "howto" / "loops.md").read_text().splitlines()
+    rows = [x for x in format_report(report).splitlines() if x.startswith("| ")]
+    assert all(row in page for row in rows), rows
