@@ -86,9 +86,12 @@ def _law(q_terms, dq_terms, ts):
         blocks_c.append(np.vstack([bq, bdq]))
     if not blocks_a:
         return ct.ss([], [], [], D, ts)
-    from scipy.linalg import block_diag
-
-    return ct.ss(block_diag(*blocks_a), np.vstack(blocks_b), np.hstack(blocks_c), D, ts)
+    n = sum(len(a) for a in blocks_a)
+    A, at = np.zeros((n, n)), 0
+    for a in blocks_a:  # block diagonal
+        A[at : at + len(a), at : at + len(a)] = a
+        at += len(a)
+    return ct.ss(A, np.vstack(blocks_b), np.hstack(blocks_c), D, ts)
 
 
 def _blocks(params: dict, theta_rad: float, ts: float):
