@@ -111,3 +111,24 @@ def test_a_law_of_another_module_says_once_that_it_compiles_at_start(custom_set)
         "seconds, then as fast as the built-in laws)"
     ], custom.stderr
     assert "warning" not in builtin.stderr, builtin.stderr
+
+
+def test_stepper_loops_refuses_a_law_without_a_linear_model(custom_set, tmp_path):
+    """One line naming the controller and the law, exit status 2, nothing written."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    stepper = Path(sys.executable).parent / "stepper"
+    out = tmp_path / "loops"
+    r = subprocess.run(
+        [str(stepper), "loops", "--config", str(custom_set), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert (
+        "position_controller: proportional_test_law: this law has no linear model" in r.stderr
+    ), r.stderr
+    assert not out.exists()

@@ -69,54 +69,138 @@ def test_the_speed_loop_crosses_over_near_k_omega_k_m_over_j(report):
     assert report["closed_loop_stable"] and 0 < report["loops"]["position"]["ms"] < 2.0
 
 
-def _law_outputs(step, p, s, e):
-    """The compiled law's (q, dq) for the error sequence ``e`` on e_omega."""
+def _law(kind: str, config: str):
+    """The law of a set's controller (``kind`` position or current), its bounds far away
+    (the projection and the saturation inactive): (step, record, state, linear model)."""
+    from stepper_control.controllers import current_params, position_params
+    from stepper_control.laws.registry import _BY_RECORD, linear_of
+
+    section = c.POSITION_CONTROLLER if kind == "position" else c.CURRENT_CONTROLLER
+    values = dict(load_run(CONFIG / f"{config}.yaml", MOTOR)[section])
+    for bound in ("bound_q", "bound_qd", "bound_qq"):
+        if bound in values:
+            values[bound] = 1e6
+    build = position_params if kind == "position" else current_params
+    p, s = build(values, TS)
+    p2, s2 = build(values, TS)
+    return _BY_RECORD[type(p.law)].step, p.law, s.law, linear_of(p2.law, s2.law, "test")
+
+
+def _drive(kind, step, p, s, inputs):
+    """The compiled law's (q, dq) for the input rows ``inputs`` (e_omega, i_q - base) of a
+    position law, (e_iq, i_q, v_q) of a current law."""
     out = []
-    for k, x in enumerate(e):
-        out.append(step(p, s, k, k * TS, 0.0, float(x), 0.0, 0.0))
+    for k, x in enumerate(inputs):
+        t = k * TS
+        if kind == "position":
+            out.append(step(p, s, k, t, 0.0, float(x[0]), float(x[1]), 0.0))
+        else:
+            q = step(p, s, k, t, 0.0, float(x[0]), 0.0, 0.0, float(x[1]), 0.0, float(x[2]))
+            out.append((q[1], 0.0))
     return np.array(out)
 
 
-@pytest.mark.parametrize("config", ["pi_baseline", "adaptive_learning_n5_pi_current"])
-def test_a_laws_linear_model_is_its_compiled_step(config):
-    """The linear model (its terms, realised as one system of two outputs) driven by the
-    same e_omega as the law's own step gives the same estimate and derivative, to
-    rounding, with the projection's bound far away."""
+_ALL = {"position": ("e_omega", "i_q_base"), "current": ("e_iq", "i_q", "v_q")}
+
+REALISED = [
+    ("position", "pi_baseline"),
+    ("position", "adaptive_learning_n5"),
+    ("position", "repetitive_pade_m3"),
+    ("current", "pi_baseline"),
+    ("current", "adaptive_learning_n5"),
+    ("current", "repetitive_pade_m7"),
+]
+
+
+@pytest.mark.parametrize("kind, config", REALISED)
+def test_a_laws_linear_model_is_its_compiled_step(kind, config):
+    """The linear model driven by the same signals as the law's own step gives the same
+    term and derivative, to rounding: the integral actions, the Fourier estimates of (14)
+    and (15) (with the current observer), and the Padé estimators (16), (17) with the
+    algebraic loop of (16) solved."""
     import control as ct
 
-    from stepper_control.controllers import position_params
-    from stepper_control.laws.registry import _BY_RECORD, linear_of
-    from stepper_sim.studies.loops import _law
+    step, p, s, lin = _law(kind, config)
+    x = 1e-3 * np.random.default_rng(4).standard_normal((400, len(_ALL[kind])))
+    want = _drive(kind, step, p, s, x)
+    u = x[:, [_ALL[kind].index(name) for name in lin.inputs]]
+    got = ct.forced_response(ct.ss(*lin.ss, TS), T=np.arange(len(x)) * TS, U=u.T).outputs.T
+    assert np.allclose(got, want, rtol=1e-8, atol=1e-12), np.abs(got - want).max()
 
-    values = dict(load_run(CONFIG / f"{config}.yaml", MOTOR)[c.POSITION_CONTROLLER])
-    if "bound_q" in values:
-        values["bound_q"] = 1e6
-    p, s = position_params(values, TS)
-    e = 1e-3 * np.random.default_rng(4).standard_normal(400)
-    step = _BY_RECORD[type(p.law)].step
-    want = _law_outputs(step, p.law, s.law, e)
-    p2, s2 = position_params(values, TS)
-    sys = _law(*linear_of(p2.law, s2.law, "test"), TS)
-    got = ct.forced_response(sys, T=np.arange(len(e)) * TS, U=e).outputs.T
-    assert np.allclose(got, want, rtol=1e-9, atol=1e-12), np.abs(got - want).max()
+
+@pytest.mark.parametrize("kind", ["position", "current"])
+def test_the_delay_lines_response_is_its_compiled_step(kind):
+    """A sine at the 80th harmonic (20 Hz) through the law's own step for eight periods:
+    over the last period, the term's part at 20 Hz is the frequency response's to 1e-4,
+    what the start's transient leaves (the Q filter takes it by Qf(20 Hz) = 0.23 a period,
+    the other harmonics are orthogonal over a period)."""
+    step, p, s, lin = _law(kind, "repetitive_delay")
+    f, n = 20.0, 8 * round(4.0 / TS)
+    k = np.arange(n)
+    amp = {"position": (1e-2, 3e-3j), "current": (1e-2, 0, 0)}[kind]
+    phasors = np.array(amp, complex)
+    x = np.real(phasors[None, :] * np.exp(2j * math.pi * f * k * TS)[:, None])
+    got = _drive(kind, step, p, s, x)[-n // 8 :]
+    basis = np.exp(-2j * math.pi * f * k[-n // 8 :] * TS)
+    measured = 2 * (basis @ got) / len(basis)  # the phasors of (q, dq) at f
+    z = np.exp(2j * math.pi * f * TS)
+    resp = lin.response(np.array([z]))[0]
+    want = resp @ phasors[[_ALL[kind].index(name) for name in lin.inputs]]
+    rows = 2 if kind == "position" else 1
+    assert np.allclose(measured[:rows], want[:rows], rtol=1e-4), (measured, want)
+
+
+def test_the_delay_lines_q_filter_decides_whether_it_learns():
+    """The period gain |Qf (1 - mu_q M)|: above 1 without the Q filter (the paper's scheme,
+    which re-learns noise and diverges here after some trials, the set's comment), below
+    1 with the set's 161-sample filter."""
+    from stepper_sim.studies.loops import stability
+
+    params = load_run(CONFIG / "repetitive_delay_pi_current.yaml", MOTOR)
+    gains = {}
+    for w in (0, 80):
+        varied = with_overrides(params, {f"{c.POSITION_CONTROLLER}.q_filter_half_width": w})
+        st = stability(varied, math.pi)
+        gains[w] = st["period_gain"]["position_law"]
+        assert st["max_pole_radius"] < 1.0
+    assert gains[0] == pytest.approx(1.21, abs=0.02) and gains[80] == pytest.approx(0.50, abs=0.02)
 
 
 def test_the_adaptive_laws_internal_model_sits_at_the_harmonics():
     """N = 5: poles on the unit circle at DC and at 1/T* and 2/T*, nowhere else."""
-    from stepper_control.controllers import position_params
-    from stepper_control.laws.registry import linear_of
-    from stepper_sim.studies.loops import _law
+    import control as ct
 
-    values = load_run(CONFIG / "adaptive_learning_n5.yaml", MOTOR)[c.POSITION_CONTROLLER]
-    p, s = position_params(values, TS)
-    poles = _law(*linear_of(p.law, s.law, "test"), TS).poles()
+    *_, lin = _law("position", "adaptive_learning_n5")
+    poles = ct.ss(*lin.ss, TS).poles()
     assert np.allclose(np.abs(poles), 1.0)
     freqs = sorted({round(abs(np.angle(z)) / (2 * math.pi * TS), 9) for z in poles})
-    period = values["period_s"]
-    assert freqs == pytest.approx([0.0, 1 / period, 2 / period], abs=1e-9)
+    assert freqs == pytest.approx([0.0, 1 / 4.0, 2 / 4.0], abs=1e-9)
 
 
-def test_stepper_loops_writes_its_report_and_refuses_a_law_without_a_model(tmp_path):
+def test_the_loops_explain_the_trips():
+    """The trips the filter map and the NEMA 17 file found, in the loops' margins: Padé
+    m = 7 with the paper's 20 Hz filter has a position loop with no phase margin left (an
+    unstable graph), m = 3 keeps a few degrees; the paper's gains on the NEMA 17 file put
+    the speed loop's crossover past 100 Hz with a negative phase margin."""
+    from stepper_sim.studies.loops import stability
+
+    def at(config, motor="motor.yaml", **over):
+        params = with_overrides(load_run(CONFIG / f"{config}.yaml", CONFIG / motor), over)
+        th = params[c.POSITION_CONTROLLER]["reference_offset_rad"]
+        loops = loop_systems(params, th)
+        return {k: margins(v) for k, v in loops.items()}, stability(params, th)["stable"]
+
+    slow = {f"{c.SPEED_FILTER}.bandwidth_hz": 20.0}
+    m7, m7_stable = at("repetitive_pade_m7", **slow)
+    m3, m3_stable = at("repetitive_pade_m3", **slow)
+    assert m7["position"]["phase_margin_deg"] < 1.0 and not m7_stable
+    assert 3.0 < m3["position"]["phase_margin_deg"] < 12.0 and m3_stable
+    nema, nema_stable = at("adaptive_learning_n15", "motor_nema17.yaml")
+    assert nema["speed"]["crossover_hz"] > 100.0 and nema["speed"]["phase_margin_deg"] < 0.0
+    assert not nema_stable
+
+
+def test_stepper_loops_writes_its_report(tmp_path):
     exe = Path(sys.executable).parent / "stepper"
     r = subprocess.run(
         [str(exe), "loops", "--config", str(PI), "--out", str(tmp_path / "pi")],
@@ -129,17 +213,6 @@ def test_stepper_loops_writes_its_report_and_refuses_a_law_without_a_model(tmp_p
     assert "| current | 4" in r.stdout and "linearised graph is stable" in r.stdout
     for f in ("loops.json", "loops.md", "bode.png"):
         assert (tmp_path / "pi" / f).stat().st_size > 0
-    r = subprocess.run(
-        [str(exe), "loops", "--config", str(CONFIG / "adaptive_learning_n15.yaml")]
-        + ["--out", str(tmp_path / "n15")],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=120,
-    )
-    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
-    assert "current_controller: adaptive_learning: this law has no linear model" in r.stderr
-    assert not (tmp_path / "n15").exists()
 
 
 def test_the_how_tos_table_is_the_reports(report):

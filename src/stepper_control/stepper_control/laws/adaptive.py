@@ -23,7 +23,13 @@ from stepper_interfaces.params import ParamSpec, odd_positive
 
 from ..jit import njit
 from ..learning import fourier_basis, project
-from .registry import register_current_law, register_linear, register_position_law
+from .registry import (
+    LinearLaw,
+    register_current_law,
+    register_linear,
+    register_position_law,
+    terms_ss,
+)
 
 
 class AdaptivePosition(NamedTuple):
@@ -237,28 +243,57 @@ register_current_law(
 )
 
 
-def position_linear(p: AdaptivePosition, s: AdaptivePositionState):
-    """(14) as discrete transfer functions from e_omega, with the projection inactive:
-    rho_hat advances by -Ts mu_q Phi_N(t_k) e_k and the estimate is rho_hat^T Phi_N, so
-    with the orthonormal basis of :func:`~stepper_control.learning.fourier_basis` the
-    estimate is e_omega through the kernel -mu_q Ts (1 + 2 sum_h cos(h w Ts n)), n >= 1:
+def _bank(mu: float, w: float, ts: float, h_max: int):
+    """The Fourier estimate of (14) or (15) from its error, with the projection inactive:
+    the estimate rho_hat^T Phi_N advances by -Ts mu Phi_N(t_k) e_k, so with the orthonormal
+    basis of :func:`~stepper_control.learning.fourier_basis` it is e through the kernel
+    -mu Ts (1 + 2 sum_h cos(h w Ts n)), n >= 1:
 
-        Q(z) = -mu_q Ts [1 / (z - 1) + 2 sum_h (z cos W_h - 1) / (z^2 - 2 z cos W_h + 1)],
+        Q(z) = -mu Ts [1 / (z - 1) + 2 sum_h (z cos W_h - 1) / (z^2 - 2 z cos W_h + 1)],
 
-    W_h = h w Ts, h = 1 .. (N - 1) / 2: an internal model with poles on the unit circle
-    at DC and at each harmonic h / T*. Its derivative (rho_dot^T Phi + rho^T dPhi/dt):
-    -mu_q (1 + 2 H) + 2 mu_q Ts sum_h h w z sin W_h / (z^2 - 2 z cos W_h + 1). Each as a
+    W_h = h w Ts, h = 1 .. h_max: an internal model with poles on the unit circle at DC
+    and at each harmonic h / T*. Its derivative (rho_dot^T Phi + rho^T dPhi/dt):
+    -mu (1 + 2 h_max) + 2 mu Ts sum_h h w z sin W_h / (z^2 - 2 z cos W_h + 1). Each as a
     list of terms (num, den) whose sum it is."""
-    h_max = (len(s.rho) - 1) // 2
-    k = -p.mu_q * p.ts
+    k = -mu * ts
     q = [([k], [1.0, -1.0])]
-    dq = [([-p.mu_q * (1 + 2 * h_max)], [1.0])]
+    dq = [([-mu * (1 + 2 * h_max)], [1.0])]
     for h in range(1, h_max + 1):
-        W = h * p.w * p.ts
+        W = h * w * ts
         den = [1.0, -2.0 * math.cos(W), 1.0]
         q.append(([2.0 * k * math.cos(W), -2.0 * k], den))
-        dq.append(([2.0 * p.mu_q * p.ts * h * p.w * math.sin(W), 0.0], den))
+        dq.append(([2.0 * mu * ts * h * w * math.sin(W), 0.0], den))
     return q, dq
 
 
+def position_linear(p: AdaptivePosition, s: AdaptivePositionState) -> LinearLaw:
+    """(14) from e_omega (:func:`_bank` with mu_q)."""
+    return LinearLaw(("e_omega",), terms_ss(*_bank(p.mu_q, p.w, p.ts, (len(s.rho) - 1) // 2)))
+
+
+def current_linear(p: AdaptiveCurrent, s: AdaptiveCurrentState) -> LinearLaw:
+    """The q axis of (15) from i_q and v_q: the observer, with u_q - q_q_hat = v_q and its
+    cross term N_r omega i_d left out (i_d held at 0),
+
+        i_q_hat(k + 1) = i_q_hat(k) + Ts (v_q / L0 + k_eq (i_q - i_q_hat)),
+
+    so that its error e_eq = i_q - i_q_hat = ((z - 1) i_q - Ts v_q / L0) / (z - 1 + Ts k_eq),
+    in series with the Fourier estimate of delta_hat (:func:`_bank` with mu_delta / L0).
+    The learning reads the observer's error, not e_iq: the (z - 1) of e_eq cancels the
+    estimate's pole at DC, so that, unlike an integral action, it holds no constant."""
+    a, b, cb, db = terms_ss(*_bank(p.mu_delta / p.L0, p.w, p.ts, (len(s.delta) - 1) // 2))
+    g = 1.0 - p.ts * p.k_eq  # the observer's pole
+    n = len(a)
+    # state (bank, i_q_hat); inputs (i_q, v_q); e_eq = i_q - i_q_hat
+    A = np.zeros((n + 1, n + 1))
+    A[:n, :n], A[:n, n], A[n, n] = a, -b[:, 0], g
+    B = np.zeros((n + 1, 2))
+    B[:n, 0], B[n, 0], B[n, 1] = b[:, 0], p.ts * p.k_eq, p.ts / p.L0
+    zero = np.zeros((1, n + 1))  # a current law gives no derivative
+    Cq = np.vstack([np.hstack([cb[:1], -db[:1]]), zero])
+    Dq = np.vstack([np.hstack([db[:1], [[0.0]]]), zero[:, :2]])
+    return LinearLaw(("i_q", "v_q"), (A, B, Cq, Dq))
+
+
 register_linear(AdaptivePosition, position_linear)
+register_linear(AdaptiveCurrent, current_linear)

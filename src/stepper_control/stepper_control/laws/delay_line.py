@@ -24,7 +24,7 @@ from ..jit import njit
 from ..learning import delayed, phi_ramp
 from .adaptive import CURRENT_BOUNDS
 from .pade import sign_check
-from .registry import register_current_law, register_position_law
+from .registry import LinearLaw, register_current_law, register_linear, register_position_law
 
 
 class DelayPosition(NamedTuple):
@@ -172,3 +172,73 @@ register_current_law(
     DelayCurrent,
     current_step,
 )
+
+
+def stored_period(z, n: int, half_width: int) -> np.ndarray:
+    """The stored period read back, z^-n Qf(z), at the points ``z`` of the unit circle:
+    one period of n samples (n = 0: Qf alone), through the centred moving average of
+    2 w + 1 samples, whose response is real, Qf = (1 + 2 sum_{i=1}^{w} cos(i theta)) /
+    (2 w + 1), theta = arg z."""
+    theta = np.angle(np.asarray(z, complex))
+    qf = np.ones_like(theta)
+    for i in range(1, half_width + 1):
+        qf += 2.0 * np.cos(i * theta)
+    return np.exp(-1j * n * theta) * qf / (2 * half_width + 1)
+
+
+def position_linear(p: DelayPosition, s: DelayState) -> LinearLaw:
+    """(12) from e_omega and i_q - base, with the saturation inactive and phi_T* = 1 (after
+    the first period): the stored q_c = learn - mu_q F_q and learn = z^-n Qf q_c, so learn =
+    K F_q with K = -mu_q z^-n Qf / (1 - z^-n Qf); F_q = e_omega + r_s (i_q - base - learn)
+    closes on learn, learn = K / (1 + r_s K) (e_omega + r_s (i_q - base)); the derivative is
+    the central difference (z - 1/z) / (2 Ts). A frequency response only: its n = T*/Ts
+    states are too many to realise."""
+
+    def response(z):
+        z = np.asarray(z, complex)
+        d = stored_period(z, p.n, p.half_width)
+        k = -p.mu_q * d / (1.0 - d)
+        learn = k / (1.0 + p.r_s * k)
+        rate = (z - 1.0 / z) / (2.0 * p.ts)
+        return np.stack(
+            [
+                np.stack([learn, learn * p.r_s], -1),
+                np.stack([learn, learn * p.r_s], -1) * rate[:, None],
+            ],
+            1,
+        )
+
+    def period_gain(z, rest):
+        """|Qf (1 - mu_q M)|: c = z^-n Qf (1 - mu_q M) c from one period to the next, where
+        M = F_q / learn through the rest of the graph, m its response from (learn, its
+        derivative) to (e_omega, i_q - base) (``rest``)."""
+        z = np.asarray(z, complex)
+        d = (z - 1.0 / z) / (2.0 * p.ts)
+        v = rest[:, :, 0] + rest[:, :, 1] * d[:, None]  # (e_omega, i_q - base) per unit learn
+        gain = v[:, 0] + p.r_s * v[:, 1] - p.r_s
+        return np.abs(stored_period(z, 0, p.half_width) * (1.0 - p.mu_q * gain))
+
+    return LinearLaw(("e_omega", "i_q_base"), response=response, period_gain=period_gain)
+
+
+def current_linear(p: DelayCurrent, s: DelayCurrentState) -> LinearLaw:
+    """The q axis of (13) from e_iq, saturation inactive and phi_T* = 1: q_q = z^-n Qf q_q -
+    mu_delta e_iq, so q_q / e_iq = -mu_delta / (1 - z^-n Qf) (with its direct term). A
+    frequency response only."""
+
+    def response(z):
+        z = np.asarray(z, complex)
+        q = -p.mu_delta / (1.0 - stored_period(z, p.n, p.half_width))
+        return np.stack([q, np.zeros_like(q)], 1)[:, :, None]
+
+    def period_gain(z, rest):
+        """|Qf / (1 + mu_delta M)|: c = z^-n Qf c / (1 + mu_delta M) from one period to the
+        next, M = e_iq / q_q through the rest of the graph (``rest``)."""
+        gain = rest[:, 0, 0]
+        return np.abs(stored_period(z, 0, p.half_width) / (1.0 + p.mu_delta * gain))
+
+    return LinearLaw(("e_iq",), response=response, period_gain=period_gain)
+
+
+register_linear(DelayPosition, position_linear)
+register_linear(DelayCurrent, current_linear)

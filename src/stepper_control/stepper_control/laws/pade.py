@@ -34,7 +34,7 @@ from ..learning import (
     ss_advance,
     ss_output,
 )
-from .registry import register_current_law, register_position_law
+from .registry import LinearLaw, register_current_law, register_linear, register_position_law
 
 
 def _beta_check(v):
@@ -195,3 +195,31 @@ register_current_law(
     PadeCurrent,
     current_step,
 )
+
+
+def position_linear(p: PadePosition, s: PadeState) -> LinearLaw:
+    """(16) from e_omega and i_q - base, its algebraic loop solved as the step solves it:
+    with Lambda = C0 x + d0 F_q, F_q = e_omega + r_s (i_q - base - Lambda) and g = 1 / (1 +
+    d0 r_s), F_q = g (e_omega + r_s (i_q - base)) - r_s g C0 x, which drives x and gives
+    Lambda and M = s Lambda."""
+    ss, rs = p.ss, p.r_s
+    c0, c1, d0, d1 = ss.C[0], ss.C[1], ss.D[0], ss.D[1]
+    g = 1.0 / (1.0 + d0 * rs)
+    fx, fu = -rs * g * c0, g * np.array([1.0, rs])  # F_q = fx x + fu (e_omega, i_q - base)
+    A = ss.A + np.outer(ss.B, fx)
+    B = np.outer(ss.B, fu)
+    C = np.vstack([c0 + d0 * fx, c1 + d1 * fx])
+    D = np.vstack([d0 * fu, d1 * fu])
+    return LinearLaw(("e_omega", "i_q_base"), (A, B, C, D))
+
+
+def current_linear(p: PadeCurrent, s: PadeCurrentState) -> LinearLaw:
+    """The q axis of (17) from e_iq: -mu_delta d_p / q_pi, as the step realises it."""
+    ss = p.ss_q
+    C = np.vstack([ss.C[0], np.zeros(len(ss.B))])
+    D = np.array([[ss.D[0]], [0.0]])
+    return LinearLaw(("e_iq",), (ss.A, ss.B[:, None], C, D))
+
+
+register_linear(PadePosition, position_linear)
+register_linear(PadeCurrent, current_linear)

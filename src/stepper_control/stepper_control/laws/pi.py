@@ -19,7 +19,13 @@ import numpy as np
 from stepper_interfaces.params import ParamSpec
 
 from ..jit import njit
-from .registry import register_current_law, register_linear, register_position_law
+from .registry import (
+    LinearLaw,
+    register_current_law,
+    register_linear,
+    register_position_law,
+    terms_ss,
+)
 
 
 class PIPosition(NamedTuple):
@@ -95,17 +101,16 @@ register_current_law(
 )
 
 
-def position_linear(p: PIPosition, s: PIState):
-    """The integral action as discrete transfer functions from e_omega (each a list of
-    terms (num, den) in z): q_k = q_{k-1} - Ts k_i e_{k-1}, so q / e_omega = -k_i Ts /
-    (z - 1); its derivative -k_i e_omega, a gain."""
-    return [([-p.ki_omega * p.ts], [1.0, -1.0])], [([-p.ki_omega], [1.0])]
+def position_linear(p: PIPosition, s: PIState) -> LinearLaw:
+    """The integral action from e_omega: q_k = q_{k-1} - Ts k_i e_{k-1}, so q / e_omega =
+    -k_i Ts / (z - 1); its derivative -k_i e_omega, a gain."""
+    q, dq = [([-p.ki_omega * p.ts], [1.0, -1.0])], [([-p.ki_omega], [1.0])]
+    return LinearLaw(("e_omega",), terms_ss(q, dq))
 
 
-def current_linear(p: PICurrent, s: PIState):
-    """The q-axis integral action from e_iq: q_q / e_iq = -k_iq Ts / (z - 1); no
-    derivative term (a current law adds none)."""
-    return [([-p.ki_q * p.ts], [1.0, -1.0])], [([0.0], [1.0])]
+def current_linear(p: PICurrent, s: PIState) -> LinearLaw:
+    """The q-axis integral action from e_iq: q_q / e_iq = -k_iq Ts / (z - 1)."""
+    return LinearLaw(("e_iq",), terms_ss([([-p.ki_q * p.ts], [1.0, -1.0])], []))
 
 
 register_linear(PIPosition, position_linear)

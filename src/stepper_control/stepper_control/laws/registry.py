@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
 
 from stepper_interfaces.params import ParameterError, ParamSpec
 
@@ -35,6 +37,10 @@ __all__ = [
     "compiled_for",
     "is_builtin",
     "LINEAR",
+    "LinearLaw",
+    "POSITION_INPUTS",
+    "CURRENT_INPUTS",
+    "terms_ss",
     "register_linear",
     "linear_of",
 ]
@@ -217,12 +223,42 @@ def _overloads(numba):
 on_numba(_overloads)
 
 
+POSITION_INPUTS = ("e_omega", "i_q_base")
+"""The signals a position law's linear model may read: e_omega [rad/s] and i_q - base
+[A], the measured current less the feedback part of (10) (F_q of (12) and (16) reads
+i_q - i_q* = i_q - base - the law's own term, a loop the model closes itself)."""
+
+CURRENT_INPUTS = ("e_iq", "i_q", "v_q")
+"""The signals a current law's linear model (its q axis) may read: e_iq = i_q - i_q* [A],
+the measured i_q [A] and v_q [V], the part of u_q of (11) without the law's term (the
+current observer of (15) reads i_q and v_q, not e_iq)."""
+
+
+class LinearLaw(NamedTuple):
+    """A law's linear model: the map from the signals it reads (``inputs``, names of
+    :data:`POSITION_INPUTS` or :data:`CURRENT_INPUTS`) to its two outputs, the learning
+    term and its time derivative (zero for a current law), with any projection or
+    saturation inactive.
+
+    ``ss`` is ``(A, B, C, D)``, discrete at Ts (arrays of shapes (n, n), (n, inputs),
+    (2, n), (2, inputs)); a law whose states are too many to realise (a delay line of
+    one period, T*/Ts samples) gives ``ss = None`` and ``response(z)``, its frequency
+    response at the points ``z`` of the unit circle, an array (len(z), 2, inputs), and
+    ``period_gain(z, rest)``, the gain from one period's stored term to the next's (the
+    repetitive-control condition: below 1 at every frequency, the learning converges),
+    where ``rest`` is the rest of the graph's response from the law's outputs (those the
+    graph reads: both for a position law, the term for a current law) to its inputs,
+    (len(z), inputs, outputs)."""
+
+    inputs: tuple
+    ss: tuple | None = None
+    response: Any = None
+    period_gain: Any = None
+
+
 LINEAR: dict = {}
-"""The linear model of a law, by the class of its record: ``fn(record, state) -> (q,
-dq)``, each a list of terms ``(num, den)`` (discrete transfer functions in z at Ts,
-coefficients in descending powers) whose sum is the map from the law's error input
-(e_omega of a position law, e_iq of a current law's q-axis) to its learning term, and to
-that term's derivative. The state gives a law's sizes (the Fourier terms)."""
+"""The linear model of a law, by the class of its record: ``fn(record, state) ->``
+:class:`LinearLaw` (the state gives a law's sizes, such as its Fourier terms)."""
 
 
 def register_linear(record: type, fn) -> None:
@@ -230,10 +266,43 @@ def register_linear(record: type, fn) -> None:
     LINEAR[record] = fn
 
 
-def linear_of(p, s, what: str):
+def linear_of(p, s, what: str) -> LinearLaw:
     """The linear model of the law whose record ``p`` and state ``s`` are;
     :class:`ParameterError` in one line naming the law (``what``) where it has none."""
     fn = LINEAR.get(type(p))
     if fn is None:
-        raise ParameterError(f"{what}: this law has no linear model yet (stepper loops needs one)")
+        raise ParameterError(f"{what}: this law has no linear model (stepper loops needs one)")
     return fn(p, s)
+
+
+def terms_ss(q_terms, dq_terms) -> tuple:
+    """``(A, B, C, D)`` of one input and two outputs (q, dq) whose transfer functions are
+    the sums of ``q_terms`` and ``dq_terms``, lists of ``(num, den)`` in z (descending
+    powers, each strictly proper or a gain). Each denominator is realised once, in
+    controllable canonical form, for both outputs: a resonator that the estimate and its
+    derivative share is one mode, not two (a copy of it would stay on the unit circle,
+    cut off from the loop, and read as instability)."""
+    groups: dict[tuple, list] = {}
+    D = np.zeros((2, 1))
+    for row, terms in enumerate((q_terms, dq_terms)):
+        for num, den in terms:
+            lead = float(den[0])
+            den = tuple(float(x) / lead for x in den)
+            num = np.asarray(num, float) / lead
+            if len(den) == 1:  # a gain
+                D[row, 0] += num[-1]
+                continue
+            groups.setdefault(den, [np.zeros(len(den) - 1), np.zeros(len(den) - 1)])
+            b = np.zeros(len(den) - 1)
+            b[len(b) - len(num) :] = num  # strictly proper: deg num < deg den
+            groups[den][row] += b
+    n = sum(len(d) - 1 for d in groups)
+    A, B, C, at = np.zeros((n, n)), np.zeros((n, 1)), np.zeros((2, n)), 0
+    for den, (bq, bdq) in groups.items():  # block diagonal
+        m = len(den) - 1
+        A[at, at : at + m] = -np.asarray(den[1:])
+        A[at + 1 : at + m, at : at + m - 1] = np.eye(m - 1)
+        B[at, 0] = 1.0
+        C[:, at : at + m] = np.vstack([bq, bdq])
+        at += m
+    return A, B, C, D

@@ -45,7 +45,16 @@ from stepper_interfaces.contract import SAMPLE_TIME_S
 from ..config import load_run
 from ..model.linear import gravity_stiffness, plant_linear
 
-__all__ = ["LOOPS", "FREQS_HZ", "loop_systems", "margins", "analyse", "write_outputs"]
+__all__ = [
+    "LOOPS",
+    "FREQS_HZ",
+    "Loop",
+    "loop_systems",
+    "stability",
+    "margins",
+    "analyse",
+    "write_outputs",
+]
 
 LOOPS = ("current", "speed", "position")
 """The loops analysed, each broken at its input."""
@@ -54,49 +63,40 @@ FREQS_HZ = np.geomspace(0.01, 0.5 / SAMPLE_TIME_S, 4000)
 """The frequency grid of the margins and the Bode figures [Hz], up to Nyquist."""
 
 
-def _law(q_terms, dq_terms, ts):
-    """A law's linear model (its terms of q and of dq, :data:`LINEAR`) as one system of one
-    input (its error) and two outputs (q, dq): each denominator realised once, in
-    controllable canonical form, for both outputs, so that a resonator that the estimate
-    and its derivative share is one mode, not two (a copy of it would stay on the unit
-    circle, cut off from the loop, and read as instability)."""
-    import control as ct
+_POSITION_SIGNALS = {"e_omega": "ew", "i_q_base": "eb"}
+_CURRENT_SIGNALS = {"e_iq": "eiq", "i_q": "iq", "v_q": "vq"}
+"""The graph's names of the signals a law's linear model reads (:data:`POSITION_INPUTS`,
+:data:`CURRENT_INPUTS` of the registry)."""
 
-    groups: dict[tuple, list] = {}
-    D = np.zeros((2, 1))
-    for row, terms in enumerate((q_terms, dq_terms)):
-        for num, den in terms:
-            den = tuple(float(x) / den[0] for x in den)
-            num = np.asarray(num, float) / float(den[0] if den[0] else 1.0)
-            if len(den) == 1:  # a gain
-                D[row, 0] += num[-1] / den[0]
-                continue
-            groups.setdefault(den, [np.zeros(len(den) - 1), np.zeros(len(den) - 1)])
-            b = np.zeros(len(den) - 1)
-            b[len(b) - len(num) :] = num  # strictly proper: deg num < deg den
-            groups[den][row] += b
-    blocks_a, blocks_b, blocks_c = [], [], []
-    for den, (bq, bdq) in groups.items():
-        n = len(den) - 1
-        A = np.zeros((n, n))
-        A[0, :] = -np.asarray(den[1:])
-        A[1:, :-1] = np.eye(n - 1)
-        blocks_a.append(A)
-        blocks_b.append(np.eye(n)[:, :1])
-        blocks_c.append(np.vstack([bq, bdq]))
-    if not blocks_a:
-        return ct.ss([], [], [], D, ts)
-    n = sum(len(a) for a in blocks_a)
-    A, at = np.zeros((n, n)), 0
-    for a in blocks_a:  # block diagonal
-        A[at : at + len(a), at : at + len(a)] = a
-        at += len(a)
-    return ct.ss(A, np.vstack(blocks_b), np.hstack(blocks_c), D, ts)
+
+_USED = ("q", "dq", "qq")
+"""The laws' outputs the graph reads (a current law's derivative it does not)."""
+
+
+class _Law:
+    """A law's linear model in the graph: its python-control system where it has one, else
+    its frequency response, with the graph's names of its inputs and outputs."""
+
+    def __init__(self, lin, signals: dict, outputs: list, name: str, ts: float):
+        import control as ct
+
+        self.lin, self.name = lin, name
+        self.inputs = [signals[x] for x in lin.inputs]
+        self.outputs = outputs
+        self.sys = None
+        if lin.ss is not None:
+            self.sys = ct.ss(*lin.ss, ts, inputs=self.inputs, outputs=outputs, name=name)
+
+    def response(self, z) -> np.ndarray:
+        """(len(z), 2, inputs) on the unit circle."""
+        if self.sys is not None:
+            return np.moveaxis(np.asarray(self.sys(z)).reshape(2, len(self.inputs), -1), -1, 0)
+        return self.lin.response(z)
 
 
 def _blocks(params: dict, theta_rad: float, ts: float):
-    """The discrete blocks of the graph at ``theta_rad``: plant, filter, current and
-    position controllers (python-control systems with named signals)."""
+    """The discrete blocks of the graph at ``theta_rad``: plant, filter, the controllers'
+    records and their laws' linear models (:class:`_Law`)."""
     import control as ct
 
     plant = params[c.PLANT]
@@ -110,57 +110,188 @@ def _blocks(params: dict, theta_rad: float, ts: float):
     F = ct.ss(F, inputs=["th"], outputs=["thh", "wh"], name="filter")
     cv, pv = params[c.CURRENT_CONTROLLER], params[c.POSITION_CONTROLLER]
     cur, cur_s = current_params(cv, ts)
-    (q_i, _) = linear_of(cur.law, cur_s.law, f"{c.CURRENT_CONTROLLER}: {cv['algorithm']}")
-    kp = cur.L0 * cur.k_iq / cur.r_q
-    # u_q = kp (i_q* - i_q) + Q(z) (i_q - i_q*) + L0 dlearning, e_iq = i_q - i_q*   (11)
-    Ci = ct.tf([kp], [1.0], ts) - ct.ss(_law(q_i, [], ts)[0, 0])
-    Ci = ct.ss(Ci, inputs=["ei"], outputs=["uc"], name="current")
+    lin = linear_of(cur.law, cur_s.law, f"{c.CURRENT_CONTROLLER}: {cv['algorithm']}")
+    law_c = _Law(lin, _CURRENT_SIGNALS, ["qq", "dqq"], "current_law", ts)
     pos, pos_s = position_params(pv, ts)
-    (q_p, dq_p) = linear_of(pos.law, pos_s.law, f"{c.POSITION_CONTROLLER}: {pv['algorithm']}")
-    return P, F, Ci, cur, pos, _law(q_p, dq_p, ts)
+    lin = linear_of(pos.law, pos_s.law, f"{c.POSITION_CONTROLLER}: {pv['algorithm']}")
+    law_p = _Law(lin, _POSITION_SIGNALS, ["q", "dq"], "position_law", ts)
+    return P, F, cur, pos, law_p, law_c
+
+
+def _gain(k, inp, out, name, ts):
+    import control as ct
+
+    return ct.ss(ct.tf([k], [1.0], ts), inputs=[inp], outputs=[out], name=name)
+
+
+def _graph(blocks, loop: str, ts: float):
+    """The graph's blocks with ``loop`` broken at its input, as python-control systems, the
+    laws given apart: ``(parts, injection, return, laws)``. Signals: e_omega (ew) =
+    omega_hat + k_theta theta (the reference at rest), base = -k_omega e_omega - k_v theta,
+    i_q* = base + q of (10); e_iq = i_q - i_q*, v_q = -(L0 k_iq / r_q) e_iq + L0 dq and
+    u_q = v_q + q_q of (11)."""
+    import control as ct
+
+    P, F, cur, pos, law_p, law_c = blocks
+    full = loop != "speed"  # the speed loop: k_omega alone, the position feedback open
+    kp = cur.L0 * cur.k_iq / cur.r_q
+    parts = [
+        P,
+        F,
+        _gain(pos.k_theta if full else 0.0, "th", "thk", "k_theta", ts),
+        ct.summing_junction(["wh", "thk"], "ew", name="e_omega"),
+        _gain(-pos.k_omega, "ew", "fw", "k_omega", ts),
+        _gain(-pos.k_v if full else 0.0, "th", "fv", "k_v", ts),
+        ct.summing_junction(["fw", "fv"], "base", name="base"),
+        ct.summing_junction(["iq", "-base"], "eb", name="i_q_base"),
+        ct.summing_junction(["base", "q"], "iqc", name="i_q_ref"),
+        _gain(-kp, "eiq", "vp", "k_iq", ts),
+        _gain(cur.L0, "dq", "ud", "L0", ts),
+        ct.summing_junction(["vp", "ud"], "vq", name="v_q"),
+    ]
+    laws = [law_c] + ([law_p] if full else [])
+    if not full:  # no learning term in the speed loop
+        parts += [_gain(0.0, "ew", "q", "no_q", ts), _gain(0.0, "ew", "dq", "no_dq", ts)]
+    if loop == "current":  # broken at u_q: the plant takes the injection "u"
+        parts += [
+            ct.summing_junction(["vq", "qq"], "uctl", name="u_q"),
+            ct.summing_junction(["iq", "-iqc"], "eiq", name="e_iq"),
+        ]
+        return parts, "u", "uctl", laws
+    parts += [  # broken at i_q*: the current loop takes the injection "r"
+        ct.summing_junction(["vq", "qq"], "u", name="u_q"),
+        ct.summing_junction(["iq", "-r"], "eiq", name="e_iq"),
+    ]
+    return parts, "r", "iqc", laws
+
+
+class Loop:
+    """One loop broken at its input: its loop gain ``L`` (a python-control system, or its
+    frequency response on :data:`FREQS_HZ` where a law has no realisation), the closed
+    loop where ``L`` is a system, and how the closed graph's stability was decided."""
+
+    def __init__(self, L, closed=None, period_gain=None):
+        self.L, self.closed, self.period_gain = L, closed, period_gain
+
+    def __getitem__(self, i):  # (L, closed), as a pair
+        return (self.L, self.closed)[i]
+
+    def response(self, freqs_hz=FREQS_HZ) -> np.ndarray:
+        """L at ``freqs_hz`` (those of the grid, for a frequency response)."""
+        import control as ct
+
+        if isinstance(self.L, ct.FrequencyResponseData):
+            return np.asarray(self.L.eval(2 * math.pi * np.asarray(freqs_hz))).reshape(-1)
+        z = np.exp(2j * math.pi * np.asarray(freqs_hz) * self.L.dt)
+        return np.asarray(self.L(z)).reshape(-1)
 
 
 def loop_systems(params: dict, theta_rad: float | None = None, ts: float = SAMPLE_TIME_S):
-    """{loop: (L(z), closed system)} of a set's validated ``params`` at the angle
-    ``theta_rad`` (default: the reference's offset, its mean angle)."""
+    """{loop: :class:`Loop`} of a set's validated ``params`` at the angle ``theta_rad``
+    (default: the reference's offset, its mean angle)."""
     import control as ct
 
     if theta_rad is None:
         theta_rad = params[c.POSITION_CONTROLLER]["reference_offset_rad"]
-    P, F, Ci, cur, pos, law_p = _blocks(params, theta_rad, ts)
+    blocks = _blocks(params, theta_rad, ts)
     out = {}
     for loop in LOOPS:
-        full = loop != "speed"  # the speed loop: k_omega alone, the position feedback open
-        k_th = pos.k_theta if full else 0.0
-        k_v = pos.k_v if full else 0.0
-        # e_omega = omega_hat - omega* = omega_hat + k_theta theta (reference at rest)
-        e_w = ct.summing_junction(["wh", "thk"], "ew", name="e_omega")
-        thk = ct.ss(ct.tf([k_th], [1.0], ts), inputs=["th"], outputs=["thk"], name="kth")
-        # i_q* = -k_omega e_omega - k_v theta + q, q = Q(z) e_omega (10)
-        law = ct.ss(law_p if full else 0 * law_p, inputs=["ew"], outputs=["q", "dq"], name="law")
-        kw = ct.ss(ct.tf([-pos.k_omega], [1.0], ts), inputs=["ew"], outputs=["fw"], name="kw")
-        kv = ct.ss(ct.tf([-k_v], [1.0], ts), inputs=["th"], outputs=["fv"], name="kv")
-        iq_ref = ct.summing_junction(["fw", "fv", "q"], "iqc", name="i_q_ref")
-        l0 = ct.ss(ct.tf([cur.L0], [1.0], ts), inputs=["dq"], outputs=["ud"], name="L0")
-        parts = [P, F, Ci, e_w, thk, law, kw, kv, iq_ref, l0]
-        if loop == "current":  # broken at u_q: the plant takes the injection "u"
-            parts += [
-                ct.summing_junction(["uc", "ud"], "uctl", name="u_q"),
-                ct.summing_junction(["iqc", "-iq"], "ei", name="e_iq"),
-            ]
-            sys = _connect(parts, "u", "uctl")
-        else:  # broken at i_q*: the current loop takes the injection "r"
-            parts += [
-                ct.summing_junction(["uc", "ud"], "u", name="u_q"),
-                ct.summing_junction(["r", "-iq"], "ei", name="e_iq"),
-            ]
-            sys = _connect(parts, "r", "iqc")
-        L = -ct.ss(sys)  # the loop gain: what comes back, with the sign of the feedback
-        out[loop] = (L, ct.feedback(L, 1, sign=-1))
+        parts, inp, ret, laws = _graph(blocks, loop, ts)
+        realised, apart = _realised_or_apart(laws)
+        if not apart:
+            L = -ct.ss(_connect(parts + [x.sys for x in realised], [inp], [ret]))
+            out[loop] = Loop(L, ct.feedback(L, 1, sign=-1))
+            continue
+        out[loop] = _lft_loop(parts + [x.sys for x in realised], inp, ret, apart, ts)
     return out
 
 
-def _connect(parts, inp: str, out: str):
+def _lft_loop(parts, inp: str, ret: str, laws: list, ts: float) -> Loop:
+    """The loop gain on the grid where laws have a frequency response only: the rest of
+    the graph G from (injection, the laws' outputs) to (return, the laws' inputs), closed
+    through the laws' responses K: L = -(G11 + G12 (I - K G22)^-1 K G21). Its stability by
+    the period gain of each law (:class:`~stepper_control.laws.registry.LinearLaw`)."""
+    import control as ct
+
+    used = [(x, j) for x in laws for j, o in enumerate(x.outputs) if o in _USED]
+    outs = [x.outputs[j] for x, j in used]
+    ins = [i for x in laws for i in x.inputs]
+    G = _connect(parts, [inp] + outs, [ret] + ins)
+    z = np.exp(2j * math.pi * FREQS_HZ * ts)
+    g = np.moveaxis(np.asarray(G(z)).reshape(1 + len(ins), 1 + len(outs), -1), -1, 0)
+    K = np.zeros((len(z), len(outs), len(ins)), complex)
+    at = {}
+    for x in laws:
+        at[x.name] = (sum(len(y.inputs) for y in laws[: laws.index(x)]), x.response(z))
+    for row, (x, j) in enumerate(used):
+        col, resp = at[x.name]
+        K[:, row, col : col + len(x.inputs)] = resp[:, j]
+    g11, g12, g21, g22 = g[:, :1, :1], g[:, :1, 1:], g[:, 1:, :1], g[:, 1:, 1:]
+    eye = np.eye(len(outs))
+    inner = np.linalg.solve(eye - K @ g22, K @ g21)
+    T = (g11 + g12 @ inner).reshape(-1)
+    return Loop(ct.frd(-T, 2 * math.pi * FREQS_HZ))
+
+
+def _realised_or_apart(laws):
+    return [x for x in laws if x.sys is not None], [x for x in laws if x.sys is None]
+
+
+def stability(params: dict, theta_rad: float, ts: float = SAMPLE_TIME_S) -> dict:
+    """Whether the graph with every loop closed is stable at ``theta_rad``, and how that
+    was decided: by its poles where every law is realised; else by the poles of the graph
+    with the unrealised laws (delay lines) open, and each such law's period gain
+    (:class:`~stepper_control.laws.registry.LinearLaw`) on the grid, the other laws closed
+    through their responses."""
+    import control as ct
+
+    blocks = _blocks(params, theta_rad, ts)
+    parts, inp, ret, laws = _graph(blocks, "position", ts)
+    parts = parts + [ct.summing_junction(["iqc", "d"], "r", name="closed")]
+    realised, apart = _realised_or_apart(laws)
+    parts += [x.sys for x in realised]
+    used = [(x, j) for x in apart for j, o in enumerate(x.outputs) if o in _USED]
+    outs = [x.outputs[j] for x, j in used]
+    ins = [i for x in apart for i in x.inputs]
+    G = _connect(parts, ["d"] + outs, [ret] + ins)
+    radius = float(np.abs(G.poles()).max()) if G.nstates else 0.0
+    if not apart:
+        return {"method": "poles", "stable": radius < 1.0, "max_pole_radius": radius}
+    z = np.exp(2j * math.pi * FREQS_HZ * ts)
+    g = np.moveaxis(np.asarray(G(z)).reshape(1 + len(ins), 1 + len(outs), -1), -1, 0)
+    g22 = g[:, 1:, 1:]  # from the laws' outputs to their inputs, the rest closed
+    rows = {x.name: [r for r, (y, _) in enumerate(used) if y is x] for x in apart}
+    cols, at = {}, 0
+    for x in apart:
+        cols[x.name] = list(range(at, at + len(x.inputs)))
+        at += len(x.inputs)
+    K = np.zeros((len(z), len(outs), len(ins)), complex)
+    resp = {x.name: x.response(z) for x in apart}
+    for r, (x, j) in enumerate(used):
+        K[:, r, cols[x.name]] = resp[x.name][:, j]
+    gains = {}
+    for x in apart:  # m = g22 of this law's outputs to inputs, the other laws closed
+        ri, ci = rows[x.name], cols[x.name]
+        ro = [r for r in range(len(outs)) if r not in ri]
+        co = [q for q in range(len(ins)) if q not in ci]
+        m = g22[:, ci][:, :, ri]
+        if ro:
+            ko = K[:, ro][:, :, co]
+            a, b = g22[:, ci][:, :, ro], g22[:, co][:, :, ri]
+            goo = g22[:, co][:, :, ro]
+            m = m + a @ np.linalg.solve(np.eye(len(ro)) - ko @ goo, ko @ b)
+        gains[x.name] = float(np.max(x.lin.period_gain(z, m)))
+    stable = radius < 1.0 and all(v < 1.0 for v in gains.values())
+    return {
+        "method": "poles of the graph with the delay lines open, and each delay line's "
+        "period gain max |z^-n c(k+1) / c(k)| on the grid (below 1: the learning converges)",
+        "stable": stable,
+        "max_pole_radius": radius,
+        "period_gain": gains,
+    }
+
+
+def _connect(parts, inp: list, out: list):
     """The blocks joined by their signal names, from ``inp`` to ``out`` (the filter's
     angle estimate is not used by the loops: python-control's note of it is not shown)."""
     import warnings
@@ -169,7 +300,7 @@ def _connect(parts, inp: str, out: str):
 
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message="Unused output")
-        return ct.interconnect(parts, inplist=[inp], outlist=[out])
+        return ct.interconnect(parts, inplist=inp, outlist=out)
 
 
 def margins(L, freqs_hz=FREQS_HZ) -> dict:
@@ -178,9 +309,9 @@ def margins(L, freqs_hz=FREQS_HZ) -> dict:
     them where finite."""
     import control as ct
 
-    w = 2 * math.pi * np.asarray(freqs_hz)
-    resp = L(np.exp(1j * w * L.dt))
-    resp = np.asarray(resp).reshape(-1)
+    loop = L if isinstance(L, Loop) else Loop(L)
+    resp = loop.response(freqs_hz)
+    L = loop.L
     mag, phase = np.abs(resp), np.unwrap(np.angle(resp))
     down = np.nonzero((mag[:-1] >= 1.0) & (mag[1:] < 1.0))[0]
     out = {"method": "frequency grid (4000 points, 0.01 Hz to Nyquist)"}
@@ -244,9 +375,10 @@ def analyse(config, motor) -> dict:
         "gravity_stiffness_Nm_rad": [gravity_stiffness(params[c.PLANT], th) for th in angles],
         "loops": {},
     }
-    radius = float(np.abs(at[mid]["position"][1].poles()).max())
-    report["closed_loop_stable"] = radius < 1.0  # every loop closed: the graph as it runs
-    report["max_pole_radius"] = radius
+    st = stability(params, mid)  # every loop closed: the graph as it runs
+    report["closed_loop_stable"] = st["stable"]
+    report["max_pole_radius"] = st["max_pole_radius"]
+    report["stability"] = st
     for loop in LOOPS:
         entry = margins(at[mid][loop][0])
         entry["phase_margin_over_swing_deg"] = [
@@ -290,11 +422,15 @@ def format_report(report: dict) -> str:
             f" | {_fmt(e.get('gain_margin_db'), '.1f')} | {e['ms']:.2f} | {swing} |"
         )
     stable = "stable" if report["closed_loop_stable"] else "UNSTABLE"
-    lines += [
-        "",
-        f"Every loop closed, the linearised graph is {stable} (largest pole radius "
-        f"{report['max_pole_radius']:.6f}).",
-    ]
+    st = report["stability"]
+    how = f"largest pole radius {report['max_pole_radius']:.6f}"
+    if "period_gain" in st:
+        how += (
+            " with the delay lines open; period gain of "
+            + ", ".join(f"the {k.replace('_', ' ')} {v:.3f}" for k, v in st["period_gain"].items())
+            + ", below 1 where the learning converges"
+        )
+    lines += ["", f"Every loop closed, the linearised graph is {stable} ({how})."]
     return "\n".join(lines)
 
 
@@ -307,9 +443,8 @@ def _bode(report: dict, path: Path) -> Path:
     params = load_run(report["config"], report["motor"])
     systems = loop_systems(params)
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    w = 2 * math.pi * FREQS_HZ
-    for loop, (L, _) in systems.items():
-        resp = np.asarray(L(np.exp(1j * w * L.dt))).reshape(-1)
+    for loop, sys in systems.items():
+        resp = sys.response(FREQS_HZ)
         axes[0].semilogx(FREQS_HZ, 20 * np.log10(np.abs(resp)), label=f"{loop} loop")
         phase = np.degrees(np.unwrap(np.angle(resp)))
         fc = report["loops"][loop].get("crossover_hz")
