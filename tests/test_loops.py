@@ -222,3 +222,45 @@ def test_the_how_tos_table_is_the_reports(report):
     page = (ROOT / "docs" / "howto" / "loops.md").read_text().splitlines()
     rows = [x for x in format_report(report).splitlines() if x.startswith("| ")]
     assert all(row in page for row in rows), rows
+
+
+@pytest.fixture(scope="module")
+def harmonics():
+    from stepper_sim.studies.harmonics import analyse
+
+    return analyse(MOTOR, CONFIG)
+
+
+def test_the_laws_at_the_harmonics_are_what_their_equations_give(harmonics):
+    """At f_k = k / T*: the PI integral's k_i / w (to the discrete integrator's 1e-3), the
+    adaptive law's internal model at h <= (N - 1) / 2 and a finite gain above, the Padé
+    current law's mu_delta / (1 - beta) where its approximant holds (k = 1 for m = 7),
+    and the delay line's mu_delta / (1 - Qf(f_k))."""
+    sets = harmonics["sets"]
+    k = np.arange(1, 21)
+    w = 2 * math.pi * k / 4.0
+    pos_pi = np.array(sets["pi_baseline"]["position_gain_A_s_rad"])
+    assert np.allclose(pos_pi, 20.0 / w, rtol=1e-3)
+    cur_pi = np.array(sets["pi_baseline"]["current_gain_V_A"])
+    assert np.allclose(cur_pi, 1000.0 / w, rtol=1e-3)
+    n15 = sets["adaptive_learning_n15"]["position_gain_A_s_rad"]
+    assert n15[:7] == ["inf"] * 7 and all(isinstance(x, float) for x in n15[7:])
+    assert sets["adaptive_learning_n5"]["current_internal_model"] == [1, 2]
+    assert sets["repetitive_pade_m7"]["current_gain_V_A"][0] == pytest.approx(60.0, rel=1e-3)
+    wq = 80  # the set's Q-filter half width
+    qf = (1 + 2 * np.cos(np.outer(w * TS, np.arange(1, wq + 1))).sum(1)) / (2 * wq + 1)
+    assert np.allclose(sets["repetitive_delay"]["current_gain_V_A"], 3.0 / (1 - qf), rtol=1e-9)
+
+
+def test_the_pade_error_is_scipys_approximant(harmonics):
+    """|P[m, m](j 2 pi k) - e^{-j 2 pi k}| against scipy's Padé approximant of the Taylor
+    series of e^{-x}."""
+    from scipy.interpolate import pade
+
+    k = np.arange(1, 21)
+    x = 2j * math.pi * k
+    for m in (3, 7):
+        taylor = [(-1.0) ** i / math.factorial(i) for i in range(2 * m + 1)]
+        p, q = pade(taylor, m, m)
+        want = np.abs(p(x) / q(x) - np.exp(-x))
+        assert np.allclose(harmonics["pade_error"][m], want, rtol=1e-6), m

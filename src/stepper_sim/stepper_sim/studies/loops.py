@@ -186,9 +186,15 @@ class Loop:
         return np.asarray(self.L(z)).reshape(-1)
 
 
-def loop_systems(params: dict, theta_rad: float | None = None, ts: float = SAMPLE_TIME_S):
+def loop_systems(
+    params: dict,
+    theta_rad: float | None = None,
+    ts: float = SAMPLE_TIME_S,
+    freqs_hz: np.ndarray = FREQS_HZ,
+):
     """{loop: :class:`Loop`} of a set's validated ``params`` at the angle ``theta_rad``
-    (default: the reference's offset, its mean angle)."""
+    (default: the reference's offset, its mean angle); a loop with an unrealised law is
+    its response on ``freqs_hz``."""
     import control as ct
 
     if theta_rad is None:
@@ -202,11 +208,11 @@ def loop_systems(params: dict, theta_rad: float | None = None, ts: float = SAMPL
             L = -ct.ss(_connect(parts + [x.sys for x in realised], [inp], [ret]))
             out[loop] = Loop(L, ct.feedback(L, 1, sign=-1))
             continue
-        out[loop] = _lft_loop(parts + [x.sys for x in realised], inp, ret, apart, ts)
+        out[loop] = _lft_loop(parts + [x.sys for x in realised], inp, ret, apart, ts, freqs_hz)
     return out
 
 
-def _lft_loop(parts, inp: str, ret: str, laws: list, ts: float) -> Loop:
+def _lft_loop(parts, inp: str, ret: str, laws: list, ts: float, freqs_hz) -> Loop:
     """The loop gain on the grid where laws have a frequency response only: the rest of
     the graph G from (injection, the laws' outputs) to (return, the laws' inputs), closed
     through the laws' responses K: L = -(G11 + G12 (I - K G22)^-1 K G21). Its stability by
@@ -217,7 +223,7 @@ def _lft_loop(parts, inp: str, ret: str, laws: list, ts: float) -> Loop:
     outs = [x.outputs[j] for x, j in used]
     ins = [i for x in laws for i in x.inputs]
     G = _connect(parts, [inp] + outs, [ret] + ins)
-    z = np.exp(2j * math.pi * FREQS_HZ * ts)
+    z = np.exp(2j * math.pi * freqs_hz * ts)
     g = np.moveaxis(np.asarray(G(z)).reshape(1 + len(ins), 1 + len(outs), -1), -1, 0)
     K = np.zeros((len(z), len(outs), len(ins)), complex)
     at = {}
@@ -230,7 +236,7 @@ def _lft_loop(parts, inp: str, ret: str, laws: list, ts: float) -> Loop:
     eye = np.eye(len(outs))
     inner = np.linalg.solve(eye - K @ g22, K @ g21)
     T = (g11 + g12 @ inner).reshape(-1)
-    return Loop(ct.frd(-T, 2 * math.pi * FREQS_HZ))
+    return Loop(ct.frd(-T, 2 * math.pi * freqs_hz))
 
 
 def _realised_or_apart(laws):
