@@ -264,3 +264,115 @@ def test_the_pade_error_is_scipys_approximant(harmonics):
         p, q = pade(taylor, m, m)
         want = np.abs(p(x) / q(x) - np.exp(-x))
         assert np.allclose(harmonics["pade_error"][m], want, rtol=1e-6), m
+
+
+def test_the_excitation_adds_its_sine_where_it_is_set():
+    """u_q, i_q* and omega* each get A sin(2 pi f k Ts) added and nothing else moves (the
+    PI laws read e_iq and e_omega, which the sine at u_q and at i_q* does not enter);
+    off, the step is the one without it, bit for bit."""
+    from stepper_control.controllers import (
+        CO,
+        PO,
+        current_params,
+        current_step,
+        position_params,
+        position_step,
+    )
+
+    params = load_run(PI, MOTOR)
+    amp, f = 0.7, 37.0
+    k = np.arange(50)
+    d = amp * np.sin(2 * math.pi * f * (k * TS))
+
+    def rows(section, point, build, step, args):
+        values = dict(params[section])
+        if point != "off":
+            values.update(excitation=point, excitation_amplitude=amp, excitation_frequency_hz=f)
+        p, s = build(values, TS)
+        out, got = np.zeros(len(PO) if section == c.POSITION_CONTROLLER else len(CO)), []
+        for _ in k:
+            step(p, s, *args, out)
+            got.append(out.copy())
+        return np.array(got)
+
+    cur_args = (math.pi, 0.3, 0.5, -0.2, 0.0, 0.4, 0.0)
+    off = rows(c.CURRENT_CONTROLLER, "off", current_params, current_step, cur_args)
+    on = rows(c.CURRENT_CONTROLLER, "u_q", current_params, current_step, cur_args)
+    assert np.allclose(on[:, CO.u_q_V] - off[:, CO.u_q_V], d, atol=1e-12)
+    assert np.array_equal(on[:, CO.u_d_V], off[:, CO.u_d_V])
+    pos_args = (math.pi + 0.01, 0.2, 0.5, -0.2)
+    off = rows(c.POSITION_CONTROLLER, "off", position_params, position_step, pos_args)
+    on = rows(c.POSITION_CONTROLLER, "i_q_ref", position_params, position_step, pos_args)
+    assert np.allclose(on[:, PO.i_q_ref_A] - off[:, PO.i_q_ref_A], d, atol=1e-12)
+    assert np.array_equal(on[:, PO.learning_A], off[:, PO.learning_A])
+    on = rows(c.POSITION_CONTROLLER, "omega_ref", position_params, position_step, pos_args)
+    assert np.allclose(on[:, PO.omega_ref_rad_s] - off[:, PO.omega_ref_rad_s], d, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--loops", "current,torque"], "unknown loop 'torque' (loops: current, speed, position)"),
+        (["--freqs", "0,10"], "'0,10': every value must be positive and finite"),
+        (["--freqs", "10,2000"], "--freqs 2000 Hz: must be above 0 and below the Nyquist"),
+        (["--amplitude-u-q", "0"], "the amplitude at u_q must be positive (got 0 V)"),
+        (["--amplitude-i-q", "12.5"], "12.5 A, is not below the drive's trip current (12 A)"),
+        (["--freqs", "10", "--no-measure"], None),
+    ],
+)
+def test_stepper_loops_measure_refuses_bad_input_in_one_line(args, message, tmp_path):
+    exe = Path(sys.executable).parent / "stepper"
+    cmd = [str(exe), "loops", "--config", str(PI), "--out", str(tmp_path / "x")]
+    if message is None:  # a --measure option without --measure
+        cmd += args[:2]
+        message = "--freqs is an option of --measure"
+    else:
+        cmd += ["--measure", *args]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert message in r.stderr, r.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_point_that_trips_or_drowns_is_said_so_never_a_number():
+    """2.9 A at i_q* at 100 Hz (above the crossover, where the loop does not take it out)
+    on top of the reference's current trips a drive of 3 A: the point says so; at 1 kHz
+    the speed and position loops' return is below the noise; a return mostly at 3f is
+    not linear."""
+    from stepper_sim.studies.fresp import estimate, measure_point
+
+    low_trip = {f"{c.PLANT}.trip_current_A": 3.0}
+    pt = measure_point((str(PI), str(MOTOR), "i_q_ref", 100.125, 2.9, low_trip))
+    assert pt["trip"] and "overcurrent" in pt["error"] and "loops" not in pt, pt
+    pt = measure_point((str(PI), str(MOTOR), "i_q_ref", 1000.125, 1.0, None))
+    for loop in ("speed", "position"):
+        assert pt["loops"][loop]["status"] == "below the noise" and pt["loops"][loop]["L"] is None
+    e = estimate(np.array([0.1, 0.3, 0.0, 0.0, 0.01, 0.01]), 1.0, 3)
+    assert e["status"] == "not linear" and e["L"] is None and e["share"] == pytest.approx(3.0)
+
+
+def test_the_measured_loops_agree_with_the_linearised_ones(tmp_path):
+    """PI baseline on the default plant, by injection on Dask (2 workers) near each
+    crossover: the current and the speed loop's crossovers within 10 % and phase margins
+    within 5 degrees of the linearised ones (measured: within 2 % and 0.5 degrees)."""
+    exe = Path(sys.executable).parent / "stepper"
+    out = tmp_path / "m"
+    r = subprocess.run(
+        [str(exe), "loops", "--config", str(PI), "--measure", "--loops", "current,speed"]
+        + ["--freqs", "10,14,20,300,400,500", "--jobs", "2", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    import json
+
+    measured = json.loads((out / "loops.json").read_text())["measured"]["loops"]
+    for loop in ("current", "speed"):
+        m = measured[loop]
+        assert abs(m["crossover_rel_diff"]) < 0.10, (loop, m["crossover_rel_diff"])
+        assert abs(m["phase_margin_diff_deg"]) < 5.0, (loop, m["phase_margin_diff_deg"])
+        near = [p for p in m["points"] if 0.5 < p["f_hz"] / m["crossover_hz"] < 2.0]
+        assert len(near) == 3 and all(p["status"] == "ok" for p in near), m["points"]
+    assert "| current | 41" in r.stdout and "circles" not in r.stdout

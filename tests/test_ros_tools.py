@@ -367,8 +367,9 @@ def _ros2(ros, *args, timeout=90) -> str:
 
 def test_ros2_param_and_topic_on_a_running_stepper_run(ros, tmp_path):
     """``ros2 param get``, ``describe`` and ``set`` and ``ros2 topic echo --once`` on a
-    graph started by ``stepper run --domain-id``: the change is applied, recorded and
-    replayed by the engine bit for bit; each refusal says what docs/howto/live.md quotes."""
+    graph started by ``stepper run --domain-id``: the changes (a gain, and the current
+    controller's excitation switched on) are applied, recorded and replayed by the engine
+    bit for bit; each refusal says what docs/howto/live.md quotes."""
     cfg = CONFIG / "adaptive_learning_n15.yaml"
     bag = tmp_path / "tuned"
     domain = ros.release()  # stepper run leases the domain it is given itself
@@ -394,6 +395,9 @@ def test_ros2_param_and_topic_on_a_running_stepper_run(ros, tmp_path):
     assert "Set parameter successful" in _ros2(
         ros, "param", "set", "/position_controller", "k_theta", "20.0"
     )
+    for name, value in (("excitation_frequency_hz", "50.0"), ("excitation", "u_q")):
+        said = _ros2(ros, "param", "set", "/current_controller", name, value)
+        assert "Set parameter successful" in said, said  # a sine at u_q, switched on
     quoted = _live_page_refusals()
     for (node, name, value), want in quoted.items():
         said = _ros2(ros, "param", "set", f"/{node}", name, value)
@@ -404,7 +408,9 @@ def test_ros2_param_and_topic_on_a_running_stepper_run(ros, tmp_path):
     assert run.returncode == 0, out[-3000:]
     changes = bag_changes(bag)
     assert [(ch.node, ch.values) for ch in changes] == [
-        (c.POSITION_CONTROLLER, (("k_theta", 20.0),))
+        (c.POSITION_CONTROLLER, (("k_theta", 20.0),)),
+        (c.CURRENT_CONTROLLER, (("excitation_frequency_hz", 50.0),)),
+        (c.CURRENT_CONTROLLER, (("excitation", "u_q"),)),
     ]
     ref = _engine_bag(tmp_path, cfg, 6.0, changes=tuple(changes))
     want, have = payloads(ref), payloads(bag)

@@ -49,6 +49,7 @@ from .reference import ReferenceParams, reference_params, reference_state, refer
 
 __all__ = [
     "POSITION_COMMON",
+    "EXCITATION_POINTS",
     "CURRENT_COMMON",
     "position_specs",
     "current_specs",
@@ -88,6 +89,52 @@ _MODULES = (
     "registering laws of its own (stepper_control.laws); none by default",
 )
 
+
+def _below_nyquist(f: float):
+    """Refuse a frequency at or above the Nyquist frequency 1 / (2 Ts)."""
+    nyquist = 0.5 / SAMPLE_TIME_S
+    return None if f < nyquist else f"must be below the Nyquist frequency {nyquist:g} Hz"
+
+
+EXCITATION_POINTS = {"off": 0, "i_q_ref": 1, "omega_ref": 2, "u_q": 3}
+"""The break points a controller's excitation may be added at, by the code its record
+holds: none, i_q* of (10) and omega* of (2) in the position controller, u_q of (11) in
+the current controller."""
+
+
+def _excitation(points: tuple, unit: str) -> tuple:
+    """The parameters of a controller's excitation: a sine of amplitude A and frequency f
+    added at one of ``points``, A sin(2 pi f k Ts) at step k (the sine-stream input of a
+    frequency-response measurement, ``stepper loops --measure``); off by default."""
+    return (
+        ParamSpec(
+            "excitation",
+            "off",
+            "where a sine is added (a frequency-response measurement): off, or "
+            + ", ".join(points),
+            choices=("off",) + points,
+            tunable=True,
+        ),
+        ParamSpec(
+            "excitation_amplitude",
+            0.1,
+            f"amplitude A of the sine [{unit}]",
+            1e-9,
+            1e3,
+            tunable=True,
+        ),
+        ParamSpec(
+            "excitation_frequency_hz",
+            10.0,
+            "frequency f of the sine [Hz], below the Nyquist frequency 2 kHz",
+            1e-3,
+            2000.0,
+            check=_below_nyquist,
+            tunable=True,
+        ),
+    )
+
+
 POSITION_COMMON = (
     ParamSpec("algorithm", "pi", "position law (stepper_control.laws)"),
     ParamSpec(*_MODULES),
@@ -108,7 +155,7 @@ POSITION_COMMON = (
     ParamSpec("k_theta", 13.0, "k_theta of (2) [1/s] (paper: 13)", 1e-9, 1e6, tunable=True),
     ParamSpec("k_omega", 5.0, "k_omega of (10) [A s/rad] (paper: 5)", 1e-9, 1e6, tunable=True),
     ParamSpec("k_v", -2.0, "k_v of (10) [A/rad] (paper: -2)", -1e6, 1e6, tunable=True),
-)
+) + _excitation(("i_q_ref", "omega_ref"), "A at i_q*, rad/s at omega*")
 
 CURRENT_COMMON = (
     ParamSpec("algorithm", "pi", "current law (stepper_control.laws)"),
@@ -120,7 +167,7 @@ CURRENT_COMMON = (
     ParamSpec("k_iq", 9.0, "k_iq of (11) [1/s] (paper: 9)", 1e-9, 1e6, tunable=True),
     ParamSpec("r_d", 3.5e-3, "r_d of (11) [H] (paper: r_d = L0)", 1e-9, 1e3, tunable=True),
     ParamSpec("r_q", 3.5e-3, "r_q of (11) [H] (paper: r_q = L0)", 1e-9, 1e3, tunable=True),
-)
+) + _excitation(("u_q",), "V")
 
 PO = POSITION_OUTPUT_LAYOUT.slot
 """The slot of each value of the position controller's output row."""
@@ -161,6 +208,9 @@ class PositionParams(NamedTuple):
     k_v: float  # k_v of (10) [A/rad]
     reference: ReferenceParams  # The reference filter (20)
     law: Any  # The selected law's record
+    exc: int  # Where the excitation is added (EXCITATION_POINTS): 0 off
+    exc_amp: float  # Its amplitude [A at i_q*, rad/s at omega*]
+    exc_w: float  # Its angular frequency [rad/s]
 
 
 class PositionState(NamedTuple):
@@ -170,6 +220,12 @@ class PositionState(NamedTuple):
     reference: np.ndarray
     tmp: np.ndarray
     law: Any
+
+
+def _excitation_of(v: dict) -> tuple:
+    """(code, amplitude, angular frequency [rad/s]) of validated excitation values."""
+    w = 2.0 * math.pi * v["excitation_frequency_hz"]
+    return EXCITATION_POINTS[v["excitation"]], float(v["excitation_amplitude"]), w
 
 
 def position_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[PositionParams, PositionState]:
@@ -183,7 +239,14 @@ def position_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[PositionParams,
         ts,
     )
     rec = PositionParams(
-        ts, float(v["rotor_teeth"]), v["k_theta"], v["k_omega"], v["k_v"], ref, law
+        ts,
+        float(v["rotor_teeth"]),
+        v["k_theta"],
+        v["k_omega"],
+        v["k_v"],
+        ref,
+        law,
+        *_excitation_of(v),
     )
     x = reference_state(v["reference_amplitude_rad"], v["period_s"])
     return rec, PositionState(np.zeros(1, np.int64), x, np.zeros(len(x)), law_state)
@@ -236,6 +299,8 @@ def position_step(p, s, theta_meas, omega_hat, i_a, i_b, out):
     th_ref, dth_ref = reference_step(p.reference, s.reference, s.tmp)
     e_theta = theta_meas - th_ref  # (3)
     omega_ref = -p.k_theta * e_theta + dth_ref  # (2)
+    if p.exc == 2:  # the excitation at omega*
+        omega_ref += p.exc_amp * math.sin(p.exc_w * t)
     e_omega = omega_hat - omega_ref  # (3)
     x = p.N_r * theta_meas
     _, i_q = park(math.cos(x), math.sin(x), i_a, i_b)
@@ -245,7 +310,10 @@ def position_step(p, s, theta_meas, omega_hat, i_a, i_b, out):
     out[PO.theta_meas_rad], out[PO.e_theta_rad] = theta_meas, e_theta
     out[PO.omega_ref_rad_s], out[PO.omega_hat_rad_s] = omega_ref, omega_hat
     out[PO.e_omega_rad_s], out[PO.learning_A], out[PO.dlearning_A_s] = e_omega, learn, dlearn
-    out[PO.i_d_ref_A], out[PO.i_q_ref_A] = 0.0, base + learn  # i_d* = 0, i_q* of (10)
+    i_q_ref = base + learn  # i_q* of (10)
+    if p.exc == 1:  # the excitation at i_q*, after the law (which reads its own i_q*)
+        i_q_ref += p.exc_amp * math.sin(p.exc_w * t)
+    out[PO.i_d_ref_A], out[PO.i_q_ref_A] = 0.0, i_q_ref  # i_d* = 0
 
 
 class CurrentParams(NamedTuple):
@@ -259,6 +327,9 @@ class CurrentParams(NamedTuple):
     r_d: float  # r_d of (11) [H]
     r_q: float  # r_q of (11) [H]
     law: Any  # The selected law's record
+    exc: int  # Where the excitation is added (EXCITATION_POINTS): 0 off, 3 u_q
+    exc_amp: float  # Its amplitude [V]
+    exc_w: float  # Its angular frequency [rad/s]
 
 
 class CurrentState(NamedTuple):
@@ -280,6 +351,7 @@ def current_params(v: dict, ts: float = SAMPLE_TIME_S) -> tuple[CurrentParams, C
         v["r_d"],
         v["r_q"],
         law,
+        *_excitation_of(v),
     )
     return rec, CurrentState(np.zeros(1, np.int64), law_state)
 
@@ -341,6 +413,8 @@ def current_step(p, s, theta_meas, omega_hat, i_a, i_b, i_d_ref, i_q_ref, dlearn
         p.law, s.law, k, k * p.ts, e_id, e_iq, omega_hat, i_d, i_q, v_d, v_q
     )
     u_d, u_q = v_d + q_d, v_q + q_q  # (11)
+    if p.exc == 3:  # the excitation at u_q, after the law (which reads v_q without it)
+        u_q += p.exc_amp * math.sin(p.exc_w * k * p.ts)
     out[CO.u_a_V], out[CO.u_b_V] = inv_park(c, sn, u_d, u_q)
     out[CO.u_d_V], out[CO.u_q_V], out[CO.i_d_A], out[CO.i_q_A] = u_d, u_q, i_d, i_q
     out[CO.e_id_A], out[CO.e_iq_A], out[CO.q_d_hat_V], out[CO.q_q_hat_V] = e_id, e_iq, q_d, q_q

@@ -7,9 +7,9 @@ input with every other loop closed (what a sine injected there on the rig measur
   the law's term (:data:`~stepper_control.laws.registry.LINEAR`), the plant's
   computation delay (``computation_delay_samples``), the plant's electrical part
   (:func:`~stepper_sim.model.linear.plant_linear`, back-EMF through the mechanics);
-- **speed loop**, at i_q*, with k_omega alone in the outer controller (the position
-  feedback and the learning term open, so that the inner loop of the cascade is seen on
-  its own): k_omega, K_m and J, the gravity stiffness m g l cos(theta) at the operating
+- **speed loop**, at i_q*, the k_omega term of (10) alone as the return, -k_omega
+  omega_hat (what an injection at i_q* measures of the inner loop of the cascade): k_omega,
+  the current loop, K_m and J, the gravity stiffness m g l cos(theta) at the operating
   point, and the Kalman filter's own transfer function from the encoder angle to
   omega_hat (:func:`~stepper_control.kalman.speed_filter_ss`);
 - **position loop**, at i_q*, with the whole of (10): k_theta, k_v and the law's
@@ -53,6 +53,7 @@ __all__ = [
     "stability",
     "margins",
     "analyse",
+    "add_measured",
     "write_outputs",
 ]
 
@@ -133,15 +134,15 @@ def _graph(blocks, loop: str, ts: float):
     import control as ct
 
     P, F, cur, pos, law_p, law_c = blocks
-    full = loop != "speed"  # the speed loop: k_omega alone, the position feedback open
     kp = cur.L0 * cur.k_iq / cur.r_q
     parts = [
         P,
         F,
-        _gain(pos.k_theta if full else 0.0, "th", "thk", "k_theta", ts),
+        _gain(pos.k_theta, "th", "thk", "k_theta", ts),
         ct.summing_junction(["wh", "thk"], "ew", name="e_omega"),
         _gain(-pos.k_omega, "ew", "fw", "k_omega", ts),
-        _gain(-pos.k_v if full else 0.0, "th", "fv", "k_v", ts),
+        _gain(-pos.k_omega, "wh", "fws", "k_omega_speed", ts),  # the speed loop's return
+        _gain(-pos.k_v, "th", "fv", "k_v", ts),
         ct.summing_junction(["fw", "fv"], "base", name="base"),
         ct.summing_junction(["iq", "-base"], "eb", name="i_q_base"),
         ct.summing_junction(["base", "q"], "iqc", name="i_q_ref"),
@@ -149,9 +150,7 @@ def _graph(blocks, loop: str, ts: float):
         _gain(cur.L0, "dq", "ud", "L0", ts),
         ct.summing_junction(["vp", "ud"], "vq", name="v_q"),
     ]
-    laws = [law_c] + ([law_p] if full else [])
-    if not full:  # no learning term in the speed loop
-        parts += [_gain(0.0, "ew", "q", "no_q", ts), _gain(0.0, "ew", "dq", "no_dq", ts)]
+    laws = [law_c, law_p]
     if loop == "current":  # broken at u_q: the plant takes the injection "u"
         parts += [
             ct.summing_junction(["vq", "qq"], "uctl", name="u_q"),
@@ -162,7 +161,7 @@ def _graph(blocks, loop: str, ts: float):
         ct.summing_junction(["vq", "qq"], "u", name="u_q"),
         ct.summing_junction(["iq", "-r"], "eiq", name="e_iq"),
     ]
-    return parts, "r", "iqc", laws
+    return parts, "r", "fws" if loop == "speed" else "iqc", laws
 
 
 class Loop:
@@ -394,6 +393,71 @@ def analyse(config, motor) -> dict:
     return report
 
 
+def add_measured(report: dict, settings: dict, points: list) -> dict:
+    """``report`` with the measured points (:func:`~stepper_sim.studies.fresp.measure`)
+    beside the linearised loops: for each measured loop, each point's L measured and
+    linearised, and the crossover and phase margin of both with their differences."""
+    from .fresp import MEASURED, crossing
+
+    params = load_run(report["config"], report["motor"])
+    plant = params[c.PLANT]
+    loops = {}
+    for loop in settings["loops"]:
+        rows = [r for r in points if r["point"] == MEASURED[loop]]
+        f = np.array([r["f_hz"] for r in rows])
+        lin = loop_systems(params, freqs_hz=f)[loop].response(f) if len(f) else []
+        table, values = [], []
+        for r, g in zip(rows, lin):
+            m = r.get("loops", {}).get(loop)
+            if m is None:
+                status = "tripped" if r.get("trip") else "failed: " + r.get("error", "?")
+                value = None
+            else:
+                status, value = m["status"], complex(*m["L"]) if m["L"] else None
+            values.append(value)
+            table.append(
+                {
+                    "f_hz": r["f_hz"],
+                    "status": status,
+                    "measured": None if value is None else [value.real, value.imag],
+                    "linear": [float(g.real), float(g.imag)],
+                    "share": None if m is None else m["share"],
+                    "snr": None if m is None else m["snr"],
+                }
+            )
+        fc, pm = crossing(f, values)
+        grid = report["loops"][loop]
+        entry = {"points": table, "crossover_hz": fc, "phase_margin_deg": pm}
+        if fc is not None and grid.get("crossover_hz"):
+            entry["crossover_rel_diff"] = fc / grid["crossover_hz"] - 1.0
+            entry["phase_margin_diff_deg"] = pm - grid["phase_margin_deg"]
+        loops[loop] = entry
+    report["measured"] = {
+        "method": "sine-stream estimate (stepper_sim.studies.fresp): one engine run a "
+        "frequency, the first period dropped, the next two taken",
+        "amplitudes": settings["amplitudes"],
+        "loops": loops,
+        "not_modelled": _not_modelled(plant),
+    }
+    return report
+
+
+def _not_modelled(plant: dict) -> list[str]:
+    """What the simulation has and the linear model leaves out, on this plant file."""
+    out = [
+        "the flux and cogging harmonics (torque ripple at 4 N_r theta)",
+        "the encoder's and the ADC's quantisation and the Hall sensors' noise",
+        "the d-axis loop and its coupling N_r omega L0",
+    ]
+    if plant["pwm_mode"] == "switched":
+        out.append("the switched PWM (the model takes the averaged voltage)")
+    if plant["dead_time_s"] > 0.0:
+        out.append(f"the dead time {plant['dead_time_s'] * 1e6:g} us a switching edge")
+    if plant["coulomb_friction_Nm"] > 0.0 or plant["stribeck_friction_Nm"] > 0.0:
+        out.append("the Coulomb and Stribeck friction")
+    return out
+
+
 def write_outputs(report: dict, out: Path) -> list[Path]:
     """``loops.json``, ``loops.md`` and ``bode.png`` into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
@@ -437,7 +501,65 @@ def format_report(report: dict) -> str:
             + ", below 1 where the learning converges"
         )
     lines += ["", f"Every loop closed, the linearised graph is {stable} ({how})."]
+    if "measured" in report:
+        lines += ["", *_format_measured(report["measured"], report["loops"])]
     return "\n".join(lines)
+
+
+def _format_measured(measured: dict, grid: dict) -> list[str]:
+    """The measured loops against the linearised ones, as markdown."""
+    amps = ", ".join(f"{k} {v:g}" for k, v in measured["amplitudes"].items())
+    lines = [
+        f"Measured by injection on the nonlinear simulation ({amps}; {measured['method']}):",
+        "",
+        "| loop | crossover [Hz] measured | linearised | difference | phase margin [deg] "
+        "measured | linearised | difference |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for loop, e in measured["loops"].items():
+        g = grid[loop]
+        rel = e.get("crossover_rel_diff")
+        dpm = e.get("phase_margin_diff_deg")
+        lines.append(
+            f"| {loop} | {_fmt(e['crossover_hz'])} | {_fmt(g.get('crossover_hz'))} | "
+            f"{'-' if rel is None else format(100 * rel, '+.1f') + ' %'} | "
+            f"{_fmt(e['phase_margin_deg'], '.1f')} | {_fmt(g.get('phase_margin_deg'), '.1f')} | "
+            f"{'-' if dpm is None else format(dpm, '+.1f')} |"
+        )
+    lines += [
+        "",
+        "The linear model leaves out: " + "; ".join(measured["not_modelled"]) + ".",
+        "",
+        "| loop | f [Hz] | |L| measured | |L| linearised | arg L measured [deg] | "
+        "linearised | other harmonics | point |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for loop, e in measured["loops"].items():
+        for r in e["points"]:
+            lin = complex(*r["linear"])
+            m = None if r["measured"] is None else complex(*r["measured"])
+            share = "-" if r["share"] is None else f"{100 * r['share']:.1f} %"
+            lines.append(
+                f"| {loop} | {r['f_hz']:g} | {'-' if m is None else format(abs(m), '.3g')} | "
+                f"{abs(lin):.3g} | "
+                f"{'-' if m is None else format(math.degrees(np.angle(m)), '.1f')} | "
+                f"{math.degrees(np.angle(lin)):.1f} | {share} | {r['status']} |"
+            )
+    return lines
+
+
+def _overlay(axes, measured: dict, freqs, phase, colour):
+    """The measured points on the Bode axes, each phase on the branch of the curve."""
+    pts = [(r["f_hz"], complex(*r["measured"])) for r in measured["points"] if r["measured"]]
+    if not pts:
+        return
+    f = np.array([x for x, _ in pts])
+    v = np.array([y for _, y in pts])
+    ph = np.degrees(np.angle(v))
+    near = np.interp(np.log(f), np.log(freqs), phase)
+    ph += 360.0 * np.round((near - ph) / 360.0)
+    axes[0].semilogx(f, 20 * np.log10(np.abs(v)), "o", mfc="none", color=colour, ms=5)
+    axes[1].semilogx(f, ph, "o", mfc="none", color=colour, ms=5)
 
 
 def _bode(report: dict, path: Path) -> Path:
@@ -451,7 +573,7 @@ def _bode(report: dict, path: Path) -> Path:
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for loop, sys in systems.items():
         resp = sys.response(FREQS_HZ)
-        axes[0].semilogx(FREQS_HZ, 20 * np.log10(np.abs(resp)), label=f"{loop} loop")
+        (line,) = axes[0].semilogx(FREQS_HZ, 20 * np.log10(np.abs(resp)), label=f"{loop} loop")
         phase = np.degrees(np.unwrap(np.angle(resp)))
         fc = report["loops"][loop].get("crossover_hz")
         if fc:  # the branch where arg L at the crossover lies in (-360, 0]: -180 + PM there
@@ -459,14 +581,20 @@ def _bode(report: dict, path: Path) -> Path:
             phase -= 360.0 * math.ceil(at / 360.0)
             axes[0].axvline(fc, lw=0.6, ls=":", color="0.4")
             axes[1].axvline(fc, lw=0.6, ls=":", color="0.4")
-        axes[1].semilogx(FREQS_HZ, phase)
+        axes[1].semilogx(FREQS_HZ, phase, color=line.get_color())
+        measured = report.get("measured", {}).get("loops", {}).get(loop)
+        if measured:
+            _overlay(axes, measured, FREQS_HZ, phase, line.get_color())
     axes[0].axhline(0.0, color="k", lw=0.6)
     axes[1].axhline(-180.0, color="k", lw=0.6)
     axes[0].set_ylabel("|L| [dB]")
     axes[1].set_ylabel("arg L [deg]")
     axes[1].set_xlabel("frequency [Hz] (Nyquist 2 kHz)")
     axes[0].legend(fontsize=8)
-    axes[0].set_title(f"loops of {Path(report['config']).stem}, each broken at its input")
+    title = f"loops of {Path(report['config']).stem}, each broken at its input"
+    if "measured" in report:
+        title += " (circles: measured by injection)"
+    axes[0].set_title(title)
     for ax in axes:
         ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
