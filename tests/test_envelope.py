@@ -116,3 +116,30 @@ def test_a_small_filter_map_end_to_end(tmp_path):
     assert cells["60"]["1"]["rms_e_iq_A"] > cells["30"]["1"]["rms_e_iq_A"]
     assert (tmp_path / "filter_map.png").stat().st_size > 10_000
     assert len((tmp_path / "filter_map.csv").read_text().splitlines()) == 1 + 6
+    # each cell's linearised prediction: at 30 Hz the light load has no speed-loop margin
+    # left and trips (a margin of -6.3 deg in the full map), the nominal load holds with 45
+    pm = {k: cells["30"][k]["predicted"]["speed_phase_margin_deg"] for k in ("0.5", "1")}
+    assert pm["0.5"] == pytest.approx(-6.2, abs=1.0) and pm["1"] == pytest.approx(45.0, abs=1.0)
+    assert cells["30"]["0.5"].get("trip") and not cells["30"]["1"].get("trip")
+    text = (tmp_path / "filter_map.md").read_text()
+    assert "| pi_baseline | 6 | " in text and "## The speed loop's phase margin" in text
+
+
+def test_the_margin_counts_cells_it_predicts_right():
+    from stepper_sim.studies.filtermap import margin_counts
+
+    def cell(pm, stable, trip):
+        r = {"predicted": {"speed_phase_margin_deg": pm, "stable": stable}}
+        return {**r, "trip": True, "error": "drive trip"} if trip else r
+
+    doc = {
+        "cells": {
+            "s": {
+                "20": {"1": cell(-5.0, False, True), "2": cell(3.0, True, True)},
+                "80": {"1": cell(80.0, True, False), "2": cell(None, False, False)},
+            }
+        }
+    }
+    assert margin_counts(doc) == {
+        "s": {"cells": 4, "tripped": 2, "by_margin": 2, "by_stability": 2}
+    }

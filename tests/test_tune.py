@@ -315,11 +315,19 @@ def test_plant_check_prints_the_derived_figures_and_warns(tmp_path):
     assert float(rows["electrical time constant"]) == pytest.approx(0.003 / 1.4, rel=1e-3)
     assert float(rows["speed-loop crossover"]) > 80.0  # the paper's k_omega on a small rotor
     warnings = [x for x in r.stdout.splitlines() if x.startswith("warning: ")]
+    assert float(rows["speed loop: phase margin"]) < 0.0  # linearised: no margin left
     assert any(
-        "crosses over at" in w and "above the speed filter's cut-off 80 Hz" in w for w in warnings
-    )
+        "the speed loop's phase margin is -42" in w and "below 30 deg" in w for w in warnings
+    ), warnings
+    assert "warning: the linearised graph, every loop closed, is unstable" in r.stdout
     default = stepper("plant", "check", "--motor", CONFIG / "motor.yaml", "--config", PI)
-    assert default.returncode == 0 and "crosses over" not in default.stdout
+    assert default.returncode == 0 and "phase margin is" not in default.stdout
+    rows = {
+        x[2:40].strip(): x[40:].split()[0]
+        for x in default.stdout.splitlines()
+        if x.startswith("  ")
+    }
+    assert float(rows["speed loop: phase margin"]) == pytest.approx(87.2, abs=0.1)
     assert "trip_current_A / 2" in default.stdout  # the rated current it assumed, said
     bad = tmp_path / "bad.yaml"
     bad.write_text("motor_plant:\n  ros__parameters:\n    resistence_ohm: 1.0\n")
@@ -355,3 +363,37 @@ def test_plant_check_says_its_rules_and_where_values_come_from(tmp_path):
     assert inertia and "see below" not in inertia[0] and "--config SET" in inertia[0]
     defaults = [x for x in r.stdout.splitlines() if x.startswith("from the default plant")]
     assert len(defaults) <= 1
+
+
+def test_a_phase_margin_floor_is_a_constraint_of_every_trial(inputs):
+    """--min-phase-margin: each trial keeps the smallest phase margin of its loops over the
+    plants (the linearised loops' own, recomputed here for its nominal plant); a trial
+    below the floor is infeasible and says so; the option is a setting --resume keeps."""
+    import math
+
+    from stepper_sim.config import load_run, with_overrides
+    from stepper_sim.studies.loops import loop_systems, margins
+
+    out = inputs / "pm"
+    r = tune(inputs, out, "--seed", 2, "--jobs", 2, "--min-phase-margin", 75, trials=6)
+    assert r.returncode in (0, 1), r.stderr
+    study = load(out)
+    trials = [t for t in study.trials if t.values is not None]
+    assert len(trials) == 6
+    base = load_run(PI, CONFIG / "motor.yaml")
+    below = 0
+    for t in trials:
+        worst = t.user_attrs["worst_phase_margin_deg"]
+        params = with_overrides(base, {k: v for k, v in t.params.items()})
+        loops = loop_systems(params, math.pi)
+        nominal = min(margins(x)["phase_margin_deg"] for x in loops.values())
+        assert worst <= nominal + 1e-9, (worst, nominal)
+        feasible = all(v <= 0 for v in t.constraints.values())
+        if worst < 75:
+            below += 1
+            assert not feasible and t.constraints["phase_margin_under_bound_deg"] > 0
+    assert below >= 1  # k_omega up to 80 A s/rad takes the margin away
+    r = stepper(*tune_args(inputs, out, "--seed", 2, "--jobs", 2, "--resume", trials=7))
+    assert r.returncode == 2 and "--min-phase-margin differs" in r.stderr, r.stderr
+    r = stepper(*tune_args(inputs, inputs / "bad", "--min-phase-margin", 95))
+    assert r.returncode == 2 and "must be in (0, 90) deg" in r.stderr, r.stderr

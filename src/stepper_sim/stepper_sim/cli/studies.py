@@ -281,6 +281,14 @@ def add_tune(sub):
         "every trial (default: 10 x the set's own RMS e_theta on the nominal plant, or 5 %% "
         "of the reference's amplitude where the set's own values do not run there)",
     )
+    tu.add_argument(
+        "--min-phase-margin",
+        type=float,
+        default=None,
+        metavar="DEG",
+        help="a floor on the smallest phase margin of the set's loops, linearised on each "
+        "plant of the envelope (stepper loops), a constraint of every trial (default: none)",
+    )
     tu.add_argument("--resume", action="store_true", help="go on with the study in --storage")
     tu.add_argument(
         "--seed", type=seed, help="seed of the sampler (default: none, not repeatable)"
@@ -298,6 +306,8 @@ def tune_study(a) -> int:
         raise UsageError(f"--max-e-iq {a.max_e_iq:g}: must be a current in (0, 1000) A")
     if a.max_e_theta is not None and not 0.0 < a.max_e_theta < 1e3:
         raise UsageError(f"--max-e-theta {a.max_e_theta:g}: must be an angle in (0, 1000) rad")
+    if a.min_phase_margin is not None and not 0.0 < a.min_phase_margin < 90.0:
+        raise UsageError(f"--min-phase-margin {a.min_phase_margin:g}: must be in (0, 90) deg")
     a.out = a.out or f"out/tune_{Path(a.config).stem}"
     setup = setup_from(
         study_spec(a),
@@ -310,6 +320,7 @@ def tune_study(a) -> int:
         a.objective,
         a.max_e_iq,
         a.max_e_theta,
+        a.min_phase_margin,
     )
     with writing("the study's outputs", a.out):
         summary = tune(setup, resume=a.resume)

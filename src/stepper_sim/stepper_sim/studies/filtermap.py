@@ -33,7 +33,17 @@ from .plants import SCALED, scaled
 from .results import write_csv
 from .robustness import SETS
 
-__all__ = ["LOADS", "CUTOFFS_HZ", "widest_range", "choose_cutoff", "load_edges", "filter_map"]
+__all__ = [
+    "LOADS",
+    "CUTOFFS_HZ",
+    "widest_range",
+    "choose_cutoff",
+    "load_edges",
+    "filter_map",
+    "predict_cells",
+    "margin_counts",
+    "margin_lines",
+]
 
 LOADS = (0.25, 0.35, 0.5, 0.7, 1.0, 1.4, 2.0)
 """Factors on the load masses (J and m g l of the load together)."""
@@ -108,10 +118,11 @@ def filter_map(
                 jobs.append(make_job(name, study, path, None, ov))
                 where[name] = (s, fc, load)
     res = run_jobs(jobs, study, keep_going=True, desc="stepper filter map: ")
+    predicted = predict_cells(jobs, study)
     cells: dict = {s: {fc: {} for fc in cutoffs} for s in files}
     for name, r in res.items():
         s, fc, load = where[name]
-        cells[s][fc][load] = r
+        cells[s][fc][load] = {**r, "predicted": predicted[name]}
     rows, ranges = _judge(cells, loads, cutoffs)
     chosen = choose_cutoff(ranges, cutoffs)
     doc = {
@@ -130,6 +141,93 @@ def filter_map(
         files = ", ".join(str(out / f"filter_map.{x}") for x in ("md", "csv", "json", "png"))
         echo(f"report: {files}")
     return doc
+
+
+def _predict_job(job) -> tuple:
+    """(name, :func:`~stepper_sim.studies.loops.predict` of the job's parameters); runs in
+    a Dask worker."""
+    from .jobs import job_spec
+    from .loops import predict
+
+    return job[0], predict(job_spec(job).params)
+
+
+def predict_cells(jobs, study: StudySpec) -> dict:
+    """{job name: its linearised prediction} of every cell, on the study's Dask cluster."""
+    from .jobs import cluster
+
+    with cluster(study.workers, study.scheduler) as client:
+        return dict(client.gather(client.map(_predict_job, jobs, pure=False)))
+
+
+MARGIN_TRIPS_DEG = 0.0
+"""A speed-loop phase margin at or below which the linearised loop predicts a trip."""
+
+
+def margin_counts(doc: dict) -> dict:
+    """{set: {"cells", "tripped", "by_margin", "by_stability"}}: of a filter map's cells,
+    how many tripped, and in how many the speed loop's phase margin (a trip where it is at
+    most :data:`MARGIN_TRIPS_DEG`) and the closed graph's stability predict the outcome."""
+    out = {}
+    for s, per in doc["cells"].items():
+        n = tripped = by_margin = by_stability = 0
+        for loads in per.values():
+            for r in loads.values():
+                pred = r["predicted"]
+                trip = bool(r.get("trip"))
+                pm = pred["speed_phase_margin_deg"]
+                n += 1
+                tripped += trip
+                by_margin += trip == (pm is None or pm <= MARGIN_TRIPS_DEG)
+                by_stability += trip == (not pred["stable"])
+        out[s] = {
+            "cells": n,
+            "tripped": tripped,
+            "by_margin": by_margin,
+            "by_stability": by_stability,
+        }
+    return out
+
+
+def margin_lines(doc: dict) -> list[str]:
+    """The filter map's cells against the speed loop's phase margin, as markdown: a count
+    a set, then a grid a set (cut-off by load factor: the margin, and T where the run
+    tripped; * where the margin predicts wrong)."""
+    counts = margin_counts(doc)
+    lines = [
+        "## The speed loop's phase margin against the outcome",
+        "",
+        "Each cell's speed loop linearised at the reference's mean angle (`stepper loops`): "
+        f"a phase margin at most {MARGIN_TRIPS_DEG:g} deg predicts a trip; so does an "
+        "unstable closed graph (every loop closed).",
+        "",
+        "| set | cells | tripped | predicted right by the margin | by the closed graph |",
+        "|---|---|---|---|---|",
+    ]
+    for s, k in counts.items():
+        lines.append(
+            f"| {s} | {k['cells']} | {k['tripped']} | {k['by_margin']} | {k['by_stability']} |"
+        )
+    loads = [_k(x) for x in doc["loads"]]
+    for s, per in doc["cells"].items():
+        lines += [
+            "",
+            f"{s}: speed-loop phase margin [deg] by cut-off [Hz] (rows) and load factor "
+            "(columns); T: tripped; *: the margin predicts wrong",
+            "",
+            "| cut-off | " + " | ".join(loads) + " |",
+            "|---" * (1 + len(loads)) + "|",
+        ]
+        for fc, cells in per.items():
+            row = []
+            for ld in loads:
+                r = cells[ld]
+                pm = r["predicted"]["speed_phase_margin_deg"]
+                trip = bool(r.get("trip"))
+                wrong = trip != (pm is None or pm <= MARGIN_TRIPS_DEG)
+                row.append(f"{_fmt(pm)}{' T' if trip else ''}{' *' if wrong else ''}")
+            lines.append(f"| {fc} | " + " | ".join(row) + " |")
+    return lines
 
 
 def _k(x: float) -> str:
@@ -207,6 +305,8 @@ def _write(out: Path, doc: dict, rows: list):
         else "No load range holds: at no cut-off does every set pass on the nominal load, "
         "so no cut-off is chosen.",
     ]
+    if all("predicted" in r for per in cells.values() for v in per.values() for r in v.values()):
+        lines += ["", *margin_lines(doc)]
     (out / "filter_map.md").write_text("\n".join(lines) + "\n")
     _plot(out / "filter_map.png", doc)
 

@@ -51,6 +51,7 @@ __all__ = [
     "Loop",
     "loop_systems",
     "stability",
+    "predict",
     "margins",
     "analyse",
     "add_measured",
@@ -190,17 +191,18 @@ def loop_systems(
     theta_rad: float | None = None,
     ts: float = SAMPLE_TIME_S,
     freqs_hz: np.ndarray = FREQS_HZ,
+    loops=LOOPS,
 ):
-    """{loop: :class:`Loop`} of a set's validated ``params`` at the angle ``theta_rad``
-    (default: the reference's offset, its mean angle); a loop with an unrealised law is
-    its response on ``freqs_hz``."""
+    """{loop: :class:`Loop`} of ``loops`` of a set's validated ``params`` at the angle
+    ``theta_rad`` (default: the reference's offset, its mean angle); a loop with an
+    unrealised law is its response on ``freqs_hz``."""
     import control as ct
 
     if theta_rad is None:
         theta_rad = params[c.POSITION_CONTROLLER]["reference_offset_rad"]
     blocks = _blocks(params, theta_rad, ts)
     out = {}
-    for loop in LOOPS:
+    for loop in loops:
         parts, inp, ret, laws = _graph(blocks, loop, ts)
         realised, apart = _realised_or_apart(laws)
         if not apart:
@@ -391,6 +393,19 @@ def analyse(config, motor) -> dict:
         ]
         report["loops"][loop] = entry
     return report
+
+
+def predict(params: dict) -> dict:
+    """The speed loop's crossover and phase margin and the closed graph's stability of a
+    set's validated ``params`` at the reference's mean angle: what predicts a trip
+    (``stepper robustness --filter-map`` sets it against each cell's outcome)."""
+    theta = params[c.POSITION_CONTROLLER]["reference_offset_rad"]
+    m = margins(loop_systems(params, theta, loops=("speed",))["speed"])
+    return {
+        "speed_crossover_hz": m.get("crossover_hz"),
+        "speed_phase_margin_deg": m.get("phase_margin_deg"),
+        "stable": stability(params, theta)["stable"],
+    }
 
 
 def add_measured(report: dict, settings: dict, points: list) -> dict:

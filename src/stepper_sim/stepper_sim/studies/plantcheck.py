@@ -70,7 +70,11 @@ def check_plant(plant: dict, rated_current_A: float, ctrl: dict | None = None):
     ]
     warnings = []
     if j_load / j_rotor > INERTIA_RATIO_MAX:
-        where = "see below" if ctrl is not None else "--config SET checks it against a set"
+        where = (
+            "the speed loop's margins above are the set's"
+            if ctrl is not None
+            else "--config SET gives a set's margins on it"
+        )
         warnings.append(
             f"load / rotor inertia {j_load / j_rotor:.0f}:1, above {INERTIA_RATIO_MAX:g}:1 (a "
             f"direct-drive load: the speed loop's crossover moves with the load; {where})"
@@ -97,7 +101,6 @@ def _with_set(plant, j, km, r, l0, n_r, v_bus, rated, ctrl):
     and the reference's peak speed and torque against the drive."""
     pos, filt = ctrl[c.POSITION_CONTROLLER], ctrl[c.SPEED_FILTER]
     w_c = pos["k_omega"] * km / j  # the speed loop's pole k_omega K_m / J
-    w_f = 2.0 * math.pi * filt["bandwidth_hz"]
     w_ref = 2.0 * math.pi / pos["period_s"]
     speed = pos["reference_amplitude_rad"] * w_ref  # of A sin(2 pi t / T*)
     accel = pos["reference_amplitude_rad"] * w_ref**2
@@ -118,13 +121,8 @@ def _with_set(plant, j, km, r, l0, n_r, v_bus, rated, ctrl):
         ),
         ("voltage at peak speed, rated current", u, "V", "|(R I + K_m w, N_r w L0 I)|"),
     ]
-    warnings = []
-    if w_c > w_f:
-        warnings.append(
-            f"the speed loop crosses over at {w_c / (2 * math.pi):.1f} Hz, above the speed "
-            f"filter's cut-off {filt['bandwidth_hz']:g} Hz: the set may trip on this motor "
-            "(lower k_omega or raise bandwidth_hz; stepper tune searches both)"
-        )
+    loops_rows, warnings = _margins(ctrl)
+    rows += loops_rows
     if u > v_bus:
         warnings.append(
             f"the bus {v_bus:g} V is too low for the rated current at the reference's peak "
@@ -134,6 +132,41 @@ def _with_set(plant, j, km, r, l0, n_r, v_bus, rated, ctrl):
         warnings.append(
             f"the reference needs {current:.2f} A at its peak, above the rated {rated:g} A"
         )
+    return rows, warnings
+
+
+MIN_PHASE_MARGIN_DEG = 30.0
+"""A loop's phase margin below which the check warns: the usual floor of a servo loop
+(30 to 60 degrees); below it the closed loop rings, and a trip is near."""
+
+
+def _margins(ctrl: dict):
+    """Rows of each loop's crossover and margins, linearised at the reference's mean angle
+    (:mod:`~stepper_sim.studies.loops`), and a warning for each phase margin below
+    :data:`MIN_PHASE_MARGIN_DEG` (or none), one for an unstable linearised graph."""
+    from .loops import LOOPS, loop_systems, margins, stability
+
+    theta = ctrl[c.POSITION_CONTROLLER]["reference_offset_rad"]
+    systems = loop_systems(ctrl, theta)
+    rows, warnings = [], []
+    for loop in LOOPS:
+        m = margins(systems[loop])
+        fc, pm, gm = m.get("crossover_hz"), m.get("phase_margin_deg"), m.get("gain_margin_db")
+        how = "stepper loops, linearised"
+        rows.append((f"{loop} loop: crossover", math.nan if fc is None else fc, "Hz", how))
+        rows.append((f"{loop} loop: phase margin", math.nan if pm is None else pm, "deg", how))
+        if gm is not None:
+            rows.append((f"{loop} loop: gain margin", gm, "dB", how))
+        if fc is None:
+            warnings.append(f"the {loop} loop has no gain crossover: |L| stays below 1")
+        elif pm < MIN_PHASE_MARGIN_DEG:
+            warnings.append(
+                f"the {loop} loop's phase margin is {pm:.1f} deg at its {fc:.1f} Hz crossover, "
+                f"below {MIN_PHASE_MARGIN_DEG:g} deg: the set may trip on this motor (see "
+                "stepper loops; stepper tune --min-phase-margin searches for gains that hold)"
+            )
+    if not stability(ctrl, theta)["stable"]:
+        warnings.append("the linearised graph, every loop closed, is unstable (stepper loops)")
     return rows, warnings
 
 

@@ -170,16 +170,36 @@ def _figures(results: dict) -> dict:
         "e_theta": max((r["e_theta"] for r in ok), default=math.inf),
         "e_iq": max((r["e_iq"] for r in ok), default=math.inf),
         "bus": sum(1 for r in ok if r.get("bus")),
+        "pm": min((r["pm"] for r in runs.values() if "pm" in r), default=None),
     }
+
+
+def run_with_margin(job) -> list:
+    """A plant's run (:func:`~stepper_sim.studies.jobs.run_batch` of one job) with the
+    smallest phase margin of the set's loops on that plant (``phase_margin_deg``,
+    linearised, :mod:`~stepper_sim.studies.loops`; -inf where a loop has no crossover or
+    margin): what ``--min-phase-margin`` bounds. Runs in a Dask worker."""
+    from .jobs import job_spec
+    from .loops import LOOPS, loop_systems, margins
+
+    ((name, r),) = run_batch([job], True)
+    params = job_spec(job).params
+    theta = params[c.POSITION_CONTROLLER]["reference_offset_rad"]
+    loops = loop_systems(params, theta, loops=LOOPS)
+    pms = [margins(x).get("phase_margin_deg") for x in loops.values()]
+    worst = min(-math.inf if x is None else x for x in pms)
+    return [(name, {**r, "phase_margin_deg": worst})]
 
 
 def _kept(r: dict) -> dict:
     if "error" in r:
-        return {"error": r["error"], "trip": bool(r.get("trip"))}
+        kept = {"error": r["error"], "trip": bool(r.get("trip"))}
+        return {**kept, **({"pm": r["phase_margin_deg"]} if "phase_margin_deg" in r else {})}
     return {
         "e_theta": r["rms_e_theta_rad"],
         "e_iq": r["rms_e_iq_A"],
         "bus": bool(r.get("bus_voltage_limit_hit")),
+        **({"pm": r["phase_margin_deg"]} if "phase_margin_deg" in r else {}),
     }
 
 
@@ -199,6 +219,7 @@ class Setup:
     seed: int | None = None
     storage: str = ""
     max_e_theta: float | None = None
+    min_phase_margin: float | None = None
     e_theta_limit: float = math.inf  # the bound in force (:func:`e_theta_bound`), once known
 
     def e_iq_bound(self) -> float | None:
@@ -314,6 +335,7 @@ def _about(setup: Setup) -> dict:
                 "objective": setup.objective,
                 "max_e_iq_A": setup.max_e_iq,
                 "max_e_theta_rad": setup.max_e_theta,
+                "min_phase_margin_deg": setup.min_phase_margin,
                 "seed": setup.seed,
             }
         )
@@ -329,6 +351,7 @@ SETTING_OPTIONS = {
     "objective": "--objective",
     "max_e_iq_A": "--max-e-iq",
     "max_e_theta_rad": "--max-e-theta",
+    "min_phase_margin_deg": "--min-phase-margin",
     "seed": "--seed",
 }
 """The option that sets each of a study's kept settings."""
@@ -380,6 +403,11 @@ def _tell(study, setup: Setup, trial, fig: dict):
     trial.set_constraint("e_theta_over_bound_rad", _over(fig["e_theta"], setup.e_theta_limit))
     if setup.e_iq_bound() is not None:
         trial.set_constraint("e_iq_over_bound_A", _over(fig["e_iq"], setup.e_iq_bound()))
+    if setup.min_phase_margin is not None:  # the worst margin below the bound
+        trial.set_constraint(
+            "phase_margin_under_bound_deg", _over(-fig["pm"], -setup.min_phase_margin)
+        )
+        trial.set_user_attr("worst_phase_margin_deg", None if math.isinf(fig["pm"]) else fig["pm"])
     for key in ("e_theta", "e_iq", "bus"):
         trial.set_user_attr(f"worst_{key}", None if math.isinf(fig[key]) else fig[key])
     values = [fig["e_theta"], fig["e_iq"]] if setup.objective == "both" else [fig["e_theta"]]
@@ -479,7 +507,10 @@ def _run_trials(client, study, setup: Setup, bar, pending: dict):
             for p, ov in setup.plants.items():
                 name = f"{trial.number}|{p}"
                 job = make_job(name, setup.study, setup.config, None, {**ov, **values})
-                f = client.submit(run_batch, [job], True, pure=False, priority=-trial.number)
+                if setup.min_phase_margin is None:
+                    f = client.submit(run_batch, [job], True, pure=False, priority=-trial.number)
+                else:
+                    f = client.submit(run_with_margin, job, pure=False, priority=-trial.number)
                 jobs[f.key] = job
                 running.add(f)
 
@@ -535,6 +566,7 @@ def setup_from(
     objective="both",
     max_e_iq=None,
     max_e_theta=None,
+    min_phase_margin=None,
 ) -> Setup:
     """The :class:`Setup` of ``stepper tune``'s arguments, every input checked: a bad space
     file or envelope raises :class:`ConfigError` before anything runs."""
@@ -559,4 +591,5 @@ def setup_from(
         seed,
         storage,
         max_e_theta,
+        min_phase_margin,
     )

@@ -74,6 +74,10 @@ def why_infeasible(t, plants: int) -> str:
         why.append("worst e_theta above its bound")
     if cons.get("e_iq_over_bound_A", 0) > 0 and not cons.get("trips", 0) >= plants:
         why.append("worst e_iq above --max-e-iq")
+    if cons.get("phase_margin_under_bound_deg", 0) > 0:
+        pm = t.user_attrs.get("worst_phase_margin_deg")
+        at = "no crossover" if pm is None else f"{pm:.1f} deg"
+        why.append(f"worst phase margin ({at}) below --min-phase-margin")
     return ", ".join(why)
 
 
@@ -368,6 +372,11 @@ def _report(path: Path, setup, study, front, chosen, ref) -> Path:
         rules.append(f"the worst RMS of e_theta at most {bound:.3g} rad ({why})")
     if setup.e_iq_bound() is not None:
         rules.append(f"the worst RMS of e_iq at most {setup.e_iq_bound():g} A")
+    if setup.min_phase_margin is not None:
+        rules.append(
+            f"the worst phase margin of the loops, linearised on each plant, at least "
+            f"{setup.min_phase_margin:g} deg"
+        )
     again = (
         f" ({len(cut)} more cut short by an interruption, their values asked again)" if cut else ""
     )
