@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 PKGS := src/stepper_interfaces src/stepper_control src/stepper_sim
 SETUP := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg)
 
-.PHONY: run paper figures test test-fast bench docs clean
+.PHONY: run paper figures loops test test-fast bench docs clean
 
 # the block modules whose docstring examples make test runs
 DOCTESTED := src/stepper_control/stepper_control/frames.py \
@@ -43,6 +43,15 @@ paper: $(STAMP)
 figures: $(STAMP)    # every figure of README and docs/ from the current code, and docs/figures.json
 	$(AOT)
 	$(PY) scripts/figures.py
+
+loops: $(STAMP)    # every set's linearised loops on both motor files: out/loops/<motor>/<set>/
+	for m in config/motor.yaml config/motor_nema17.yaml; do \
+	  for s in $(filter-out config/motor%,$(wildcard config/*.yaml)); do \
+	    $(VENV)/bin/stepper loops --config $$s --motor $$m \
+	      --out out/loops/$$(basename $$m .yaml)/$$(basename $$s .yaml) > /dev/null || exit 1; \
+	  done; \
+	done
+	@echo "loops: out/loops/motor/ and out/loops/motor_nema17/"
 
 test: $(STAMP)
 	$(AOT)

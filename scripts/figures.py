@@ -60,6 +60,21 @@ FIGURES = {
         "each controller set keeps its RMS of e_theta within 2x (dark) and does not "
         "trip (light)",
     ),
+    "loops_bode": dict(
+        command="stepper loops --config config/pi_baseline.yaml --measure "
+        "--out out/loops_pi_baseline",
+        drawn="out/loops_pi_baseline/bode.png",
+        alt="Bode plots of the PI baseline's current, speed and position loops, each "
+        "broken at its input, linearised (lines) and measured by injection on the "
+        "simulation (circles)",
+    ),
+    "learning_harmonics": dict(
+        command="stepper loops --harmonics --out out/harmonics",
+        drawn="out/harmonics/harmonics.png",
+        alt="The learning terms' gains at the harmonics k/T* of every set against the PI "
+        "integral's, the Padé approximant's error there, and the current loops' "
+        "sensitivity",
+    ),
 }
 """Each figure: the command that draws it (from the repository), the file it draws and
 the alt text of the pages that show it."""
@@ -100,6 +115,23 @@ def numbers(name: str, out: Path = OUT) -> dict:
             s: {"nominal_rms_e_theta_rad": _sig(d["nominal_rms_e_theta_rad"])}
             for s, d in doc.items()
         }
+    if name == "loops_bode":
+        doc = json.loads((out / "loops_pi_baseline" / "loops.json").read_text())
+        return {
+            loop: {k: _sig(e[k]) for k in ("crossover_hz", "phase_margin_deg")}
+            for loop, e in doc["loops"].items()
+        }
+    if name == "learning_harmonics":
+        doc = json.loads((out / "harmonics" / "harmonics.json").read_text())
+
+        def sig(x):
+            return x if x is None or isinstance(x, str) else _sig(x)
+
+        return {
+            s: {k: [sig(x) for x in e[k]] for k in ("position_gain_A_s_rad", "current_gain_V_A")}
+            | {"current_sensitivity_at_harmonics": [_sig(x) for x in e["current_s_at_harmonics"]]}
+            for s, e in doc["sets"].items()
+        } | {"pade_error": {m: [_sig(x) for x in v] for m, v in doc["pade_error"].items()}}
     raise KeyError(name)
 
 

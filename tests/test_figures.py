@@ -58,7 +58,7 @@ def close(got, want, rel=MACHINES) -> bool:
         )
     if isinstance(want, list):
         return len(got) == len(want) and all(close(g, w, rel) for g, w in zip(got, want))
-    if isinstance(want, str):
+    if isinstance(want, str) or want is None:
         return got == want
     return got == pytest.approx(want, rel=rel, abs=1e-12)
 
@@ -225,3 +225,23 @@ def test_the_pages_speed_loop_crossover_is_plant_checks():
     assert len(quotes) >= 3, quotes
     for q in quotes:
         assert float(q) == pytest.approx(hz, abs=0.005), (q, hz)
+
+
+def test_the_loops_figures_plot_what_the_code_gives_now(tmp_path):
+    """The Bode figure's linearised margins of the PI baseline and the harmonics figure's
+    gains, recomputed from the code (the measured points are drawn, not compared: their
+    last digits differ between CPUs)."""
+    from stepper_sim.studies import harmonics, loops
+
+    from conftest import CONFIG
+
+    report = loops.analyse(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml")
+    (tmp_path / "loops_pi_baseline").mkdir()
+    kept = {k: v for k, v in report.items() if not k.startswith("_")}  # as loops.json has it
+    (tmp_path / "loops_pi_baseline" / "loops.json").write_text(json.dumps(kept))
+    h = harmonics.analyse(CONFIG / "motor.yaml", CONFIG)
+    (tmp_path / "harmonics").mkdir()
+    (tmp_path / "harmonics" / "harmonics.json").write_text(json.dumps(h))
+    for name in ("loops_bode", "learning_harmonics"):
+        now = json.loads(json.dumps(numbers(name, tmp_path)))
+        assert close(now, INDEX[name]["numbers"]), f"docs/{name}.png is stale: run make figures"

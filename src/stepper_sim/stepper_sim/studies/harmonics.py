@@ -12,7 +12,8 @@ this gives, at f_k = k / T*, k = 1 .. 20, on one motor file:
 - the error of the Padé approximant, |P[m, m](j 2 pi k) - e^{-j 2 pi k}|, m = 3 and 7;
 - the sensitivity |S| = |1 / (1 + L)| of the current loop broken at u_q
   (:mod:`~stepper_sim.studies.loops`), the share of a periodic voltage disturbance that
-  the loop leaves in i_q, over 0.1 to 200 Hz.
+  the loop leaves in i_q, at the harmonics and over 0.1 to 200 Hz (0 where an internal
+  model holds the harmonic).
 
 The adaptive current law (15) reads its observer's error, not e_iq: it has no gain from
 e_iq, and only its internal model (the harmonics it holds) is given.
@@ -99,8 +100,11 @@ def analyse(motor, config_dir=Path("config"), ts: float = SAMPLE_TIME_S) -> dict
         lin_p = linear_of(pos.law, pos_s.law, f"{c.POSITION_CONTROLLER}: {pv['algorithm']}")
         lin_c = linear_of(cur.law, cur_s.law, f"{c.CURRENT_CONTROLLER}: {cv['algorithm']}")
         held = law_gain(lin_c, z, lin_c.inputs[0])  # any input: a pole shows in each
-        loop = loop_systems(params, freqs_hz=S_FREQS_HZ)["current"]
+        loop = loop_systems(params, freqs_hz=S_FREQS_HZ, loops=("current",))["current"]
         s = np.abs(1.0 / (1.0 + loop.response(S_FREQS_HZ)))
+        f_k = HARMONICS / period
+        at_k = loop_systems(params, freqs_hz=f_k, loops=("current",))["current"]
+        s_k = np.abs(1.0 / (1.0 + at_k.response(f_k)))
         report["sets"][name] = {
             "period_s": period,
             "position_law": pv["algorithm"],
@@ -109,6 +113,7 @@ def analyse(motor, config_dir=Path("config"), ts: float = SAMPLE_TIME_S) -> dict
             "current_gain_V_A": _list(law_gain(lin_c, z, "e_iq")),
             "current_internal_model": [int(k) for k, g in zip(HARMONICS, held) if g == math.inf],
             "current_sensitivity": s.tolist(),
+            "current_s_at_harmonics": [0.0 if not np.isfinite(x) else float(x) for x in s_k],
         }
     report["s_freqs_hz"] = S_FREQS_HZ.tolist()
     report["pade_error"] = {m: pade_error(m).tolist() for m in (3, 7)}

@@ -183,7 +183,29 @@ class Loop:
         if isinstance(self.L, ct.FrequencyResponseData):
             return np.asarray(self.L.eval(2 * math.pi * np.asarray(freqs_hz))).reshape(-1)
         z = np.exp(2j * math.pi * np.asarray(freqs_hz) * self.L.dt)
-        return np.asarray(self.L(z)).reshape(-1)
+        return evaluate(self.L, z)
+
+
+def evaluate(sys, z) -> np.ndarray:
+    """C (zI - A)^-1 B + D of a SISO state-space ``sys`` at the points ``z``: through the
+    eigenvectors of A where they are well conditioned (one decomposition for every point),
+    else by a solve at each point in blocks; the same values as python-control's own
+    evaluation (``sys(z)``), at a fraction of its cost on a grid of thousands."""
+    A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
+    z = np.asarray(z, complex).reshape(-1)
+    if not len(A):
+        return np.full(len(z), D[0, 0], complex)
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) < 1e8:
+        left, right = C @ V, np.linalg.solve(V, B)
+        return (left[0] * right[:, 0]) @ (1.0 / (z[None, :] - lam[:, None])) + D[0, 0]
+    out = np.empty(len(z), complex)
+    eye = np.eye(len(A))
+    for i in range(0, len(z), 256):
+        zz = z[i : i + 256]
+        x = np.linalg.solve(zz[:, None, None] * eye - A, np.broadcast_to(B, (len(zz), *B.shape)))
+        out[i : i + 256] = (C @ x)[:, 0, 0] + D[0, 0]
+    return out
 
 
 def loop_systems(
@@ -310,7 +332,7 @@ def _connect(parts, inp: list, out: list):
         return ct.interconnect(parts, inplist=inp, outlist=out)
 
 
-def margins(L, freqs_hz=FREQS_HZ) -> dict:
+def margins(L, freqs_hz=FREQS_HZ, theirs: bool = True) -> dict:
     """Gain and phase margins, crossovers and Ms of the loop ``L`` on the grid
     ``freqs_hz`` (the module docstring); python-control's ``stability_margins`` beside
     them where finite."""
@@ -337,6 +359,8 @@ def margins(L, freqs_hz=FREQS_HZ) -> dict:
             out["phase_crossover_hz"] = f_p
             out["gain_margin_db"] = float(-20 * math.log10(mag[k[0]]))
     out["ms"] = float(np.max(np.abs(1.0 / (1.0 + resp))))
+    if not theirs:
+        return out
     import warnings
 
     with warnings.catch_warnings():  # its fallback to 'frd' is said by its NaNs and ours
@@ -375,21 +399,24 @@ def analyse(config, motor) -> dict:
     mid, amp = pos["reference_offset_rad"], pos["reference_amplitude_rad"]
     angles = (mid - amp, mid, mid + amp)
     at = {th: loop_systems(params, th) for th in angles}
+    responses = {loop: at[mid][loop].response(FREQS_HZ) for loop in LOOPS}
     report = {
         "config": str(config),
         "motor": str(motor),
         "ts_s": SAMPLE_TIME_S,
         "gravity_stiffness_Nm_rad": [gravity_stiffness(params[c.PLANT], th) for th in angles],
         "loops": {},
+        "_responses": responses,  # for the Bode figure, not written
     }
     st = stability(params, mid)  # every loop closed: the graph as it runs
     report["closed_loop_stable"] = st["stable"]
     report["max_pole_radius"] = st["max_pole_radius"]
     report["stability"] = st
     for loop in LOOPS:
-        entry = margins(at[mid][loop][0])
+        entry = margins(at[mid][loop])
         entry["phase_margin_over_swing_deg"] = [
-            margins(at[th][loop][0]).get("phase_margin_deg") for th in angles
+            (entry if th == mid else margins(at[th][loop], theirs=False)).get("phase_margin_deg")
+            for th in angles
         ]
         report["loops"][loop] = entry
     return report
@@ -476,7 +503,8 @@ def _not_modelled(plant: dict) -> list[str]:
 def write_outputs(report: dict, out: Path) -> list[Path]:
     """``loops.json``, ``loops.md`` and ``bode.png`` into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "loops.json").write_text(json.dumps(report, indent=2))
+    kept = {k: v for k, v in report.items() if not k.startswith("_")}
+    (out / "loops.json").write_text(json.dumps(kept, indent=2))
     (out / "loops.md").write_text(format_report(report) + "\n")
     return [out / "loops.json", out / "loops.md", _bode(report, out / "bode.png")]
 
@@ -583,11 +611,12 @@ def _bode(report: dict, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    params = load_run(report["config"], report["motor"])
-    systems = loop_systems(params)
+    responses = report.get("_responses")
+    if responses is None:
+        params = load_run(report["config"], report["motor"])
+        responses = {k: v.response(FREQS_HZ) for k, v in loop_systems(params).items()}
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    for loop, sys in systems.items():
-        resp = sys.response(FREQS_HZ)
+    for loop, resp in responses.items():
         (line,) = axes[0].semilogx(FREQS_HZ, 20 * np.log10(np.abs(resp)), label=f"{loop} loop")
         phase = np.degrees(np.unwrap(np.angle(resp)))
         fc = report["loops"][loop].get("crossover_hz")
