@@ -74,6 +74,8 @@ def test_every_tunable_parameter_changes_its_block(node):
         small = 0.01 * (spec.hi if spec.hi is not None else 1.0)  # for a value that is 0
         if isinstance(v, bool):
             new = not v
+        elif spec.choices is not None:  # another of its choices
+            new = next(x for x in spec.choices if x != v)
         elif isinstance(v, list):
             new = [x * 0.9 + (0.0 if x else 0.01) for x in v]
         else:

@@ -397,3 +397,18 @@ def test_a_phase_margin_floor_is_a_constraint_of_every_trial(inputs):
     assert r.returncode == 2 and "--min-phase-margin differs" in r.stderr, r.stderr
     r = stepper(*tune_args(inputs, inputs / "bad", "--min-phase-margin", 95))
     assert r.returncode == 2 and "must be in (0, 90) deg" in r.stderr, r.stderr
+
+
+def test_an_interruption_waits_for_a_trial_to_be_asked_and_pending():
+    """Ctrl-C while Optuna asks a trial is held back to the block's end (a trial asked and
+    not yet pending stayed RUNNING, unmarked, and --resume counted it cut short)."""
+    from stepper_sim.studies.tune import _signals_deferred
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt):
+        with _signals_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            reached.append("the block's end")
+    assert reached == ["the block's end"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

@@ -18,7 +18,10 @@ run finished first, so a seeded study of several workers is not repeated exactly
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -502,8 +505,9 @@ def _run_trials(client, study, setup: Setup, bar, pending: dict):
 
     def ask_more():
         while len(pending) < ahead and done + len(pending) < setup.trials:
-            trial, values = _ask(study, setup)
-            pending[trial.number], runs[trial.number] = (trial, values), {}
+            with _signals_deferred():  # asked and pending at once, or neither
+                trial, values = _ask(study, setup)
+                pending[trial.number], runs[trial.number] = (trial, values), {}
             for p, ov in setup.plants.items():
                 name = f"{trial.number}|{p}"
                 job = make_job(name, setup.study, setup.config, None, {**ov, **values})
@@ -522,12 +526,38 @@ def _run_trials(client, study, setup: Setup, bar, pending: dict):
         got = runs[int(number)]
         got[plant] = r
         if len(got) == len(setup.plants):
-            trial, _ = pending.pop(int(number))
-            del runs[int(number)]
-            _tell(study, setup, trial, _figures({p: got[p] for p in setup.plants}))
+            with _signals_deferred():  # told and no longer pending at once, or neither
+                trial, _ = pending[int(number)]
+                _tell(study, setup, trial, _figures({p: got[p] for p in setup.plants}))
+                del pending[int(number)], runs[int(number)]
             done += 1
             bar.update_to(done, _progress_note(study))
             ask_more()
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """SIGINT, SIGTERM and SIGHUP held back over the block and delivered at its end: a
+    trial asked of Optuna is in ``pending`` before an interruption can come (else it
+    would stay RUNNING, unmarked), and a trial told leaves it. Only in the main thread,
+    where Python's handlers run."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list = []
+    kinds = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+    old = {s: signal.signal(s, lambda signum, _f: got.append(signum)) for s in kinds}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if got:  # as it would have come: its handler, or its default action
+            handler = old[got[0]]
+            if callable(handler):
+                handler(got[0], None)
+            elif handler != signal.SIG_IGN:
+                signal.raise_signal(got[0])
 
 
 def _interrupted(study, pending: dict):
