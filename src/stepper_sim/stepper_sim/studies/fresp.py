@@ -231,7 +231,7 @@ def measure(config, motor, loops, freqs_hz, amplitudes: dict, workers=None, sche
 def crossing(freqs_hz, values) -> tuple[float | None, float | None]:
     """(crossover [Hz], phase margin [deg]) of measured loop gains ``values`` (complex, or
     None where not measured) at ``freqs_hz``: the highest pair of neighbouring measured
-    points between which |L| falls through 1, interpolated in log f (the phase through
+    points between which ``|L|`` falls through 1, interpolated in log f (the phase through
     the wrapped difference of the two)."""
     pts = [(f, v) for f, v in zip(freqs_hz, values) if v is not None]
     found = None

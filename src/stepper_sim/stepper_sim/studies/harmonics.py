@@ -5,12 +5,12 @@ harmonics of the period T* (the internal model), and the Padé law by how well i
 approximant P[m, m](s T*) = n_p / d_p matches e^{-s T*} there. For each set in ``config/``
 this gives, at f_k = k / T*, k = 1 .. 20, on one motor file:
 
-- the gain of the position law's learning term from e_omega, |q / e_omega| [A s/rad],
-  and of the current law's (q axis) from e_iq, |q_q / e_iq| [V/A], from the laws' linear
+- the gain of the position law's learning term from e_omega, ``|q / e_omega|`` [A s/rad],
+  and of the current law's (q axis) from e_iq, ``|q_q / e_iq|`` [V/A], from the laws' linear
   models (:data:`~stepper_control.laws.registry.LINEAR`), infinite (the internal model)
   where the law has a pole on the unit circle there;
-- the error of the Padé approximant, |P[m, m](j 2 pi k) - e^{-j 2 pi k}|, m = 3 and 7;
-- the sensitivity |S| = |1 / (1 + L)| of the current loop broken at u_q
+- the error of the Padé approximant, ``|P[m, m](j 2 pi k) - e^{-j 2 pi k}|``, m = 3, 7;
+- the sensitivity ``|S| = |1 / (1 + L)|`` of the current loop broken at u_q
   (:mod:`~stepper_sim.studies.loops`), the share of a periodic voltage disturbance that
   the loop leaves in i_q, at the harmonics and over 0.1 to 200 Hz (0 where an internal
   model holds the harmonic).
@@ -59,7 +59,7 @@ S_FREQS_HZ = np.geomspace(0.1, 200.0, 1500)
 
 
 def law_gain(lin, z: np.ndarray, inp: str) -> np.ndarray:
-    """|term / input| of a law's linear model ``lin`` at the points ``z`` of the unit
+    """``|term / input|`` of a law's linear model ``lin`` at the points ``z`` of the unit
     circle, from its input ``inp``; ``inf`` at a pole (its internal model), NaN where it
     does not read ``inp``."""
     if inp not in lin.inputs:
@@ -81,7 +81,8 @@ def law_gain(lin, z: np.ndarray, inp: str) -> np.ndarray:
 
 
 def pade_error(m: int, k=HARMONICS) -> np.ndarray:
-    """|P[m, m](j 2 pi k) - e^{-j 2 pi k}| = |n_p / d_p - 1| at the harmonics (18)."""
+    """``|P[m, m](j 2 pi k) - e^{-j 2 pi k}|``, n_p / d_p against e^{-x}, at the harmonics
+    (18)."""
     n, d, _ = pade_polynomials(m, 0.5)
     x = 2j * math.pi * np.asarray(k, float)
     return np.abs(np.polyval(n, x) / np.polyval(d, x) - np.exp(-x))

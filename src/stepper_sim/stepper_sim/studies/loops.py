@@ -17,9 +17,9 @@ input with every other loop closed (what a sine injected there on the rig measur
 
 Margins come from each loop's frequency response on a grid of 4000 frequencies from
 0.01 Hz to the Nyquist frequency (python-control's ``frequency_response``): the gain
-crossover is the highest frequency where |L| falls through 1, the phase margin is
-180 deg + arg L there, the gain margin 1 / |L| where arg L crosses -180 deg above it,
-and Ms the peak of |1 / (1 + L)|. A grid, not ``stability_margins`` alone, because the
+crossover is the highest frequency where ``|L|`` falls through 1, the phase margin is
+180 deg + arg L there, the gain margin ``1 / |L|`` where arg L crosses -180 deg above
+it, and Ms the peak of ``|1 / (1 + L)|``. A grid, not ``stability_margins`` alone, because the
 laws' internal models (the integral's pole at z = 1, the learning laws' poles at the
 harmonics) sit on the unit circle, where that function gives NaN or a crossing near
 zero frequency; the report names the method, and gives python-control's figures (of
