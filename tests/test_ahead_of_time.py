@@ -24,7 +24,7 @@ PAIRINGS = list(engine._builtin_pairings())
 
 def chunk(b, n, seed_rows):
     rows = [np.zeros((n, w)) for w in (len(c.MEASUREMENTS), *engine._row_widths())]
-    return engine._loop_args(b, seed_rows, *rows, False), rows
+    return engine.loop_args(b, seed_rows, *rows, False), rows
 
 
 def ahead_of_time(b, args):

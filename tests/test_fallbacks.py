@@ -103,7 +103,7 @@ def _loop_args():
 
     b = engine.build_blocks(load_run(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml"))
     rows = [np.zeros((2, w)) for w in (len(engine.MS), *engine._row_widths())]
-    return engine, b, engine._loop_args(b, b.noise.rows(2), *rows, True)
+    return engine, b, engine.loop_args(b, b.noise.rows(2), *rows, True)
 
 
 def test_an_ahead_of_time_miss_says_where_the_types_differ_once(said):

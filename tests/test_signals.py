@@ -85,7 +85,7 @@ def test_the_engine_loop_writes_every_column_of_its_rows():
     b = engine.build_blocks(params)
     n = 3
     rows = [np.full((n, len(s)), math.nan) for s in (c.MEASUREMENTS, PO, CO, TS)]
-    args = engine._loop_args(b, b.noise.rows(n), *rows, True)
+    args = engine.loop_args(b, b.noise.rows(n), *rows, True)
     assert engine.loop_for(b, args)(*args) == (n, 0)
     for r, slots in zip(rows, (c.MEASUREMENTS, PO, CO, TS)):
         assert [unwritten(row, slots) for row in r] == [[]] * n

@@ -350,3 +350,26 @@ def test_bench_repeats_alternate_graph_and_ring_and_report_medians(monkeypatch):
     # graph 3, 5, 4 s against rings of 2, 2, 1 s: ratios 1.5, 2.5, 4.0
     assert line.split()[:4] == ["composed", "4.00", "2.00", "2.50"]
     assert line.endswith("ratio 1.50-4.00 over 3 pairs")
+
+
+def test_bench_blocks_times_each_block_inside_the_compiled_loop():
+    """``stepper bench --blocks``' figures, on few steps: every block's cost a step is
+    positive; the whole loop costs more than any block; the plant's interval holds its RK4
+    torque functions; the loop's own is what the whole costs beyond the blocks."""
+    from stepper_sim.studies.blockbench import block_costs_in_loop
+
+    costs = block_costs_in_loop(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml", 2000, 1)
+    whole = costs.pop("whole loop")
+    own = costs.pop("loop's own (rows, calls)")
+    assert all(v > 0 for v in costs.values()), costs
+    assert whole > max(costs.values())
+    assert (
+        costs["plant: interval (bridges, RK4, heat)"]
+        > costs["plant:     their 4 torque functions"]
+    )
+    parts = [
+        k
+        for k in costs
+        if not k.startswith(("plant:  ", "position controller:", "current controller:"))
+    ]
+    assert own == pytest.approx(whole - sum(costs[k] for k in parts), rel=1e-9)

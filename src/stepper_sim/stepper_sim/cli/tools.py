@@ -35,6 +35,13 @@ def add_bench(sub):
         help="runs of each mode, each graph run followed by its ring run: medians and the "
         "range of the ratios (default %(default)s)",
     )
+    b.add_argument(
+        "--blocks",
+        action="store_true",
+        help="in place of the modes: each block's cost a step inside the compiled loop (the "
+        "plant by its parts, the filter, the controllers and their laws, the loop's own), "
+        "for --config, and the whole loop for every paper set",
+    )
     add_placement(b, "CPU placement of processes mode and its ring, as for stepper run")
     add_run_args(b)
     b.set_defaults(func=bench_modes)
@@ -42,6 +49,11 @@ def add_bench(sub):
 
 def bench_modes(a) -> int:
     """``stepper bench``: wall time of each mode."""
+    if a.blocks:
+        from ..studies.blockbench import print_blocks
+
+        print_blocks(a.config, a.motor)
+        return 0
     from ..studies.bench import bench
 
     spec = RunSpec(a.config, a.motor, a.duration, cpu_placement=a.cpu_placement)

@@ -67,6 +67,8 @@ __all__ = [
     "Rows",
     "build_blocks",
     "loop",
+    "loop_args",
+    "loop_for",
     "run_steps",
     "collect_steps",
     "run_engine",
@@ -231,7 +233,7 @@ def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS, changes=(), 
             b, values, todo, lambda ch: ch.step == done and ch.node != c.PLANT, on_change
         )
         k, hold = _chunk_end(done, min(m, n - done), todo)
-        args = _loop_args(b, b.noise.rows(k), M[:k], P[:k], C[:k], T[:k], hold or done + k == n)
+        args = loop_args(b, b.noise.rows(k), M[:k], P[:k], C[:k], T[:k], hold or done + k == n)
         if run is None:
             run = loop_for(b, args)
         steps, fault = run(*args)
@@ -260,7 +262,7 @@ def _advance_fn(b: Blocks):
     return advance
 
 
-def _loop_args(b: Blocks, noise, M, P, C, T, last: bool) -> tuple:
+def loop_args(b: Blocks, noise, M, P, C, T, last: bool) -> tuple:
     """The arguments of :func:`loop` for the blocks ``b`` and the rows of a chunk."""
     return for_loop(b), noise, Rows(M, P, C, T), last
 
@@ -442,7 +444,7 @@ def build_ahead():
     for p in _builtin_pairings():
         b = build_blocks(p)
         rows = (np.zeros((2, w)) for w in (len(MS), *_row_widths()))
-        entries.append((loop, _loop_args(b, b.noise.rows(2), *rows, True)))
+        entries.append((loop, loop_args(b, b.noise.rows(2), *rows, True)))
         with recording() as bound:
             MotorPlant(p[c.PLANT])
             SpeedFilter(p[c.SPEED_FILTER])
