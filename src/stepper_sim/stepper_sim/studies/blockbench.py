@@ -33,6 +33,7 @@ from ..model.motor import torques
 from ..model.plant import TS as TSL
 from ..model.plant import plant_advance, plant_fault, plant_measure, plant_true_state
 from ..model.records import X
+from .harmonics import SETS as HARMONIC_SETS
 
 __all__ = ["block_costs_in_loop", "loop_cost", "format_costs", "print_blocks", "SETS"]
 
@@ -301,15 +302,9 @@ def format_costs(name: str, costs: dict) -> list[str]:
     return lines
 
 
-SETS = (
-    "pi_baseline",
-    "adaptive_learning_n5",
-    "adaptive_learning_n15",
-    "repetitive_pade_m3",
-    "repetitive_pade_m7",
-    "repetitive_delay",
-)
-"""The sets whose whole loop ``stepper bench --blocks`` times."""
+SETS = HARMONIC_SETS
+"""The sets whose whole loop ``stepper bench --blocks`` times: the paper's, the delay line
+and the PI baseline, each with its own current law."""
 
 
 def print_blocks(config, motor, echo=print) -> dict:
