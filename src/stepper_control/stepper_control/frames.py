@@ -14,7 +14,7 @@ from .jit import njit
 __all__ = ["park", "inv_park"]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def park(c, s, x_a, x_b):
     r"""The (d, q) components of the phase quantities (x_a, x_b).
 
@@ -43,7 +43,7 @@ def park(c, s, x_a, x_b):
     return c * x_a + s * x_b, -s * x_a + c * x_b
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def inv_park(c, s, x_d, x_q):
     r"""The phase quantities (x_a, x_b) of the (d, q) components (x_d, x_q).
 

@@ -185,7 +185,7 @@ def speed_filter_state() -> SpeedFilterState:
     return SpeedFilterState(np.zeros(3), np.zeros(1))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def speed_filter_step(p, s, theta_meas):
     r"""One sample of the steady-state Kalman filter on the encoder angle.
 

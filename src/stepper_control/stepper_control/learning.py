@@ -40,7 +40,7 @@ __all__ = [
 ]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def fourier_basis(t, w, phi, dphi):
     r"""Phi_M(t) and dPhi_M/dt into ``phi``, ``dphi``: the Fourier basis of footnote 2.
 
@@ -79,7 +79,7 @@ def fourier_basis(t, w, phi, dphi):
         s, co = s * c1 + co * s1, co * c1 - s * s1  # sin, cos of (j + 1) w t: angle addition
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def project(xi, z, nu, bound, out):
     r"""Smooth projection of the adaptation law dz/dt = xi onto the ball |z| <= bound + nu.
 
@@ -128,7 +128,7 @@ def project(xi, z, nu, bound, out):
             out[i] = xi[i] - c * xz / n2 * z[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def sat(q, bound, delta):
     r"""sat_B(q) of (12): C^1, odd, increasing; q itself on [-B, B]; tends to +/-(B + delta).
 
@@ -160,7 +160,7 @@ def sat(q, bound, delta):
     return math.copysign(bound + delta * math.tanh((a - bound) / delta), q)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def phi_ramp(t, period_s):
     r"""phi_T*(t) of (12): C^1, from phi(0) = phi'(0) = 0 to phi(T*) = 1, phi'(T*) = 0.
 
@@ -191,7 +191,7 @@ def phi_ramp(t, period_s):
     return x * x * (3.0 - 2.0 * x)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def delayed(buf, j, half_width, bound, delta):
     r"""sat_B of the stored sample of step ``j`` (zero before t = 0), step j in slot j mod len.
 
@@ -300,7 +300,7 @@ def pade_estimator(num, den, period_s: float, ts: float, derivative: bool = Fals
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def ss_output(ss, x, row):
     r"""Row ``row`` of C x: an output of a discrete estimator without its direct term.
 
@@ -333,7 +333,7 @@ def ss_output(ss, x, row):
     return s
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def ss_advance(ss, x, u, tmp):
     r"""One step of a discrete estimator's state.
 

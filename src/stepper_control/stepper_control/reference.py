@@ -68,7 +68,7 @@ def reference_state(amplitude_rad: float, period_s: float) -> np.ndarray:
     return np.array([0.0, 0.0, 0.0, 0.0, amplitude_rad * 2 * math.pi / period_s])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def reference_step(p, x, tmp):
     r"""theta* and dtheta*/dt at t_k, the output of the filter (20); the state advances to t_k+1.
 

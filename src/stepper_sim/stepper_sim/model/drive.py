@@ -242,7 +242,7 @@ FAULTS = ("", "non-finite state", "overcurrent", "overspeed")
 """The drive's faults by the code :func:`plant_fault` returns."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def plant_fault(p, s):
     r"""The drive's protection: 0, or the index in :data:`FAULTS` of the fault of this state.
 

@@ -35,7 +35,7 @@ INTEGRATION_PARAMS = (
 """The integration's and the initial state's parameters."""
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def slope(p, x, u_a, u_b, cs, ss, out, r_ohm, stuck):
     """dx/dt of the plant's model: (1) for voltages, or the current-fed one for references."""
     if p.ideal:
@@ -44,7 +44,7 @@ def slope(p, x, u_a, u_b, cs, ss, out, r_ohm, stuck):
         derivative(p, x, u_a, u_b, cs, ss, out, r_ohm, stuck)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def scratch(p, work):
     """Harmonics (2 of n + 1), four RK4 slopes and a stage state from ``work``."""
     h = (len(work) - 20) // 2

@@ -101,7 +101,7 @@ def mechanics_fields(v: dict) -> dict:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def friction(p, omega, t_ext, stuck):
     r"""The friction torque [N m] on the rotor, Coulomb and Stribeck, at speed ``omega``
     [rad/s] under the torque ``t_ext`` [N m] of everything else (viscous D omega apart).

@@ -145,7 +145,7 @@ def harmonics(p) -> int:
     return max(len(p.eta), 4 + len(p.cog))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def torques(p, x, cs, ss):
     r"""The torque functions of (1), the Park currents and the motor's torque at ``x``.
 
@@ -204,7 +204,7 @@ def torques(p, x, cs, ss):
     return eta_q, eta_d, i_d, i_q, torque - t_cog
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def _rotor(p, x, cs, ss, out, stuck):
     """d theta/dt and d omega/dt of (1) into ``out``; (eta_q, eta_d) at theta."""
     eta_q, eta_d, _, _, t_m = torques(p, x, cs, ss)
@@ -212,7 +212,7 @@ def _rotor(p, x, cs, ss, out, stuck):
     return eta_q, eta_d
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def derivative(p, x, u_a, u_b, cs, ss, out, r_ohm, stuck):
     r"""dx/dt of model (1) into ``out``, for phase voltages applied at the terminals.
 

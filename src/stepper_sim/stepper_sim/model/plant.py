@@ -125,7 +125,7 @@ def plant_state(p: PlantParams, v: dict) -> PlantState:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def plant_true_state(p, s, out):
     r"""The true state at t_k into ``out``: the values of TRUE_STATE_LAYOUT, by their slots
     ``TS``; the voltages and the bus values are those of the last interval.

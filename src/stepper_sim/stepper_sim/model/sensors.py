@@ -161,7 +161,7 @@ def line_errors(v: dict) -> np.ndarray:
     return rng.standard_normal(v["encoder_ppr"]) * std
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def plant_measure(p, s, noise_a, noise_b):
     r"""What the sensors read at t_k: the encoder angle and the two Hall currents.
 

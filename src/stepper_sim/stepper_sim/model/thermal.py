@@ -66,7 +66,7 @@ def resistance(p, aux):
     return p.R * (1.0 + p.alpha * aux[AUX.dT_K])  # R(T) = R0 (1 + alpha dT)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # on the step's path: no call
 def heat(p, aux, i_a, i_b):
     r"""The winding's temperature rise in ``aux`` over one sample that started at the
     phase currents ``i_a``, ``i_b`` [A], integrated exactly at that loss.
