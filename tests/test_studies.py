@@ -354,15 +354,17 @@ def test_bench_repeats_alternate_graph_and_ring_and_report_medians(monkeypatch):
 
 def test_bench_blocks_times_each_block_inside_the_compiled_loop():
     """``stepper bench --blocks``' figures, on few steps: every block's cost a step is
-    positive; the whole loop costs more than any block; the plant's interval holds its RK4
-    torque functions; the loop's own is what the whole costs beyond the blocks."""
+    positive and below 100 us; the whole loop is of the order of its largest block (each
+    block alone may run slower than inside the loop, where it is inlined, but not by 2x);
+    the plant's interval holds its RK4 torque functions; the loop's own is what the whole
+    costs beyond the blocks."""
     from stepper_sim.studies.blockbench import block_costs_in_loop
 
     costs = block_costs_in_loop(CONFIG / "pi_baseline.yaml", CONFIG / "motor.yaml", 2000, 1)
     whole = costs.pop("whole loop")
     own = costs.pop("loop's own (rows, calls)")
-    assert all(v > 0 for v in costs.values()), costs
-    assert whole > max(costs.values())
+    assert all(0 < v < 100 for v in costs.values()), costs
+    assert whole > 0.5 * max(costs.values()), (whole, costs)
     assert (
         costs["plant: interval (bridges, RK4, heat)"]
         > costs["plant:     their 4 torque functions"]
