@@ -362,8 +362,6 @@ class BagWriter:
         )
 
     def _write_chunk(self, crc: int, packed: bytes, size: int, t0: int, t1: int, index: dict):
-        from rosbags.rosbag2.storage_mcap import write_record
-
         w, st = self.writer, self.writer.storage
         comp = st.compression.encode()
         rec = BytesIO()
@@ -371,7 +369,7 @@ class BagWriter:
         rec.write(struct.pack("<I", len(comp)) + comp + struct.pack("<Q", len(packed)))
         rec.write(packed)
         chunk_start = st.bio.tell()
-        write_record(st.bio, 0x06, rec)
+        _write_record(st.bio, 0x06, rec)
         chunk_end = st.bio.tell()
         offsets = []
         for cid, idx in index.items():
@@ -379,7 +377,7 @@ class BagWriter:
             rec = BytesIO()
             rec.write(struct.pack("<HI", cid, idx.nbytes))
             rec.write(idx.astype("<u8").tobytes())
-            write_record(st.bio, 0x07, rec)
+            _write_record(st.bio, 0x07, rec)
             st.channel_stats[cid] += len(idx)
             w.counts[cid] += len(idx)
         ci = BytesIO()
@@ -438,6 +436,16 @@ class _CrcFile:
 _ZSTD = threading.local()
 ZSTD_LEVEL = 3
 """zstd's level for the chunks (zstd's default, which rosbags uses too)."""
+
+
+def _write_record(bio, op: int, record: BytesIO) -> None:
+    """An MCAP record (opcode, length, body) as rosbags' ``write_record`` writes it, from the
+    body's bytes, not a view of its buffer: a write that fails keeps its arguments in its
+    frames, and a ``BytesIO.getbuffer()`` view among them, freed by the garbage collector
+    with its buffer, crashes CPython 3.12.1 (a segfault after the error's line)."""
+    body = record.getvalue()
+    bio.write(op.to_bytes(1, "little") + len(body).to_bytes(8, "little"))
+    bio.write(body)
 
 
 def _pack(data: bytes, compress: bool) -> tuple[int, bytes]:
