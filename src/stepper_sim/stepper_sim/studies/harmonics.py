@@ -34,7 +34,7 @@ from stepper_interfaces import contract as c
 from stepper_interfaces.contract import SAMPLE_TIME_S
 
 from ..config import load_run
-from .loops import loop_systems
+from .loops import evaluate_mimo, loop_systems
 
 __all__ = ["HARMONICS", "SETS", "INFINITE", "law_gain", "pade_error", "analyse", "write_outputs"]
 
@@ -54,6 +54,10 @@ SETS = (
 INFINITE = 1e12
 """A gain above this is a pole on the unit circle: the law's internal model."""
 
+POLE_DISTANCE = 1e-9
+"""A point of the unit circle nearer than this to an eigenvalue of a law's realisation is
+at its pole (an offset of 1e-9 rad a sample, 6e-7 Hz at 4 kHz): its gain is infinite."""
+
 S_FREQS_HZ = np.geomspace(0.1, 200.0, 1500)
 """The grid of the sensitivity's curve [Hz]."""
 
@@ -68,16 +72,11 @@ def law_gain(lin, z: np.ndarray, inp: str) -> np.ndarray:
     if lin.ss is None:
         gain = np.abs(lin.response(z)[:, 0, j])
     else:
-        A, B, C, D = lin.ss
-        gain = np.empty(len(z))
-        for i, zi in enumerate(z):
-            M = zi * np.eye(len(A)) - A
-            if len(A) and np.linalg.cond(M) > INFINITE:
-                gain[i] = math.inf
-                continue
-            x = np.linalg.solve(M, B[:, j]) if len(A) else np.zeros(0)
-            gain[i] = abs(C[0] @ x + D[0, j])
-    return np.where(gain > INFINITE, math.inf, gain)
+        gain = np.abs(evaluate_mimo(lin.ss, z)[:, 0, j])
+        lam = np.linalg.eigvals(lin.ss[0]) if len(lin.ss[0]) else np.zeros(0)
+        if len(lam):  # at a pole: the eigenvalues' rounding leaves a large finite gain
+            gain[np.abs(z[:, None] - lam[None, :]).min(axis=1) < POLE_DISTANCE] = math.inf
+    return np.where(~np.isfinite(gain) | (gain > INFINITE), math.inf, gain)
 
 
 def pade_error(m: int, k=HARMONICS) -> np.ndarray:

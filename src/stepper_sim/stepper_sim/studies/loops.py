@@ -92,7 +92,7 @@ class _Law:
     def response(self, z) -> np.ndarray:
         """(len(z), 2, inputs) on the unit circle."""
         if self.sys is not None:
-            return np.moveaxis(np.asarray(self.sys(z)).reshape(2, len(self.inputs), -1), -1, 0)
+            return evaluate_mimo(self.sys, z)
         return self.lin.response(z)
 
 
@@ -187,24 +187,34 @@ class Loop:
 
 
 def evaluate(sys, z) -> np.ndarray:
-    """C (zI - A)^-1 B + D of a SISO state-space ``sys`` at the points ``z``: through the
-    eigenvectors of A where they are well conditioned (one decomposition for every point),
-    else by a solve at each point in blocks; the same values as python-control's own
-    evaluation (``sys(z)``), at a fraction of its cost on a grid of thousands."""
-    A, B, C, D = (np.asarray(x, float) for x in (sys.A, sys.B, sys.C, sys.D))
+    """C (zI - A)^-1 B + D of a SISO state-space ``sys`` at the points ``z``
+    (:func:`evaluate_mimo`)."""
+    return evaluate_mimo(sys, z)[:, 0, 0]
+
+
+def evaluate_mimo(sys, z) -> np.ndarray:
+    """C (zI - A)^-1 B + D of a state-space ``sys`` (or its matrices ``(A, B, C, D)``) at
+    the points ``z``, shape (len(z), outputs, inputs): through the eigenvectors of A where
+    they are well conditioned (one decomposition for every point), else by a solve at each
+    point in blocks; the same values as python-control's own evaluation (``sys(z)``), at a
+    fraction of its cost on a grid of thousands. At a pole of A the value is not finite."""
+    mats = (sys.A, sys.B, sys.C, sys.D) if hasattr(sys, "A") else sys
+    A, B, C, D = (np.atleast_2d(np.asarray(x, float)) for x in mats)
     z = np.asarray(z, complex).reshape(-1)
-    if not len(A):
-        return np.full(len(z), D[0, 0], complex)
+    if not A.size:
+        return np.broadcast_to(D.astype(complex), (len(z), *D.shape)).copy()
     lam, V = np.linalg.eig(A)
     if np.linalg.cond(V) < 1e8:
         left, right = C @ V, np.linalg.solve(V, B)
-        return (left[0] * right[:, 0]) @ (1.0 / (z[None, :] - lam[:, None])) + D[0, 0]
-    out = np.empty(len(z), complex)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = 1.0 / (z[:, None] - lam[None, :])
+            return np.einsum("pn,kn,nm->kpm", left, r, right) + D
+    out = np.empty((len(z), *D.shape), complex)
     eye = np.eye(len(A))
     for i in range(0, len(z), 256):
         zz = z[i : i + 256]
         x = np.linalg.solve(zz[:, None, None] * eye - A, np.broadcast_to(B, (len(zz), *B.shape)))
-        out[i : i + 256] = (C @ x)[:, 0, 0] + D[0, 0]
+        out[i : i + 256] = C @ x + D
     return out
 
 
@@ -242,19 +252,11 @@ def _lft_loop(parts, inp: str, ret: str, laws: list, ts: float, freqs_hz) -> Loo
     the period gain of each law (:class:`~stepper_control.laws.registry.LinearLaw`)."""
     import control as ct
 
-    used = [(x, j) for x in laws for j, o in enumerate(x.outputs) if o in _USED]
-    outs = [x.outputs[j] for x, j in used]
-    ins = [i for x in laws for i in x.inputs]
+    used, outs, ins = _laws_signals(laws)
     G = _connect(parts, [inp] + outs, [ret] + ins)
     z = np.exp(2j * math.pi * freqs_hz * ts)
-    g = np.moveaxis(np.asarray(G(z)).reshape(1 + len(ins), 1 + len(outs), -1), -1, 0)
-    K = np.zeros((len(z), len(outs), len(ins)), complex)
-    at = {}
-    for x in laws:
-        at[x.name] = (sum(len(y.inputs) for y in laws[: laws.index(x)]), x.response(z))
-    for row, (x, j) in enumerate(used):
-        col, resp = at[x.name]
-        K[:, row, col : col + len(x.inputs)] = resp[:, j]
+    g = evaluate_mimo(G, z)
+    K, _ = _laws_response(laws, used, z)
     g11, g12, g21, g22 = g[:, :1, :1], g[:, :1, 1:], g[:, 1:, :1], g[:, 1:, 1:]
     eye = np.eye(len(outs))
     inner = np.linalg.solve(eye - K @ g22, K @ g21)
@@ -264,6 +266,28 @@ def _lft_loop(parts, inp: str, ret: str, laws: list, ts: float, freqs_hz) -> Loo
 
 def _realised_or_apart(laws):
     return [x for x in laws if x.sys is not None], [x for x in laws if x.sys is None]
+
+
+def _laws_signals(laws):
+    """The outputs of ``laws`` the graph reads, as (law, its output's index), their names,
+    and the names of the laws' inputs, law after law."""
+    used = [(x, j) for x in laws for j, o in enumerate(x.outputs) if o in _USED]
+    return used, [x.outputs[j] for x, j in used], [i for x in laws for i in x.inputs]
+
+
+def _laws_response(laws, used, z):
+    """K: the laws' responses at ``z`` from their inputs to their ``used`` outputs
+    (:func:`_laws_signals`), block-diagonal, shape (len(z), outputs, inputs); and each law's
+    columns in it, by name."""
+    cols, at = {}, 0
+    for x in laws:
+        cols[x.name] = list(range(at, at + len(x.inputs)))
+        at += len(x.inputs)
+    K = np.zeros((len(z), len(used), at), complex)
+    resp = {x.name: x.response(z) for x in laws}
+    for r, (x, j) in enumerate(used):
+        K[:, r, cols[x.name]] = resp[x.name][:, j]
+    return K, cols
 
 
 def stability(params: dict, theta_rad: float, ts: float = SAMPLE_TIME_S) -> dict:
@@ -279,25 +303,15 @@ def stability(params: dict, theta_rad: float, ts: float = SAMPLE_TIME_S) -> dict
     parts = parts + [ct.summing_junction(["iqc", "d"], "r", name="closed")]
     realised, apart = _realised_or_apart(laws)
     parts += [x.sys for x in realised]
-    used = [(x, j) for x in apart for j, o in enumerate(x.outputs) if o in _USED]
-    outs = [x.outputs[j] for x, j in used]
-    ins = [i for x in apart for i in x.inputs]
+    used, outs, ins = _laws_signals(apart)
     G = _connect(parts, ["d"] + outs, [ret] + ins)
     radius = float(np.abs(G.poles()).max()) if G.nstates else 0.0
     if not apart:
         return {"method": "poles", "stable": radius < 1.0, "max_pole_radius": radius}
     z = np.exp(2j * math.pi * FREQS_HZ * ts)
-    g = np.moveaxis(np.asarray(G(z)).reshape(1 + len(ins), 1 + len(outs), -1), -1, 0)
-    g22 = g[:, 1:, 1:]  # from the laws' outputs to their inputs, the rest closed
+    g22 = evaluate_mimo(G, z)[:, 1:, 1:]  # from the laws' outputs to their inputs, the rest closed
     rows = {x.name: [r for r, (y, _) in enumerate(used) if y is x] for x in apart}
-    cols, at = {}, 0
-    for x in apart:
-        cols[x.name] = list(range(at, at + len(x.inputs)))
-        at += len(x.inputs)
-    K = np.zeros((len(z), len(outs), len(ins)), complex)
-    resp = {x.name: x.response(z) for x in apart}
-    for r, (x, j) in enumerate(used):
-        K[:, r, cols[x.name]] = resp[x.name][:, j]
+    K, cols = _laws_response(apart, used, z)
     gains = {}
     for x in apart:  # m = g22 of this law's outputs to inputs, the other laws closed
         ri, ci = rows[x.name], cols[x.name]
@@ -332,10 +346,10 @@ def _connect(parts, inp: list, out: list):
         return ct.interconnect(parts, inplist=inp, outlist=out)
 
 
-def margins(L, freqs_hz=FREQS_HZ, theirs: bool = True) -> dict:
+def margins(L, freqs_hz=FREQS_HZ, theirs: bool = False) -> dict:
     """Gain and phase margins, crossovers and Ms of the loop ``L`` on the grid
-    ``freqs_hz`` (the module docstring); python-control's ``stability_margins`` beside
-    them where finite."""
+    ``freqs_hz`` (the module docstring); with ``theirs``, python-control's
+    ``stability_margins`` beside them where finite (for the report: the slow part)."""
     import control as ct
 
     loop = L if isinstance(L, Loop) else Loop(L)
@@ -413,9 +427,9 @@ def analyse(config, motor) -> dict:
     report["max_pole_radius"] = st["max_pole_radius"]
     report["stability"] = st
     for loop in LOOPS:
-        entry = margins(at[mid][loop])
+        entry = margins(at[mid][loop], theirs=True)
         entry["phase_margin_over_swing_deg"] = [
-            (entry if th == mid else margins(at[th][loop], theirs=False)).get("phase_margin_deg")
+            (entry if th == mid else margins(at[th][loop])).get("phase_margin_deg")
             for th in angles
         ]
         report["loops"][loop] = entry
