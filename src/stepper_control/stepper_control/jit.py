@@ -202,12 +202,26 @@ class Lazy:
 
 def njit(*args, **kwargs):
     """``numba.njit``, imported and applied on first use (:class:`Lazy`); the function itself
-    without numba."""
+    without numba.
+
+    A function of this project's :data:`PACKAGES` is compiled without numba's reference
+    counting of arrays (``_nrt=False``) unless it says otherwise: a block allocates nothing
+    in a step (its scratch is in its state), and the counts' atomic increments and
+    decrements, on every view and record field an inlined call passes, were 38 % of the
+    loop's time (docs/performance.md). One that allocates (the bag's walks) passes
+    ``_nrt=True``. Another module's function (a user's law) keeps numba's default."""
     if args and callable(args[0]):
         return njit(**kwargs)(args[0])
     if not enabled:
         return lambda f: f
-    return lambda f: Lazy(f, kwargs)
+
+    def wrap(f):
+        options = dict(kwargs)
+        if f.__module__.split(".")[0] in PACKAGES:
+            options.setdefault("_nrt", False)
+        return Lazy(f, options)
+
+    return wrap
 
 
 _warned: set[str] = set()
@@ -309,7 +323,7 @@ def uncached(fn, **callees):
     scope = dict(py.__globals__)
     scope.update(callees)
     twin = types.FunctionType(py.__code__, scope, py.__name__, py.__defaults__, py.__closure__)
-    options = {k: v for k, v in fn.options.items() if k in ("nogil", "fastmath")}
+    options = {k: v for k, v in fn.options.items() if k in ("nogil", "fastmath", "_nrt")}
     return Lazy(twin, dict(cache=False, **options))
 
 
@@ -389,14 +403,16 @@ def aot_build(entries, module: str = AOT_MODULE) -> Path:
         fn.dispatcher.compile(argtys)
         cc.export(export, fn.dispatcher.overloads[argtys].signature)(fn.py_func)
         manifest[export] = key
-    flags = pycc_compiler.Flags
+    compile_extra = pycc_compiler.compile_extra
+    nrt = {fn.py_func: fn.options.get("_nrt", True) for fn, _ in entries}
 
-    class _Flags(flags):  # pycc's wrapper holds the GIL unless told otherwise
-        def __init__(self, *a, **k):
-            super().__init__(*a, **k)
-            self.release_gil = True
+    def _compile_extra(typingctx, targetctx, func, args, return_type, flags, **kw):
+        flags = flags.copy()
+        flags.release_gil = True  # pycc's wrapper holds the GIL unless told otherwise
+        flags.nrt = nrt[func]  # each export with its function's reference counting
+        return compile_extra(typingctx, targetctx, func, args, return_type, flags, **kw)
 
-    pycc_compiler.Flags = _Flags
+    pycc_compiler.compile_extra = _compile_extra
     try:
         cc.compile()
         built = out / aot_path(module).name
@@ -404,7 +420,7 @@ def aot_build(entries, module: str = AOT_MODULE) -> Path:
         os.replace(built, aot_path(module))  # the module first: a listing names its exports
         os.replace(out / _listing(module).name, _listing(module))
     finally:
-        pycc_compiler.Flags = flags
+        pycc_compiler.compile_extra = compile_extra
         shutil.rmtree(out, ignore_errors=True)
     _aot_module.cache_clear()
     return aot_path(module)

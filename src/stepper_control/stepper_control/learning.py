@@ -121,7 +121,8 @@ def project(xi, z, nu, bound, out):
         n2 += z[i] * z[i]
         xz += xi[i] * z[i]
     if n2 <= bound * bound or xz <= 0.0:
-        out[:] = xi
+        for i in range(len(z)):
+            out[i] = xi[i]
     else:
         c = (n2 - bound * bound) / (nu * nu + 2.0 * nu * bound)
         for i in range(len(z)):
@@ -231,10 +232,15 @@ def delayed(buf, j, half_width, bound, delta):
     size = len(buf)
     if half_width == 0:
         return sat(buf[j % size], bound, delta)
+    lo = max(j - half_width, 0)
+    count = j + half_width + 1 - lo
+    a = lo % size
+    first = min(count, size - a)  # the window wraps round the buffer at most once
     s = 0.0
-    for i in range(j - half_width, j + half_width + 1):
-        if i >= 0:
-            s += buf[i % size]
+    for i in range(a, a + first):  # the samples in the same order as buf[i % size]
+        s += buf[i]
+    for i in range(count - first):
+        s += buf[i]
     return sat(s / (2 * half_width + 1), bound, delta)
 
 
@@ -365,4 +371,5 @@ def ss_advance(ss, x, u, tmp):
         for j in range(len(x)):
             s += ss.A[i, j] * x[j]
         tmp[i] = s + ss.B[i] * u
-    x[:] = tmp
+    for i in range(len(x)):
+        x[i] = tmp[i]

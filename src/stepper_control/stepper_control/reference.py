@@ -112,5 +112,6 @@ def reference_step(p, x, tmp):
         for j in range(len(x)):
             acc += p.Phi[i, j] * x[j]
         tmp[i] = acc
-    x[:] = tmp
+    for i in range(len(x)):
+        x[i] = tmp[i]
     return out

@@ -22,7 +22,7 @@ MESSAGE_HEADER = np.dtype(
 record length, channel id, sequence, log time and publish time [ns]."""
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)  # allocates
 def message_records(buf):
     """(channel id, data offset, data length) of each Message record (opcode 0x05) among the
     records of an uncompressed MCAP chunk ``buf`` (uint8), in their order."""
@@ -42,7 +42,7 @@ def message_records(buf):
     return out[:count]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=True)  # slices
 def put_messages(head, lengths, src, payload, out, at):
     """Message records into ``out`` (uint8) from byte ``at`` on, one after another: record i
     is its header ``head[i]`` (a :data:`MESSAGE_HEADER` as bytes) and the ``lengths[i]``

@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from stepper_control.jit import njit
 from stepper_interfaces.params import ParamSpec
 
@@ -177,20 +175,12 @@ def bridges(p, s, u_a, u_b):
 def pwm_edges(p, d_a, d_b):
     """The switching instants of one period of unipolar centre-aligned PWM [s], sorted,
     with 0 and Ts: a symmetric triangular carrier compared with |d| gives +/-V over the
-    centred fraction |d| of the period and 0 outside."""
+    centred fraction |d| of the period and 0 outside. Each leg's pair lies either side of
+    Ts / 2, so that the six are sorted by two comparisons (a tuple: nothing allocated)."""
     ts = p.ts
-    return np.sort(
-        np.array(
-            [
-                0.0,
-                ts,
-                (1 - abs(d_a)) * ts / 2,
-                (1 + abs(d_a)) * ts / 2,
-                (1 - abs(d_b)) * ts / 2,
-                (1 + abs(d_b)) * ts / 2,
-            ]
-        )
-    )
+    lo_a, lo_b = (1 - abs(d_a)) * ts / 2, (1 - abs(d_b)) * ts / 2
+    hi_a, hi_b = (1 + abs(d_a)) * ts / 2, (1 + abs(d_b)) * ts / 2
+    return (0.0, min(lo_a, lo_b), max(lo_a, lo_b), min(hi_a, hi_b), max(hi_a, hi_b), ts)
 
 
 @njit(cache=True)
