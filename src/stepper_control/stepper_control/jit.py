@@ -95,9 +95,11 @@ def package_roots() -> list[Path]:
     return roots
 
 
+@functools.cache
 def _version_file(package: str, name: str) -> str:
-    """The text of ``package``'s version file ``name`` (found, not imported; "" if none):
-    cheaper at start-up than importlib.metadata, which every process would import."""
+    """The text of ``package``'s version file ``name`` (found, not imported; "" if none),
+    read once per process: cheaper at start-up than importlib.metadata, which every process
+    would import."""
     spec = importlib.util.find_spec(package)
     if spec is None or not spec.submodule_search_locations:
         return ""

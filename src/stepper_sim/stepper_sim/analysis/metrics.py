@@ -165,7 +165,8 @@ class Figures:
         self.peaks = dict.fromkeys(("e_theta", "phase", "vector", "voltage"), 0.0)
         self.flags = {"voltage_saturated": False, "supply_current_limited": False}
         self.done = {name: collections.deque(maxlen=periods + 1) for name in PERIODIC}
-        self.part = {name: [] for name in PERIODIC}
+        self.part = dict.fromkeys(PERIODIC)  # the period being filled, and how far
+        self.have = dict.fromkeys(PERIODIC, 0)
 
     def add(self, cols):
         """The columns of the next steps."""
@@ -175,11 +176,12 @@ class Figures:
             return
         e_theta = cols["pos.e_theta_rad"]
         t0, t1 = self.window
-        sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
-        self.in_window += int(sel.sum())
-        for name, col in WINDOWED.items():
-            x = cols[col] if col else cols["true.theta_rad"] - cols["pos.theta_ref_rad"]
-            self.sq[name] += float(np.sum(x[sel] ** 2))
+        if t.max() >= t0 - 1e-9 and t.min() < t1 - 1e-9:  # a chunk outside the window: none
+            sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
+            self.in_window += int(sel.sum())
+            for name, col in WINDOWED.items():
+                x = cols[col] if col else cols["true.theta_rad"] - cols["pos.theta_ref_rad"]
+                self.sq[name] += float(np.sum(x[sel] ** 2))
         trial = np.floor((t + 1e-9) / self.period_s).astype(np.int64)  # [j T*, (j + 1) T*)
         size = int(trial[-1]) + 1
         if size > len(self.trial_sq):
@@ -198,16 +200,17 @@ class Figures:
         for flag in self.flags:
             self.flags[flag] |= bool(np.any(cols["true." + flag] > 0.5))
         for name, col in PERIODIC.items():  # whole periods, by index from step 0
-            part, x, i = self.part[name], cols[col], 0
-            have = sum(len(p) for p in part)
-            while i < m:
+            x, i = cols[col], 0
+            while i < m:  # each period copied once, into an array of its own
+                if self.part[name] is None:
+                    self.part[name], self.have[name] = np.empty(self.n_per), 0
+                part, have = self.part[name], self.have[name]
                 take = min(m - i, self.n_per - have)
-                part.append(x[i : i + take].copy())
-                have, i = have + take, i + take
-                if have == self.n_per:
-                    self.done[name].append(np.concatenate(part))
-                    part.clear()
-                    have = 0
+                part[have : have + take] = x[i : i + take]
+                self.have[name], i = have + take, i + take
+                if have + take == self.n_per:
+                    self.done[name].append(part)
+                    self.part[name] = None
         self.samples += m
         self.end = float(t[-1])
 

@@ -427,7 +427,22 @@ def warm(params: dict | None = None):
     or for every pairing of the built-in laws the paper's sets use. The install step runs it,
     and so does a process run before it starts four nodes, which would compile at once."""
     for p in [params] if params is not None else _builtin_pairings():
-        collect_steps(p, 2)
+        key = _laws_of(p)
+        if key not in _WARM:  # the laws decide the compiled code's types: once per process
+            collect_steps(p, 2)
+            _WARM.add(key)
+
+
+_WARM: set = set()
+"""The laws :func:`warm` has run in this process (:func:`_laws_of`)."""
+
+
+def _laws_of(params: dict) -> tuple:
+    """The position and current laws of ``params`` and the modules that define them."""
+    return tuple(
+        (params[node]["algorithm"], tuple(params[node].get("law_modules", ())))
+        for node in (c.POSITION_CONTROLLER, c.CURRENT_CONTROLLER)
+    )
 
 
 def build_ahead():

@@ -1,0 +1,79 @@
+#!/usr/bin/env python3
+"""Benchmark (not a test): what a study's plant costs beyond its compiled loop, in one worker.
+
+Runs N plants drawn from ``config/robustness/uniform_30.yaml`` (the nominal one first) as a
+Dask task of a robustness study runs them (``studies.jobs.run_batch``), in this process,
+after one plant as a warm-up. The compiled loop's calls are timed as they happen (the
+engine's ``loop_for`` wrapped), so that what is left is the study's own cost: reading and
+validating the parameter files, building the blocks, drawing the sensor noise, the
+figures, the columns. Prints the time a plant, the loop's share and the rest's, and the
+rest's largest items (cProfile, cumulative, in a second pass).
+
+Usage: bench_overhead.py [N] [--config FILE]
+"""
+
+import argparse
+import cProfile
+import pstats
+import time
+from pathlib import Path
+
+from stepper_sim.graph import engine
+from stepper_sim.specs import StudySpec
+from stepper_sim.studies.jobs import make_job, run_batch
+from stepper_sim.studies.plants import Variants, plant_cases
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("n", nargs="?", type=int, default=40, help="plants (default 40)")
+    ap.add_argument("--config", default=str(ROOT / "config/adaptive_learning_n15.yaml"))
+    args = ap.parse_args()
+    study = StudySpec(out=None, motor=ROOT / "config/motor.yaml", echo=None)
+    variants = Variants(ROOT / "config/robustness/uniform_30.yaml", args.n - 1, 1)
+    _, _, cases, _ = plant_cases(study, variants)
+    jobs = [make_job(f"set|{c}", study, args.config, None, ov) for c, ov in cases.items()]
+
+    spent = [0.0]
+    loop_for = engine.loop_for
+
+    def timed_loop_for(b, a):
+        fn = loop_for(b, a)
+
+        def run(*x):
+            t0 = time.perf_counter()
+            try:
+                return fn(*x)
+            finally:
+                spent[0] += time.perf_counter() - t0
+
+        return run
+
+    engine.loop_for = timed_loop_for
+    run_batch(jobs[:1], True)  # warm-up: the compiled code loaded, the caches filled
+    spent[0] = 0.0
+    t0 = time.perf_counter()
+    results = run_batch(jobs, True)
+    wall = time.perf_counter() - t0
+    loop = spent[0]
+    n = len(jobs)
+    trips = sum("error" in r for _, r in results)
+    print(f"{n} plants ({trips} tripped), one process: {wall / n * 1e3:.1f} ms a plant")
+    print(f"  compiled loop {loop / n * 1e3:.1f} ms a plant")
+    rest = (wall - loop) / n
+    print(f"  the rest      {rest * 1e3:.1f} ms a plant: {100 * rest / (loop / n):.1f} % of the loop")
+
+    prof = cProfile.Profile()
+    prof.enable()
+    run_batch(jobs, True)
+    prof.disable()
+    print("the rest's largest items (cProfile, a second pass):")
+    pstats.Stats(prof).sort_stats("cumulative").print_stats(
+        r"sink|rows|job_spec|result|build_blocks|columns|warm", 12
+    )
+
+
+if __name__ == "__main__":
+    main()
