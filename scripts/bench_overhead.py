@@ -63,7 +63,8 @@ def main() -> None:
     print(f"{n} plants ({trips} tripped), one process: {wall / n * 1e3:.1f} ms a plant")
     print(f"  compiled loop {loop / n * 1e3:.1f} ms a plant")
     rest = (wall - loop) / n
-    print(f"  the rest      {rest * 1e3:.1f} ms a plant: {100 * rest / (loop / n):.1f} % of the loop")
+    share = 100 * rest / (loop / n)
+    print(f"  the rest      {rest * 1e3:.1f} ms a plant: {share:.1f} % of the loop")
 
     prof = cProfile.Profile()
     prof.enable()

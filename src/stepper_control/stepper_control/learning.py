@@ -226,6 +226,8 @@ def delayed(buf, j, half_width, bound, delta):
     >>> buf = np.array([1.0, 2.0, 3.0, 4.0])
     >>> [delayed(buf, j, w, 10.0, 1.0) for j, w in ((5, 0), (5, 1), (-1, 0))]
     [2.0, 2.0, 0.0]
+    >>> delayed(buf, 5, 3, 10.0, 1.0) == (3 + 4 + 1 + 2 + 3 + 4 + 1) / 7  # wider than buf
+    True
     """
     if j + half_width < 0:
         return 0.0
@@ -233,14 +235,13 @@ def delayed(buf, j, half_width, bound, delta):
     if half_width == 0:
         return sat(buf[j % size], bound, delta)
     lo = max(j - half_width, 0)
-    count = j + half_width + 1 - lo
-    a = lo % size
-    first = min(count, size - a)  # the window wraps round the buffer at most once
+    left, i = j + half_width + 1 - lo, lo % size
     s = 0.0
-    for i in range(a, a + first):  # the samples in the same order as buf[i % size]
-        s += buf[i]
-    for i in range(count - first):
-        s += buf[i]
+    while left > 0:  # buf[k % size] for k = lo..j + w in order, a run to the buffer's end
+        take = min(left, size - i)  # at a time: no modulo a sample
+        for k in range(i, i + take):
+            s += buf[k]
+        left, i = left - take, 0
     return sat(s / (2 * half_width + 1), bound, delta)
 
 
