@@ -425,7 +425,8 @@ def _builtin_pairings():
 def warm(params: dict | None = None):
     """Compile the loop and every block function (or load them from the cache) for ``params``,
     or for every pairing of the built-in laws the paper's sets use. The install step runs it,
-    and so does a process run before it starts four nodes, which would compile at once."""
+    and so does a process run before it starts four nodes, which would compile at once; a
+    process warms each pair of laws once (a study's worker, before each of its runs)."""
     for p in [params] if params is not None else _builtin_pairings():
         key = _laws_of(p)
         if key not in _WARM:  # the laws decide the compiled code's types: once per process

@@ -217,69 +217,53 @@ def _widths():
 
 def block_costs_in_loop(config, motor, steps: int = 40000, repeat: int = 3) -> dict:
     """{block: cost a step [us]} of a set, each block in a compiled loop of its own over
-    an engine run's recorded inputs (the module docstring); ``loop``: the whole loop,
+    an engine run's recorded inputs (the module docstring); ``whole loop``: the whole loop,
     ``loop's own``: what it costs beyond the blocks."""
     params = load_run(config, motor)
     M, P, C, T, _ = collect_steps(params, steps + 1)
-    n = steps
     ts = c.SAMPLE_TIME_S
-
-    def blocks():
-        return build_blocks(params)
-
     out = np.zeros(max(len(PO), len(CO)))
-    costs = {}
-    costs["plant: interval (bridges, RK4, heat)"] = _best(
-        _t_advance, lambda: (lambda b: (b.plant, b.plant_state, C))(blocks()), n, repeat
+    timed = (  # each block: its label, its compiled loop, that loop's arguments of fresh blocks
+        (
+            "plant: interval (bridges, RK4, heat)",
+            _t_advance,
+            lambda b: (b.plant, b.plant_state, C),
+        ),
+        ("plant:   RK4's 4 slopes of (1)", _t_slopes, lambda b: (b.plant, b.plant_state, T)),
+        ("plant:     their 4 torque functions", _t_torques, lambda b: (b.plant, b.plant_state, T)),
+        ("plant: sensors", _t_measure, lambda b: (b.plant, b.plant_state)),
+        ("plant: protection", _t_fault, lambda b: (b.plant, b.plant_state)),
+        (
+            "plant: true-state row",
+            _t_true_row,
+            lambda b: (b.plant, b.plant_state, np.zeros_like(T)),
+        ),
+        ("speed filter", _t_filter, lambda b: (b.speed_filter, b.speed_filter_state, M)),
+        (
+            "position controller",
+            _t_position,
+            lambda b: (b.position, b.position_state, M, out[: len(PO)]),
+        ),
+        (
+            "position controller:   its law",
+            _t_position_law,
+            lambda b: (b.position.law, b.position_state.law, P, C, ts),
+        ),
+        (
+            "current controller",
+            _t_current,
+            lambda b: (b.current, b.current_state, M, P, out[: len(CO)]),
+        ),
+        (
+            "current controller:   its law",
+            _t_current_law,
+            lambda b: (b.current.law, b.current_state.law, M, C, ts),
+        ),
     )
-    costs["plant:   RK4's 4 slopes of (1)"] = _best(
-        _t_slopes, lambda: (lambda b: (b.plant, b.plant_state, T))(blocks()), n, repeat
-    )
-    costs["plant:     their 4 torque functions"] = _best(
-        _t_torques, lambda: (lambda b: (b.plant, b.plant_state, T))(blocks()), n, repeat
-    )
-    costs["plant: sensors"] = _best(
-        _t_measure, lambda: (lambda b: (b.plant, b.plant_state))(blocks()), n, repeat
-    )
-    costs["plant: protection"] = _best(
-        _t_fault, lambda: (lambda b: (b.plant, b.plant_state))(blocks()), n, repeat
-    )
-    costs["plant: true-state row"] = _best(
-        _t_true_row,
-        lambda: (lambda b: (b.plant, b.plant_state, np.zeros_like(T)))(blocks()),
-        n,
-        repeat,
-    )
-    costs["speed filter"] = _best(
-        _t_filter,
-        lambda: (lambda b: (b.speed_filter, b.speed_filter_state, M))(blocks()),
-        n,
-        repeat,
-    )
-    costs["position controller"] = _best(
-        _t_position,
-        lambda: (lambda b: (b.position, b.position_state, M, out[: len(PO)]))(blocks()),
-        n,
-        repeat,
-    )
-    costs["position controller:   its law"] = _best(
-        _t_position_law,
-        lambda: (lambda b: (b.position.law, b.position_state.law, P, C, ts))(blocks()),
-        n,
-        repeat,
-    )
-    costs["current controller"] = _best(
-        _t_current,
-        lambda: (lambda b: (b.current, b.current_state, M, P, out[: len(CO)]))(blocks()),
-        n,
-        repeat,
-    )
-    costs["current controller:   its law"] = _best(
-        _t_current_law,
-        lambda: (lambda b: (b.current.law, b.current_state.law, M, C, ts))(blocks()),
-        n,
-        repeat,
-    )
+    costs = {
+        label: _best(run, lambda of=of: of(build_blocks(params)), steps, repeat)
+        for label, run, of in timed
+    }
     whole = loop_cost(params, steps, repeat)
     parts = (
         "plant: interval (bridges, RK4, heat)",
