@@ -147,8 +147,10 @@ def test_stored_records_are_the_computed_ones_bit_for_bit(tmp_path, monkeypatch)
     (kept,) = (tmp_path / "records").iterdir()
     build(0.1 + 1e-16, 2)  # another argument, to the last bit: computed
     assert len(calls) == 2 and len(list((tmp_path / "records").iterdir())) == 2
+    assert build(0.1, 2).tobytes() == first.tobytes() and len(calls) == 2  # read once
     kept.write_bytes(b"not an array")  # a damaged file is computed again, and replaced
-    assert build(0.1, 2).tobytes() == first.tobytes() and len(calls) == 3
+    afresh = jit.stored(build.__wrapped__)  # as another process finds it
+    assert afresh(0.1, 2).tobytes() == first.tobytes() and len(calls) == 3
     assert np.load(kept).tobytes() == first.tobytes()
     with pytest.raises(TypeError, match="scalar"):
         build(np.zeros(2), 1)

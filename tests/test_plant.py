@@ -196,6 +196,13 @@ def test_noise_rows_are_the_samples_next_gives():
     stepped = np.array([one.next() for _ in range(9000)])
     rows = np.concatenate([bulk.rows(100), bulk.rows(8900)])  # across a 4096 block
     assert np.array_equal(rows, stepped)
+    mixed = SensorNoise(0.05, 7)  # one by one, in bulk past next()'s block, one by one
+    parts = [
+        [mixed.next() for _ in range(10)],
+        mixed.rows(5000),
+        [mixed.next() for _ in range(3990)],
+    ]
+    assert np.array_equal(np.concatenate(parts), stepped)
     assert np.array_equal(SensorNoise(0.0, 1).rows(3), np.zeros((3, 2)))
 
 

@@ -526,31 +526,40 @@ def stored(fn):
     arguments, its name, :data:`SOURCE_DIGEST` (so every function it calls in the packages)
     and scipy's version: for the builders of parameter records that call scipy (a Riccati
     equation, a matrix exponential), so that a run whose records were built before does
-    not import scipy. The array is the one ``fn`` returned, bit for bit.
+    not import scipy. The array is the one ``fn`` returned, bit for bit; a process reads
+    each from disk once and returns a fresh copy of it at each call.
     """
+    read: dict = {}  # by file: what this process read or built
 
     @functools.wraps(fn)
     def wrapper(*args):
         if any(not isinstance(a, (int, float)) for a in args):
             raise TypeError(f"{fn.__qualname__}: stored() takes scalar arguments only")
         key = repr((SOURCE_DIGEST, fn.__module__, fn.__qualname__, fn.__defaults__, args))
-        digest = hashlib.sha256((key + _version_file("scipy", "version.py")).encode()).hexdigest()[
-            :32
-        ]
-        path = _cache("records") / f"{digest}.npy"
-        try:
-            return np.load(path)
-        except (OSError, ValueError):
-            pass
-        out = np.asarray(fn(*args))
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            with open(tmp, "wb") as f:
-                np.save(f, out)
-            os.replace(tmp, path)  # whole or not at all, whoever writes it at the same time
-        except OSError:
-            pass
-        return out
+        scipy = _version_file("scipy", "version.py")
+        name = f"{hashlib.sha256((key + scipy).encode()).hexdigest()[:32]}.npy"
+        path = _cache("records") / name
+        if path not in read:
+            read[path] = _stored(fn, args, path)
+        return read[path].copy()
 
     return wrapper
+
+
+def _stored(fn, args, path: Path) -> np.ndarray:
+    """:func:`stored`'s array of ``fn(*args)``: read from ``path``, else built and written
+    there."""
+    try:
+        return np.load(path)
+    except (OSError, ValueError):
+        pass
+    out = np.asarray(fn(*args))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            np.save(f, out)
+        os.replace(tmp, path)  # whole or not at all, whoever writes it at the same time
+    except OSError:
+        pass
+    return out

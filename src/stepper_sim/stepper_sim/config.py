@@ -9,6 +9,7 @@ declarations, so a bad file is refused with the file, key and value named.
 
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 
@@ -89,13 +90,28 @@ def param_file_problem(path: Path) -> str:
 
 
 def load_param_file(path, allowed_nodes=None) -> dict[str, dict]:
-    """Sections of a ROS 2 parameter file: node name -> validated parameters."""
+    """Sections of a ROS 2 parameter file: node name -> validated parameters, fresh values
+    each call; a text is parsed and validated once per process (a study reads the same
+    two files for each of its thousands of runs)."""
     path = Path(path)
     problem = param_file_problem(path)
     if problem:
         raise ConfigError(f"{path}: {problem}")
+    doc = _validated_file(str(path), path.read_text(), tuple(allowed_nodes or NODE_SPECS))
+    return {node: _fresh(values) for node, values in doc.items()}
+
+
+def _fresh(values: dict) -> dict:
+    """A copy of validated values that shares nothing mutable with them: a ROS 2 parameter
+    is a scalar, a string or a list of scalars."""
+    return {k: list(v) if isinstance(v, list) else v for k, v in values.items()}
+
+
+@functools.lru_cache(maxsize=64)
+def _validated_file(path: str, text: str, allowed: tuple) -> dict[str, dict]:
+    """:func:`load_param_file` of the file ``path`` that holds ``text`` (to be copied)."""
     try:
-        doc = yamlfile.load(path.read_text())
+        doc = yamlfile.load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
@@ -104,7 +120,6 @@ def load_param_file(path, allowed_nodes=None) -> dict[str, dict]:
         ) from None
     if not isinstance(doc, dict) or not doc:
         raise ConfigError(f"{path}: expected sections 'node_name: {{ros__parameters: ...}}'")
-    allowed = tuple(allowed_nodes or NODE_SPECS)
     out = {}
     for node, section in doc.items():
         if node not in allowed:

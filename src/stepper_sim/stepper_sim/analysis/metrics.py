@@ -29,6 +29,7 @@ import math
 
 import numpy as np
 
+from stepper_control.jit import bind, njit
 from stepper_interfaces import contract as c
 
 from ..bags.reader import bag_changes, bag_end_s, iter_columns, run_info
@@ -127,6 +128,142 @@ WINDOWED = {
 }
 """The RMS values (21) over the window, by name, and their columns."""
 
+KERNEL_COLUMNS = (
+    "pos.e_theta_rad",
+    "true.theta_rad",
+    "pos.theta_ref_rad",
+    "cur.e_id_A",
+    "cur.e_iq_A",
+    "true.i_a_A",
+    "true.i_b_A",
+    "true.u_a_V",
+    "true.u_b_V",
+    "true.voltage_saturated",
+    "true.supply_current_limited",
+)
+"""The columns :func:`accumulate` reads, in the order of its arguments after ``t``."""
+
+SUMS = 4
+"""The slots of the accumulator :func:`accumulate` fills: the four squared sums of
+:data:`WINDOWED` over the window (slots 0..3, in its order), the samples in the window,
+the four peaks (|e_theta|, the larger phase current's magnitude, the current vector's
+squared magnitude, the larger phase voltage's magnitude) and the two limit flags."""
+IN_WINDOW = SUMS
+PEAKS = IN_WINDOW + 1
+FLAGS = PEAKS + 4
+ACCUMULATED = FLAGS + 2
+
+
+@njit(cache=True, nogil=True)
+def accumulate(
+    acc, trial_sq, trial_n, errors, t0, t1, period_s, t, e_theta, theta, theta_ref, e_id,
+    e_iq, i_a, i_b, u_a, u_b, v_sat, i_lim,
+):  # fmt: skip
+    """One pass over a chunk's samples: ``acc`` (:data:`ACCUMULATED` slots, see
+    :data:`SUMS`) and each trial's squared sum of e_theta and its samples (``trial_sq``,
+    ``trial_n``, indexed by trial from 0, long enough for the chunk) updated in place, and
+    the three errors of :data:`PERIODIC` copied into ``errors`` (n, 3), for the periodic
+    part.
+
+    The window of (21) holds the samples with t0 - 1e-9 <= t < t1 - 1e-9; trial j those
+    with j T* <= t + 1e-9 < (j + 1) T*. A trial's sum adds the chunk's samples in their
+    order, then joins the sum of the chunks before; so do the window's sums. The columns
+    are the chunk's views (strided rows of the tables), read once each, a sample at a time.
+    """
+    lo, hi = t0 - 1e-9, t1 - 1e-9
+    s_th = s_true = s_id = s_iq = 0.0  # the window's squared sums in this chunk
+    inside = 0.0
+    p_th, p_phase, p_vec, p_volt = acc[PEAKS], acc[PEAKS + 1], acc[PEAKS + 2], acc[PEAKS + 3]
+    f_volt, f_supply = acc[FLAGS], acc[FLAGS + 1]
+    j_now, s_j, n_j = -1, 0.0, 0.0  # the trial being summed, its squared sum, its samples
+    inner_lo, inner_hi = 0.0, -1.0  # where a sample is surely in trial j_now: no division
+    for k in range(len(t)):
+        tk, e, ed, eq = t[k], e_theta[k], e_id[k], e_iq[k]
+        errors[k, 0], errors[k, 1], errors[k, 2] = e, ed, eq
+        e2 = e * e
+        if lo <= tk < hi:  # (21)'s window
+            d = theta[k] - theta_ref[k]
+            s_th += e2
+            s_true += d * d
+            s_id += ed * ed
+            s_iq += eq * eq
+            inside += 1.0
+        if not inner_lo <= tk < inner_hi:  # near an edge of trial j_now, or past it
+            j = int(math.floor((tk + 1e-9) / period_s))  # [j T*, (j + 1) T*)
+            if j != j_now:
+                if j_now >= 0:
+                    trial_sq[j_now] += s_j
+                    trial_n[j_now] += n_j
+                j_now, s_j, n_j = j, 0.0, 0.0
+                inner_lo, inner_hi = j * period_s + 1e-6, (j + 1) * period_s - 1e-6
+        s_j += e2
+        n_j += 1.0
+        a, b = i_a[k], i_b[k]
+        p_th = max(p_th, abs(e))
+        p_phase = max(p_phase, abs(a), abs(b))
+        p_vec = max(p_vec, a * a + b * b)  # squared: the root of the largest at the end
+        p_volt = max(p_volt, abs(u_a[k]), abs(u_b[k]))
+        if v_sat[k] > 0.5:
+            f_volt = 1.0
+        if i_lim[k] > 0.5:
+            f_supply = 1.0
+    if j_now >= 0:
+        trial_sq[j_now] += s_j
+        trial_n[j_now] += n_j
+    acc[0] += s_th
+    acc[1] += s_true
+    acc[2] += s_id
+    acc[3] += s_iq
+    acc[IN_WINDOW] += inside
+    acc[PEAKS], acc[PEAKS + 1], acc[PEAKS + 2], acc[PEAKS + 3] = p_th, p_phase, p_vec, p_volt
+    acc[FLAGS], acc[FLAGS + 1] = f_volt, f_supply
+
+
+def _kernel_args(acc, trial_sq, trial_n, errors, window, period_s, t, cols) -> tuple:
+    """The arguments of :func:`accumulate` for a chunk's columns, of one of two sets of
+    types: the columns as they come when each is a strided view of its table (the engine's
+    chunks and a bag's), else every one a contiguous float64 copy (a chunk of one row,
+    whose views numpy calls contiguous, or a caller's own arrays)."""
+    xs = [cols[name] for name in KERNEL_COLUMNS]
+    strided = all(
+        x.dtype == np.float64 and not x.flags.c_contiguous and x.flags.writeable
+        and x.flags.aligned
+        for x in xs
+    )  # fmt: skip
+    if not strided:
+        xs = [np.require(x, np.float64, ("C", "W", "A")) for x in xs]
+    t = np.require(t, np.float64, ("C", "W", "A"))
+    w0, w1 = float(window[0]), float(window[1])
+    return (acc, trial_sq, trial_n, errors, w0, w1, float(period_s), t, *xs)
+
+
+_KERNELS: dict = {}
+""":func:`accumulate` bound (:func:`~stepper_control.jit.bind`) for each of the two sets of
+argument types of :func:`_kernel_args`, by whether its columns are strided."""
+
+
+def _accumulate_fn(args):
+    strided = not args[8].flags.c_contiguous
+    fn = _KERNELS.get(strided)
+    if fn is None:
+        fn = _KERNELS[strided] = bind(accumulate, *args)
+    return fn
+
+
+def kernel_examples() -> list:
+    """``(accumulate, arguments)`` for each of its two sets of argument types: what the
+    install step compiles ahead of time."""
+    table = np.zeros((2, len(KERNEL_COLUMNS)))
+    out = []
+    for cols in (
+        {name: table[:, j] for j, name in enumerate(KERNEL_COLUMNS)},  # strided views
+        {name: np.zeros(1) for name in KERNEL_COLUMNS},  # one row: contiguous
+    ):
+        zeros = np.zeros(ACCUMULATED), np.zeros(1), np.zeros(1), np.zeros((2, 3))
+        args = _kernel_args(*zeros, (0.0, 1.0), 1.0, np.zeros(2), cols)
+        out.append((accumulate, args))
+    return out
+
 
 class Figures:
     """The figures of a run, accumulated chunk by chunk of its columns in flat memory.
@@ -159,11 +296,9 @@ class Figures:
         )
         self.n_per = round(period_s / sample_time_s)
         self.samples, self.end = 0, 0.0
-        self.sq = dict.fromkeys(WINDOWED, 0.0)
-        self.in_window = 0
+        self.acc = np.zeros(ACCUMULATED)  # the window's sums, the peaks, the flags
+        self.errors = np.empty((0, len(PERIODIC)))  # a chunk's errors of PERIODIC, by row
         self.trial_sq, self.trial_n = np.zeros(0), np.zeros(0)
-        self.peaks = dict.fromkeys(("e_theta", "phase", "vector", "voltage"), 0.0)
-        self.flags = {"voltage_saturated": False, "supply_current_limited": False}
         self.done = {name: collections.deque(maxlen=periods + 1) for name in PERIODIC}
         self.part = dict.fromkeys(PERIODIC)  # the period being filled, and how far
         self.have = dict.fromkeys(PERIODIC, 0)
@@ -174,36 +309,24 @@ class Figures:
         m = len(t)
         if m == 0:
             return
-        e_theta = cols["pos.e_theta_rad"]
-        t0, t1 = self.window
-        if t.max() >= t0 - 1e-9 and t.min() < t1 - 1e-9:  # a chunk outside the window: none
-            sel = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
-            self.in_window += int(sel.sum())
-            for name, col in WINDOWED.items():
-                x = cols[col] if col else cols["true.theta_rad"] - cols["pos.theta_ref_rad"]
-                self.sq[name] += float(np.sum(x[sel] ** 2))
-        trial = np.floor((t + 1e-9) / self.period_s).astype(np.int64)  # [j T*, (j + 1) T*)
-        size = int(trial[-1]) + 1
+        size = int(math.floor((float(t[-1]) + 1e-9) / self.period_s)) + 1  # trials so far
         if size > len(self.trial_sq):
             self.trial_sq = np.concatenate([self.trial_sq, np.zeros(size - len(self.trial_sq))])
             self.trial_n = np.concatenate([self.trial_n, np.zeros(size - len(self.trial_n))])
-        self.trial_sq += np.bincount(trial, e_theta**2, size)
-        self.trial_n += np.bincount(trial, minlength=size)
-        ia, ib = cols["true.i_a_A"], cols["true.i_b_A"]
-        for key, x in (
-            ("e_theta", np.abs(e_theta)),
-            ("phase", np.maximum(np.abs(ia), np.abs(ib))),
-            ("vector", np.hypot(ia, ib)),
-            ("voltage", np.maximum(np.abs(cols["true.u_a_V"]), np.abs(cols["true.u_b_V"]))),
-        ):
-            self.peaks[key] = max(self.peaks[key], float(np.max(x)))
-        for flag in self.flags:
-            self.flags[flag] |= bool(np.any(cols["true." + flag] > 0.5))
-        for name, col in PERIODIC.items():  # whole periods, by index from step 0
-            x, i = cols[col], 0
+        if len(self.errors) < m:
+            self.errors = np.empty((m, len(PERIODIC)))
+        errors = self.errors[:m]
+        args = _kernel_args(
+            self.acc, self.trial_sq, self.trial_n, errors, self.window, self.period_s, t, cols
+        )
+        _accumulate_fn(args)(*args)
+        for j, name in enumerate(PERIODIC):  # whole periods, by index from step 0
+            x, i = errors[:, j], 0
             while i < m:  # each period copied once, into an array of its own
-                if self.part[name] is None:
-                    self.part[name], self.have[name] = np.empty(self.n_per), 0
+                if self.part[name] is None:  # the period that falls out of the average's
+                    done = self.done[name]
+                    spare = done.popleft() if len(done) == done.maxlen else np.empty(self.n_per)
+                    self.part[name], self.have[name] = spare, 0
                 part, have = self.part[name], self.have[name]
                 take = min(m - i, self.n_per - have)
                 part[have : have + take] = x[i : i + take]
@@ -243,22 +366,24 @@ class Figures:
             last = len(done) - (self.samples // self.n_per - whole)  # one past the last whole
             rows = np.stack(list(done)[last - k : last])
             periodic[name] = _periodic_figures(rows, (whole - k) * self.period_s, self.period_s)
-        w = self.in_window
+        acc = self.acc
+        w = int(acc[IN_WINDOW])
+        sums = dict(zip(WINDOWED, acc[:SUMS].tolist()))
         out = {
             "bag": self.label,
             "simulated_s": end,
             "samples": self.samples,
             "window_s": [t0, t1],
         }
-        out.update({name: float(np.sqrt(s / w)) if w else math.nan for name, s in self.sq.items()})
+        out.update({name: float(np.sqrt(s / w)) if w else math.nan for name, s in sums.items()})
         out.update(
             {
-                "max_abs_e_theta_rad": self.peaks["e_theta"],
-                "peak_phase_current_A": self.peaks["phase"],
-                "peak_current_vector_A": self.peaks["vector"],
-                "peak_phase_voltage_V": self.peaks["voltage"],
-                "bus_voltage_limit_hit": self.flags["voltage_saturated"],
-                "supply_current_limit_hit": self.flags["supply_current_limited"],
+                "max_abs_e_theta_rad": float(acc[PEAKS]),
+                "peak_phase_current_A": float(acc[PEAKS + 1]),
+                "peak_current_vector_A": math.sqrt(acc[PEAKS + 2]),
+                "peak_phase_voltage_V": float(acc[PEAKS + 3]),
+                "bus_voltage_limit_hit": bool(acc[FLAGS]),
+                "supply_current_limit_hit": bool(acc[FLAGS + 1]),
                 "period_s": self.period_s,
                 "trials": trials,
                 "periodic": periodic,

@@ -70,10 +70,10 @@ class Trace:
         n, e = len(part["t"]), self.every
         if n == 0:
             return
-        if e == 1:
+        if e == 1:  # copies: a chunk's columns are valid during add() only
             for k in self.keys:
-                self._t[k].append(part["t"])
-                self._y[k].append(part[k])
+                self._t[k].append(part["t"].copy())
+                self._y[k].append(part[k].copy())
             return
         rows = np.arange(n // e)[:, None] * e
         for k in self.keys:

@@ -222,18 +222,27 @@ def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS, changes=(), 
     ``(steps done, trip)``: the :class:`~stepper_sim.errors.PlantTrip` or None.
     """
     b = build_blocks(params)
-    values = {node: dict(v) for node, v in params.items()}
     todo = sorted(changes, key=lambda ch: ch.step)  # stable: in their order within a step
     m = max(1, min(n, chunk))
-    M = np.zeros((m, len(MS)))
-    P, C, T = (np.zeros((m, w)) for w in _row_widths())
+    buffers = _take_rows(m)
+    try:
+        return _run_chunks(b, params, n, m, buffers, sink, todo, on_change)
+    finally:
+        _SPARE.append(buffers)
+
+
+def _run_chunks(b, params, n, m, buffers, sink, todo, on_change):
+    """:func:`run_steps` in the row buffers ``buffers`` (:func:`_take_rows`)."""
+    values = {node: dict(v) for node, v in params.items()}
+    M, noise, P, C, T = buffers
     done, fault, run, advance = 0, 0, None, None
     while done < n and not fault:
         b = _apply_due(
             b, values, todo, lambda ch: ch.step == done and ch.node != c.PLANT, on_change
         )
         k, hold = _chunk_end(done, min(m, n - done), todo)
-        args = loop_args(b, b.noise.rows(k), M[:k], P[:k], C[:k], T[:k], hold or done + k == n)
+        last = hold or done + k == n
+        args = loop_args(b, b.noise.rows(k, noise[:k]), M[:k], P[:k], C[:k], T[:k], last)
         if run is None:
             run = loop_for(b, args)
         steps, fault = run(*args)
@@ -247,6 +256,27 @@ def run_steps(params: dict, n: int, sink, chunk: int = CHUNK_STEPS, changes=(), 
             fault = advance(b.plant, b.plant_state, u_a, u_b, i_d, i_q)
     trip = trip_of(b.plant, b.plant_state, fault, done) if fault else None
     return done, trip
+
+
+_SPARE: list = []
+"""Row buffers of the runs this process finished, for its next runs (:func:`_take_rows`)."""
+
+
+def _take_rows(m: int) -> tuple:
+    """Row buffers of ``m`` rows (M, noise, P, C, T), the rows zero: a finished run's, else
+    new. A study's worker runs thousands of runs; fresh pages for each run's 6 MB of rows
+    cost about 1,500 page faults, 4 ms a run on this machine (docs/performance.md)."""
+    while _SPARE:
+        try:
+            buffers = _SPARE.pop()
+        except IndexError:  # another thread took the last one
+            break
+        if len(buffers[0]) == m:
+            for x in (buffers[0], *buffers[2:]):
+                x.fill(0.0)
+            return buffers
+    widths = (len(MS), len(NOISE), *_row_widths())
+    return tuple(np.zeros((m, w)) for w in widths)
 
 
 def _advance_fn(b: Blocks):
@@ -328,12 +358,17 @@ def run_engine(
             writer = RunBag(bag, compress, run_info)
         queue = OrderedWork(1, 2, "bag-writer")
 
+    times = np.empty(0)  # the chunk's t, in one buffer for the run
+
     def sink(step0, M, P, C, T):
+        nonlocal times
         if writer is not None:  # written in a thread while the loop runs the next chunk
             with writing("the bag", bag, hint):
                 queue.submit(None, writer.add, step0, *(x.copy() for x in (M, P, C, T)))
         if sinks:
-            cols = columns(P, C, T, step0)
+            if len(times) < len(P):
+                times = np.empty(len(P))
+            cols = columns(P, C, T, step0, times[: len(P)])
             for s in sinks:
                 s.add(cols)
         if progress is not None:
@@ -390,19 +425,34 @@ def run_columns(params: dict, duration_s: float, **kwargs) -> dict[str, np.ndarr
     return keep.columns()
 
 
-def columns(P, C, T, step0: int = 0) -> dict[str, np.ndarray]:
+def columns(P, C, T, step0: int = 0, t=None) -> dict[str, np.ndarray]:
     """Per-step outputs (rows: steps step0..) of the position controller, the current
     controller and the true state as named columns, prefixed ``pos.``, ``cur.`` and
-    ``true.``, plus ``t`` [s]."""
-    out = {"t": np.arange(step0, step0 + len(P)) * c.SAMPLE_TIME_S}
-    for prefix, lay, arr in (
-        ("pos.", c.POSITION_OUTPUT_LAYOUT, P),
-        ("cur.", c.CURRENT_OUTPUT_LAYOUT, C),
-        ("true.", c.TRUE_STATE_LAYOUT, T),
-    ):
-        for name, j in lay.slot._asdict().items():
-            out[prefix + name] = arr[:, j]
+    ``true.``, plus ``t`` [s]: (step0 + k) Ts, into ``t`` (len(P) floats) if given."""
+    n = len(P)
+    if t is None:
+        t = np.empty(n)
+    index = _INDEX[:n] if n <= len(_INDEX) else np.arange(n, dtype=np.float64)
+    np.add(index, float(step0), out=t)  # integers: exact
+    out = {"t": np.multiply(t, c.SAMPLE_TIME_S, out=t)}
+    for (key, j), arr in zip(_COLUMN_SLOTS, (P, C, T)):
+        out.update(zip(key, (arr[:, i] for i in j)))
     return out
+
+
+_INDEX = np.arange(CHUNK_STEPS, dtype=np.float64)
+_INDEX.flags.writeable = False
+"""0, 1, .. as floats: a chunk's steps from its first, for its times."""
+
+_COLUMN_SLOTS = tuple(
+    (tuple(prefix + name for name in lay.slot._fields), tuple(lay.slot))
+    for prefix, lay in (
+        ("pos.", c.POSITION_OUTPUT_LAYOUT),
+        ("cur.", c.CURRENT_OUTPUT_LAYOUT),
+        ("true.", c.TRUE_STATE_LAYOUT),
+    )
+)
+"""The column names of :func:`columns` and their slots, for P, C and T."""
 
 
 def _builtin_pairings():
@@ -448,11 +498,13 @@ def _laws_of(params: dict) -> tuple:
 
 def build_ahead():
     """Compile ahead of time, for every pairing of :func:`warm`, :func:`loop` and every block
-    function a node binds (:func:`stepper_control.jit.bind`), and the bag reader's walk of
-    a chunk: the install step, about a minute. Returns the module's path."""
+    function a node binds (:func:`stepper_control.jit.bind`), the bag reader's walk of
+    a chunk and the figures' pass over one (:func:`~stepper_sim.analysis.metrics.accumulate`):
+    the install step, about a minute. Returns the module's path."""
     from stepper_control.controllers import CurrentController, PositionController
     from stepper_control.kalman import SpeedFilter
 
+    from ..analysis.metrics import kernel_examples
     from ..bags.records import MESSAGE_HEADER, message_records, put_messages
     from ..model.plant import MotorPlant
 
@@ -472,6 +524,7 @@ def build_ahead():
     payload = np.frombuffer(bytes(1), np.uint8)  # read-only, as joined CDR bytes are
     lengths, src, out = np.ones(1, np.int64), np.zeros(1, np.int64), np.zeros(64, np.uint8)
     entries.append((put_messages, (head, lengths, src, payload, out, 0)))
+    entries += kernel_examples()
     return aot_build(entries)
 
 

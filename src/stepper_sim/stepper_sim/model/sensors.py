@@ -215,7 +215,8 @@ def plant_measure(p, s, noise_a, noise_b):
 
 
 class SensorNoise:
-    """The Hall sensors' white noise [A], seeded: drawn in blocks of 4096 samples of (a, b).
+    """The Hall sensors' white noise [A], seeded: one stream of samples of (a, b), drawn in
+    blocks of 4096 one sample at a time (:meth:`next`) and straight into the rows in bulk.
 
     Parameters
     ----------
@@ -239,17 +240,21 @@ class SensorNoise:
         self._pairs = None  # the rows as Python floats: made by next() only, which needs them
         self._i = 0
 
-    def rows(self, n: int) -> np.ndarray:
-        """The next ``n`` samples, rows (a, b)."""
-        rows = np.zeros((n, 2))
-        filled = 0
-        while self.std != 0.0 and filled < n:
-            if self._i >= len(self._buf):
-                self._refill()
-            m = min(n - filled, len(self._buf) - self._i)
-            rows[filled : filled + m] = self._buf[self._i : self._i + m]
-            self._i += m
-            filled += m
+    def rows(self, n: int, out: np.ndarray | None = None) -> np.ndarray:
+        """The next ``n`` samples, rows (a, b), in ``out`` (C-contiguous, n rows) or a new
+        array: what :meth:`next` left of its block, then the rest drawn straight into the
+        rows -- the same stream, whatever the blocks."""
+        rows = np.empty((n, 2)) if out is None else out
+        if self.std == 0.0:
+            rows[:] = 0.0
+            return rows
+        m = min(n, len(self._buf) - self._i)
+        rows[:m] = self._buf[self._i : self._i + m]
+        self._i += m
+        if m < n:
+            rest = rows[m:]
+            self._rng.standard_normal(out=rest)
+            rest *= self.std
         return rows
 
     def next(self) -> list[float]:
