@@ -265,6 +265,34 @@ def test_a_batch_gives_the_runs_one_by_one_bit_for_bit():
     assert [batch_size(n, 2) for n in (1, 13, 100, 10000)] == [1, 1, 12, 32]
 
 
+def test_the_local_cluster_starts_its_workers_with_the_allocator_settings():
+    """A study's local workers start with glibc's settings of jobs.MALLOC, read at their
+    start (Dask's own default, a 64 KiB trim threshold, would be there otherwise), and
+    they keep the heap a run has freed for the next run: a second run of 8 s faults in
+    almost no page (about 100 with Dask's default, and 20,000 for the first run)."""
+    from stepper_sim.studies.jobs import MALLOC, cluster
+
+    def faults_of_two_runs():
+        import resource
+
+        from stepper_sim.analysis.metrics import Figures
+        from stepper_sim.config import load_run
+        from stepper_sim.graph.engine import run_engine
+
+        params = load_run(CONFIG / "adaptive_learning_n15.yaml", CONFIG / "motor.yaml")
+        counts = []
+        for _ in range(2):
+            before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+            run_engine(params, 8.0, sinks=(Figures((4.0, 8.0), 4.0),))
+            counts.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+        return {k: os.environ.get(k) for k, _ in MALLOC}, counts
+
+    with cluster(1) as client:
+        ((env, (first, second)),) = client.run(faults_of_two_runs).values()
+    assert env == {k: str(v) for k, v in MALLOC}
+    assert second <= 10 < first, (first, second)
+
+
 def test_a_robustness_study_in_batches_resumes_to_the_same_report(tmp_path):
     """A study of 12 plants on one worker goes in batches (3 plants, then fewer); cut short
     after 5 plants and resumed, it runs the other 7 and writes the same report; the report

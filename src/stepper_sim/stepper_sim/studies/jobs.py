@@ -208,6 +208,15 @@ def run_jobs(
     return {j[0]: results[j[0]] for j in jobs}
 
 
+MALLOC = (("MALLOC_MMAP_THRESHOLD_", 32 << 20), ("MALLOC_TRIM_THRESHOLD_", 64 << 20))
+"""glibc's allocator settings of the local cluster's workers [bytes], read when a process
+starts: arrays up to 32 MiB from the heap, and the heap handed back to the system beyond
+64 MiB free (glibc's own ceiling and its rule of twice it). Dask's default, a trim
+threshold of 64 KiB, hands each run's freed arrays back and faults them in again at the
+next run: about 2,000 page faults a plant, 5 ms of system time on this machine
+(docs/performance.md)."""
+
+
 def _on_dask(jobs, workers, scheduler, keep_going, record):
     with cluster(workers, scheduler) as client:
         run_on(client, jobs, keep_going, record)
@@ -216,7 +225,8 @@ def _on_dask(jobs, workers, scheduler, keep_going, record):
 @contextlib.contextmanager
 def cluster(workers=None, scheduler=None):
     """A Dask client: of the cluster at ``scheduler``, else of a ``LocalCluster`` of
-    ``workers`` single-threaded processes (None: every core); closed on leaving."""
+    ``workers`` single-threaded processes (None: every core) started with the allocator
+    settings :data:`MALLOC`; closed on leaving."""
     import logging
 
     from distributed import Client, LocalCluster
@@ -230,13 +240,16 @@ def cluster(workers=None, scheduler=None):
                 "is a dask scheduler running there?"
             ) from None
     else:
-        local = LocalCluster(
-            n_workers=workers or os.cpu_count() or 1,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=logging.ERROR,
-        )
+        import dask
+
+        with dask.config.set({f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in MALLOC}):
+            local = LocalCluster(
+                n_workers=workers or os.cpu_count() or 1,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
         client = Client(local)
     try:
         yield client
