@@ -7,9 +7,9 @@ after one plant as a warm-up, with the allocator settings of the local cluster's
 (``studies.jobs.MALLOC``: the process starts again with them when they are not set).
 The compiled loop's calls are timed as they happen (the engine's ``loop_for`` wrapped), so
 that what is left is the study's own cost: reading and validating the parameter files,
-building the blocks, drawing the sensor noise, the figures, the columns. Prints the time a plant, the loop's share and the rest's, the page
-faults and system time a plant, and the rest's largest items (cProfile, cumulative, in a
-second pass).
+building the blocks, drawing the sensor noise, the figures, the columns. Prints the time
+a plant, the loop's share and the rest's, the page faults and system time a plant, and the
+rest's largest items (cProfile, cumulative, in a second pass).
 
 Usage: bench_overhead.py [N] [--config FILE]
 """
