@@ -8,12 +8,16 @@ a local cluster of 2 workers, or with ``--scheduler`` on a real ``dask scheduler
 two ``dask worker`` processes that this script starts on localhost and stops by PID.
 Every 0.5 s it reads the peak resident set (``VmHWM`` of ``/proc/PID/status``) of the
 client, of every process under it, and of the scheduler and workers it started; it
-prints the wall time, plants per second and the largest peak of each role.
+prints the wall time, plants per second and the largest peak of each role. A worker
+preload (Dask's ``distributed.worker.preload``) times the compiled loop's calls in each
+worker, so that it also prints the study's CPU beyond its loops, as a share of them: in
+the workers, and in all the processes.
 
 Usage: bench_study.py N [--scheduler] [--workers W]
 """
 
 import argparse
+import json
 import os
 import socket
 import subprocess
@@ -65,6 +69,42 @@ def _tree(pid: int) -> list[int]:
     return seen
 
 
+PRELOAD = """
+import atexit, os, time
+from stepper_sim.graph import engine
+
+
+def write():
+    with open(os.path.join({out!r}, f"loops-{{os.getpid()}}"), "w") as f:
+        f.write(repr(engine.timed_loops[0]))
+
+
+if not hasattr(engine, "timed_loops"):  # Dask may run a preload file twice in a process
+    engine.timed_loops = spent = [0.0]
+    loop_for = engine.loop_for
+
+    def timed_loop_for(b, a):
+        fn = loop_for(b, a)
+
+        def run(*x):
+            t0 = time.perf_counter()
+            try:
+                return fn(*x)
+            finally:
+                spent[0] += time.perf_counter() - t0
+
+        return run
+
+    engine.loop_for = timed_loop_for
+    atexit.register(write)
+
+
+def dask_teardown(worker):
+    write()
+"""
+"""The worker preload: the compiled loop's seconds in this worker, written as it stops."""
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -77,9 +117,15 @@ def main():
     ap.add_argument("--scheduler", action="store_true", help="a real dask scheduler")
     ap.add_argument("--workers", type=int, default=2)
     a = ap.parse_args()
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    started, roles = [], {}
     tmp = Path(tempfile.mkdtemp(prefix="bench_study_"))
+    (tmp / "loops").mkdir()
+    (tmp / "loop_timer.py").write_text(PRELOAD.format(out=str(tmp / "loops")))
+    env = dict(
+        os.environ,
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        DASK_DISTRIBUTED__WORKER__PRELOAD=json.dumps([str(tmp / "loop_timer.py")]),
+    )
+    started, roles = [], {}
     cmd = [
         str(BIN / "stepper"),
         "robustness",
@@ -123,7 +169,8 @@ def main():
         peaks: dict[int, int] = {}
         cpu: dict[int, float] = {}
         t0 = time.monotonic()
-        client = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        log = open(tmp / "stderr", "w+b")  # a file, not a pipe: no write of it ever blocks
+        client = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=log)
         roles[client.pid] = "client"
         while client.poll() is None:
             for pid in _tree(client.pid) + [p.pid for p in started]:
@@ -131,7 +178,8 @@ def main():
                 cpu[pid] = max(cpu.get(pid, 0.0), _cpu_s(pid))
             time.sleep(0.5)
         wall = time.monotonic() - t0
-        err = client.stderr.read().decode(errors="replace").strip().splitlines()
+        log.seek(0)
+        err = log.read().decode(errors="replace").strip().splitlines()
         by_role: dict[str, int] = {}
         cpu_role: dict[str, float] = {}
         for pid, kib in peaks.items():
@@ -159,6 +207,17 @@ def main():
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+    try:
+        loops = sum(float(f.read_text()) for f in (tmp / "loops").iterdir())
+        workers = sum(v for k, v in cpu_role.items() if k != "client" and k != "scheduler")
+        every = sum(cpu_role.values())
+        print(
+            f"  the compiled loops: {loops:.1f} s ({loops / a.plants * 1e3:.1f} ms a plant); "
+            f"beyond them {workers - loops:.1f} s in the workers "
+            f"({100 * (workers - loops) / loops:.1f} % of the loops), {every - loops:.1f} s "
+            f"in all the processes ({100 * (every - loops) / loops:.1f} %)"
+        )
+    finally:
         subprocess.run(["rm", "-rf", str(tmp)], check=False)
 
 

@@ -7,6 +7,7 @@ import shlex
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -265,11 +266,12 @@ def test_a_batch_gives_the_runs_one_by_one_bit_for_bit():
     assert [batch_size(n, 2) for n in (1, 13, 100, 10000)] == [1, 1, 12, 32]
 
 
-def test_the_local_cluster_starts_its_workers_with_the_allocator_settings():
+def test_the_local_cluster_starts_its_workers_with_its_settings():
     """A study's local workers start with glibc's settings of jobs.MALLOC, read at their
     start (Dask's own default, a 64 KiB trim threshold, would be there otherwise), and
     they keep the heap a run has freed for the next run: a second run of 8 s faults in
-    almost no page (about 100 with Dask's default, and 20,000 for the first run)."""
+    almost no page (about 100 with Dask's default, and 20,000 for the first run). Their
+    statistical profiler is off: no sample of the runs."""
     from stepper_sim.studies.jobs import MALLOC, cluster
 
     def faults_of_two_runs():
@@ -289,7 +291,11 @@ def test_the_local_cluster_starts_its_workers_with_the_allocator_settings():
 
     with cluster(1) as client:
         ((env, (first, second)),) = client.run(faults_of_two_runs).values()
+        client.submit(faults_of_two_runs, pure=False).result()  # as a task: 0.3 s of runs
+        time.sleep(2.0)  # a profiler's samples are reported once its 1 s cycle closes
+        samples = client.profile()["count"]  # about 30 with Dask's default
     assert env == {k: str(v) for k, v in MALLOC}
+    assert samples == 0
     assert second <= 10 < first, (first, second)
 
 

@@ -216,6 +216,14 @@ threshold of 64 KiB, hands each run's freed arrays back and faults them in again
 next run: about 2,000 page faults a plant, 5 ms of system time on this machine
 (docs/performance.md)."""
 
+LOCAL_CONFIG = {
+    **{f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in MALLOC},
+    "distributed.worker.profile.enabled": False,
+}
+"""The Dask settings of the local cluster: :data:`MALLOC`, and no statistical profiler in
+the workers. Its samples of the task's stack, every 10 ms, are for a dashboard the local
+cluster does not serve, and cost 2-3 ms of a worker's time a plant (docs/performance.md)."""
+
 
 def _on_dask(jobs, workers, scheduler, keep_going, record):
     with cluster(workers, scheduler) as client:
@@ -225,8 +233,8 @@ def _on_dask(jobs, workers, scheduler, keep_going, record):
 @contextlib.contextmanager
 def cluster(workers=None, scheduler=None):
     """A Dask client: of the cluster at ``scheduler``, else of a ``LocalCluster`` of
-    ``workers`` single-threaded processes (None: every core) started with the allocator
-    settings :data:`MALLOC`; closed on leaving."""
+    ``workers`` single-threaded processes (None: every core) started with the settings
+    :data:`LOCAL_CONFIG`; closed on leaving."""
     import logging
 
     from distributed import Client, LocalCluster
@@ -242,7 +250,7 @@ def cluster(workers=None, scheduler=None):
     else:
         import dask
 
-        with dask.config.set({f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in MALLOC}):
+        with dask.config.set(LOCAL_CONFIG):
             local = LocalCluster(
                 n_workers=workers or os.cpu_count() or 1,
                 threads_per_worker=1,
