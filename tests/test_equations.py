@@ -209,6 +209,22 @@ def test_the_figures_of_a_run_by_independent_formulas_in_any_chunks(chunk, perio
         np.testing.assert_allclose(got["harmonics"], whole["harmonics"], rtol=1e-9, atol=1e-15)
 
 
+def test_a_non_finite_sample_shows_in_the_peaks_as_in_numpy():
+    """A NaN current or voltage anywhere makes its peaks NaN (numpy's max), in whichever
+    chunk it comes; the other peaks keep their values."""
+    from stepper_sim.analysis.metrics import Figures
+
+    cols = _synthetic_columns()
+    cols["true.i_b_A"] = cols["true.i_b_A"].copy()
+    cols["true.i_b_A"][5000] = math.nan
+    fig = Figures((4.0, 8.0), 4.0)
+    for a in range(0, len(cols["t"]), 4096):
+        fig.add({k: v[a : a + 4096] for k, v in cols.items()})
+    r = fig.result()
+    assert math.isnan(r["peak_phase_current_A"]) and math.isnan(r["peak_current_vector_A"])
+    assert r["max_abs_e_theta_rad"] == np.max(np.abs(cols["pos.e_theta_rad"]))
+
+
 def test_the_last_whole_period_needs_a_sample_after_it():
     """A run of exactly 2 periods' samples (no sample at t = 8 s): one whole period, the
     first, as periodic_part counts them."""

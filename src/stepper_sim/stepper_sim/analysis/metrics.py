@@ -118,7 +118,8 @@ def periodic_part(t, x, period_s: float, periods: int) -> dict:
 
 
 PERIODIC = {"e_theta_rad": "pos.e_theta_rad", "e_id_A": "cur.e_id_A", "e_iq_A": "cur.e_iq_A"}
-"""The errors whose periodic part is reported, by name, and their columns."""
+"""The errors whose periodic part is reported, by name, and their columns (which
+:func:`accumulate` copies, in this order)."""
 
 WINDOWED = {
     "rms_e_theta_rad": "pos.e_theta_rad",
@@ -152,6 +153,12 @@ IN_WINDOW = SUMS
 PEAKS = IN_WINDOW + 1
 FLAGS = PEAKS + 4
 ACCUMULATED = FLAGS + 2
+
+
+@njit(cache=True, inline="always")
+def _larger(peak, x):
+    """The larger of ``peak`` and ``x``, NaN once either is (as numpy's max)."""
+    return peak if peak != peak or x <= peak else x
 
 
 @njit(cache=True, nogil=True)
@@ -199,10 +206,10 @@ def accumulate(
         s_j += e2
         n_j += 1.0
         a, b = i_a[k], i_b[k]
-        p_th = max(p_th, abs(e))
-        p_phase = max(p_phase, abs(a), abs(b))
-        p_vec = max(p_vec, a * a + b * b)  # squared: the root of the largest at the end
-        p_volt = max(p_volt, abs(u_a[k]), abs(u_b[k]))
+        p_th = _larger(p_th, abs(e))
+        p_phase = _larger(_larger(p_phase, abs(a)), abs(b))
+        p_vec = _larger(p_vec, a * a + b * b)  # squared: the root of the largest at the end
+        p_volt = _larger(_larger(p_volt, abs(u_a[k])), abs(u_b[k]))
         if v_sat[k] > 0.5:
             f_volt = 1.0
         if i_lim[k] > 0.5:
