@@ -33,6 +33,7 @@ PIP = {  # import name -> the distribution setup.py names
     "mcap": "mcap",
     "zstandard": "zstandard",
     "zlib_ng": "zlib-ng",
+    "dask": "dask",
     "distributed": "distributed",
     "tqdm": "tqdm",
     "setproctitle": "setproctitle",

@@ -374,7 +374,7 @@ def test_ros2_param_and_topic_on_a_running_stepper_run(ros, tmp_path):
     bag = tmp_path / "tuned"
     domain = ros.release()  # stepper run leases the domain it is given itself
     run = subprocess.Popen(
-        [BIN / "stepper", "run", "--config", cfg, "--duration", "6", "--realtime", "0.1"]
+        [BIN / "stepper", "run", "--config", cfg, "--duration", "6", "--realtime", "0.05"]
         + ["--bag", bag, "--domain-id", domain],
         cwd=ROOT,
         env={k: v for k, v in ros.env.items() if k != "ROS_DOMAIN_ID"},
@@ -387,6 +387,9 @@ def test_ros2_param_and_topic_on_a_running_stepper_run(ros, tmp_path):
         line = run.stdout.readline()
         assert line, "".join(lines)
         lines.append(line)
+    # 120 s of wall for the run: a dozen ros2 verbs of 5-10 s each on a loaded machine
+    echo = _ros2(ros, "topic", "echo", "--once", c.ENCODER.name)
+    assert "position:" in echo and "frame_id" in echo, echo
     got = _ros2(ros, "param", "get", "/position_controller", "k_theta")
     assert "Double value is: 13.0" in got, got
     described = _ros2(ros, "param", "describe", "/position_controller", "k_theta")
@@ -402,8 +405,6 @@ def test_ros2_param_and_topic_on_a_running_stepper_run(ros, tmp_path):
     for (node, name, value), want in quoted.items():
         said = _ros2(ros, "param", "set", f"/{node}", name, value)
         assert want in said, (node, name, value, said, want)
-    echo = _ros2(ros, "topic", "echo", "--once", c.ENCODER.name)
-    assert "position:" in echo and "frame_id" in echo, echo
     out = _finish(run, 300)
     assert run.returncode == 0, out[-3000:]
     changes = bag_changes(bag)

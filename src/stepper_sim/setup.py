@@ -37,6 +37,7 @@ setup(
         "zstandard",
         "zlib-ng",
         "matplotlib",
+        "dask",
         "distributed",
         "tqdm",
         "setproctitle",
