@@ -5,7 +5,7 @@ Runs N plants drawn from ``config/robustness/uniform_30.yaml`` (the nominal one 
 Dask task of a robustness study runs them (``studies.jobs.run_batch``), in this process,
 after one plant as a warm-up, with the allocator settings of the local cluster's workers
 (``studies.jobs.MALLOC``: the process starts again with them when they are not set).
-The compiled loop's calls are timed as they happen (the engine's ``loop_for`` wrapped), so
+The compiled loop's calls are timed as they happen (``scripts/loop_timer.py``), so
 that what is left is the study's own cost: reading and validating the parameter files,
 building the blocks, drawing the sensor noise, the figures, the columns. Prints the time
 a plant, the loop's share and the rest's, the page faults and system time a plant, and the
@@ -23,7 +23,6 @@ import sys
 import time
 from pathlib import Path
 
-from stepper_sim.graph import engine
 from stepper_sim.specs import StudySpec
 from stepper_sim.studies.jobs import MALLOC, make_job, run_batch
 from stepper_sim.studies.plants import Variants, plant_cases
@@ -44,22 +43,8 @@ def main() -> None:
     _, _, cases, _ = plant_cases(study, variants)
     jobs = [make_job(f"set|{c}", study, args.config, None, ov) for c, ov in cases.items()]
 
-    spent = [0.0]
-    loop_for = engine.loop_for
+    from loop_timer import spent  # the compiled loop's calls timed from here on
 
-    def timed_loop_for(b, a):
-        fn = loop_for(b, a)
-
-        def run(*x):
-            t0 = time.perf_counter()
-            try:
-                return fn(*x)
-            finally:
-                spent[0] += time.perf_counter() - t0
-
-        return run
-
-    engine.loop_for = timed_loop_for
     run_batch(jobs[:1], True)  # warm-up: the compiled code loaded, the caches filled
     spent[0] = 0.0
     use0, t0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()

@@ -9,9 +9,9 @@ two ``dask worker`` processes that this script starts on localhost and stops by 
 Every 0.5 s it reads the peak resident set (``VmHWM`` of ``/proc/PID/status``) of the
 client, of every process under it, and of the scheduler and workers it started; it
 prints the wall time, plants per second and the largest peak of each role. A worker
-preload (Dask's ``distributed.worker.preload``) times the compiled loop's calls in each
-worker, so that it also prints the study's CPU beyond its loops, as a share of them: in
-the workers, and in all the processes.
+preload (Dask's ``distributed.worker.preload``, ``scripts/loop_timer.py``) times the
+compiled loop's calls in each worker, so that it also prints the study's CPU beyond its
+loops, as a share of them: in the workers, and in all the processes.
 
 Usage: bench_study.py N [--scheduler] [--workers W]
 """
@@ -69,42 +69,6 @@ def _tree(pid: int) -> list[int]:
     return seen
 
 
-PRELOAD = """
-import atexit, os, time
-from stepper_sim.graph import engine
-
-
-def write():
-    with open(os.path.join({out!r}, f"loops-{{os.getpid()}}"), "w") as f:
-        f.write(repr(engine.timed_loops[0]))
-
-
-if not hasattr(engine, "timed_loops"):  # Dask may run a preload file twice in a process
-    engine.timed_loops = spent = [0.0]
-    loop_for = engine.loop_for
-
-    def timed_loop_for(b, a):
-        fn = loop_for(b, a)
-
-        def run(*x):
-            t0 = time.perf_counter()
-            try:
-                return fn(*x)
-            finally:
-                spent[0] += time.perf_counter() - t0
-
-        return run
-
-    engine.loop_for = timed_loop_for
-    atexit.register(write)
-
-
-def dask_teardown(worker):
-    write()
-"""
-"""The worker preload: the compiled loop's seconds in this worker, written as it stops."""
-
-
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -119,11 +83,11 @@ def main():
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_study_"))
     (tmp / "loops").mkdir()
-    (tmp / "loop_timer.py").write_text(PRELOAD.format(out=str(tmp / "loops")))
     env = dict(
         os.environ,
         ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        DASK_DISTRIBUTED__WORKER__PRELOAD=json.dumps([str(tmp / "loop_timer.py")]),
+        DASK_DISTRIBUTED__WORKER__PRELOAD=json.dumps([str(ROOT / "scripts/loop_timer.py")]),
+        LOOP_TIMES_DIR=str(tmp / "loops"),
     )
     started, roles = [], {}
     cmd = [

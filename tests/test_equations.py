@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stepper_control.controllers import CurrentController, PositionController
-from stepper_sim.analysis.metrics import rms
+from stepper_sim.analysis.metrics import KERNEL_COLUMNS, rms
 from stepper_sim.bags.reader import load_columns
 from stepper_sim.config import load_run, validate_section
 from stepper_sim.graph.engine import run_columns, run_engine
@@ -141,17 +141,7 @@ def _synthetic_columns(n=None, seed=3):
     n = n if n is not None else round(10.5 / TS) + 1
     rng = np.random.default_rng(seed)
     cols = {"t": np.arange(n) * TS}
-    for key in (
-        "pos.e_theta_rad",
-        "true.theta_rad",
-        "pos.theta_ref_rad",
-        "cur.e_id_A",
-        "cur.e_iq_A",
-        "true.i_a_A",
-        "true.i_b_A",
-        "true.u_a_V",
-        "true.u_b_V",
-    ):
+    for key in KERNEL_COLUMNS[:-2]:  # the figures' columns but their two limit flags
         cols[key] = rng.standard_normal(n) * rng.uniform(0.1, 3.0)
     cols["true.voltage_saturated"] = np.zeros(n)
     cols["true.supply_current_limited"] = (np.arange(n) == n - 7).astype(float)
