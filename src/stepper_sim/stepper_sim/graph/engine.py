@@ -265,7 +265,8 @@ _SPARE: list = []
 def _take_rows(m: int) -> tuple:
     """Row buffers of ``m`` rows (M, noise, P, C, T), the rows zero: a finished run's, else
     new. A study's worker runs thousands of runs; fresh pages for each run's 6 MB of rows
-    cost about 1,500 page faults, 4 ms a run on this machine (docs/performance.md)."""
+    cost about 1,100 page faults, 2.7 ms of system time a run on the project's VM
+    (docs/performance.md)."""
     while _SPARE:
         try:
             buffers = _SPARE.pop()
