@@ -3,9 +3,6 @@
 
 from __future__ import annotations
 
-import copy
-import functools
-
 import yaml
 
 __all__ = ["load"]
@@ -14,12 +11,5 @@ _LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def load(text: str):
-    """``yaml.safe_load`` of ``text`` (a :class:`yaml.YAMLError` for bad YAML): a fresh copy
-    of the values each call, parsed once per process and text (a study reads the same two
-    parameter files for each of its thousands of runs)."""
-    return copy.deepcopy(_parsed(text))
-
-
-@functools.lru_cache(maxsize=64)
-def _parsed(text: str):
+    """``yaml.safe_load`` of ``text`` (a :class:`yaml.YAMLError` for bad YAML)."""
     return yaml.load(text, Loader=_LOADER)
